@@ -1,0 +1,58 @@
+# Per-target defaults: C++20, PRIVATE warnings, optional -Werror and sanitizers.
+# One function instead of global add_compile_options(), so downstream projects
+# and third-party headers are never affected.
+
+function(trocar_target_defaults tgt)
+  get_target_property(_type ${tgt} TYPE)
+  if(_type STREQUAL "INTERFACE_LIBRARY")
+    target_compile_features(${tgt} INTERFACE cxx_std_20)
+    return()
+  endif()
+  target_compile_features(${tgt} PUBLIC cxx_std_20)
+  set_target_properties(${tgt} PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(${tgt} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor
+                                        $<$<BOOL:${TROCAR_WERROR}>:-Werror>)
+endfunction()
+
+# Sanitizers apply to everything built in the tree (libraries, tests, tools) so that
+# instrumented and uninstrumented code never mix; they are a build-wide choice.
+if(TROCAR_SANITIZE)
+  set(_san "-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all")
+  string(APPEND CMAKE_CXX_FLAGS " ${_san}")
+  string(APPEND CMAKE_EXE_LINKER_FLAGS " -fsanitize=address,undefined")
+  string(APPEND CMAKE_SHARED_LINKER_FLAGS " -fsanitize=address,undefined")
+endif()
+
+# Declares the library of one top-level module: target trocar_<name>, alias trocar::<name>,
+# exported as trocar::<name>, headers under <module>/include/trocar/<name>/.
+# A module without sources yet is an INTERFACE library carrying only its dependencies.
+function(trocar_add_module name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  set(tgt trocar_${name})
+  if(ARG_SOURCES)
+    add_library(${tgt} ${ARG_SOURCES})
+    set(_scope PUBLIC)
+  else()
+    add_library(${tgt} INTERFACE)
+    set(_scope INTERFACE)
+  endif()
+  add_library(trocar::${name} ALIAS ${tgt})
+  set_target_properties(${tgt} PROPERTIES EXPORT_NAME ${name} OUTPUT_NAME trocar_${name})
+  trocar_target_defaults(${tgt})
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/include)
+    target_include_directories(${tgt} ${_scope}
+      $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+      $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+    install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  endif()
+  if(ARG_PUBLIC_DEPS)
+    target_link_libraries(${tgt} ${_scope} ${ARG_PUBLIC_DEPS})
+  endif()
+  if(ARG_PRIVATE_DEPS)
+    target_link_libraries(${tgt} PRIVATE ${ARG_PRIVATE_DEPS})
+  endif()
+  install(TARGETS ${tgt} EXPORT trocarTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endfunction()

@@ -1,0 +1,29 @@
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+namespace trocar {
+
+/// Outcome of a per-cycle call (planner step, geometric query on a degenerate input, ...).
+/// Expected outcomes inside loops are reported with a Status, never thrown.
+enum class Status {
+  kOk,            ///< The result is valid.
+  kInvalidInput,  ///< The input lies outside the function's domain (e.g. a tip at the RCM).
+  kNoSolution,    ///< No collision-free solution exists (planner).
+  kEmergency,     ///< A collision is imminent: leave along the escape direction (planner).
+  kTimeout,       ///< The time budget ran out before a result was found.
+  kStale,         ///< An input is older than its allowed age.
+};
+
+/// A stable lower-case name ("ok", "invalid_input", "no_solution", ...), used in logs and JSON.
+[[nodiscard]] std::string_view ToString(Status status) noexcept;
+
+/// The exception thrown for bad input or configuration (never inside the control path).
+class Error : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace trocar

@@ -1,0 +1,5 @@
+# The `trocar` command: thin subcommands composing the module libraries.
+add_executable(trocar src/main.cpp src/info_command.cpp)
+trocar_target_defaults(trocar)
+target_link_libraries(trocar PRIVATE trocar::common trocar::control trocar::datasets CLI11::CLI11)
+install(TARGETS trocar EXPORT trocarTargets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,0 +1,20 @@
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+
+namespace trocar::cli {
+
+/// A subcommand's action, run after a successful parse; returns the process exit code.
+using Action = std::function<int()>;
+
+/// Each subcommand registers its options on `app` and returns the action to run when chosen.
+Action AddInfoCommand(CLI::App& app);
+
+/// Process exit codes shared by every subcommand.
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;  ///< The run failed (bad input file, I/O error, ...).
+inline constexpr int kExitUsage = 2;    ///< Bad command line: unknown subcommand, bad argument.
+
+}  // namespace trocar::cli

@@ -1,0 +1,31 @@
+include(GoogleTest)
+
+# Test-only helpers (oracles, generators, seeds): tests/lib.
+add_library(trocar_test_support INTERFACE)
+target_include_directories(trocar_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/lib)
+target_link_libraries(trocar_test_support INTERFACE trocar::common fcl)
+
+if(TROCAR_BUILD_TESTS)
+  # One unit-test executable per module, mirroring its sources.
+  add_executable(common_tests common/segment_test.cpp common/rcm_test.cpp common/status_test.cpp)
+  trocar_target_defaults(common_tests)
+  target_link_libraries(common_tests PRIVATE trocar::common trocar_test_support GTest::gtest_main)
+  gtest_discover_tests(common_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
+  if(TROCAR_BUILD_PIPELINES)
+    add_test(NAME cli.trocar_command
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>)
+    set_tests_properties(cli.trocar_command PROPERTIES LABELS integration)
+  endif()
+
+  # Installs this build into a temporary prefix and builds a downstream project against it.
+  add_test(NAME install.downstream_find_package
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh
+                   ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/downstream
+                   ${CMAKE_COMMAND} ${CMAKE_CURRENT_BINARY_DIR}/install_test)
+  set_tests_properties(install.downstream_find_package PROPERTIES LABELS integration)
+endif()
+
+if(TROCAR_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()

@@ -1,0 +1,4 @@
+# Google Benchmark executables; scripts/bench builds them (TROCAR_BUILD_BENCHMARKS=ON) and runs all.
+add_executable(bench_geometry geometry_bench.cpp)
+trocar_target_defaults(bench_geometry)
+target_link_libraries(bench_geometry PRIVATE trocar::common trocar_test_support benchmark::benchmark)
