@@ -1,2 +1,4 @@
-# trocar::planning: no sources yet (see the open planner issues); it already carries its dependency edges.
-trocar_add_module(planning PUBLIC_DEPS trocar::mapping trocar::perception)
+# trocar::planning: the DS local planner (and, with the DTR issue, the global planner).
+trocar_add_module(planning
+  SOURCES src/hermite.cpp src/ds_modulation.cpp src/local_planner.cpp
+  PUBLIC_DEPS trocar::common trocar::mapping trocar::perception)

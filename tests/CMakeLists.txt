@@ -12,6 +12,12 @@ if(TROCAR_BUILD_TESTS)
   target_link_libraries(common_tests PRIVATE trocar::common trocar_test_support GTest::gtest_main)
   gtest_discover_tests(common_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+  add_executable(planning_tests planning/hermite_test.cpp planning/ds_modulation_test.cpp
+                                planning/closed_loop_test.cpp lib/alloc_counter.cpp)
+  trocar_target_defaults(planning_tests)
+  target_link_libraries(planning_tests PRIVATE trocar::planning trocar_test_support GTest::gtest_main)
+  gtest_discover_tests(planning_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>)

@@ -1,0 +1,69 @@
+#pragma once
+
+#include <span>
+
+#include "trocar/common/status.hpp"
+#include "trocar/planning/ds_modulation.hpp"
+#include "trocar/planning/hermite.hpp"
+
+namespace trocar::planning {
+
+/// The next control point the local planner steers to, with the spline's velocity there.
+struct ControlPointTarget {
+  double time_s = 0.0;  ///< When the spline reaches it.
+  Vec3 position = Vec3::Zero();
+  Vec3 velocity = Vec3::Zero();  ///< Zero for the goal.
+};
+
+struct LocalPlannerParams {
+  DsParams ds;
+  /// Shortest duration of a rebuilt segment: once the control point's time is (nearly) reached,
+  /// the segment still ends this far in the future, so a tip that was held up by an obstacle
+  /// approaches at bounded speed instead of an ever-steeper one. > 0.
+  double min_segment_duration_s = 0.5;
+};
+
+/// The local planner of paper §III at its 200 Hz rate: the desired tip velocity from the current
+/// C¹ segment, DS modulation (DsModulator), the next position, and the segment rebuilt from that
+/// position to the next control point (§III, last paragraph).
+///
+/// The rebuilt segment starts with the *nominal* velocity (the previous segment's velocity at the
+/// new time), not with the modulated one: modulating an already modulated velocity would compound
+/// the tangential gain λ_e at every step, whereas Khansari-Zadeh & Billard modulate the nominal
+/// flow afresh at each state. The segment is therefore C¹ in time, and its position follows the
+/// modulated motion. Not thread-safe; allocation-free after construction.
+class LocalPlanner {
+ public:
+  explicit LocalPlanner(const LocalPlannerParams& params);
+
+  /// Starts from tip position and nominal velocity at time t towards `target`.
+  void Reset(double t_s, const Vec3& tip, const Vec3& nominal_velocity,
+             const ControlPointTarget& target) noexcept;
+
+  /// Replaces the target (the DTR moved the control point), keeping the current state.
+  void SetTarget(const ControlPointTarget& target) noexcept;
+
+  /// One step at time t (the time of the last Reset or Step): modulates, integrates to t + dt,
+  /// rebuilds the segment. `out` must come from MakeOutput(). The returned status is the DS step's;
+  /// the state advances in every case (on kEmergency along the escape direction) except kInvalidInput.
+  [[nodiscard]] Status Step(const Vec3& rcm, std::span<const DsObstacle> obstacles, double dt_s,
+                            DsOutput* out) noexcept;
+
+  [[nodiscard]] DsOutput MakeOutput() const { return ds_.MakeOutput(); }
+  [[nodiscard]] double time_s() const { return t_; }
+  [[nodiscard]] const Vec3& tip() const { return tip_; }
+  [[nodiscard]] const HermiteSegment& segment() const { return segment_; }
+  [[nodiscard]] const ControlPointTarget& target() const { return target_; }
+
+ private:
+  void Rebuild(const Vec3& nominal_velocity) noexcept;
+
+  LocalPlannerParams params_;
+  DsModulator ds_;
+  double t_ = 0.0;
+  Vec3 tip_ = Vec3::Zero();
+  ControlPointTarget target_;
+  HermiteSegment segment_;
+};
+
+}  // namespace trocar::planning

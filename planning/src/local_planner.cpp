@@ -1,0 +1,52 @@
+#include "trocar/planning/local_planner.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "trocar/common/assert.hpp"
+
+namespace trocar::planning {
+
+LocalPlanner::LocalPlanner(const LocalPlannerParams& params) : params_(params), ds_(params.ds) {
+  TROCAR_THROW_UNLESS(params.min_segment_duration_s > 0.0, "min_segment_duration_s=",
+                      params.min_segment_duration_s);
+}
+
+void LocalPlanner::Reset(double t_s, const Vec3& tip, const Vec3& nominal_velocity,
+                         const ControlPointTarget& target) noexcept {
+  t_ = t_s;
+  tip_ = tip;
+  target_ = target;
+  Rebuild(nominal_velocity);
+}
+
+void LocalPlanner::SetTarget(const ControlPointTarget& target) noexcept {
+  const Vec3 v = segment_.Velocity(t_);
+  target_ = target;
+  Rebuild(v);
+}
+
+void LocalPlanner::Rebuild(const Vec3& nominal_velocity) noexcept {
+  const double t1 = std::max(target_.time_s, t_ + params_.min_segment_duration_s);
+  // t1 > t_ by construction, so the constructor's check cannot fire.
+  segment_ = HermiteSegment(t_, tip_, nominal_velocity, t1, target_.position, target_.velocity);
+}
+
+Status LocalPlanner::Step(const Vec3& rcm, std::span<const DsObstacle> obstacles, double dt_s,
+                          DsOutput* out) noexcept {
+  DsInput in;
+  in.rcm = rcm;
+  in.tip = tip_;
+  in.desired_tip_velocity = segment_.Velocity(t_);
+  in.obstacles = obstacles;
+  in.dt_s = dt_s;
+  const Status status = ds_.Update(in, out);
+  if (status == Status::kInvalidInput) return status;
+  const Vec3 nominal_next = segment_.Velocity(t_ + dt_s);
+  t_ += dt_s;
+  tip_ = out->next_tip;
+  Rebuild(nominal_next);
+  return status;
+}
+
+}  // namespace trocar::planning

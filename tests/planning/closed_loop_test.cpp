@@ -1,0 +1,97 @@
+// The local planner in closed loop (issue acceptance): seeded random scenes integrated at 200 Hz
+// for 10 s. No obstacle's Γ may reach 1 at any step, and the tip must reach its control point
+// whenever the straight path to it is collision-free once the obstacles have stopped.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "ds_scenes.hpp"
+#include "test_config.hpp"
+#include "trocar/planning/local_planner.hpp"
+
+namespace trocar::planning {
+namespace {
+
+constexpr double kDt = 0.005;       // [s] 200 Hz
+constexpr int kSteps = 2000;        // 10 s
+constexpr double kReachTol = 1e-3;  // [m] tip within 1 mm of the control point at the end
+
+// A straight tip path from `from` to `to` is collision-free when every rod along it (sampled every
+// 0.2 mm) keeps Γ > 1 against every obstacle at its final pose.
+bool StraightPathFree(const test::DsScene& s, const Vec3& from, const Vec3& to,
+                      const DsParams& p) {
+  const int n = std::max(2, static_cast<int>((to - from).norm() / 2e-4));
+  for (int i = 0; i <= n; ++i) {
+    const Vec3 tip = from + (to - from) * (static_cast<double>(i) / n);
+    for (const auto& o : s.obstacles) {
+      if (test::Gamma(s.rcm, tip, o.At(1e9), p) <= 1.0) return false;
+    }
+  }
+  return true;
+}
+
+TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
+  LocalPlannerParams params;
+  const std::size_t n_scenes = static_cast<std::size_t>(test::EnvOr("TROCAR_DS_SCENES", 1000));
+  test::DsSceneGenerator gen(test::Seed() + 99, params.ds);
+  LocalPlanner planner(params);
+  DsOutput out = planner.MakeOutput();
+  std::vector<DsObstacle> obstacles;
+  obstacles.reserve(8);
+
+  std::size_t collisions = 0, emergencies = 0, filter_steps = 0, reach_checked = 0, missed = 0;
+  std::size_t modulated_steps = 0;
+  double min_gamma_all = INFINITY, max_speed = 0.0;
+  for (std::size_t scene_i = 0; scene_i < n_scenes; ++scene_i) {
+    const test::DsScene s = gen.Next();
+    planner.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
+    Vec3 tip_at_stop = s.start;
+    bool collided = false;
+    for (int step = 0; step < kSteps; ++step) {
+      const double t = step * kDt;
+      if (t <= s.last_stop_s) tip_at_stop = planner.tip();
+      obstacles.clear();
+      for (const auto& o : s.obstacles) obstacles.push_back(o.At(t));
+      const Status status = planner.Step(s.rcm, obstacles, kDt, &out);
+      ASSERT_NE(status, Status::kInvalidInput) << "scene " << scene_i << " step " << step;
+      if (status == Status::kEmergency) ++emergencies;
+      if (out.filter_active) ++filter_steps;
+      if (out.closest_obstacle >= 0 && out.obstacles[static_cast<std::size_t>(out.closest_obstacle)].modulated) {
+        ++modulated_steps;
+      }
+      ASSERT_TRUE(out.tip_velocity.allFinite());
+      max_speed = std::max(max_speed, out.tip_velocity.norm());
+      // Γ after the step, against the obstacles' true poses at t + dt.
+      for (const auto& o : s.obstacles) {
+        const double g = test::Gamma(s.rcm, planner.tip(), o.At(t + kDt), params.ds);
+        min_gamma_all = std::min(min_gamma_all, g);
+        if (g <= 1.0 && !collided) {
+          collided = true;
+          ++collisions;
+          ADD_FAILURE() << "scene " << scene_i << ": Γ = " << g << " at t = " << t + kDt;
+        }
+      }
+    }
+    if (StraightPathFree(s, tip_at_stop, s.goal, params.ds)) {
+      ++reach_checked;
+      const double miss = (planner.tip() - s.goal).norm();
+      if (miss > kReachTol) {
+        ++missed;
+        ADD_FAILURE() << "scene " << scene_i << ": tip ends " << miss << " m from the control point";
+      }
+    }
+  }
+  std::printf("[closed loop] scenes=%zu collisions=%zu min Γ=%.6f emergencies=%zu "
+              "barrier steps=%zu modulated steps=%zu reach checked=%zu missed=%zu max speed=%.4f\n",
+              n_scenes, collisions, min_gamma_all, emergencies, filter_steps, modulated_steps,
+              reach_checked, missed, max_speed);
+  EXPECT_EQ(collisions, 0u);
+  EXPECT_EQ(missed, 0u);
+  EXPECT_LE(max_speed, params.ds.max_tip_speed_mps * (1 + 1e-12));
+  // The scenes must exercise what they test.
+  EXPECT_GT(modulated_steps, n_scenes * 10);
+  EXPECT_GT(reach_checked, n_scenes / 3);
+}
+
+}  // namespace
+}  // namespace trocar::planning
