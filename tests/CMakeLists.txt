@@ -20,7 +20,8 @@ if(TROCAR_BUILD_TESTS)
 
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
-             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>)
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>
+                     ${CMAKE_CURRENT_SOURCE_DIR}/data)
     set_tests_properties(cli.trocar_command PROPERTIES LABELS integration)
   endif()
 

@@ -11,10 +11,13 @@ using Action = std::function<int()>;
 
 /// Each subcommand registers its options on `app` and returns the action to run when chosen.
 Action AddInfoCommand(CLI::App& app);
+Action AddModulateCommand(CLI::App& app);
 
 /// Process exit codes shared by every subcommand.
 inline constexpr int kExitOk = 0;
-inline constexpr int kExitFailure = 1;  ///< The run failed (bad input file, I/O error, ...).
-inline constexpr int kExitUsage = 2;    ///< Bad command line: unknown subcommand, bad argument.
+inline constexpr int kExitFailure = 1;  ///< The run failed (I/O error, internal error, ...).
+/// Bad command line (unknown subcommand, bad argument) or bad input (a missing, unreadable or
+/// malformed input file, a bad key or value in it).
+inline constexpr int kExitUsage = 2;
 
 }  // namespace trocar::cli

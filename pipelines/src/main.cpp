@@ -5,6 +5,7 @@
 #include <string>
 
 #include "commands.hpp"
+#include "json_input.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/common/version.hpp"
 
@@ -20,6 +21,7 @@ int main(int argc, char** argv) {
     actions.emplace(app.get_subcommands({}).back(), std::move(action));
   };
   add(trocar::cli::AddInfoCommand(app));
+  add(trocar::cli::AddModulateCommand(app));
 
   // CLI11 reports an unknown first word as "A subcommand is required"; name it instead.
   const auto is_subcommand = [&](const std::string& word) {
@@ -52,6 +54,9 @@ int main(int argc, char** argv) {
     if (sub->parsed()) {
       try {
         return action();
+      } catch (const trocar::cli::InputError& e) {
+        std::cerr << "trocar " << sub->get_name() << ": error: " << e.what() << "\n";
+        return trocar::cli::kExitUsage;
       } catch (const std::exception& e) {
         std::cerr << "trocar " << sub->get_name() << ": error: " << e.what() << "\n";
         return trocar::cli::kExitFailure;

@@ -2,3 +2,7 @@
 add_executable(bench_geometry geometry_bench.cpp)
 trocar_target_defaults(bench_geometry)
 target_link_libraries(bench_geometry PRIVATE trocar::common trocar_test_support benchmark::benchmark)
+
+add_executable(bench_planning planning_bench.cpp)
+trocar_target_defaults(bench_planning)
+target_link_libraries(bench_planning PRIVATE trocar::planning trocar_test_support benchmark::benchmark)

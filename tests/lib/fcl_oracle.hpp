@@ -11,8 +11,8 @@
 namespace trocar::test {
 
 struct FclCapsule {
-  fcl::Capsuled shape;
-  fcl::Transform3d pose;
+  fcl::Capsuled shape{0.0, 0.0};
+  fcl::Transform3d pose = fcl::Transform3d::Identity();
 };
 
 inline FclCapsule ToFcl(const Capsule& c) {

@@ -1,0 +1,143 @@
+// `trocar modulate`: one DS modulation step from a JSON scene, all quantities of eqs. (4)–(18)
+// printed as JSON, for comparison with other DS implementations. Format: docs/modulate.md.
+#include <fstream>
+#include <iostream>
+#include <iterator>
+#include <sstream>
+#include <vector>
+
+#include "commands.hpp"
+#include "json_input.hpp"
+#include "trocar/planning/ds_modulation.hpp"
+
+namespace trocar::cli {
+namespace {
+
+std::string ReadAll(const std::string& path) {
+  if (path == "-") {
+    return {std::istreambuf_iterator<char>(std::cin), std::istreambuf_iterator<char>()};
+  }
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw InputError(path + ": cannot open for reading");
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+planning::DsParams LoadDsParams(const JsonNode& n) {
+  n.OnlyKeys({"rho", "safety_margin", "tool_radius", "tail_effect", "max_tip_speed",
+              "safety_filter", "barrier_rate", "barrier_buffer", "barrier_headway", "escape_speed",
+              "min_lever"});
+  planning::DsParams p;
+  p.reactivity_rho = n.Number("rho", p.reactivity_rho);
+  p.safety_margin_m = n.Number("safety_margin", p.safety_margin_m);
+  p.tool_radius_m = n.Number("tool_radius", p.tool_radius_m);
+  p.tail_effect = n.Bool("tail_effect", p.tail_effect == planning::TailEffect::kOn)
+                      ? planning::TailEffect::kOn
+                      : planning::TailEffect::kOff;
+  p.max_tip_speed_mps = n.Number("max_tip_speed", p.max_tip_speed_mps);
+  p.safety_filter = n.Bool("safety_filter", true) ? planning::SafetyFilter::kOn
+                                                  : planning::SafetyFilter::kOff;
+  p.barrier_rate = n.Number("barrier_rate", p.barrier_rate);
+  p.barrier_buffer_m = n.Number("barrier_buffer", p.barrier_buffer_m);
+  p.barrier_headway_s = n.Number("barrier_headway", p.barrier_headway_s);
+  p.escape_speed_mps = n.Number("escape_speed", p.escape_speed_mps);
+  p.min_lever_m = n.Number("min_lever", p.min_lever_m);
+  return p;
+}
+
+planning::DsObstacle LoadObstacle(const JsonNode& n) {
+  planning::DsObstacle o;
+  if (n.Has("rcm")) {  // a laparoscopic instrument pivoting about its own trocar
+    n.OnlyKeys({"rcm", "tip", "radius", "tip_velocity"});
+    o.motion = planning::DsObstacle::Motion::kPivot;
+    o.capsule.axis = {n["rcm"].Vector3(), n["tip"].Vector3()};
+    o.velocity_b = n.Has("tip_velocity") ? n["tip_velocity"].Vector3() : Vec3::Zero();
+  } else {  // a capsule whose end points move with given velocities (zero: static)
+    n.OnlyKeys({"a", "b", "radius", "velocity_a", "velocity_b"});
+    o.capsule.axis = {n["a"].Vector3(), n.Has("b") ? n["b"].Vector3() : n["a"].Vector3()};
+    o.velocity_a = n.Has("velocity_a") ? n["velocity_a"].Vector3() : Vec3::Zero();
+    o.velocity_b = n.Has("velocity_b") ? n["velocity_b"].Vector3() : o.velocity_a;
+  }
+  o.capsule.radius_m = n["radius"].Number();
+  if (o.capsule.radius_m < 0.0) n["radius"].Fail("must be ≥ 0");
+  return o;
+}
+
+nlohmann::json ToJson(const Vec3& v) { return {v.x(), v.y(), v.z()}; }
+nlohmann::json ToJson(const Mat3& m) {
+  return {ToJson(Vec3(m.row(0).transpose())), ToJson(Vec3(m.row(1).transpose())),
+          ToJson(Vec3(m.row(2).transpose()))};
+}
+
+}  // namespace
+
+Action AddModulateCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "modulate", "One DS modulation step (paper eqs. (4)-(18)) from a JSON scene; JSON out");
+  auto input = std::make_shared<std::string>();
+  auto pretty = std::make_shared<bool>(false);
+  cmd->add_option("scene", *input, "Scene JSON file ('-' for standard input); see docs/modulate.md")
+      ->required();
+  cmd->add_flag("--pretty", *pretty, "Indent the output");
+  return [input, pretty] {
+    const std::string& file = *input;
+    const nlohmann::json doc = JsonNode::Parse(ReadAll(file), file);
+    const JsonNode root(doc, file, "");
+    root.OnlyKeys({"rcm", "tip", "desired_tip_velocity", "dt", "params", "obstacles"});
+    planning::DsParams params;
+    if (root.Has("params")) params = LoadDsParams(root["params"]);
+    std::vector<planning::DsObstacle> obstacles;
+    if (root.Has("obstacles")) {
+      const JsonNode list = root["obstacles"];
+      for (std::size_t i = 0; i < list.ArraySize(); ++i) obstacles.push_back(LoadObstacle(list.At(i)));
+    }
+    params.max_obstacles = std::max<std::size_t>(obstacles.size(), 1);
+    std::unique_ptr<planning::DsModulator> ds;
+    try {
+      ds = std::make_unique<planning::DsModulator>(params);
+    } catch (const Error& e) {
+      throw InputError(file + ": params: " + e.what());
+    }
+    planning::DsInput in;
+    in.rcm = root["rcm"].Vector3();
+    in.tip = root["tip"].Vector3();
+    in.desired_tip_velocity = root["desired_tip_velocity"].Vector3();
+    in.dt_s = root.Number("dt", in.dt_s);
+    in.obstacles = obstacles;
+    planning::DsOutput out = ds->MakeOutput();
+    const Status status = ds->Update(in, &out);
+
+    nlohmann::json j;
+    j["status"] = std::string(ToString(status));
+    j["tip_velocity"] = ToJson(out.tip_velocity);
+    j["next_tip"] = ToJson(out.next_tip);
+    if (status == Status::kEmergency) j["escape_direction"] = ToJson(out.escape_direction);
+    j["closest_obstacle"] = out.closest_obstacle;
+    j["control_point"] = ToJson(out.control_point);
+    j["point_velocity"] = ToJson(out.point_velocity);
+    j["obstacle_velocity"] = ToJson(out.obstacle_velocity);
+    j["relative_velocity"] = ToJson(out.relative_velocity);
+    j["modulated_relative_velocity"] = ToJson(out.modulated_relative_velocity);
+    j["modulation"] = ToJson(out.modulation);
+    j["filter_active"] = out.filter_active;
+    j["speed_limited"] = out.speed_limited;
+    j["obstacles"] = nlohmann::json::array();
+    for (const auto& r : out.obstacles) {
+      j["obstacles"].push_back({{"gamma", r.gamma},
+                                {"weight", r.weight},
+                                {"gap", r.gap_m},
+                                {"tool_point", ToJson(r.tool_point)},
+                                {"tool_point_distance", r.tool_point_distance_m},
+                                {"obstacle_point", ToJson(r.obstacle_point)},
+                                {"obstacle_point_velocity", ToJson(r.obstacle_point_velocity)},
+                                {"E", ToJson(r.E)},
+                                {"D", ToJson(r.D)},
+                                {"modulated", r.modulated}});
+    }
+    std::cout << j.dump(*pretty ? 2 : -1) << "\n";
+    return status == Status::kInvalidInput ? kExitUsage : kExitOk;
+  };
+}
+
+}  // namespace trocar::cli
