@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 
 #include "ds_scenes.hpp"
 #include "test_config.hpp"
@@ -91,6 +92,49 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
   // The scenes must exercise what they test.
   EXPECT_GT(modulated_steps, n_scenes * 10);
   EXPECT_GT(reach_checked, n_scenes / 3);
+}
+
+}  // namespace
+}  // namespace trocar::planning
+
+namespace trocar::planning {
+namespace {
+
+// Tissue enters the DS layer as its closest point to the tool (what the mapping distance query
+// returns): here an analytic breathing surface z = z0 + A sin(2π f t) below a goal that lies 5 mm
+// beyond its mean. The tool must hold off at the margin (Γ > 1 at every step) and rest on it.
+TEST(LocalPlannerClosedLoop, HoldsOffBreathingTissue) {
+  LocalPlannerParams params;
+  LocalPlanner planner(params);
+  DsOutput out = planner.MakeOutput();
+  constexpr double kZ0 = 0.12, kA = 0.003, kF = 0.25;  // [m], [m], [Hz]: ≤ 4.7 mm/s
+  const auto surface = [&](double t) { return kZ0 + kA * std::sin(2 * std::numbers::pi * kF * t); };
+  const auto surface_rate = [&](double t) {
+    return kA * 2 * std::numbers::pi * kF * std::cos(2 * std::numbers::pi * kF * t);
+  };
+  // The deepest point of a rod inserted along +z is its tip, so the closest surface point is below it.
+  const auto tissue = [&](const Vec3& tip, double t) {
+    DsObstacle o;
+    o.capsule = {{Vec3(tip.x(), tip.y(), surface(t)), Vec3(tip.x(), tip.y(), surface(t))}, 0.0};
+    o.velocity_a = o.velocity_b = Vec3(0, 0, surface_rate(t));
+    return o;
+  };
+  const Vec3 rcm = Vec3::Zero(), goal(0.01, 0.0, kZ0 + 0.005);
+  planner.Reset(0.0, Vec3(-0.01, 0.01, 0.08), Vec3::Zero(), {3.0, goal, Vec3::Zero()});
+  const double r = params.ds.tool_radius_m + params.ds.safety_margin_m;
+  double min_gamma = INFINITY;
+  for (int step = 0; step < kSteps; ++step) {
+    const double t = step * kDt;
+    const DsObstacle o = tissue(planner.tip(), t);
+    ASSERT_NE(planner.Step(rcm, {&o, 1}, kDt, &out), Status::kInvalidInput);
+    const double gap = surface(t + kDt) - planner.tip().z();
+    min_gamma = std::min(min_gamma, (gap / r) * (gap / r));
+    ASSERT_GT(gap, r) << "t = " << t + kDt;
+  }
+  std::printf("[tissue] min Γ = %.6f\n", min_gamma);
+  // At the end it rests above the goal, within 1 mm (buffer, headway) of the margin surface.
+  EXPECT_NEAR(planner.tip().x(), goal.x(), 1e-3);
+  EXPECT_LT(surface(kSteps * kDt) - planner.tip().z() - r, 1e-3);
 }
 
 }  // namespace
