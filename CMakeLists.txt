@@ -20,6 +20,8 @@ include(TrocarTargetDefaults)
 
 # ---- dependencies: found once, here, from Debian 12 packages ----
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(embree 3 REQUIRED)
+find_package(octomap REQUIRED)
 if(TROCAR_BUILD_PIPELINES)
   find_package(CLI11 2.1 REQUIRED)
   find_package(nlohmann_json 3.10 REQUIRED)

@@ -1,5 +1,8 @@
 include(GoogleTest)
 
+# The shared real data (../shared/data beside the checkout; see its MANIFEST.md).
+set(TROCAR_SHARED_DATA "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Shared third-party test data")
+
 # Test-only helpers (oracles, generators, seeds): tests/lib.
 add_library(trocar_test_support INTERFACE)
 target_include_directories(trocar_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/lib)
@@ -17,6 +20,14 @@ if(TROCAR_BUILD_TESTS)
   trocar_target_defaults(planning_tests)
   target_link_libraries(planning_tests PRIVATE trocar::planning trocar_test_support GTest::gtest_main)
   gtest_discover_tests(planning_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
+  add_executable(mapping_tests mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp
+                               mapping/tissue_map_test.cpp)
+  trocar_target_defaults(mapping_tests)
+  target_link_libraries(mapping_tests PRIVATE trocar::mapping trocar_test_support octomap
+                        GTest::gtest_main)
+  target_compile_definitions(mapping_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")
+  gtest_discover_tests(mapping_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command

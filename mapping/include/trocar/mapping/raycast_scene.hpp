@@ -1,0 +1,79 @@
+#pragma once
+
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "trocar/common/segment.hpp"
+#include "trocar/common/types.hpp"
+#include "trocar/mapping/depth_map.hpp"
+
+namespace trocar::mapping {
+
+/// An axis-aligned cube: an occupied OctoMap leaf (any depth).
+struct VoxelBox {
+  Vec3 centre_W = Vec3::Zero();
+  double size_m = 0.0;  ///< Edge length.
+};
+
+struct RaycastSceneParams {
+  /// Largest instrument radius the swept-cylinder queries will use; the tool scene's bounds are
+  /// inflated by it. ≥ 0.
+  double max_tool_radius_m = 0.005;
+  /// Threads used by ComputeDepthMap (0: one per hardware thread).
+  int num_threads = 0;
+};
+
+/// The Embree scene that mirrors the obstacles of the world model: occupied OctoMap leaves as cubes
+/// and tracked instruments as capsules, and the ray casts of the RCM depth maps (DESIGN.md).
+///
+/// Two Embree scenes are built from the same obstacles:
+/// - the ray scene (r_tool = 0): each cube as the quads of its faces that border free space (a face
+///   shared with an occupied cube of the same size can never be hit first from free space), in
+///   single precision relative to the scene's centre; capsules as user geometry in double precision;
+/// - the tool scene (r_tool > 0): cubes and capsules as user geometry whose bounds are inflated by
+///   max_tool_radius_m, intersected exactly, in double precision, with the *cylinder* of radius
+///   r_tool swept along the ray: the reported depth is the smallest axial coordinate of any obstacle
+///   point within r_tool of the ray's line, i.e. the first contact of the flat-ended instrument. It
+///   is exact, hence never deeper than the truth.
+/// Exact cube contact: the minimum of the axial coordinate over cube ∩ cylinder is attained at a
+/// cube vertex inside the cylinder, where a cube edge crosses the cylinder surface, or at the
+/// extreme point of a face's ellipse (face plane ∩ cylinder); all are enumerated.
+///
+/// Thread-safety: Set* and Commit are not thread-safe; the const queries may run concurrently after
+/// Commit().
+class RaycastScene {
+ public:
+  explicit RaycastScene(const RaycastSceneParams& params = {});
+  ~RaycastScene();
+  RaycastScene(const RaycastScene&) = delete;
+  RaycastScene& operator=(const RaycastScene&) = delete;
+  RaycastScene(RaycastScene&&) noexcept;
+  RaycastScene& operator=(RaycastScene&&) noexcept;
+
+  /// Replaces the cubes (occupied leaves).
+  void SetVoxels(std::span<const VoxelBox> voxels);
+  /// Replaces the instrument capsules.
+  void SetCapsules(std::span<const Capsule> capsules);
+  /// Builds the Embree scenes from what was set.
+  void Commit();
+
+  /// Depth along the unit direction `dir_W` from `origin_W` at which a cylinder of radius `r_tool_m`
+  /// (0: a ray) first touches an obstacle; `max_m` when nothing is hit before it. 0 when the
+  /// instrument already touches an obstacle at the origin. Requires Commit() and
+  /// r_tool_m ≤ max_tool_radius_m.
+  [[nodiscard]] double Cast(const Vec3& origin_W, const Vec3& dir_W, double max_m,
+                            double r_tool_m) const;
+
+  /// Fills every cell of a map of `spec` (DESIGN.md's definition), in parallel.
+  [[nodiscard]] DepthMap ComputeDepthMap(const DepthMapSpec& spec) const;
+
+  [[nodiscard]] std::size_t num_quads() const;
+  [[nodiscard]] std::size_t num_voxels() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace trocar::mapping

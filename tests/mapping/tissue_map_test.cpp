@@ -1,0 +1,135 @@
+#include "trocar/mapping/tissue_map.hpp"
+
+#include <gtest/gtest.h>
+#include <octomap/OcTree.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <numbers>
+#include <sstream>
+
+#include "trocar/common/status.hpp"
+#include "trocar/mapping/raycast_scene.hpp"
+#include "voxel_traversal.hpp"
+
+namespace trocar::mapping {
+namespace {
+
+const octomap::OcTree& Tree(const TissueMap& m) {
+  return *static_cast<const octomap::OcTree*>(m.octree());
+}
+
+// An organised 60 × 60 "depth image" of the plane z = depth seen from the origin, one point per
+// 1 mm voxel, at voxel centres (so that float rounding never moves a point across a voxel face).
+std::vector<Vec3> PlaneCloud(double depth) {
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 60; ++i) {
+    for (int j = 0; j < 60; ++j) pts.emplace_back(-0.0295 + 0.001 * i, -0.0295 + 0.001 * j, depth);
+  }
+  return pts;
+}
+
+TEST(TissueMap, IntegratesASurfaceAndClearsFreeSpace) {
+  TissueMap map;
+  map.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  EXPECT_TRUE(map.IsOccupied(Vec3(0.0005, 0.0005, 0.0805)));
+  EXPECT_FALSE(map.IsOccupied(Vec3(0.0, 0.0, 0.05)));  // free along the rays
+  const auto* free_node = Tree(map).search(0.0, 0.0, 0.05);
+  ASSERT_NE(free_node, nullptr);  // known free, not unknown
+  EXPECT_GT(map.NumOccupiedLeaves(), 1000u);
+}
+
+TEST(TissueMap, SkipsInstrumentPoints) {
+  TissueMap map;
+  auto pts = PlaneCloud(0.0805);
+  std::vector<PointLabel> labels(pts.size(), PointLabel::kTissue);
+  for (std::size_t k = 0; k < pts.size(); ++k) {
+    if (pts[k].x() > 0.0) labels[k] = PointLabel::kInstrument;
+  }
+  map.Integrate(pts, labels, Vec3::Zero());
+  EXPECT_TRUE(map.IsOccupied(Vec3(-0.0095, 0.0005, 0.0805)));
+  EXPECT_FALSE(map.IsOccupied(Vec3(0.0105, 0.0005, 0.0805)));
+  EXPECT_THROW(map.Integrate(pts, std::span(labels).first(3), Vec3::Zero()), Error);
+}
+
+// No ghosts: after a surface seen for 30 frames moves 1 cm away, its old voxels are cleared within
+// the bound the clamping implies (4 frames with the defaults; see TissueMapParams).
+TEST(TissueMap, MovingSurfaceLeavesNoGhost) {
+  TissueMap map;
+  for (int f = 0; f < 30; ++f) map.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  ASSERT_TRUE(map.IsOccupied(Vec3(0.0005, 0.0005, 0.0805)));
+  int frames = 0;
+  while (map.IsOccupied(Vec3(0.0005, 0.0005, 0.0805)) && frames < 50) {
+    map.Integrate(PlaneCloud(0.0905), {}, Vec3::Zero());
+    ++frames;
+  }
+  EXPECT_LE(frames, 4);
+  // ... and everywhere on the old surface (within the new surface's field of view).
+  for (double x = -0.0195; x <= 0.02; x += 0.005) {
+    EXPECT_FALSE(map.IsOccupied(Vec3(x, 0.0005, 0.0805))) << x;
+  }
+  EXPECT_TRUE(map.IsOccupied(Vec3(0.0005, 0.0005, 0.0905)));
+}
+
+TEST(TissueMap, RoundTripsBothFormats) {
+  TissueMap map;
+  map.Integrate(PlaneCloud(0.0705), {}, Vec3::Zero());
+  std::stringstream bt, ot;
+  map.WriteBinary(bt);
+  map.WriteFull(ot);
+  const TissueMap a = TissueMap::ReadBinary(bt);
+  const TissueMap b = TissueMap::ReadFull(ot);
+  EXPECT_EQ(a.NumOccupiedLeaves(), map.NumOccupiedLeaves());
+  EXPECT_EQ(b.NumOccupiedLeaves(), map.NumOccupiedLeaves());
+  EXPECT_DOUBLE_EQ(a.resolution_m(), 0.001);
+  std::stringstream garbage("this is not an octree");
+  EXPECT_THROW(TissueMap::ReadBinary(garbage), Error);
+  std::stringstream garbage2("# Octomap OcTree file\nnonsense");
+  EXPECT_THROW(TissueMap::ReadFull(garbage2), Error);
+}
+
+// Real data: OctoMap's geb079.bt (a laser scan of a building, 0.08 m; ../shared/data/octomap,
+// BSD licence). Every cell of a 90 × 360 map agrees with the exact traversal within 1e-4 m.
+TEST(TissueMap, Geb079DepthMapMatchesExactTraversal) {
+  const std::string path = std::string(TROCAR_SHARED_DATA) + "/octomap/geb079.bt";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << path << " not found";
+  std::ifstream in(path, std::ios::binary);
+  const TissueMap map = TissueMap::ReadBinary(in);
+  const auto leaves = map.OccupiedLeaves();
+  ASSERT_GT(leaves.size(), 10000u);
+  RaycastScene scene({.max_tool_radius_m = 0.0, .num_threads = 2});
+  scene.SetVoxels(leaves);
+  scene.Commit();
+  // An origin in the middle of the scan, away from every occupied voxel.
+  Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
+  for (const auto& v : leaves) lo = lo.cwiseMin(v.centre_W), hi = hi.cwiseMax(v.centre_W);
+  Vec3 origin = 0.5 * (lo + hi) + Vec3(0.013, 0.017, 0.011);
+  for (int k = 0; map.IsOccupied(origin) && k < 100; ++k) origin.z() += 0.08;
+  ASSERT_FALSE(map.IsOccupied(origin));
+  DepthMapSpec spec;
+  spec.rcm_W = origin;
+  spec.axis_W = Vec3(0.3, 0.2, -1.0);
+  spec.theta_max_rad = std::numbers::pi / 2;
+  spec.n_theta = 90;
+  spec.n_phi = 360;
+  spec.r_max_m = 30.0;
+  const DepthMap dm = scene.ComputeDepthMap(spec);
+  int hits = 0;
+  double worst = 0.0;
+  for (int i = 0; i < dm.rows(); ++i) {
+    for (int j = 0; j < dm.cols(); ++j) {
+      const double truth =
+          test::TraverseFirstOccupied(Tree(map), origin, dm.Direction_W(i, j), spec.r_max_m);
+      worst = std::max(worst, std::abs(dm.at(i, j) - truth));
+      ASSERT_NEAR(dm.at(i, j), truth, 1e-4) << "cell " << i << "," << j;
+      hits += truth < spec.r_max_m;
+    }
+  }
+  std::printf("[geb079] %zu leaves, %zu quads, %d of %d cells hit, worst |error| = %.2e m\n",
+              leaves.size(), scene.num_quads(), hits, dm.rows() * dm.cols(), worst);
+  EXPECT_GT(hits, dm.rows() * dm.cols() / 2);
+}
+
+}  // namespace
+}  // namespace trocar::mapping
