@@ -17,12 +17,15 @@ namespace {
 
 // Per-query state handed to the user-geometry callbacks: the ray in double precision and the best
 // exact contact so far (Embree's own tfar is single precision).
+// Rays are cast one at a time (N = 1) or in packets of up to 16 sharing one origin; lane i of a
+// packet is lane i here.
+constexpr int kPacket = 16;
 struct QueryContext {
   RTCIntersectContext embree;  // must be first: Embree passes &embree to the callbacks
   Vec3 origin;
-  Vec3 dir;
+  Vec3 dir[kPacket];
   double rho = 0.0;
-  double best_t = INFINITY;
+  double best_t[kPacket];
 };
 
 // Bounds are given to Embree relative to `offset` (the scene centre), as are its float rays.
@@ -63,45 +66,60 @@ void CapsuleBounds(const RTCBoundsFunctionArguments* args) {
   SetBounds(lo, hi, args->bounds_o);
 }
 
-// Records an exact contact at t (if nearer) in the context and in Embree's ray.
-void ReportHit(const RTCIntersectFunctionNArguments* args, double t) {
+// Records an exact contact at t for lane i (if nearer) in the context and in Embree's ray.
+void ReportHit(const RTCIntersectFunctionNArguments* args, unsigned i, double t) {
   auto* ctx = reinterpret_cast<QueryContext*>(args->context);
-  if (!(t < ctx->best_t)) return;
-  auto* rh = reinterpret_cast<RTCRayHit*>(args->rayhit);
-  if (t > rh->ray.tfar) return;
-  ctx->best_t = t;
+  if (!(t < ctx->best_t[i])) return;
+  RTCRayN* ray = RTCRayHitN_RayN(args->rayhit, args->N);
+  RTCHitN* hit = RTCRayHitN_HitN(args->rayhit, args->N);
+  float& tfar = RTCRayN_tfar(ray, args->N, i);
+  if (t > tfar) return;
+  ctx->best_t[i] = t;
   // Keep Embree's culling distance just above t, so nearer candidates are still visited.
-  rh->ray.tfar = std::nextafter(static_cast<float>(t), INFINITY);
-  rh->hit.geomID = args->geomID;
-  rh->hit.primID = args->primID;
-  rh->hit.Ng_x = rh->hit.Ng_y = rh->hit.Ng_z = 0.0f;
-  rh->hit.u = rh->hit.v = 0.0f;
+  tfar = std::nextafter(static_cast<float>(t), INFINITY);
+  RTCHitN_geomID(hit, args->N, i) = args->geomID;
+  RTCHitN_primID(hit, args->N, i) = args->primID;
+  RTCHitN_instID(hit, args->N, i, 0) = RTC_INVALID_GEOMETRY_ID;
+  RTCHitN_Ng_x(hit, args->N, i) = RTCHitN_Ng_y(hit, args->N, i) = RTCHitN_Ng_z(hit, args->N, i) = 0.0f;
+  RTCHitN_u(hit, args->N, i) = RTCHitN_v(hit, args->N, i) = 0.0f;
 }
 
 void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
-  if (args->N != 1 || args->valid[0] == 0) return;
   const auto* data = static_cast<const BoxData*>(args->geometryUserPtr);
   const auto* ctx = reinterpret_cast<const QueryContext*>(args->context);
   const VoxelBox& b = data->boxes[args->primID];
   const Vec3 h = Vec3::Constant(0.5 * b.size_m);
-  double t0, t1, t;
-  const bool hit = ctx->rho > 0.0
-                       ? internal::BoxCylinderAxialRange(b.centre_W - h, b.centre_W + h, ctx->origin,
-                                                         ctx->dir, ctx->rho, &t0, &t1)
-                       : internal::BoxRayRange(b.centre_W - h, b.centre_W + h, ctx->origin,
-                                               ctx->dir, &t0, &t1);
-  if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, t);
+  const double reach = ctx->rho + 0.8660254037844387 * b.size_m;  // ρ + half the diagonal
+  for (unsigned i = 0; i < args->N; ++i) {
+    if (args->valid[i] == 0) continue;
+    const Vec3& u = ctx->dir[i];
+    // Cheap rejections: the cube's bounding sphere misses the cylinder, or lies beyond the best.
+    const Vec3 w = b.centre_W - ctx->origin;
+    const double ax = w.dot(u);
+    if (ax - reach > ctx->best_t[i] || ax < -reach || (w - ax * u).squaredNorm() > reach * reach) {
+      continue;
+    }
+    double t0, t1, t;
+    const bool hit = ctx->rho > 0.0
+                         ? internal::BoxCylinderAxialRange(b.centre_W - h, b.centre_W + h,
+                                                           ctx->origin, u, ctx->rho, &t0, &t1)
+                         : internal::BoxRayRange(b.centre_W - h, b.centre_W + h, ctx->origin, u,
+                                                 &t0, &t1);
+    if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, i, t);
+  }
 }
 
 void CapsuleIntersect(const RTCIntersectFunctionNArguments* args) {
-  if (args->N != 1 || args->valid[0] == 0) return;
   const auto* data = static_cast<const CapsuleData*>(args->geometryUserPtr);
   const auto* ctx = reinterpret_cast<const QueryContext*>(args->context);
-  double t0, t1, t;
-  if (internal::CapsuleCylinderAxialRange(data->capsules[args->primID], ctx->origin, ctx->dir,
-                                          ctx->rho, &t0, &t1) &&
-      internal::ContactDepth(t0, t1, &t)) {
-    ReportHit(args, t);
+  for (unsigned i = 0; i < args->N; ++i) {
+    if (args->valid[i] == 0) continue;
+    double t0, t1, t;
+    if (internal::CapsuleCylinderAxialRange(data->capsules[args->primID], ctx->origin, ctx->dir[i],
+                                            ctx->rho, &t0, &t1) &&
+        internal::ContactDepth(t0, t1, &t)) {
+      ReportHit(args, i, t);
+    }
   }
 }
 
@@ -139,36 +157,62 @@ struct RaycastScene::Impl {
     rtcReleaseGeometry(g);
   }
 
-  double Cast(const Vec3& origin, const Vec3& dir, double max_m, double rho) const {
+  // Casts n ≤ 16 rays from one origin; depth[i] as RaycastScene::Cast defines it. With ρ > 0 the
+  // centre ray through the quads goes first: it cannot be deeper than the first contact of the
+  // cylinder around it, so it bounds the tool scene's search.
+  void CastPacket(const Vec3& origin, const Vec3* dirs, int n, double max_m, double rho,
+                  double* depth) const {
+    if (rho > 0.0) {
+      double bound[kPacket];
+      CastPacket(origin, dirs, n, max_m, 0.0, bound);
+      Trace(tool_scene, origin, dirs, n, bound, rho, depth, /*exact_only=*/true);
+      return;
+    }
+    double limit[kPacket];
+    std::fill(limit, limit + n, max_m);
+    Trace(ray_scene, origin, dirs, n, limit, 0.0, depth, false);
+  }
+
+  void Trace(RTCScene scene, const Vec3& origin, const Vec3* dirs, int n, const double* limit,
+             double rho, double* depth, bool exact_only) const {
     QueryContext ctx;
     rtcInitIntersectContext(&ctx.embree);
+    ctx.embree.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
     ctx.origin = origin;
-    ctx.dir = dir;
     ctx.rho = rho;
-    ctx.best_t = INFINITY;
-    RTCRayHit rh;
+    alignas(64) RTCRayHit16 rh;
+    alignas(64) int valid[kPacket];
     const Vec3 o = origin - offset;
-    rh.ray.org_x = static_cast<float>(o.x());
-    rh.ray.org_y = static_cast<float>(o.y());
-    rh.ray.org_z = static_cast<float>(o.z());
-    rh.ray.dir_x = static_cast<float>(dir.x());
-    rh.ray.dir_y = static_cast<float>(dir.y());
-    rh.ray.dir_z = static_cast<float>(dir.z());
-    rh.ray.tnear = 0.0f;
-    rh.ray.tfar = std::nextafter(static_cast<float>(max_m), INFINITY);
-    rh.ray.mask = 0xFFFFFFFFu;
-    rh.ray.flags = 0;
-    rh.ray.time = 0.0f;
-    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-    rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-    if (rho > 0.0) {  // the tool scene's bounds carry the radius; its hits are all exact
-      rtcIntersect1(tool_scene, &ctx.embree, &rh);
-      return std::min(ctx.best_t, max_m);
+    for (int i = 0; i < kPacket; ++i) {
+      const bool on = i < n;
+      valid[i] = on ? -1 : 0;
+      ctx.dir[i] = on ? dirs[i] : Vec3::UnitZ();
+      ctx.best_t[i] = INFINITY;
+      rh.ray.org_x[i] = static_cast<float>(o.x());
+      rh.ray.org_y[i] = static_cast<float>(o.y());
+      rh.ray.org_z[i] = static_cast<float>(o.z());
+      rh.ray.dir_x[i] = static_cast<float>(ctx.dir[i].x());
+      rh.ray.dir_y[i] = static_cast<float>(ctx.dir[i].y());
+      rh.ray.dir_z[i] = static_cast<float>(ctx.dir[i].z());
+      rh.ray.tnear[i] = 0.0f;
+      rh.ray.tfar[i] = on ? std::nextafter(static_cast<float>(limit[i]), INFINITY) : 0.0f;
+      rh.ray.mask[i] = 0xFFFFFFFFu;
+      rh.ray.flags[i] = 0;
+      rh.ray.time[i] = 0.0f;
+      rh.ray.id[i] = static_cast<unsigned>(i);
+      rh.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+      rh.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
     }
-    rtcIntersect1(ray_scene, &ctx.embree, &rh);
-    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return max_m;
-    if (std::isfinite(ctx.best_t)) return std::min(ctx.best_t, max_m);  // a capsule (exact)
-    return std::min(static_cast<double>(rh.ray.tfar), max_m);            // a quad
+    rtcIntersect16(valid, scene, &ctx.embree, &rh);
+    for (int i = 0; i < n; ++i) {
+      if (std::isfinite(ctx.best_t[i])) {
+        depth[i] = std::min(ctx.best_t[i], limit[i]);  // an exact (double) contact
+      } else if (!exact_only && rh.hit.geomID[i] != RTC_INVALID_GEOMETRY_ID) {
+        depth[i] = std::min(static_cast<double>(rh.ray.tfar[i]), limit[i]);  // a quad
+      } else {
+        depth[i] = limit[i];
+      }
+    }
   }
 };
 
@@ -261,6 +305,7 @@ void RaycastScene::Commit() {
   m.quads = indices.size() / 4;
 
   m.ray_scene = rtcNewScene(m.device);
+  // Watertight: a ray through the shared edge of two faces must not slip between them.
   rtcSetSceneFlags(m.ray_scene, RTC_SCENE_FLAG_ROBUST);
   rtcSetSceneBuildQuality(m.ray_scene, RTC_BUILD_QUALITY_MEDIUM);
   if (m.quads > 0) {
@@ -302,7 +347,9 @@ double RaycastScene::Cast(const Vec3& origin_W, const Vec3& dir_W, double max_m,
                           double r_tool_m) const {
   TROCAR_DEMAND(impl_->ray_scene != nullptr);
   TROCAR_DEMAND(r_tool_m <= impl_->params.max_tool_radius_m);
-  return impl_->Cast(origin_W, dir_W, max_m, r_tool_m);
+  double depth;
+  impl_->CastPacket(origin_W, &dir_W, 1, max_m, r_tool_m, &depth);
+  return depth;
 }
 
 DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
@@ -313,15 +360,39 @@ DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
   const int rows = map.rows();
   int n = impl_->params.num_threads > 0 ? impl_->params.num_threads
                                          : static_cast<int>(std::thread::hardware_concurrency());
-  n = std::clamp(n, 1, rows);
+  // Directions from per-row and per-column sines and cosines (a trigonometric call per cell costs
+  // as much as its ray).
+  std::vector<double> st(static_cast<std::size_t>(rows)), ct(st.size());
+  std::vector<double> sp(static_cast<std::size_t>(map.cols())), cp(sp.size());
+  for (int i = 0; i < rows; ++i) st[i] = std::sin(map.ThetaCentre(i)), ct[i] = std::cos(map.ThetaCentre(i));
+  for (int j = 0; j < map.cols(); ++j) sp[j] = std::sin(map.PhiCentre(j)), cp[j] = std::cos(map.PhiCentre(j));
+  const Mat3 R = map.frame().R_W_R();
+  // Packets of 4 × 4 neighbouring cells: the most coherent rays a packet of 16 can hold. Row
+  // blocks are dealt to the threads in turn.
+  const int cols = map.cols();
+  const int row_blocks = (rows + 3) / 4;
   const auto work = [&](int t) {
-    for (int i = t; i < rows; i += n) {
-      for (int j = 0; j < map.cols(); ++j) {
-        map.at(i, j) = static_cast<float>(
-            impl_->Cast(spec.rcm_W, map.Direction_W(i, j), spec.r_max_m, spec.r_tool_m));
+    Vec3 dirs[kPacket];
+    double depth[kPacket];
+    int cell_i[kPacket], cell_j[kPacket];
+    for (int rb = t; rb < row_blocks; rb += n) {
+      for (int j0 = 0; j0 < cols; j0 += 4) {
+        int count = 0;
+        for (int i = 4 * rb; i < std::min(4 * rb + 4, rows); ++i) {
+          for (int j = j0; j < std::min(j0 + 4, cols); ++j) {
+            const auto ui = static_cast<std::size_t>(i), uj = static_cast<std::size_t>(j);
+            dirs[count] = R * Vec3(st[ui] * cp[uj], st[ui] * sp[uj], ct[ui]);
+            cell_i[count] = i;
+            cell_j[count] = j;
+            ++count;
+          }
+        }
+        impl_->CastPacket(spec.rcm_W, dirs, count, spec.r_max_m, spec.r_tool_m, depth);
+        for (int k = 0; k < count; ++k) map.at(cell_i[k], cell_j[k]) = static_cast<float>(depth[k]);
       }
     }
   };
+  n = std::clamp(n, 1, row_blocks);
   std::vector<std::thread> threads;
   for (int t = 1; t < n; ++t) threads.emplace_back(work, t);
   work(0);

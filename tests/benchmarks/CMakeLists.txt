@@ -6,3 +6,8 @@ target_link_libraries(bench_geometry PRIVATE trocar::common trocar_test_support 
 add_executable(bench_planning planning_bench.cpp)
 trocar_target_defaults(bench_planning)
 target_link_libraries(bench_planning PRIVATE trocar::planning trocar_test_support benchmark::benchmark)
+
+add_executable(bench_mapping mapping_bench.cpp)
+trocar_target_defaults(bench_mapping)
+target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar_test_support octomap
+                      benchmark::benchmark)
