@@ -1,2 +1,5 @@
-# trocar::datasets: no sources yet (see the open datasets issue); depends on common only.
-trocar_add_module(datasets PUBLIC_DEPS trocar::common)
+# trocar::datasets: readers and writers of images and sequences (OpenCV imgcodecs); no algorithms.
+trocar_add_module(datasets
+  SOURCES src/image_io.cpp
+  PUBLIC_DEPS trocar::common
+  PRIVATE_DEPS opencv_core opencv_imgcodecs opencv_imgproc)

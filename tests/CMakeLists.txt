@@ -29,11 +29,17 @@ if(TROCAR_BUILD_TESTS)
   target_compile_definitions(mapping_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")
   gtest_discover_tests(mapping_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+  add_executable(datasets_tests datasets/image_io_test.cpp)
+  trocar_target_defaults(datasets_tests)
+  target_link_libraries(datasets_tests PRIVATE trocar::datasets GTest::gtest_main)
+  gtest_discover_tests(datasets_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>
                      ${CMAKE_CURRENT_SOURCE_DIR}/data)
-    set_tests_properties(cli.trocar_command PROPERTIES LABELS integration)
+    set_tests_properties(cli.trocar_command PROPERTIES LABELS integration
+                         ENVIRONMENT TROCAR_SHARED_DATA=${TROCAR_SHARED_DATA})
   endif()
 
   # Installs this build into a temporary prefix and builds a downstream project against it.

@@ -12,6 +12,10 @@ using Action = std::function<int()>;
 /// Each subcommand registers its options on `app` and returns the action to run when chosen.
 Action AddInfoCommand(CLI::App& app);
 Action AddModulateCommand(CLI::App& app);
+Action AddDepthmapCommand(CLI::App& app);
+
+/// The version string, for outputs that record what made them.
+extern const char* const kVersionString;
 
 /// Process exit codes shared by every subcommand.
 inline constexpr int kExitOk = 0;

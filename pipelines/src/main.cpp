@@ -9,6 +9,8 @@
 #include "trocar/common/status.hpp"
 #include "trocar/common/version.hpp"
 
+const char* const trocar::cli::kVersionString = trocar::kVersion;
+
 int main(int argc, char** argv) {
   CLI::App app{"trocar: perception and motion planning for laparoscopic assistant instruments"};
   app.set_version_flag("--version", std::string("trocar ") + trocar::kVersion);
@@ -22,6 +24,7 @@ int main(int argc, char** argv) {
   };
   add(trocar::cli::AddInfoCommand(app));
   add(trocar::cli::AddModulateCommand(app));
+  add(trocar::cli::AddDepthmapCommand(app));
 
   // CLI11 reports an unknown first word as "A subcommand is required"; name it instead.
   const auto is_subcommand = [&](const std::string& word) {

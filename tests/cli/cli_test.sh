@@ -43,4 +43,35 @@ echo '{"rcm":[0,0,0],"tip":[0,0,0.1],"desired_tip_velocity":[0,0,0],"params":{"r
 check modulate_bad_param 2 'reactivity_rho=0' stderr -- modulate "$tmp/param.json"
 echo '{"rcm":[0,0,0],"tip":[0,0,0],"desired_tip_velocity":[0,0,0]}' >"$tmp/rcm.json"
 check modulate_tip_at_rcm 2 '"status":"invalid_input"' stdout -- modulate "$tmp/rcm.json"
+# trocar depthmap on the real OctoMap geb079.bt (shared data; skipped when absent)
+geb=$data/../../../shared/data/octomap/geb079.bt
+[[ -n ${TROCAR_SHARED_DATA:-} ]] && geb=$TROCAR_SHARED_DATA/octomap/geb079.bt
+if [[ -f $geb ]]; then
+  out=$tmp/dm
+  mkdir -p "$out"
+  check depthmap_ok 0 '"raycast_ms":[0-9.]+' stdout -- depthmap --map "$geb" --rcm 0,0,1 --axis 0,0,-1 \
+    --n-theta 45 --n-phi 90 --r-max 30 --out "$out/map.tiff" --stats --repeat 2
+  for f in map.tiff map.json map.png; do
+    if [[ -s $out/$f ]]; then echo "ok   depthmap_wrote_$f"; else echo "FAIL depthmap_wrote_$f"; fail=1; fi
+  done
+  for key in rcm R theta_max n_theta n_phi r_tool r_max map_resolution source; do
+    if grep -q "\"$key\"" "$out/map.json"; then echo "ok   sidecar_$key"; else echo "FAIL sidecar_$key"; fail=1; fi
+  done
+  if ls -A "$out" | grep -q tmp; then echo "FAIL depthmap left temporary files"; fail=1; fi
+  check depthmap_missing_map 2 'nope.bt: cannot open' stderr -- depthmap --map "$tmp/nope.bt" \
+    --rcm 0,0,1 --axis 0,0,-1 --out "$out/bad1.tiff"
+  echo garbage >"$tmp/corrupt.bt"
+  check depthmap_corrupt_map 2 'corrupt.bt: .*not a readable' stderr -- depthmap --map "$tmp/corrupt.bt" \
+    --rcm 0,0,1 --axis 0,0,-1 --out "$out/bad2.tiff"
+  check depthmap_rcm_occupied 2 'inside an occupied voxel' stderr -- depthmap --map "$geb" \
+    --rcm 2.2,-3.08,-0.12 --axis 0,0,-1 --out "$out/bad3.tiff"
+  check depthmap_zero_axis 2 'axis must be non-zero' stderr -- depthmap --map "$geb" \
+    --rcm 0,0,1 --axis 0,0,0 --out "$out/bad4.tiff"
+  check depthmap_zero_cells 2 'n_phi=0' stderr -- depthmap --map "$geb" \
+    --rcm 0,0,1 --axis 0,0,-1 --n-phi 0 --out "$out/bad5.tiff"
+  if ls "$out" | grep -q bad; then echo "FAIL depthmap left output behind on bad input"; fail=1
+  else echo "ok   depthmap_no_output_on_bad_input"; fi
+else
+  echo "skip depthmap: $geb not found"
+fi
 exit $fail

@@ -1,0 +1,38 @@
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace trocar::datasets {
+
+/// A single-channel float image, row-major.
+struct FloatImage {
+  int rows = 0;
+  int cols = 0;
+  std::vector<float> data;
+};
+
+/// Writes a 32-bit float single-channel TIFF. Throws trocar::Error naming the path on failure.
+void WriteFloatTiff(const std::filesystem::path& path, int rows, int cols, std::span<const float> data);
+
+/// Reads a single-channel 32-bit float TIFF. Throws trocar::Error naming the path when it is
+/// missing, unreadable or not a single-channel float image.
+FloatImage ReadFloatTiff(const std::filesystem::path& path);
+
+/// A colour preview (PNG, turbo colour map) of a float image: `near_value` maps to red, `far_value`
+/// to blue; non-finite cells are black.
+void WriteColourPng(const std::filesystem::path& path, int rows, int cols, std::span<const float> data,
+                    float near_value, float far_value);
+
+/// Writes a set of files all-or-nothing: each writer is given a temporary path beside its target
+/// (same directory, so the final rename is atomic); only when every writer has succeeded are they
+/// renamed into place. On any failure the temporary files are removed and the error rethrown, so
+/// no output is left behind half-written.
+void WriteAllOrNothing(
+    const std::vector<std::pair<std::filesystem::path,
+                                std::function<void(const std::filesystem::path&)>>>& outputs);
+
+}  // namespace trocar::datasets
