@@ -125,13 +125,75 @@ void CapsuleIntersect(const RTCIntersectFunctionNArguments* args) {
 
 void Occluded(const RTCOccludedFunctionNArguments*) {}  // occlusion queries are not used
 
+// Distance from a point to a box (0 inside).
+double PointBoxDistance(const Vec3& p, const Vec3& lo, const Vec3& hi, Vec3* closest) {
+  *closest = p.cwiseMax(lo).cwiseMin(hi);
+  return (p - *closest).norm();
+}
+
+// Exact distance from segment [a, b] to a box: the point-to-box distance is convex along the
+// segment, so golden-section search converges to the global minimum.
+double SegmentBoxDistance(const Vec3& a, const Vec3& b, const Vec3& lo, const Vec3& hi,
+                          Vec3* on_segment, Vec3* on_box) {
+  const auto f = [&](double s) {
+    Vec3 c;
+    return PointBoxDistance(a + s * (b - a), lo, hi, &c);
+  };
+  double l = 0.0, h = 1.0;
+  const double g = 0.6180339887498949;
+  double x1 = h - g * (h - l), x2 = l + g * (h - l), f1 = f(x1), f2 = f(x2);
+  for (int it = 0; it < 60; ++it) {
+    if (f1 <= f2) {
+      h = x2, x2 = x1, f2 = f1, x1 = h - g * (h - l), f1 = f(x1);
+    } else {
+      l = x1, x1 = x2, f1 = f2, x2 = l + g * (h - l), f2 = f(x2);
+    }
+  }
+  double best_s = 0.5 * (l + h), best = f(best_s);
+  for (double s : {0.0, 1.0}) {
+    const double v = f(s);
+    if (v < best) best = v, best_s = s;
+  }
+  *on_segment = a + best_s * (b - a);
+  PointBoxDistance(*on_segment, lo, hi, on_box);
+  return best;
+}
+
+// State of one piece's point query (rtcPointQuery's user pointer).
+struct DistanceQuery {
+  const BoxData* boxes = nullptr;
+  Vec3 a, b;              // the piece of the capsule axis, world frame
+  double half_length = 0.0;
+  double best = INFINITY;  // best axis-to-cube distance over all pieces so far
+  Vec3 axis_point, tissue_point;
+};
+
+bool BoxPointQuery(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<DistanceQuery*>(args->userPtr);
+  const VoxelBox& box = q->boxes->boxes[args->primID];
+  const Vec3 h = Vec3::Constant(0.5 * box.size_m);
+  Vec3 on_axis, on_box;
+  const double d = SegmentBoxDistance(q->a, q->b, box.centre_W - h, box.centre_W + h, &on_axis, &on_box);
+  if (!(d < q->best)) return false;
+  q->best = d;
+  q->axis_point = on_axis;
+  q->tissue_point = on_box;
+  // Every cube nearer to the piece than d lies within half its length + d of its midpoint.
+  args->query->radius = std::nextafter(static_cast<float>(q->half_length + d), INFINITY);
+  return true;
+}
+
 }  // namespace
 
 struct RaycastScene::Impl {
   RaycastSceneParams params;
   RTCDevice device = nullptr;
-  RTCScene ray_scene = nullptr;   // quads (float, relative to `offset`) + capsules
-  RTCScene tool_scene = nullptr;  // user cubes + capsules, inflated bounds
+  // Voxel scenes, rebuilt when the voxels change; top-level scenes instance them beside the
+  // capsules, so that moving a capsule rebuilds only a two-object top level.
+  RTCScene voxel_ray_scene = nullptr;   // quads (float, relative to `offset`)
+  RTCScene voxel_tool_scene = nullptr;  // user cubes, bounds inflated by max_tool_radius_m
+  RTCScene ray_scene = nullptr;         // instance(voxel_ray_scene) + capsules
+  RTCScene tool_scene = nullptr;        // instance(voxel_tool_scene) + capsules
   Vec3 offset = Vec3::Zero();
   std::vector<VoxelBox> voxels;
   BoxData tool_boxes;
@@ -139,9 +201,36 @@ struct RaycastScene::Impl {
   std::size_t quads = 0;
 
   ~Impl() {
+    for (RTCScene sc : {ray_scene, tool_scene, voxel_ray_scene, voxel_tool_scene}) {
+      if (sc) rtcReleaseScene(sc);
+    }
+    if (device) rtcReleaseDevice(device);
+  }
+
+  // A top-level scene: the voxel scene as an identity instance, and the capsules.
+  RTCScene BuildTop(RTCScene voxel_scene, CapsuleData* capsules) {
+    RTCScene top = rtcNewScene(device);
+    rtcSetSceneBuildQuality(top, RTC_BUILD_QUALITY_LOW);
+    RTCGeometry inst = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
+    rtcSetGeometryInstancedScene(inst, voxel_scene);
+    const float identity[12] = {1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};
+    rtcSetGeometryTransform(inst, 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, identity);
+    rtcCommitGeometry(inst);
+    rtcAttachGeometry(top, inst);
+    rtcReleaseGeometry(inst);
+    AttachCapsules(top, capsules);
+    rtcCommitScene(top);
+    return top;
+  }
+
+  void CommitTop() {
     if (ray_scene) rtcReleaseScene(ray_scene);
     if (tool_scene) rtcReleaseScene(tool_scene);
-    if (device) rtcReleaseDevice(device);
+    ray_capsules.offset = tool_capsules.offset = offset;
+    ray_capsules.inflate = 0.0;
+    tool_capsules.inflate = params.max_tool_radius_m;
+    ray_scene = BuildTop(voxel_ray_scene, &ray_capsules);
+    tool_scene = BuildTop(voxel_tool_scene, &tool_capsules);
   }
 
   void AttachCapsules(RTCScene scene, CapsuleData* data) {
@@ -240,12 +329,57 @@ void RaycastScene::SetCapsules(std::span<const Capsule> capsules) {
 }
 
 std::size_t RaycastScene::num_quads() const { return impl_->quads; }
+
+std::optional<TissueDistance> RaycastScene::DistanceToTissue(const Capsule& capsule,
+                                                             double max_distance_m) const {
+  const Impl& m = *impl_;
+  TROCAR_DEMAND(m.voxel_tool_scene != nullptr);
+  if (m.tool_boxes.boxes.empty()) return std::nullopt;
+  // The axis in pieces of at most 5 mm, each searched within half its length + the best distance
+  // of its midpoint (one Embree point query each); the best shrinks from piece to piece.
+  const double length = capsule.axis.Length();
+  const int pieces = std::max(1, static_cast<int>(std::ceil(length / 0.005)));
+  DistanceQuery q;
+  q.boxes = &m.tool_boxes;
+  q.best = max_distance_m + capsule.radius_m;
+  q.half_length = 0.5 * length / pieces;
+  for (int k = 0; k < pieces; ++k) {
+    q.a = capsule.axis.At(static_cast<double>(k) / pieces);
+    q.b = capsule.axis.At(static_cast<double>(k + 1) / pieces);
+    const Vec3 mid = 0.5 * (q.a + q.b) - m.offset;
+    RTCPointQuery pq;
+    pq.x = static_cast<float>(mid.x());
+    pq.y = static_cast<float>(mid.y());
+    pq.z = static_cast<float>(mid.z());
+    pq.time = 0.0f;
+    pq.radius = std::nextafter(static_cast<float>(q.half_length + q.best), INFINITY);
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(m.voxel_tool_scene, &pq, &ctx, nullptr, &q);
+  }
+  if (!std::isfinite(q.best) || q.best > max_distance_m + capsule.radius_m) return std::nullopt;
+  TissueDistance out;
+  out.distance_m = q.best - capsule.radius_m;
+  out.axis_point_W = q.axis_point;
+  out.tissue_point_W = q.tissue_point;
+  const Vec3 gap = q.tissue_point - q.axis_point;
+  out.direction_W = gap.norm() > 0.0 ? Vec3(gap.normalized()) : Vec3::Zero();
+  out.vector_W = out.distance_m * out.direction_W;
+  return out;
+}
 std::size_t RaycastScene::num_voxels() const { return impl_->voxels.size(); }
+
+void RaycastScene::UpdateCapsules(std::span<const Capsule> capsules) {
+  TROCAR_DEMAND(impl_->voxel_ray_scene != nullptr);
+  SetCapsules(capsules);
+  impl_->CommitTop();
+}
 
 void RaycastScene::Commit() {
   Impl& m = *impl_;
-  if (m.ray_scene) rtcReleaseScene(m.ray_scene), m.ray_scene = nullptr;
-  if (m.tool_scene) rtcReleaseScene(m.tool_scene), m.tool_scene = nullptr;
+  for (RTCScene* sc : {&m.voxel_ray_scene, &m.voxel_tool_scene}) {
+    if (*sc) rtcReleaseScene(*sc), *sc = nullptr;
+  }
 
   // Offset: the centre of the voxels' bounding box, so float vertices keep their precision.
   if (!m.voxels.empty()) {
@@ -304,10 +438,10 @@ void RaycastScene::Commit() {
   }
   m.quads = indices.size() / 4;
 
-  m.ray_scene = rtcNewScene(m.device);
+  m.voxel_ray_scene = rtcNewScene(m.device);
   // Watertight: a ray through the shared edge of two faces must not slip between them.
-  rtcSetSceneFlags(m.ray_scene, RTC_SCENE_FLAG_ROBUST);
-  rtcSetSceneBuildQuality(m.ray_scene, RTC_BUILD_QUALITY_MEDIUM);
+  rtcSetSceneFlags(m.voxel_ray_scene, RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneBuildQuality(m.voxel_ray_scene, RTC_BUILD_QUALITY_MEDIUM);
   if (m.quads > 0) {
     RTCGeometry g = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_QUAD);
     auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0,
@@ -318,16 +452,13 @@ void RaycastScene::Commit() {
         g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(std::uint32_t), m.quads));
     std::copy(indices.begin(), indices.end(), ib);
     rtcCommitGeometry(g);
-    rtcAttachGeometry(m.ray_scene, g);
+    rtcAttachGeometry(m.voxel_ray_scene, g);
     rtcReleaseGeometry(g);
   }
-  m.ray_capsules.inflate = 0.0;
-  m.ray_capsules.offset = m.tool_capsules.offset = m.tool_boxes.offset = m.offset;
-  m.AttachCapsules(m.ray_scene, &m.ray_capsules);
-  rtcCommitScene(m.ray_scene);
+  rtcCommitScene(m.voxel_ray_scene);
 
-  m.tool_scene = rtcNewScene(m.device);
-  rtcSetSceneFlags(m.tool_scene, RTC_SCENE_FLAG_ROBUST);
+  m.tool_boxes.offset = m.offset;
+  m.voxel_tool_scene = rtcNewScene(m.device);
   if (!m.tool_boxes.boxes.empty()) {
     RTCGeometry g = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_USER);
     rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(m.tool_boxes.boxes.size()));
@@ -335,12 +466,13 @@ void RaycastScene::Commit() {
     rtcSetGeometryBoundsFunction(g, BoxBounds, nullptr);
     rtcSetGeometryIntersectFunction(g, BoxIntersect);
     rtcSetGeometryOccludedFunction(g, Occluded);
+    rtcSetGeometryPointQueryFunction(g, BoxPointQuery);
     rtcCommitGeometry(g);
-    rtcAttachGeometry(m.tool_scene, g);
+    rtcAttachGeometry(m.voxel_tool_scene, g);
     rtcReleaseGeometry(g);
   }
-  m.AttachCapsules(m.tool_scene, &m.tool_capsules);
-  rtcCommitScene(m.tool_scene);
+  rtcCommitScene(m.voxel_tool_scene);
+  m.CommitTop();
 }
 
 double RaycastScene::Cast(const Vec3& origin_W, const Vec3& dir_W, double max_m,

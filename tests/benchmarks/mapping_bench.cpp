@@ -151,4 +151,36 @@ BENCHMARK(BM_Octomap_InsertPointCloud640x512)->Unit(benchmark::kMillisecond)->Us
 
 }  // namespace
 
+namespace {
+
+// Moving one instrument capsule until the next map sees it: UpdateCapsules (top-level rebuild)
+// and one cast that hits the moved capsule.
+void BM_MoveCapsuleUntilSeen(benchmark::State& state) {
+  static RaycastScene scene = [] {
+    RaycastScene s({.max_tool_radius_m = 0.005, .num_threads = 2});
+    s.SetVoxels(Leaves());
+    s.Commit();
+    return s;
+  }();
+  const Vec3 o = trocar::test::kAbdomenTrocar;
+  double z = 0.04;
+  for (auto _ : state) {
+    z = z > 0.05 ? 0.04 : z + 1e-4;
+    const trocar::Capsule cap{{Vec3(-0.03, 0.0, z), Vec3(0.03, 0.0, z)}, 0.004};
+    scene.UpdateCapsules({&cap, 1});
+    benchmark::DoNotOptimize(scene.Cast(o, -Vec3::UnitZ(), 0.3, 0.0));
+  }
+}
+BENCHMARK(BM_MoveCapsuleUntilSeen)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+// Closest tissue to a 10 cm instrument inserted 4 cm from the bladder.
+void BM_DistanceToTissue(benchmark::State& state) {
+  const Vec3 o = trocar::test::kAbdomenTrocar;
+  const trocar::Capsule cap{{o, Vec3(0.01, 0.0, -0.0)}, 0.0025};
+  for (auto _ : state) benchmark::DoNotOptimize(Scene().DistanceToTissue(cap, 0.05));
+}
+BENCHMARK(BM_DistanceToTissue)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+}  // namespace
+
 BENCHMARK_MAIN();

@@ -255,3 +255,68 @@ TEST(SweptCylinder, BoxRangeMatchesSampling) {
 
 }  // namespace
 }  // namespace trocar::mapping
+
+namespace trocar::mapping {
+namespace {
+
+// Oracle: brute force over every occupied cube, the axis sampled every 0.05 mm with exact
+// point–cube distances (error ≤ half the spacing): the Embree point-query result matches within
+// that, over 150 random capsules.
+TEST(RaycastScene, DistanceToTissueMatchesBruteForce) {
+  std::mt19937_64 rng(test::Seed() + 25);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const TissueMap map = RandomBlobs(rng, 0.001, 10);
+  const RaycastScene scene = SceneOf(map);
+  const auto leaves = map.OccupiedLeaves();
+  int found = 0;
+  for (int k = 0; k < 150; ++k) {
+    const Vec3 a(0.05 * u(rng), 0.05 * u(rng), 0.06 + 0.04 * u(rng));
+    const Vec3 b = a + 0.04 * Vec3(u(rng), u(rng), u(rng));
+    const Capsule cap{{a, b}, 0.002};
+    const auto ours = scene.DistanceToTissue(cap, 0.05);
+    double brute = INFINITY;
+    std::vector<VoxelBox> near;  // cubes that can be within 5 cm of the capsule
+    for (const auto& v : leaves) {
+      if ((v.centre_W - 0.5 * (a + b)).norm() < 0.5 * (b - a).norm() + 0.06) near.push_back(v);
+    }
+    const int n = static_cast<int>((b - a).norm() / 5e-5) + 1;
+    for (int i = 0; i <= n; ++i) {
+      const Vec3 p = a + (b - a) * (static_cast<double>(i) / n);
+      for (const auto& v : near) {
+        const Vec3 h = Vec3::Constant(0.5 * v.size_m);
+        brute = std::min(brute, (p - p.cwiseMax(v.centre_W - h).cwiseMin(v.centre_W + h)).norm());
+      }
+    }
+    brute -= cap.radius_m;
+    if (brute > 0.05) {
+      EXPECT_FALSE(ours.has_value()) << k;
+      continue;
+    }
+    ASSERT_TRUE(ours.has_value()) << k << " brute=" << brute;
+    ++found;
+    ASSERT_LE(ours->distance_m, brute + 1e-9) << k;
+    ASSERT_GE(ours->distance_m, brute - 2.5e-5 - 1e-9) << k;
+    // The reported points realise the distance.
+    ASSERT_NEAR((ours->tissue_point_W - ours->axis_point_W).norm() - cap.radius_m, ours->distance_m,
+                1e-9);
+    ASSERT_LE(ClosestPoints(cap.axis, {ours->axis_point_W, ours->axis_point_W}).distance_m(), 1e-9);
+  }
+  EXPECT_GT(found, 50);
+}
+
+// A moved capsule is seen by the next cast after UpdateCapsules (which rebuilds only the top level).
+TEST(RaycastScene, UpdatedCapsuleIsSeen) {
+  TissueMap empty;
+  RaycastScene scene = SceneOf(empty);
+  const Capsule cap{{Vec3(-0.05, 0.0, 0.08), Vec3(0.05, 0.0, 0.08)}, 0.004};
+  EXPECT_EQ(scene.Cast(Vec3::Zero(), Vec3::UnitZ(), 0.2, 0.0), 0.2);
+  scene.UpdateCapsules({&cap, 1});
+  EXPECT_NEAR(scene.Cast(Vec3::Zero(), Vec3::UnitZ(), 0.2, 0.0), 0.076, 1e-9);
+  Capsule moved = cap;
+  moved.axis.a.z() = moved.axis.b.z() = 0.05;
+  scene.UpdateCapsules({&moved, 1});
+  EXPECT_NEAR(scene.Cast(Vec3::Zero(), Vec3::UnitZ(), 0.2, 0.003), 0.05 - std::sqrt(0.004 * 0.004), 1e-9);
+}
+
+}  // namespace
+}  // namespace trocar::mapping

@@ -1,6 +1,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -14,6 +15,16 @@ namespace trocar::mapping {
 struct VoxelBox {
   Vec3 centre_W = Vec3::Zero();
   double size_m = 0.0;  ///< Edge length.
+};
+
+/// The minimum distance from an instrument capsule to the tissue (the collision-risk vectors of
+/// paper §II-B, the tissue obstacle of the DS layer).
+struct TissueDistance {
+  double distance_m = 0.0;  ///< Surface gap: axis-to-tissue distance − capsule radius (< 0: overlap).
+  Vec3 axis_point_W = Vec3::Zero();    ///< Closest point of the capsule's axis.
+  Vec3 tissue_point_W = Vec3::Zero();  ///< Closest point of the tissue (on an occupied cube).
+  Vec3 direction_W = Vec3::Zero();     ///< Unit, axis point → tissue point; zero if the axis is inside.
+  Vec3 vector_W = Vec3::Zero();        ///< direction · distance: capsule surface → tissue.
 };
 
 struct RaycastSceneParams {
@@ -57,6 +68,15 @@ class RaycastScene {
   void SetCapsules(std::span<const Capsule> capsules);
   /// Builds the Embree scenes from what was set.
   void Commit();
+  /// Replaces the capsules after a Commit(): rebuilds only the top-level scenes (the voxels are
+  /// instanced), so a moved instrument is seen by the next query within microseconds.
+  void UpdateCapsules(std::span<const Capsule> capsules);
+
+  /// The closest tissue (occupied cubes; capsules are not tissue) to a capsule, within
+  /// max_distance_m of its surface; nullopt when there is none. Exact (Embree point queries over
+  /// the cubes, exact segment–cube distances), thread-safe after Commit().
+  [[nodiscard]] std::optional<TissueDistance> DistanceToTissue(const Capsule& capsule,
+                                                               double max_distance_m) const;
 
   /// Depth along the unit direction `dir_W` from `origin_W` at which a cylinder of radius `r_tool_m`
   /// (0: a ray) first touches an obstacle; `max_m` when nothing is hit before it. 0 when the
