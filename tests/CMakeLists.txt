@@ -29,6 +29,14 @@ if(TROCAR_BUILD_TESTS)
   target_compile_definitions(mapping_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")
   gtest_discover_tests(mapping_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+  add_executable(golden_tests mapping/golden_test.cpp)
+  trocar_target_defaults(golden_tests)
+  target_link_libraries(golden_tests PRIVATE trocar::mapping trocar::datasets trocar_test_support
+                        octomap GTest::gtest_main)
+  target_compile_definitions(golden_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}"
+                             TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  gtest_discover_tests(golden_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
   add_executable(datasets_tests datasets/image_io_test.cpp)
   trocar_target_defaults(datasets_tests)
   target_link_libraries(datasets_tests PRIVATE trocar::datasets GTest::gtest_main)
@@ -40,6 +48,14 @@ if(TROCAR_BUILD_TESTS)
                      ${CMAKE_CURRENT_SOURCE_DIR}/data)
     set_tests_properties(cli.trocar_command PROPERTIES LABELS integration
                          ENVIRONMENT TROCAR_SHARED_DATA=${TROCAR_SHARED_DATA})
+  endif()
+
+  # The depth-map regression suite, as users run it; and a swapped golden must fail it.
+  if(TROCAR_BUILD_PIPELINES)
+    add_test(NAME regress.depthmaps
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/regress_test.sh $<TARGET_FILE:trocar>
+                     ${CMAKE_CURRENT_SOURCE_DIR}/data/depthmaps ${CMAKE_CURRENT_BINARY_DIR}/regress)
+    set_tests_properties(regress.depthmaps PROPERTIES LABELS integration)
   endif()
 
   # Installs this build into a temporary prefix and builds a downstream project against it.

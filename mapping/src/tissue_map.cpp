@@ -60,6 +60,12 @@ void TissueMap::Integrate(std::span<const Vec3> points_W, std::span<const PointL
   impl_->tree->insertPointCloud(cloud, ToOcto(sensor_origin_W), max_range_, false, false);
 }
 
+void TissueMap::MarkOccupied(std::span<const Vec3> points_W) {
+  auto& t = *impl_->tree;
+  for (const Vec3& p : points_W) t.updateNode(ToOcto(p), t.getClampingThresMaxLog(), true);
+  t.updateInnerOccupancy();
+}
+
 bool TissueMap::IsOccupied(const Vec3& p) const {
   const octomap::OcTreeNode* n = impl_->tree->search(ToOcto(p));
   return n != nullptr && impl_->tree->isNodeOccupied(n);

@@ -13,6 +13,7 @@ using Action = std::function<int()>;
 Action AddInfoCommand(CLI::App& app);
 Action AddModulateCommand(CLI::App& app);
 Action AddDepthmapCommand(CLI::App& app);
+Action AddDepthmapRegressCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

@@ -13,6 +13,7 @@
 
 #include "commands.hpp"
 #include "json_input.hpp"
+#include "scene_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
 #include "trocar/mapping/tissue_map.hpp"
@@ -29,44 +30,6 @@ double Median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-mapping::TissueMap LoadMap(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path + ": cannot open the map for reading");
-  const std::string ext = fs::path(path).extension().string();
-  try {
-    if (ext == ".ot") return mapping::TissueMap::ReadFull(in);
-    if (ext == ".bt") return mapping::TissueMap::ReadBinary(in);
-  } catch (const Error& e) {
-    throw InputError(path + ": " + e.what());
-  }
-  throw InputError(path + ": unknown map format '" + ext + "' (expected .bt or .ot)");
-}
-
-std::vector<Capsule> LoadCapsules(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path + ": cannot open the capsules file for reading");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  const nlohmann::json doc = JsonNode::Parse(ss.str(), path);
-  const JsonNode root(doc, path, "");
-  root.OnlyKeys({"capsules"});
-  const JsonNode list = root["capsules"];
-  std::vector<Capsule> out;
-  for (std::size_t i = 0; i < list.ArraySize(); ++i) {
-    const JsonNode c = list.At(i);
-    if (c.Has("rcm")) {  // an instrument: its rod from the RCM to the tip
-      c.OnlyKeys({"rcm", "tip", "radius"});
-      out.push_back({{c["rcm"].Vector3(), c["tip"].Vector3()}, c["radius"].Number()});
-    } else {
-      c.OnlyKeys({"a", "b", "radius"});
-      out.push_back({{c["a"].Vector3(), c.Has("b") ? c["b"].Vector3() : c["a"].Vector3()},
-                     c["radius"].Number()});
-    }
-    if (out.back().radius_m < 0.0) c["radius"].Fail("must be >= 0");
-  }
-  return out;
 }
 
 Vec3 ParseVec3(const std::vector<double>& v, const char* name) {

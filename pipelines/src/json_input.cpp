@@ -48,6 +48,11 @@ double JsonNode::Number() const {
   return v;
 }
 
+std::string JsonNode::String() const {
+  if (!j_->is_string()) Fail(std::string("expected a string, got ") + j_->type_name());
+  return j_->get<std::string>();
+}
+
 double JsonNode::Number(std::string_view key, double fallback) const {
   return Has(key) ? (*this)[key].Number() : fallback;
 }

@@ -33,6 +33,7 @@ class JsonNode {
   [[nodiscard]] JsonNode At(std::size_t i) const;                 ///< Array element.
   [[nodiscard]] std::size_t ArraySize() const;
   [[nodiscard]] double Number() const;
+  [[nodiscard]] std::string String() const;
   [[nodiscard]] double Number(std::string_view key, double fallback) const;  ///< Optional member.
   [[nodiscard]] bool Bool(std::string_view key, bool fallback) const;        ///< Optional member.
   [[nodiscard]] Vec3 Vector3() const;  ///< [x, y, z], finite.

@@ -1,12 +1,12 @@
-// RCM depth maps on a 1 mm synthetic abdomen (tests/lib/synthetic_abdomen.hpp): the Embree scene
+// RCM depth maps on a 1 mm synthetic abdomen (trocar/mapping/synthetic_scenes.hpp): the Embree scene
 // against OctoMap's castRay over the same 32,400 rays (90 × 360, θ_max 90°), in the same run; the
 // scene build; the swept-cylinder map (r_tool = 2.5 mm); integrating a 640 × 512 cloud.
 #include <benchmark/benchmark.h>
 
 #include <octomap/OcTree.h>
 
-#include "synthetic_abdomen.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
+#include "trocar/mapping/synthetic_scenes.hpp"
 #include "trocar/mapping/tissue_map.hpp"
 
 namespace {
@@ -17,7 +17,7 @@ using namespace trocar::mapping;
 const TissueMap& Abdomen() {
   static const TissueMap map = [] {
     TissueMap m({.resolution_m = 0.001});
-    trocar::test::MakeAbdomen(m);
+    m.MarkOccupied(trocar::mapping::synthetic::Abdomen(0.001));
     return m;
   }();
   return map;
@@ -30,7 +30,7 @@ const std::vector<VoxelBox>& Leaves() {
 
 DepthMapSpec Spec(double r_tool) {
   DepthMapSpec s;
-  s.rcm_W = trocar::test::kAbdomenTrocar;
+  s.rcm_W = trocar::mapping::synthetic::kAbdomenTrocar;
   s.axis_W = -Vec3::UnitZ();
   s.theta_max_rad = 1.5707963267948966;
   s.n_theta = 90;
@@ -106,7 +106,7 @@ BENCHMARK(BM_SceneBuild)->Unit(benchmark::kMillisecond)->UseRealTime();
 const std::vector<Vec3>& Cloud() {
   static const std::vector<Vec3> cloud = [] {
     std::vector<Vec3> pts;
-    const Vec3 o = trocar::test::kAbdomenTrocar;
+    const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
     for (int v = 0; v < 512; ++v) {
       for (int u = 0; u < 640; ++u) {
         const Vec3 d = Vec3((u - 319.5) / 320.0, (v - 255.5) / 320.0, -1.0).normalized();
@@ -124,7 +124,7 @@ void BM_Integrate640x512(benchmark::State& state) {
     state.PauseTiming();
     TissueMap m({.resolution_m = 0.001});
     state.ResumeTiming();
-    m.Integrate(cloud, {}, trocar::test::kAbdomenTrocar);
+    m.Integrate(cloud, {}, trocar::mapping::synthetic::kAbdomenTrocar);
     benchmark::DoNotOptimize(m.NumOccupiedLeaves());
   }
 }
@@ -136,7 +136,7 @@ void BM_Octomap_InsertPointCloud640x512(benchmark::State& state) {
   for (const auto& p : cloud) {
     pc.push_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
   }
-  const auto& o = trocar::test::kAbdomenTrocar;
+  const auto& o = trocar::mapping::synthetic::kAbdomenTrocar;
   for (auto _ : state) {
     state.PauseTiming();
     octomap::OcTree tree(0.001);
@@ -162,7 +162,7 @@ void BM_MoveCapsuleUntilSeen(benchmark::State& state) {
     s.Commit();
     return s;
   }();
-  const Vec3 o = trocar::test::kAbdomenTrocar;
+  const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
   double z = 0.04;
   for (auto _ : state) {
     z = z > 0.05 ? 0.04 : z + 1e-4;
@@ -175,7 +175,7 @@ BENCHMARK(BM_MoveCapsuleUntilSeen)->Unit(benchmark::kMicrosecond)->UseRealTime()
 
 // Closest tissue to a 10 cm instrument inserted 4 cm from the bladder.
 void BM_DistanceToTissue(benchmark::State& state) {
-  const Vec3 o = trocar::test::kAbdomenTrocar;
+  const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
   const trocar::Capsule cap{{o, Vec3(0.01, 0.0, -0.0)}, 0.0025};
   for (auto _ : state) benchmark::DoNotOptimize(Scene().DistanceToTissue(cap, 0.05));
 }

@@ -44,6 +44,10 @@ class TissueMap {
   void Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
                  const Vec3& sensor_origin_W);
 
+  /// Marks the voxels holding `points_W` occupied at the clamping maximum (synthetic scenes,
+  /// tests); inner nodes are updated once at the end.
+  void MarkOccupied(std::span<const Vec3> points_W);
+
   [[nodiscard]] bool IsOccupied(const Vec3& p_W) const;  ///< Unknown space is not occupied.
   [[nodiscard]] std::vector<VoxelBox> OccupiedLeaves() const;
   [[nodiscard]] std::size_t NumOccupiedLeaves() const;
