@@ -37,6 +37,9 @@ TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>())
   impl_->tree->setClampingThresMin(p.clamp_min);
   impl_->tree->setClampingThresMax(p.clamp_max);
   max_range_ = p.max_range_m;
+  clear_band_ = p.clear_band_m;
+  discretize_ = p.discretize;
+  TROCAR_THROW_UNLESS(p.clear_band_m >= 0.0, "clear_band_m=", p.clear_band_m);
 }
 
 TissueMap::TissueMap(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -48,16 +51,38 @@ void TissueMap::Integrate(std::span<const Vec3> points_W, std::span<const PointL
                           const Vec3& sensor_origin_W) {
   TROCAR_THROW_UNLESS(labels.empty() || labels.size() == points_W.size(),
                       "labels.size()=", labels.size(), " points.size()=", points_W.size());
-  octomap::Pointcloud cloud;
-  cloud.reserve(points_W.size());
+  auto& t = *impl_->tree;
+  octomap::KeySet hits, misses;
+  octomap::KeyRay ray;
+  const octomap::point3d origin = ToOcto(sensor_origin_W);
   for (std::size_t i = 0; i < points_W.size(); ++i) {
     if (!labels.empty() && labels[i] != PointLabel::kTissue) continue;
-    if (!points_W[i].allFinite()) continue;
-    cloud.push_back(ToOcto(points_W[i]));
+    const Vec3& p = points_W[i];
+    if (!p.allFinite()) continue;
+    const Vec3 d = p - sensor_origin_W;
+    const double range = d.norm();
+    if (!(range > 0.0)) continue;
+    const Vec3 u = d / range;
+    const bool in_range = range <= max_range_;
+    const double end_range = in_range ? range : max_range_;
+    const Vec3 end = sensor_origin_W + end_range * u;
+    octomap::OcTreeKey end_key;
+    if (!t.coordToKeyChecked(ToOcto(end), end_key)) continue;
+    if (in_range) {
+      if (discretize_ && hits.count(end_key)) continue;  // this voxel's ray is already in
+      hits.insert(end_key);
+    }
+    const double start_range = clear_band_ > 0.0 ? std::max(0.0, end_range - clear_band_) : 0.0;
+    const octomap::point3d start = start_range > 0.0 ? ToOcto(sensor_origin_W + start_range * u) : origin;
+    if (t.computeRayKeys(start, ToOcto(end), ray)) {
+      for (const octomap::OcTreeKey& k : ray) misses.insert(k);
+    }
   }
-  // Free space along each ray, an occupied end point (within range), one update per voxel per
-  // frame (discretize = false keeps every ray).
-  impl_->tree->insertPointCloud(cloud, ToOcto(sensor_origin_W), max_range_, false, false);
+  for (const octomap::OcTreeKey& k : misses) {
+    if (!hits.count(k)) t.updateNode(k, false, true);
+  }
+  for (const octomap::OcTreeKey& k : hits) t.updateNode(k, true, true);
+  t.updateInnerOccupancy();
 }
 
 void TissueMap::MarkOccupied(std::span<const Vec3> points_W) {

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <numbers>
+#include <random>
 #include <sstream>
 
 #include "trocar/common/status.hpp"
@@ -129,6 +130,66 @@ TEST(TissueMap, Geb079DepthMapMatchesExactTraversal) {
   std::printf("[geb079] %zu leaves, %zu quads, %d of %d cells hit, worst |error| = %.2e m\n",
               leaves.size(), scene.num_quads(), hits, dm.rows() * dm.cols(), worst);
   EXPECT_GT(hits, dm.rows() * dm.cols() / 2);
+}
+
+}  // namespace
+}  // namespace trocar::mapping
+
+namespace trocar::mapping {
+namespace {
+
+// Oracle: with the whole ray cleared and no discretisation, Integrate is OctoMap's own
+// insertPointCloud: the same occupied and free voxels, over frames of a slanted noisy surface.
+TEST(TissueMap, WholeRayIntegrationEqualsOctomapInsertPointCloud) {
+  TissueMap ours({.resolution_m = 0.001, .max_range_m = 0.1, .clear_band_m = 0.0, .discretize = false});
+  octomap::OcTree ref(0.001);
+  ref.setProbHit(0.7);
+  ref.setProbMiss(0.4);
+  ref.setClampingThresMin(0.12);
+  ref.setClampingThresMax(0.8);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.0005);
+  for (int frame = 0; frame < 3; ++frame) {
+    std::vector<Vec3> pts;
+    octomap::Pointcloud pc;
+    for (int i = 0; i < 40; ++i) {
+      for (int j = 0; j < 40; ++j) {
+        const double x = -0.02 + 0.001 * i, y = -0.02 + 0.001 * j;
+        const Vec3 p(x, y, 0.06 + 0.3 * x + noise(rng) + (frame == 2 ? 0.005 : 0.0));
+        pts.push_back(p);
+        pc.push_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
+      }
+    }
+    ours.Integrate(pts, {}, Vec3::Zero());
+    ref.insertPointCloud(pc, octomap::point3d(0, 0, 0), 0.1, false, false);
+  }
+  std::size_t compared = 0;
+  for (auto it = ref.begin_leafs(), end = ref.end_leafs(); it != end; ++it) {
+    const auto* n = Tree(ours).search(it.getKey());
+    ASSERT_NE(n, nullptr);
+    ASSERT_FLOAT_EQ(n->getLogOdds(), it->getLogOdds());
+    ++compared;
+  }
+  // ... and the other way round (OctoMap prunes equal siblings as it goes; we do not, so leaf counts
+  // differ while every voxel agrees).
+  for (auto it = Tree(ours).begin_leafs(), end = Tree(ours).end_leafs(); it != end; ++it) {
+    const auto* n = ref.search(it.getKey());
+    ASSERT_NE(n, nullptr);
+    ASSERT_FLOAT_EQ(n->getLogOdds(), it->getLogOdds());
+  }
+  EXPECT_GT(compared, 10000u);
+}
+
+// The default band clears only near the surface: space 6 cm in front of it stays unknown.
+TEST(TissueMap, ClearBandBoundsTheClearedSegment) {
+  TissueMap banded;  // 4 cm band
+  TissueMap whole({.clear_band_m = 0.0});
+  banded.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  whole.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  EXPECT_EQ(Tree(banded).search(0.0005, 0.0005, 0.0205), nullptr);   // unknown
+  EXPECT_NE(Tree(whole).search(0.0005, 0.0005, 0.0205), nullptr);    // known free
+  EXPECT_NE(Tree(banded).search(0.0005, 0.0005, 0.0505), nullptr);   // inside the band
+  EXPECT_EQ(banded.NumOccupiedLeaves(), whole.NumOccupiedLeaves());
 }
 
 }  // namespace

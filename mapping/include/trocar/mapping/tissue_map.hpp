@@ -24,6 +24,13 @@ struct TissueMapParams {
   /// −logit(0.4)⌉ = 4 frames whose rays pass through it (DESIGN: no ghosts of moving tissue).
   double clamp_min = 0.12;
   double clamp_max = 0.8;
+  /// Free space is cleared along the last `clear_band_m` of each ray before its end point, not
+  /// from the sensor (0: the whole ray, as octomap::OcTree::insertPointCloud does). Tissue moves by
+  /// millimetres to a few centimetres between frames (breathing, retraction), so a 4 cm band clears
+  /// every surface that moved away, at a fraction of the cost of the whole ray. ≥ 0.
+  double clear_band_m = 0.04;
+  /// One ray per end-point voxel (several pixels that land in one voxel update it once).
+  bool discretize = true;
 };
 
 /// Labels of an organised cloud's points.
@@ -39,8 +46,10 @@ class TissueMap {
   TissueMap(TissueMap&&) noexcept;
   TissueMap& operator=(TissueMap&&) noexcept;
 
-  /// Inserts `points_W` seen from `sensor_origin_W`. `labels`, if not empty, has one label per point;
-  /// kInstrument and kInvalid points and non-finite points are skipped.
+  /// Inserts `points_W` seen from `sensor_origin_W`: each end point within max_range_m is a hit, the
+  /// voxels on its ray within clear_band_m before it are misses (a voxel both hit and missed in one
+  /// frame counts as hit, as in OctoMap's computeUpdate). `labels`, if not empty, has one label per
+  /// point; kInstrument and kInvalid points and non-finite points are skipped.
   void Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
                  const Vec3& sensor_origin_W);
 
@@ -73,6 +82,8 @@ class TissueMap {
   explicit TissueMap(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
   double max_range_ = 0.25;
+  double clear_band_ = 0.04;
+  bool discretize_ = true;
 };
 
 }  // namespace trocar::mapping
