@@ -10,6 +10,7 @@
 
 #include "test_config.hpp"
 #include "trocar/mapping/internal/swept_cylinder.hpp"
+#include "trocar/mapping/synthetic_scenes.hpp"
 #include "trocar/mapping/tissue_map.hpp"
 #include "voxel_traversal.hpp"
 
@@ -104,19 +105,12 @@ TEST(RaycastScene, RayDepthsAgreeWithOctomapCastRay) {
   EXPECT_GT(compared, 1000);
 }
 
-// Analytic: a voxelised plane z = z0 (top faces at z0... a slab below the RCM is seen from above).
+// Analytic: a one-voxel slab whose lower face is the plane z = z0, seen from the RCM below it.
 // Ray: z0 / cosθ. Swept cylinder of radius ρ: its rim touches first, at (z0 − ρ sinθ) / cosθ.
 TEST(RaycastScene, PlaneIsExact) {
   const double res = 0.001, z0 = 0.05;
   TissueMap map({.resolution_m = res});
-  auto& tree = const_cast<octomap::OcTree&>(Tree(map));
-  for (double x = -0.06; x <= 0.06; x += res) {
-    for (double y = -0.06; y <= 0.06; y += res) {
-      tree.updateNode(octomap::point3d(static_cast<float>(x + 0.5 * res), static_cast<float>(y + 0.5 * res),
-                                       static_cast<float>(z0 + 0.5 * res)),
-                      true);
-    }
-  }
+  map.MarkOccupied(synthetic::Slab(res, z0, res, 0.06));
   const RaycastScene scene = SceneOf(map);
   for (double rho : {0.0, 0.001, 0.0025, 0.004}) {
     DepthMapSpec spec;
