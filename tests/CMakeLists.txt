@@ -22,7 +22,8 @@ if(TROCAR_BUILD_TESTS)
   gtest_discover_tests(planning_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
   add_executable(mapping_tests mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp
-                               mapping/tissue_map_test.cpp mapping/instrument_tracks_test.cpp)
+                               mapping/tissue_map_test.cpp mapping/instrument_tracks_test.cpp
+                               mapping/scene_snapshots_test.cpp)
   trocar_target_defaults(mapping_tests)
   target_link_libraries(mapping_tests PRIVATE trocar::mapping trocar_test_support octomap
                         GTest::gtest_main)

@@ -196,9 +196,11 @@ struct RaycastScene::Impl {
   RTCScene tool_scene = nullptr;        // instance(voxel_tool_scene) + capsules
   Vec3 offset = Vec3::Zero();
   std::vector<VoxelBox> voxels;
-  BoxData tool_boxes;
+  // Shared with every scene made by WithCapsules() from this one (their voxel scenes point at it).
+  std::shared_ptr<BoxData> tool_boxes = std::make_shared<BoxData>();
   CapsuleData ray_capsules, tool_capsules;
   std::size_t quads = 0;
+  std::size_t num_voxels = 0;
 
   ~Impl() {
     for (RTCScene sc : {ray_scene, tool_scene, voxel_ray_scene, voxel_tool_scene}) {
@@ -334,13 +336,13 @@ std::optional<TissueDistance> RaycastScene::DistanceToTissue(const Capsule& caps
                                                              double max_distance_m) const {
   const Impl& m = *impl_;
   TROCAR_DEMAND(m.voxel_tool_scene != nullptr);
-  if (m.tool_boxes.boxes.empty()) return std::nullopt;
+  if (m.tool_boxes->boxes.empty()) return std::nullopt;
   // The axis in pieces of at most 5 mm, each searched within half its length + the best distance
   // of its midpoint (one Embree point query each); the best shrinks from piece to piece.
   const double length = capsule.axis.Length();
   const int pieces = std::max(1, static_cast<int>(std::ceil(length / 0.005)));
   DistanceQuery q;
-  q.boxes = &m.tool_boxes;
+  q.boxes = m.tool_boxes.get();
   q.best = max_distance_m + capsule.radius_m;
   q.half_length = 0.5 * length / pieces;
   for (int k = 0; k < pieces; ++k) {
@@ -367,7 +369,31 @@ std::optional<TissueDistance> RaycastScene::DistanceToTissue(const Capsule& caps
   out.vector_W = out.distance_m * out.direction_W;
   return out;
 }
-std::size_t RaycastScene::num_voxels() const { return impl_->voxels.size(); }
+std::size_t RaycastScene::num_voxels() const { return impl_->num_voxels; }
+
+std::shared_ptr<RaycastScene> RaycastScene::WithCapsules(std::span<const Capsule> capsules) const {
+  const Impl& m = *impl_;
+  TROCAR_DEMAND(m.voxel_ray_scene != nullptr);
+  auto out = std::shared_ptr<RaycastScene>(new RaycastScene(std::make_unique<Impl>()));
+  Impl& n = *out->impl_;
+  n.params = m.params;
+  n.device = m.device;
+  rtcRetainDevice(n.device);
+  n.voxel_ray_scene = m.voxel_ray_scene;
+  n.voxel_tool_scene = m.voxel_tool_scene;
+  rtcRetainScene(n.voxel_ray_scene);
+  rtcRetainScene(n.voxel_tool_scene);
+  n.offset = m.offset;
+  n.tool_boxes = m.tool_boxes;
+  n.quads = m.quads;
+  n.num_voxels = m.num_voxels;
+  n.ray_capsules.capsules.assign(capsules.begin(), capsules.end());
+  n.tool_capsules.capsules.assign(capsules.begin(), capsules.end());
+  n.CommitTop();
+  return out;
+}
+
+RaycastScene::RaycastScene(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
 void RaycastScene::UpdateCapsules(std::span<const Capsule> capsules) {
   TROCAR_DEMAND(impl_->voxel_ray_scene != nullptr);
@@ -404,8 +430,8 @@ void RaycastScene::Commit() {
 
   std::vector<float> vertices;
   std::vector<std::uint32_t> indices;
-  m.tool_boxes.boxes.clear();
-  m.tool_boxes.inflate = m.params.max_tool_radius_m;
+  m.tool_boxes = std::make_shared<BoxData>();  // scenes made earlier by WithCapsules keep theirs
+  m.tool_boxes->inflate = m.params.max_tool_radius_m;
   m.tool_capsules.inflate = m.params.max_tool_radius_m;
   for (const auto& v : m.voxels) {
     const bool fine = v.size_m <= finest * (1.0 + 1e-9);
@@ -434,9 +460,10 @@ void RaycastScene::Commit() {
         indices.insert(indices.end(), {base, base + 1, base + 2, base + 3});
       }
     }
-    if (exposed_any) m.tool_boxes.boxes.push_back(v);
+    if (exposed_any) m.tool_boxes->boxes.push_back(v);
   }
   m.quads = indices.size() / 4;
+  m.num_voxels = m.voxels.size();
 
   m.voxel_ray_scene = rtcNewScene(m.device);
   // Watertight: a ray through the shared edge of two faces must not slip between them.
@@ -457,12 +484,12 @@ void RaycastScene::Commit() {
   }
   rtcCommitScene(m.voxel_ray_scene);
 
-  m.tool_boxes.offset = m.offset;
+  m.tool_boxes->offset = m.offset;
   m.voxel_tool_scene = rtcNewScene(m.device);
-  if (!m.tool_boxes.boxes.empty()) {
+  if (!m.tool_boxes->boxes.empty()) {
     RTCGeometry g = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_USER);
-    rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(m.tool_boxes.boxes.size()));
-    rtcSetGeometryUserData(g, &m.tool_boxes);
+    rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(m.tool_boxes->boxes.size()));
+    rtcSetGeometryUserData(g, m.tool_boxes.get());
     rtcSetGeometryBoundsFunction(g, BoxBounds, nullptr);
     rtcSetGeometryIntersectFunction(g, BoxIntersect);
     rtcSetGeometryOccludedFunction(g, Occluded);

@@ -51,8 +51,9 @@ struct RaycastSceneParams {
 /// cube vertex inside the cylinder, where a cube edge crosses the cylinder surface, or at the
 /// extreme point of a face's ellipse (face plane ∩ cylinder); all are enumerated.
 ///
-/// Thread-safety: Set* and Commit are not thread-safe; the const queries may run concurrently after
-/// Commit().
+/// Thread-safety: Set*, Commit and UpdateCapsules are not thread-safe; the const queries (and
+/// WithCapsules) may run concurrently after Commit(). For a writer and readers at different rates,
+/// publish immutable scenes through SceneSnapshots.
 class RaycastScene {
  public:
   explicit RaycastScene(const RaycastSceneParams& params = {});
@@ -71,6 +72,11 @@ class RaycastScene {
   /// Replaces the capsules after a Commit(): rebuilds only the top-level scenes (the voxels are
   /// instanced), so a moved instrument is seen by the next query within microseconds.
   void UpdateCapsules(std::span<const Capsule> capsules);
+
+  /// A new scene with the same voxels (shared, not rebuilt) and these capsules; this scene is left
+  /// as it is. The way to publish a moved instrument as a new snapshot (SceneSnapshots) while
+  /// readers keep using the previous one. Requires Commit().
+  [[nodiscard]] std::shared_ptr<RaycastScene> WithCapsules(std::span<const Capsule> capsules) const;
 
   /// The closest tissue (occupied cubes; capsules are not tissue) to a capsule, within
   /// max_distance_m of its surface; nullopt when there is none. Exact (Embree point queries over
@@ -93,6 +99,7 @@ class RaycastScene {
 
  private:
   struct Impl;
+  explicit RaycastScene(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 
