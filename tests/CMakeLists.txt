@@ -16,7 +16,8 @@ if(TROCAR_BUILD_TESTS)
   gtest_discover_tests(common_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
   add_executable(planning_tests planning/hermite_test.cpp planning/ds_modulation_test.cpp
-                                planning/closed_loop_test.cpp lib/alloc_counter.cpp)
+                                planning/closed_loop_test.cpp planning/dtr_test.cpp
+                                lib/alloc_counter.cpp)
   trocar_target_defaults(planning_tests)
   target_link_libraries(planning_tests PRIVATE trocar::planning trocar_test_support GTest::gtest_main)
   gtest_discover_tests(planning_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)

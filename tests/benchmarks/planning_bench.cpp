@@ -77,4 +77,54 @@ BENCHMARK(BM_Fcl_CapsuleDistances)->Arg(5);
 
 }  // namespace
 
+#include "trocar/mapping/depth_map.hpp"
+#include "trocar/planning/dtr.hpp"
+
+namespace {
+
+// The global planner at 100 Hz: one reconfiguration step with 20 CPs, 5 capsules near the path and
+// a 90 × 360 depth map; and the collision-risk estimator alone (20 CPs × 5 obstacles).
+struct DtrBench {
+  trocar::planning::DtrPlanner dtr;
+  std::vector<trocar::planning::DtrObstacle> obstacles;
+  trocar::mapping::DepthMap dm{trocar::mapping::DepthMapSpec{}};
+  DtrBench() : dtr([] {
+      trocar::planning::DtrParams p;
+      p.cp_spacing_m = 0.0046;  // 20 CPs on this trajectory
+      return p;
+    }()) {
+    const trocar::planning::TrajectoryGoal goal{Vec3(0.02, 0.0, 0.15), Vec3(0, 0, 1), true};
+    (void)dtr.Plan(Vec3::Zero(), Vec3(-0.02, 0.0, 0.08), Vec3(0, 0, 1), goal);
+    for (int j = 0; j < 5; ++j) {
+      const double z = 0.09 + 0.012 * j;
+      obstacles.push_back({{{Vec3(-0.03, 0.008 + 0.002 * j, z), Vec3(0.03, 0.01, z + 0.005)}, 0.002},
+                           Vec3::Zero(), Vec3(0, -0.01, 0)});
+    }
+    for (int i = 0; i < dm.rows(); ++i) {
+      for (int j = 0; j < dm.cols(); ++j) dm.at(i, j) = 0.12f + 0.01f * static_cast<float>(j % 3);
+    }
+  }
+};
+
+void BM_DtrStep20Cps5Capsules(benchmark::State& state) {
+  DtrBench b;
+  state.counters["cps"] = static_cast<double>(b.dtr.cps().size());
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(b.dtr.Step(b.dtr.cps().front(), b.obstacles, &b.dm, 0.01));
+  }
+}
+BENCHMARK(BM_DtrStep20Cps5Capsules);
+
+void BM_CollisionRisk20x5(benchmark::State& state) {
+  DtrBench b;
+  trocar::planning::DtrStepReport report;
+  for (auto _ : state) {
+    b.dtr.UpdateCollisionRisk(b.obstacles, 0.05, &report);
+    benchmark::DoNotOptimize(report);
+  }
+}
+BENCHMARK(BM_CollisionRisk20x5);
+
+}  // namespace
+
 BENCHMARK_MAIN();
