@@ -1,6 +1,7 @@
 # The `trocar` command: thin subcommands composing the module libraries.
 add_executable(trocar src/main.cpp src/info_command.cpp src/modulate_command.cpp src/json_input.cpp
-                      src/depthmap_command.cpp src/scene_io.cpp src/depthmap_regress_command.cpp)
+                      src/depthmap_command.cpp src/scene_io.cpp src/depthmap_regress_command.cpp
+                      src/dtr_command.cpp)
 trocar_target_defaults(trocar)
 target_link_libraries(trocar PRIVATE trocar::common trocar::control trocar::datasets CLI11::CLI11
                                      nlohmann_json::nlohmann_json)

@@ -14,6 +14,7 @@ Action AddInfoCommand(CLI::App& app);
 Action AddModulateCommand(CLI::App& app);
 Action AddDepthmapCommand(CLI::App& app);
 Action AddDepthmapRegressCommand(CLI::App& app);
+Action AddDtrCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

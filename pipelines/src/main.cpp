@@ -26,6 +26,7 @@ int main(int argc, char** argv) {
   add(trocar::cli::AddModulateCommand(app));
   add(trocar::cli::AddDepthmapCommand(app));
   add(trocar::cli::AddDepthmapRegressCommand(app));
+  add(trocar::cli::AddDtrCommand(app));
 
   // CLI11 reports an unknown first word as "A subcommand is required"; name it instead.
   const auto is_subcommand = [&](const std::string& word) {

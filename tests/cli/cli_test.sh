@@ -43,6 +43,18 @@ echo '{"rcm":[0,0,0],"tip":[0,0,0.1],"desired_tip_velocity":[0,0,0],"params":{"r
 check modulate_bad_param 2 'reactivity_rho=0' stderr -- modulate "$tmp/param.json"
 echo '{"rcm":[0,0,0],"tip":[0,0,0],"desired_tip_velocity":[0,0,0]}' >"$tmp/rcm.json"
 check modulate_tip_at_rcm 2 '"status":"invalid_input"' stdout -- modulate "$tmp/rcm.json"
+# trocar dtr on the Appro scene (docs/dtr.md)
+dtr_out=$tmp/dtr
+check dtr_ok 0 '"min_clearance":0\.00[2-9]' stdout -- dtr "$data/dtr/appro.json" --out "$dtr_out"
+for f in cps.csv tool.csv spline.csv summary.json trajectories_xz.png trajectories_yz.png; do
+  if [[ -s $dtr_out/$f ]]; then echo "ok   dtr_wrote_$f"; else echo "FAIL dtr_wrote_$f"; fail=1; fi
+done
+echo '{"rcm":[0,0,0],"start":[0,0,0.1],"goal":{"position":[0,0,0.1],"arrival_direction":[0,0,1]}}' >"$tmp/same.json"
+check dtr_start_is_goal 2 'cannot plan' stderr -- dtr "$tmp/same.json" --out "$tmp/dtr_bad"
+echo '{"rcm":[0,0,0],"start":[0,0,0.08],"goal":{"position":[0,0,0.1],"arrival_direction":[0,0,1]},"obstacles":[{"type":"blob"}]}' >"$tmp/type.json"
+check dtr_bad_obstacle 2 'obstacles\[0\]\.type: unknown obstacle type' stderr -- dtr "$tmp/type.json" --out "$tmp/dtr_bad"
+[[ ! -e $tmp/dtr_bad ]] && echo "ok   dtr_no_output_on_bad_input" || { echo "FAIL dtr wrote output on bad input"; fail=1; }
+
 # trocar depthmap on the real OctoMap geb079.bt (shared data; skipped when absent)
 geb=$data/../../../shared/data/octomap/geb079.bt
 [[ -n ${TROCAR_SHARED_DATA:-} ]] && geb=$TROCAR_SHARED_DATA/octomap/geb079.bt
