@@ -254,3 +254,45 @@ TEST(DtrPlanner, ApproPhaseWithACrossingInstrument) {
 
 }  // namespace
 }  // namespace trocar::planning
+
+namespace trocar::planning {
+namespace {
+
+// Property over 100 seeded cases: a capsule approaches a random CP from a random side (speed
+// 1–3 cm/s, to 6–10 mm from its axis), holds for 0.5 s and leaves at 20 cm/s. While it is near,
+// the CP moves away from it (its displacement has a component away from the capsule); 300 steps
+// (3 s) after it has left, every CP is within 1e-4 m of its original position.
+TEST(DtrPlanner, YieldAndReturnProperty) {
+  std::mt19937_64 rng(test::Seed() + 34);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  for (int trial = 0; trial < 100; ++trial) {
+    DtrPlanner dtr = Planned();
+    const auto original = dtr.original_cps();
+    const std::size_t k = 1 + static_cast<std::size_t>(u01(rng) * static_cast<double>(original.size() - 2));
+    const Vec3 g = dtr.Gradient(k);
+    const Vec3 side = g.cross(RandomUnit(rng)).normalized();
+    const Vec3 along = g.cross(side).normalized();  // the capsule's axis direction
+    const double speed = 0.01 + 0.02 * u01(rng), closest = 0.006 + 0.004 * u01(rng);
+    const double t_arrive = (0.03 - closest) / speed, t_leave = t_arrive + 0.5;
+    bool moved_away = false;
+    int step = 0;
+    for (; step < 2000; ++step) {
+      const double t = step * 0.01;
+      const double dist = t < t_arrive ? 0.03 - speed * t
+                                       : (t < t_leave ? closest : closest + 0.2 * (t - t_leave));
+      if (dist > 0.5) break;
+      const Vec3 c = original[k] + dist * side;
+      const DtrObstacle ob{{{c - 0.02 * along, c + 0.02 * along}, 0.002}};
+      (void)dtr.Step(original.front(), {&ob, 1}, nullptr, 0.01);
+      if (t >= t_arrive && t < t_leave && (dtr.cps()[k] - original[k]).dot(side) < -1e-5) moved_away = true;
+    }
+    ASSERT_TRUE(moved_away) << trial;
+    for (int s = 0; s < 300; ++s) (void)dtr.Step(original.front(), {}, nullptr, 0.01);
+    for (std::size_t q = 0; q < original.size(); ++q) {
+      ASSERT_LE((dtr.cps()[q] - original[q]).norm(), 1e-4) << "trial " << trial << " cp " << q;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace trocar::planning
