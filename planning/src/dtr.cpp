@@ -65,7 +65,9 @@ std::vector<Vec3> InitialCubic::EquallySpaced(double spacing) const {
   for (int k = 0; k <= n; ++k) {
     const double target = L * k / n;
     const auto it = std::lower_bound(s.begin(), s.end(), target);
-    const auto i = static_cast<std::size_t>(std::max<std::ptrdiff_t>(1, it - s.begin()));
+    // lower_bound may return end() when rounding puts the target a hair past the total length.
+    const auto i = static_cast<std::size_t>(
+        std::clamp<std::ptrdiff_t>(it - s.begin(), 1, static_cast<std::ptrdiff_t>(kArcSamples)));
     const double f = (target - s[i - 1]) / std::max(s[i] - s[i - 1], 1e-300);
     out.push_back(Position((static_cast<double>(i - 1) + std::clamp(f, 0.0, 1.0)) / kArcSamples));
   }
