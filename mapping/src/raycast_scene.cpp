@@ -125,6 +125,14 @@ void CapsuleIntersect(const RTCIntersectFunctionNArguments* args) {
 
 void Occluded(const RTCOccludedFunctionNArguments*) {}  // occlusion queries are not used
 
+// One Embree device for the process (Embree's advice: each device has its own task scheduler
+// threads); every scene holds a reference.
+RTCDevice SharedDevice() {
+  static const RTCDevice device = rtcNewDevice(nullptr);
+  if (device != nullptr) rtcRetainDevice(device);
+  return device;
+}
+
 // Distance from a point to a box (0 inside).
 double PointBoxDistance(const Vec3& p, const Vec3& lo, const Vec3& hi, Vec3* closest) {
   *closest = p.cwiseMax(lo).cwiseMin(hi);
@@ -312,7 +320,7 @@ RaycastScene::RaycastScene(const RaycastSceneParams& params) : impl_(std::make_u
                       params.max_tool_radius_m);
   TROCAR_THROW_UNLESS(params.num_threads >= 0, "num_threads=", params.num_threads);
   impl_->params = params;
-  impl_->device = rtcNewDevice(nullptr);
+  impl_->device = SharedDevice();
   TROCAR_THROW_UNLESS(impl_->device != nullptr, "Embree device creation failed, error=",
                       static_cast<int>(rtcGetDeviceError(nullptr)));
 }

@@ -3,6 +3,8 @@
 // scene build; the swept-cylinder map (r_tool = 2.5 mm); integrating a 640 × 512 cloud.
 #include <benchmark/benchmark.h>
 
+#include <string>
+
 #include <octomap/OcTree.h>
 
 #include "trocar/mapping/raycast_scene.hpp"
@@ -54,8 +56,9 @@ void BM_DepthMap_Embree(benchmark::State& state) {
   const RaycastScene& scene = Scene();
   const auto spec = Spec(0.0);
   for (auto _ : state) benchmark::DoNotOptimize(scene.ComputeDepthMap(spec).data().data());
-  state.counters["quads"] = static_cast<double>(scene.num_quads());
-  state.counters["leaves"] = static_cast<double>(Leaves().size());
+  // A label, not counters: the CSV reporter of scripts/bench needs the same columns in every row.
+  state.SetLabel(std::to_string(Leaves().size()) + " leaves, " + std::to_string(scene.num_quads()) +
+                 " quads");
 }
 BENCHMARK(BM_DepthMap_Embree)->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -3,6 +3,8 @@
 // within the modulation's reach (Γ in [1.05, 4]) so no early exit hides the cost.
 #include <benchmark/benchmark.h>
 
+#include <string>
+
 #include <random>
 #include <vector>
 
@@ -108,7 +110,7 @@ struct DtrBench {
 
 void BM_DtrStep20Cps5Capsules(benchmark::State& state) {
   DtrBench b;
-  state.counters["cps"] = static_cast<double>(b.dtr.cps().size());
+  state.SetLabel(std::to_string(b.dtr.cps().size()) + " CPs");
   for (auto _ : state) {
     benchmark::DoNotOptimize(b.dtr.Step(b.dtr.cps().front(), b.obstacles, &b.dm, 0.01));
   }
