@@ -8,41 +8,36 @@ add_library(trocar_test_support INTERFACE)
 target_include_directories(trocar_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/lib)
 target_link_libraries(trocar_test_support INTERFACE trocar::common fcl)
 
+# A gtest executable labelled `unit`, with the project's warnings and the paths of the data.
+function(trocar_add_unit_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  trocar_target_defaults(${name})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}"
+                             TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  gtest_discover_tests(${name} PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+endfunction()
+
 if(TROCAR_BUILD_TESTS)
   # One unit-test executable per module, mirroring its sources.
-  add_executable(common_tests common/segment_test.cpp common/rcm_test.cpp common/status_test.cpp)
-  trocar_target_defaults(common_tests)
-  target_link_libraries(common_tests PRIVATE trocar::common trocar_test_support GTest::gtest_main)
-  gtest_discover_tests(common_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
-
-  add_executable(planning_tests planning/hermite_test.cpp planning/ds_modulation_test.cpp
-                                planning/closed_loop_test.cpp planning/dtr_test.cpp
-                                lib/alloc_counter.cpp)
-  trocar_target_defaults(planning_tests)
-  target_link_libraries(planning_tests PRIVATE trocar::planning trocar_test_support GTest::gtest_main)
-  gtest_discover_tests(planning_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
-
-  add_executable(mapping_tests mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp
-                               mapping/tissue_map_test.cpp mapping/instrument_tracks_test.cpp
-                               mapping/scene_snapshots_test.cpp)
-  trocar_target_defaults(mapping_tests)
-  target_link_libraries(mapping_tests PRIVATE trocar::mapping trocar_test_support octomap
-                        GTest::gtest_main)
-  target_compile_definitions(mapping_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")
-  gtest_discover_tests(mapping_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
-
-  add_executable(golden_tests mapping/golden_test.cpp)
-  trocar_target_defaults(golden_tests)
-  target_link_libraries(golden_tests PRIVATE trocar::mapping trocar::datasets trocar_test_support
-                        octomap GTest::gtest_main)
-  target_compile_definitions(golden_tests PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}"
-                             TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-  gtest_discover_tests(golden_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
-
-  add_executable(datasets_tests datasets/image_io_test.cpp)
-  trocar_target_defaults(datasets_tests)
-  target_link_libraries(datasets_tests PRIVATE trocar::datasets GTest::gtest_main)
-  gtest_discover_tests(datasets_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+  trocar_add_unit_test(common_tests
+    SOURCES common/segment_test.cpp common/rcm_test.cpp common/status_test.cpp
+    LIBS trocar::common trocar_test_support)
+  trocar_add_unit_test(planning_tests
+    SOURCES planning/hermite_test.cpp planning/ds_modulation_test.cpp planning/closed_loop_test.cpp
+            planning/dtr_test.cpp lib/alloc_counter.cpp
+    LIBS trocar::planning trocar_test_support)
+  trocar_add_unit_test(mapping_tests
+    SOURCES mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp mapping/tissue_map_test.cpp
+            mapping/instrument_tracks_test.cpp mapping/scene_snapshots_test.cpp
+    LIBS trocar::mapping trocar_test_support octomap)
+  trocar_add_unit_test(golden_tests
+    SOURCES mapping/golden_test.cpp
+    LIBS trocar::mapping trocar::datasets trocar_test_support octomap)
+  trocar_add_unit_test(datasets_tests
+    SOURCES datasets/image_io_test.cpp
+    LIBS trocar::datasets)
 
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
