@@ -440,7 +440,6 @@ void RaycastScene::Commit() {
   std::vector<std::uint32_t> indices;
   m.tool_boxes = std::make_shared<BoxData>();  // scenes made earlier by WithCapsules keep theirs
   m.tool_boxes->inflate = m.params.max_tool_radius_m;
-  m.tool_capsules.inflate = m.params.max_tool_radius_m;
   for (const auto& v : m.voxels) {
     const bool fine = v.size_m <= finest * (1.0 + 1e-9);
     const double h = 0.5 * v.size_m;

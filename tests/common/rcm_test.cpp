@@ -6,6 +6,7 @@
 #include <numbers>
 #include <random>
 
+#include "random_vectors.hpp"
 #include "test_config.hpp"
 
 namespace trocar {
@@ -14,13 +15,7 @@ namespace {
 constexpr double kEps = 1e-12;
 constexpr double kPi = std::numbers::pi;
 
-Vec3 RandomUnit(std::mt19937_64& rng) {
-  std::normal_distribution<double> n;
-  Vec3 v;
-  do v = {n(rng), n(rng), n(rng)};
-  while (v.norm() < 1e-6);
-  return v.normalized();
-}
+using test::RandomUnitVector;
 
 // Case: DESIGN.md's axis convention on a generic axis.
 TEST(RcmFrame, AxisConvention) {
@@ -79,7 +74,7 @@ TEST(RcmFrame, RoundTripProperty) {
   std::size_t failures = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const Vec3 rcm = 0.2 * Vec3(u01(rng) - 0.5, u01(rng) - 0.5, u01(rng) - 0.5);
-    const RcmFrame f(rcm, RandomUnit(rng));
+    const RcmFrame f(rcm, RandomUnitVector(rng));
     const RodConfig c{kPi * u01(rng), 2 * kPi * u01(rng), 1e-6 + 0.3 * u01(rng)};
     const Vec3 tip = f.ConfigToTip_W(c);
     RodConfig back;
@@ -119,7 +114,7 @@ TEST(RodVelocity, MatchesRigidRodKinematics) {
   std::size_t failures = 0;
   constexpr double kH = 1e-6;  // [s] finite-difference step
   for (std::size_t i = 0; i < n; ++i) {
-    const RcmFrame f(0.1 * Vec3(u01(rng), u01(rng), u01(rng)), RandomUnit(rng));
+    const RcmFrame f(0.1 * Vec3(u01(rng), u01(rng), u01(rng)), RandomUnitVector(rng));
     const RodConfig c{0.1 + 1.3 * u01(rng), 2 * kPi * u01(rng), 0.01 + 0.2 * u01(rng)};
     const Vec3 rate(u01(rng) - 0.5, u01(rng) - 0.5, 0.1 * (u01(rng) - 0.5));  // θ̇, φ̇, ḋ
     const double s = c.depth_m * u01(rng);

@@ -6,6 +6,7 @@
 #include <random>
 #include <vector>
 
+#include "random_vectors.hpp"
 #include "trocar/common/segment.hpp"
 #include "trocar/planning/ds_modulation.hpp"
 
@@ -83,13 +84,7 @@ class DsSceneGenerator {
 
  private:
   double U(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng_); }
-  Vec3 Unit() {
-    std::normal_distribution<double> n;
-    Vec3 v;
-    do v = {n(rng_), n(rng_), n(rng_)};
-    while (v.norm() < 1e-6);
-    return v.normalized();
-  }
+  Vec3 Unit() { return RandomUnitVector(rng_); }
   Vec3 InCone(double depth, double max_angle) {
     const double th = max_angle * std::sqrt(U(0, 1)), ph = U(0, 2 * std::numbers::pi);
     return depth * Vec3(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));

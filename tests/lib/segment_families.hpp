@@ -5,6 +5,7 @@
 #include <random>
 #include <string_view>
 
+#include "random_vectors.hpp"
 #include "trocar/common/segment.hpp"
 
 /// Seeded generators of segment pairs, one per family the foundation issue names. Coordinates are
@@ -85,13 +86,7 @@ class SegmentPairGenerator {
 
   double Uniform(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng_); }
   Vec3 Point() { return {Uniform(-0.1, 0.1), Uniform(-0.1, 0.1), Uniform(-0.1, 0.1)}; }
-  Vec3 UnitVector() {
-    std::normal_distribution<double> n(0.0, 1.0);
-    Vec3 v;
-    do v = {n(rng_), n(rng_), n(rng_)};
-    while (v.norm() < 1e-6);
-    return v.normalized();
-  }
+  Vec3 UnitVector() { return RandomUnitVector(rng_); }
   std::mt19937_64& rng() { return rng_; }
 
  private:

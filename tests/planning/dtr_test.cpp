@@ -7,16 +7,14 @@
 #include <random>
 
 #include "alloc_counter.hpp"
+#include "random_vectors.hpp"
 #include "test_config.hpp"
 #include "trocar/mapping/depth_map.hpp"
 
 namespace trocar::planning {
 namespace {
 
-Vec3 RandomUnit(std::mt19937_64& rng) {
-  std::normal_distribution<double> n;
-  return Vec3(n(rng), n(rng), n(rng)).normalized();
-}
+using test::RandomUnitVector;
 
 // Property (200 seeded cases): the surface-goal cubic starts at the tip, ends at the goal along
 // the arrival direction with zero second derivative; the free-space cubic leaves along the start
@@ -26,9 +24,9 @@ TEST(InitialCubic, EndConditionsAndSpacing) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   for (int k = 0; k < 200; ++k) {
     const Vec3 tip(0.03 * u(rng), 0.03 * u(rng), 0.08 + 0.02 * u(rng));
-    TrajectoryGoal goal{Vec3(0.03 * u(rng), 0.03 * u(rng), 0.14 + 0.02 * u(rng)), RandomUnit(rng),
+    TrajectoryGoal goal{Vec3(0.03 * u(rng), 0.03 * u(rng), 0.14 + 0.02 * u(rng)), RandomUnitVector(rng),
                         k % 2 == 0};
-    const Vec3 start = RandomUnit(rng);
+    const Vec3 start = RandomUnitVector(rng);
     const InitialCubic c(tip, goal, start);
     ASSERT_LE((c.Position(0) - tip).norm(), 1e-15);
     ASSERT_LE((c.Position(1) - goal.position_W).norm(), 1e-15);
@@ -110,7 +108,7 @@ TEST(DtrPlanner, RepulsionIsPerpendicularToTheGradient) {
   for (int trial = 0; trial < 500; ++trial) {
     DtrPlanner dtr = Planned();
     const Vec3 c(0.02 * u(rng), 0.02 * u(rng), 0.11 + 0.03 * u(rng));
-    const Vec3 d = 0.02 * RandomUnit(rng);
+    const Vec3 d = 0.02 * RandomUnitVector(rng);
     const DtrObstacle ob{{{c - d, c + d}, 0.002}};
     // The gradient at the CPs the forces are computed on (before they move).
     std::vector<Vec3> gradients;
@@ -270,7 +268,7 @@ TEST(DtrPlanner, YieldAndReturnProperty) {
     const auto original = dtr.original_cps();
     const std::size_t k = 1 + static_cast<std::size_t>(u01(rng) * static_cast<double>(original.size() - 2));
     const Vec3 g = dtr.Gradient(k);
-    const Vec3 side = g.cross(RandomUnit(rng)).normalized();
+    const Vec3 side = g.cross(RandomUnitVector(rng)).normalized();
     const Vec3 along = g.cross(side).normalized();  // the capsule's axis direction
     const double speed = 0.01 + 0.02 * u01(rng), closest = 0.006 + 0.004 * u01(rng);
     const double t_arrive = (0.03 - closest) / speed, t_leave = t_arrive + 0.5;
