@@ -35,8 +35,11 @@ if(TROCAR_BUILD_TESTS)
   trocar_add_unit_test(golden_tests
     SOURCES mapping/golden_test.cpp
     LIBS trocar::mapping trocar::datasets trocar_test_support octomap)
+  trocar_add_unit_test(perception_tests
+    SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp
+    LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs)
   trocar_add_unit_test(datasets_tests
-    SOURCES datasets/image_io_test.cpp
+    SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp
     LIBS trocar::datasets)
 
   if(TROCAR_BUILD_PIPELINES)

@@ -14,10 +14,7 @@
 namespace trocar::cli {
 
 /// Thrown for bad input files; the trocar command maps it to exit code 2.
-class InputError : public Error {
- public:
-  using Error::Error;
-};
+using trocar::InputError;
 
 /// A JSON value with the file and the key path it came from.
 class JsonNode {

@@ -26,4 +26,11 @@ class Error : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+/// Bad input data: a missing, unreadable or malformed file, or a bad key or value in it. The
+/// message names the file and the key or value; the trocar command maps it to exit code 2.
+class InputError : public Error {
+ public:
+  using Error::Error;
+};
+
 }  // namespace trocar

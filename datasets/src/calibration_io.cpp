@@ -1,0 +1,155 @@
+#include "trocar/datasets/calibration_io.hpp"
+
+#include <opencv2/core.hpp>
+
+#include <array>
+#include <cmath>
+#include <sstream>
+
+#include "trocar/common/status.hpp"
+#include "trocar/datasets/image_io.hpp"
+
+namespace trocar::datasets {
+namespace {
+
+std::string Shape(const cv::Mat& m) {
+  return std::to_string(m.rows) + "x" + std::to_string(m.cols);
+}
+
+[[noreturn]] void Fail(const std::filesystem::path& path, const std::string& key, const std::string& what) {
+  throw InputError(path.string() + ": " + key + ": " + what);
+}
+
+/// The matrix under the first present key of `keys`, as CV_64F; names the key when it is absent
+/// or not a matrix.
+cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::filesystem::path& path,
+                   std::initializer_list<const char*> keys, std::string* used_key) {
+  for (const char* key : keys) {
+    cv::FileNode node = fs[key];
+    if (node.empty()) continue;
+    *used_key = key;
+    cv::Mat m;
+    try {
+      node >> m;
+    } catch (const cv::Exception&) {
+      Fail(path, key, "expected an opencv-matrix");
+    }
+    if (m.empty()) Fail(path, key, "expected an opencv-matrix, got an empty or non-matrix value");
+    if (m.channels() != 1) Fail(path, key, "expected a single-channel matrix");
+    cv::Mat d;
+    m.convertTo(d, CV_64F);
+    for (int r = 0; r < d.rows; ++r)
+      for (int c = 0; c < d.cols; ++c)
+        if (!std::isfinite(d.at<double>(r, c))) Fail(path, key, "non-finite entry");
+    return d;
+  }
+  std::string names;
+  for (const char* key : keys) names += (names.empty() ? "" : " or ") + std::string(key);
+  Fail(path, names, "missing");
+}
+
+Mat3 ToMat3(const cv::Mat& m) {
+  Mat3 out;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) out(r, c) = m.at<double>(r, c);
+  return out;
+}
+
+CameraIntrinsics ReadCamera(const cv::FileStorage& fs, const std::filesystem::path& path,
+                            const char* k_key, const char* m_key, const char* d_key) {
+  std::string key;
+  const cv::Mat K = ReadMatrix(fs, path, {k_key, m_key}, &key);
+  if (K.rows != 3 || K.cols != 3) Fail(path, key, "expected a 3x3 camera matrix, got " + Shape(K));
+  CameraIntrinsics cam;
+  cam.K = ToMat3(K);
+  const bool upper = cam.K(1, 0) == 0.0 && cam.K(2, 0) == 0.0 && cam.K(2, 1) == 0.0 && cam.K(2, 2) == 1.0;
+  if (!upper || !(cam.K(0, 0) > 0.0) || !(cam.K(1, 1) > 0.0))
+    Fail(path, key, "not a camera matrix (expected [fx s cx; 0 fy cy; 0 0 1] with fx, fy > 0)");
+  const cv::Mat D = ReadMatrix(fs, path, {d_key}, &key);
+  const int n = D.rows * D.cols;
+  if (std::min(D.rows, D.cols) != 1 || (n != 4 && n != 5 && n != 8 && n != 12 && n != 14))
+    Fail(path, key, "expected a 1xN or Nx1 distortion vector with N in {4, 5, 8, 12, 14}, got " + Shape(D));
+  cam.distortion.assign(D.begin<double>(), D.end<double>());
+  return cam;
+}
+
+}  // namespace
+
+StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
+  if (!std::filesystem::is_regular_file(path)) throw InputError(path.string() + ": calibration file not found");
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path.string(), cv::FileStorage::READ)) throw InputError(path.string() + ": cannot open the calibration");
+  } catch (const cv::Exception& e) {
+    throw InputError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.err);
+  }
+  StereoCalibration calib;
+  calib.left = ReadCamera(fs, path, "K1", "M1", "D1");
+  calib.right = ReadCamera(fs, path, "K2", "M2", "D2");
+
+  std::string key;
+  const cv::Mat R = ReadMatrix(fs, path, {"R"}, &key);
+  if (R.rows != 3 || R.cols != 3) Fail(path, "R", "expected a 3x3 rotation, got " + Shape(R));
+  calib.R_right_left = ToMat3(R);
+  const double orth = (calib.R_right_left.transpose() * calib.R_right_left - Mat3::Identity()).norm();
+  if (orth > 1e-3 || calib.R_right_left.determinant() < 0.0)
+    Fail(path, "R", "not a rotation matrix (|R^T R - I| = " + std::to_string(orth) + ")");
+  const cv::Mat T = ReadMatrix(fs, path, {"T"}, &key);
+  if (T.rows * T.cols != 3 || std::min(T.rows, T.cols) != 1)
+    Fail(path, "T", "expected a 3x1 or 1x3 translation, got " + Shape(T));
+
+  double to_m = 1e-3;
+  if (cv::FileNode unit = fs["length_unit"]; !unit.empty()) {
+    if (!unit.isString()) Fail(path, "length_unit", "expected the string \"mm\" or \"m\"");
+    const std::string u = unit.string();
+    if (u == "m") to_m = 1.0;
+    else if (u != "mm") Fail(path, "length_unit", "expected \"mm\" or \"m\", got \"" + u + "\"");
+  }
+  calib.t_right_left_m = Vec3(T.at<double>(0), T.at<double>(1), T.at<double>(2)) * to_m;
+  const double b = calib.baseline_m();
+  if (!(b >= 1e-4 && b <= 1.0))
+    Fail(path, "T", "baseline " + std::to_string(b) + " m is outside [0.1 mm, 1 m] (wrong length_unit?)");
+
+  if (cv::FileNode w = fs["image_width"], h = fs["image_height"]; !w.empty() || !h.empty()) {
+    if (!w.isInt() || !h.isInt()) Fail(path, "image_width/image_height", "expected two integers");
+    calib.width = static_cast<int>(w);
+    calib.height = static_cast<int>(h);
+  } else if (!fs["image_size"].empty()) {
+    std::string used;
+    const cv::Mat s = ReadMatrix(fs, path, {"image_size"}, &used);
+    if (s.rows * s.cols != 2) Fail(path, "image_size", "expected [rows, cols], got " + Shape(s));
+    calib.height = static_cast<int>(std::lround(s.at<double>(0)));
+    calib.width = static_cast<int>(std::lround(s.at<double>(1)));
+  }
+  if (calib.width < 0 || calib.height < 0 || (calib.width == 0) != (calib.height == 0))
+    Fail(path, "image size", "invalid image size " + std::to_string(calib.width) + "x" + std::to_string(calib.height));
+  return calib;
+}
+
+void WriteStereoCalibration(const std::filesystem::path& path, const StereoCalibration& calib,
+                            double rms_reprojection_px) {
+  auto to_cv = [](const Mat3& m) {
+    cv::Mat out(3, 3, CV_64F);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) out.at<double>(r, c) = m(r, c);
+    return out;
+  };
+  auto dist = [](const CameraIntrinsics& cam) {
+    return cv::Mat(cam.distortion, true).reshape(1, 1);
+  };
+  WriteAllOrNothing({{path, [&](const std::filesystem::path& tmp) {
+    cv::FileStorage fs(tmp.string(), cv::FileStorage::WRITE);
+    if (!fs.isOpened()) throw Error(path.string() + ": cannot open for writing");
+    fs << "image_width" << calib.width << "image_height" << calib.height;
+    fs << "K1" << to_cv(calib.left.K) << "D1" << dist(calib.left);
+    fs << "K2" << to_cv(calib.right.K) << "D2" << dist(calib.right);
+    fs << "R" << to_cv(calib.R_right_left);
+    const cv::Mat T = (cv::Mat_<double>(3, 1) << calib.t_right_left_m.x() * 1e3,
+                       calib.t_right_left_m.y() * 1e3, calib.t_right_left_m.z() * 1e3);
+    fs << "T" << T << "length_unit" << "mm";
+    if (rms_reprojection_px >= 0.0) fs << "rms_reprojection_px" << rms_reprojection_px;
+    fs.release();
+  }}});
+}
+
+}  // namespace trocar::datasets

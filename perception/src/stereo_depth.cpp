@@ -1,0 +1,151 @@
+#include "trocar/perception/stereo_depth.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "trocar/common/status.hpp"
+
+namespace trocar::perception {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+StereoMatcherParams WithRange(StereoMatcherParams m, double d_min, double d_max) {
+  m.min_disparity_px = std::max(0, static_cast<int>(std::floor(d_min)));
+  m.num_disparities = static_cast<int>(std::ceil(d_max)) - m.min_disparity_px + 1;
+  return m;
+}
+
+StereoDepthParams Validated(const StereoDepthParams& p) {
+  if (!(p.min_depth_m > 0.0) || !(p.max_depth_m > p.min_depth_m))
+    throw InputError("stereo depth: need 0 < min_depth_m < max_depth_m, got " + std::to_string(p.min_depth_m) +
+                     ", " + std::to_string(p.max_depth_m));
+  if (p.check_every_n_frames < 0) throw InputError("stereo depth: check_every_n_frames must be >= 0");
+  return p;
+}
+
+}  // namespace
+
+StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams& params)
+    : params_(Validated(params)),
+      rectifier_(calib, params.rectifier),
+      d_min_(rectifier_.focal_px() * rectifier_.baseline_m() / params.max_depth_m),
+      d_max_(rectifier_.focal_px() * rectifier_.baseline_m() / params.min_depth_m) {
+  matcher_ = StereoMatcher(WithRange(params_.matcher, d_min_, d_max_));
+  const cv::Size ws = rectifier_.working_size();
+  rays_C_.create(ws, CV_32FC3);
+  rect_index_.create(ws, CV_32SC1);
+  const cv::Mat& to_rect = rectifier_.left_pixels_rectified();
+  const double f = rectifier_.focal_px(), cx = rectifier_.cx_px(), cy = rectifier_.cy_px();
+  const Mat3& R = rectifier_.R_C_rect();
+  for (int v = 0; v < ws.height; ++v) {
+    for (int u = 0; u < ws.width; ++u) {
+      const cv::Vec2f q = to_rect.at<cv::Vec2f>(v, u);
+      const Vec3 ray = R * Vec3((q[0] - cx) / f, (q[1] - cy) / f, 1.0);
+      rays_C_.at<cv::Vec3f>(v, u) = cv::Vec3f(float(ray.x()), float(ray.y()), float(ray.z()));
+      const int c = static_cast<int>(std::lround(q[0])), r = static_cast<int>(std::lround(q[1]));
+      rect_index_.at<int>(v, u) = (c >= 0 && r >= 0 && c < ws.width && r < ws.height) ? r * ws.width + c : -1;
+    }
+  }
+}
+
+SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
+                                             cv::Mat* right_rect) {
+  SelfCheckReport rep;
+  rep.ran = true;
+  const double s = rectifier_.scale();
+  const auto before = MeasureVerticalResidual(*left_rect, *right_rect, rectifier_.cx_px(), rectifier_.cy_px(),
+                                              d_min_, d_max_, params_.check);
+  rep.valid = before.valid;
+  rep.matches = before.matches;
+  rep.residual_before_px = before.median_abs_dy_px / s;
+  rep.residual_after_px = rep.residual_before_px;
+  if (before.valid && rep.residual_before_px > params_.correction_threshold_px) {
+    const StereoRectifier saved = rectifier_;
+    rectifier_.ApplyCorrection(before.fit);
+    cv::Mat l2, r2;
+    rectifier_.RectifyWorking(left_w, right_w, &l2, &r2);
+    const auto after = MeasureVerticalResidual(l2, r2, rectifier_.cx_px(), rectifier_.cy_px(), d_min_, d_max_,
+                                               params_.check);
+    if (after.valid && after.median_abs_dy_px < before.median_abs_dy_px) {
+      rep.corrected = true;
+      rep.residual_after_px = after.median_abs_dy_px / s;
+      *left_rect = l2;
+      *right_rect = r2;
+    } else {
+      rectifier_ = saved;  // the correction did not help: keep the calibration's rectification
+    }
+  }
+  rep.total = rectifier_.correction();
+  return rep;
+}
+
+DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
+  DepthFrame out;
+  const auto t0 = Clock::now();
+  if (right.size() != rectifier_.source_size())
+    throw InputError("right image size differs from the calibration's");
+  cv::Mat right_w;
+  rectifier_.ResizeLeft(left, &out.colour);
+  if (rectifier_.working_size() == rectifier_.source_size()) right_w = right;
+  else cv::resize(right, right_w, rectifier_.working_size(), 0, 0, cv::INTER_AREA);
+  cv::Mat right_rect;
+  rectifier_.RectifyWorking(out.colour, right_w, &out.left_rect, &right_rect);
+  const auto t1 = Clock::now();
+
+  const int n = params_.check_every_n_frames;
+  if (n > 0 && frame_index_ % n == 0) {
+    last_check_ = CheckAndCorrect(out.colour, right_w, &out.left_rect, &right_rect);
+    out.check = last_check_;
+  } else {
+    out.check = last_check_;
+    out.check.ran = false;
+    out.check.corrected = false;
+  }
+  ++frame_index_;
+  const auto t2 = Clock::now();
+
+  out.disparity_px = matcher_.Compute(out.left_rect, right_rect);
+  const auto t3 = Clock::now();
+
+  // Triangulate in the rectified frame, rotate into C (Q of stereoRectify, per pixel):
+  // X_C = (f·B/d) · R_C_rect · ((u − cx)/f, (v − cy)/f, 1).
+  const cv::Size ws = rectifier_.working_size();
+  out.depth_m.create(ws, CV_32F);
+  out.points_C.create(ws, CV_32FC3);
+  const float fb = static_cast<float>(rectifier_.focal_px() * rectifier_.baseline_m());
+  const float zmin = static_cast<float>(params_.min_depth_m), zmax = static_cast<float>(params_.max_depth_m);
+  const auto* disp = out.disparity_px.ptr<float>(0);
+  for (int v = 0; v < ws.height; ++v) {
+    const auto* ray = rays_C_.ptr<cv::Vec3f>(v);
+    const auto* idx = rect_index_.ptr<int>(v);
+    auto* z = out.depth_m.ptr<float>(v);
+    auto* p = out.points_C.ptr<cv::Vec3f>(v);
+    for (int u = 0; u < ws.width; ++u) {
+      const float d = idx[u] >= 0 ? disp[idx[u]] : kNaN;
+      const float range = d > 0.f ? fb / d : kNaN;  // NaN stays NaN
+      const cv::Vec3f x = ray[u] * range;
+      if (std::isfinite(range) && x[2] >= zmin && x[2] <= zmax) {
+        p[u] = x;
+        z[u] = x[2];
+      } else {
+        p[u] = cv::Vec3f(kNaN, kNaN, kNaN);
+        z[u] = kNaN;
+      }
+    }
+  }
+  out.camera = rectifier_.working_calibration().left;
+  const auto t4 = Clock::now();
+  out.timings = {Ms(t0, t1), Ms(t1, t2), Ms(t2, t3), Ms(t3, t4), Ms(t0, t4)};
+  return out;
+}
+
+}  // namespace trocar::perception

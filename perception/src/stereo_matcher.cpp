@@ -1,0 +1,174 @@
+#include "trocar/perception/stereo_matcher.hpp"
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/ximgproc/disparity_filter.hpp>
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "trocar/common/status.hpp"
+
+namespace trocar::perception {
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+cv::Mat Grey(const cv::Mat& img) {
+  if (img.channels() == 1) return img;
+  cv::Mat g;
+  cv::cvtColor(img, g, cv::COLOR_BGR2GRAY);
+  return g;
+}
+
+/// The left-only occlusion test (ConsistencyCheck::kOcclusion): per row, the largest disparity
+/// landing on each right pixel wins; smaller ones landing there (beyond `tol`) are occluded.
+void RejectOccluded(cv::Mat* disparity, double tol) {
+  std::vector<float> best(static_cast<std::size_t>(disparity->cols));
+  for (int r = 0; r < disparity->rows; ++r) {
+    auto* d = disparity->ptr<float>(r);
+    std::fill(best.begin(), best.end(), -1.f);
+    for (int c = 0; c < disparity->cols; ++c) {
+      if (std::isnan(d[c])) continue;
+      const int xr = static_cast<int>(std::lround(c - d[c]));
+      if (xr >= 0 && xr < disparity->cols) best[xr] = std::max(best[xr], d[c]);
+    }
+    for (int c = 0; c < disparity->cols; ++c) {
+      if (std::isnan(d[c])) continue;
+      const int xr = static_cast<int>(std::lround(c - d[c]));
+      if (xr < 0 || xr >= disparity->cols || best[xr] > d[c] + tol) d[c] = kNaN;
+    }
+  }
+}
+
+/// Background filling of short rejected runs on each row (see StereoMatcherParams::max_fill_px).
+void FillOcclusions(cv::Mat* disparity, int max_run) {
+  for (int r = 0; r < disparity->rows; ++r) {
+    auto* d = disparity->ptr<float>(r);
+    int c = 0;
+    const int n = disparity->cols;
+    while (c < n) {
+      if (!std::isnan(d[c])) { ++c; continue; }
+      int e = c;
+      while (e < n && std::isnan(d[e])) ++e;
+      if (c > 0 && e < n && e - c <= max_run) {
+        const float fill = std::min(d[c - 1], d[e]);
+        for (int k = c; k < e; ++k) d[k] = fill;
+      }
+      c = e;
+    }
+  }
+}
+
+int RoundUp16(int n) { return (n + 15) / 16 * 16; }
+
+/// Fixed-point (×16) disparity to float pixels, NaN where below the search range.
+cv::Mat ToFloat(const cv::Mat& d16, int min_disparity) {
+  cv::Mat out(d16.size(), CV_32F);
+  for (int r = 0; r < d16.rows; ++r) {
+    const auto* s = d16.ptr<short>(r);
+    auto* o = out.ptr<float>(r);
+    for (int c = 0; c < d16.cols; ++c) o[c] = s[c] < min_disparity * 16 ? kNaN : s[c] / 16.0f;
+  }
+  return out;
+}
+
+}  // namespace
+
+StereoMatcher::StereoMatcher(const StereoMatcherParams& p) : params_(p) {
+  if (p.num_disparities <= 0) throw InputError("stereo matcher: num_disparities must be positive");
+  if (p.block_size < 1 || p.block_size % 2 == 0) throw InputError("stereo matcher: block_size must be odd and positive");
+  if (p.min_disparity_px < 0) throw InputError("stereo matcher: min_disparity_px must be >= 0");
+  if (p.wls && p.consistency != ConsistencyCheck::kLeftRight)
+    throw InputError("stereo matcher: wls needs consistency = left_right");
+  params_.num_disparities = RoundUp16(p.num_disparities);
+}
+
+cv::Mat StereoMatcher::Compute(const cv::Mat& left_rect, const cv::Mat& right_rect) const {
+  if (left_rect.size() != right_rect.size() || left_rect.type() != right_rect.type() || left_rect.empty())
+    throw InputError("stereo matcher: the rectified images differ in size or type");
+  const StereoMatcherParams& p = params_;
+  cv::Mat gl = Grey(left_rect), gr = Grey(right_rect);
+  const int pad = p.pad_left_border ? p.min_disparity_px + p.num_disparities : 0;
+  cv::Mat guide = left_rect;
+  if (pad > 0) {
+    cv::copyMakeBorder(gl, gl, 0, 0, pad, 0, cv::BORDER_CONSTANT, 0);
+    cv::copyMakeBorder(gr, gr, 0, 0, pad, 0, cv::BORDER_CONSTANT, 0);
+    cv::copyMakeBorder(left_rect, guide, 0, 0, pad, 0, cv::BORDER_REPLICATE);
+  }
+  const int cn = 1, bs2 = p.block_size * p.block_size;
+  auto left = cv::StereoSGBM::create(p.min_disparity_px, p.num_disparities, p.block_size,
+                                     int(p.p1_per_pixel * cn * bs2), int(p.p2_per_pixel * cn * bs2),
+                                     /*disp12MaxDiff=*/-1, /*preFilterCap=*/63, p.uniqueness_ratio,
+                                     p.speckle_window_px, p.speckle_range_px,
+                                     p.three_way ? cv::StereoSGBM::MODE_SGBM_3WAY : cv::StereoSGBM::MODE_SGBM);
+  cv::Mat dl16;
+  left->compute(gl, gr, dl16);
+
+  cv::Mat disparity;
+  if (p.consistency == ConsistencyCheck::kLeftRight) {
+    auto right = cv::ximgproc::createRightMatcher(left);
+    cv::Mat dr16;
+    right->compute(gr, gl, dr16);
+    if (p.wls) {
+      auto wls = cv::ximgproc::createDisparityWLSFilter(left);
+      wls->setLambda(p.wls_lambda);
+      wls->setSigmaColor(p.wls_sigma_colour);
+      wls->setLRCthresh(static_cast<int>(std::lround(p.left_right_tolerance_px * 16)));
+      cv::Mat filtered16;
+      wls->filter(dl16, guide, filtered16, dr16);
+      const cv::Mat conf = wls->getConfidenceMap();
+      disparity = ToFloat(filtered16, p.min_disparity_px);
+      for (int r = 0; r < disparity.rows; ++r) {
+        auto* d = disparity.ptr<float>(r);
+        const auto* c = conf.ptr<float>(r);
+        for (int col = 0; col < disparity.cols; ++col)
+          if (c[col] < p.min_wls_confidence) d[col] = kNaN;
+      }
+    } else {
+      disparity = ToFloat(dl16, p.min_disparity_px);
+      // dr16 holds −d_right (ximgproc's right matcher); a left pixel x with disparity d must find
+      // the same disparity at x − d in the right view.
+      for (int r = 0; r < disparity.rows; ++r) {
+        auto* d = disparity.ptr<float>(r);
+        const auto* s = dr16.ptr<short>(r);
+        for (int c = 0; c < disparity.cols; ++c) {
+          if (std::isnan(d[c])) continue;
+          const int xr = static_cast<int>(std::lround(c - d[c]));
+          if (xr < 0 || xr >= disparity.cols) { d[c] = kNaN; continue; }
+          const float dr = -s[xr] / 16.0f;
+          if (!(std::abs(dr - d[c]) <= p.left_right_tolerance_px)) d[c] = kNaN;
+        }
+      }
+      if (p.max_fill_px > 0) FillOcclusions(&disparity, p.max_fill_px);
+    }
+  } else {
+    disparity = ToFloat(dl16, p.min_disparity_px);
+    if (p.consistency == ConsistencyCheck::kOcclusion) RejectOccluded(&disparity, p.left_right_tolerance_px);
+    if (p.max_fill_px > 0) FillOcclusions(&disparity, p.max_fill_px);
+  }
+  if (pad > 0) {
+    disparity = disparity.colRange(pad, disparity.cols).clone();
+    gl = gl.colRange(pad, gl.cols);
+  }
+  // Nothing is known where the rectified left image is the black border.
+  for (int r = 0; r < disparity.rows; ++r) {
+    const auto* g = gl.ptr<unsigned char>(r);
+    auto* d = disparity.ptr<float>(r);
+    for (int c = 0; c < disparity.cols; ++c)
+      if (g[c] == 0) d[c] = kNaN;
+  }
+  return disparity;
+}
+
+cv::Mat OpenCvDefaultSgbm(const cv::Mat& left_rect, const cv::Mat& right_rect, int min_disparity_px,
+                          int num_disparities) {
+  auto sgbm = cv::StereoSGBM::create(min_disparity_px, RoundUp16(num_disparities));
+  cv::Mat d16;
+  sgbm->compute(Grey(left_rect), Grey(right_rect), d16);
+  return ToFloat(d16, min_disparity_px);
+}
+
+}  // namespace trocar::perception
