@@ -22,6 +22,11 @@ include(TrocarTargetDefaults)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(embree 3 REQUIRED)
 find_package(octomap REQUIRED)
+# PCL: only the components perception uses. Debian 12's PCLConfig loads VTK 9.1 even for these,
+# and VTK's exported targets need MPI::MPI_C: find MPI first (see docs/decisions.md).
+enable_language(C)
+find_package(MPI COMPONENTS C QUIET)
+find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search features sample_consensus segmentation)
 find_package(OpenCV 4.5 REQUIRED COMPONENTS core imgcodecs imgproc calib3d video ximgproc)
 if(TROCAR_BUILD_PIPELINES)
   find_package(CLI11 2.1 REQUIRED)

@@ -1,0 +1,91 @@
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <vector>
+
+#include "trocar/common/types.hpp"
+
+namespace trocar::perception {
+
+/// Label values of the label image (CV_16UC1).
+inline constexpr std::uint16_t kLabelUnknown = 0;          ///< No depth.
+inline constexpr std::uint16_t kLabelFirstInstrument = 1;  ///< Instrument i has label 1 + i.
+inline constexpr std::uint16_t kLabelTissue = 64;          ///< Tissue in no organ cluster.
+inline constexpr std::uint16_t kLabelFirstOrgan = 65;      ///< Organ cluster j has label 65 + j.
+
+struct SegmentationParams {
+  // Colour prior: instruments are grey or black metal (HSV, OpenCV's 8-bit scales).
+  int max_instrument_saturation = 60;  ///< S (0–255) below this is metal-grey...
+  int min_instrument_value = 25;       ///< ...between this value (V, 0–255)...
+  int max_instrument_value = 235;      ///< ...and this one (whiter is a specular highlight on tissue).
+  int max_black_value = 45;            ///< Any pixel darker than this (V) is black shaft coating.
+  // Geometry: RANSAC cylinder fits of the shafts (PCL SACMODEL_CYLINDER with normals).
+  int candidate_stride_px = 3;         ///< Candidate pixels subsampled on this grid for the fit.
+  int normal_neighbours = 24;          ///< k of the k-nearest-neighbour normals.
+  double cylinder_distance_m = 0.0015; ///< RANSAC inlier distance from the cylinder surface.
+  /// PCL adds weight·angle (radians) to (1 − weight)·distance (metres): 0.005 makes a 0.1 rad
+  /// normal error count as 0.5 mm, comparable with the depth noise of a 5 mm shaft.
+  double normal_distance_weight = 0.005;
+  double min_radius_m = 0.0015;        ///< Laparoscopic instruments: 3–12 mm diameter.
+  double max_radius_m = 0.0065;
+  int ransac_iterations = 500;
+  int min_instrument_points = 60;      ///< Inliers (on the subsampled grid) to accept a shaft.
+  int max_instruments = 3;
+  double label_margin_m = 0.002;       ///< Pixels within radius + margin of a fitted axis are the tool.
+  // Organs: Euclidean clustering of the tissue on the organised grid.
+  double organ_cluster_distance_m = 0.004;  ///< Neighbouring pixels closer than this join a cluster.
+  int min_organ_pixels = 400;          ///< Smaller clusters stay plain tissue.
+  int organ_stride_px = 4;             ///< Clustering grid (labels are copied to the full grid).
+};
+
+/// One instrument shaft seen by the camera, as a capsule in frame C.
+struct InstrumentDetection {
+  Vec3 axis_point_C = Vec3::Zero();  ///< A point of the axis.
+  Vec3 axis_dir_C = Vec3::UnitZ();   ///< Unit axis direction, pointing from the shaft to the tip.
+  double radius_m = 0.0;
+  Vec3 tip_C = Vec3::Zero();         ///< The visible end of the shaft inside the image.
+  Vec3 base_C = Vec3::Zero();        ///< The visible end towards the image border (the trocar side).
+  int inliers = 0;                   ///< RANSAC inliers (subsampled grid).
+  int pixels = 0;                    ///< Labelled pixels.
+};
+
+struct SegmentationTimings {
+  double colour_ms = 0.0, fit_ms = 0.0, label_ms = 0.0, organs_ms = 0.0, total_ms = 0.0;
+};
+
+struct SegmentationResult {
+  cv::Mat labels;  ///< CV_16UC1 on the input grid (see the kLabel* values).
+  std::vector<InstrumentDetection> instruments;
+  int organs = 0;
+  SegmentationTimings timings;
+};
+
+/// Instruments versus tissue, and organs as clusters, on an organised cloud: `points_C` CV_32FC3
+/// (NaN where unknown) and its `colour` CV_8UC3 BGR on the same grid. Deterministic (PCL's RANSAC
+/// with its fixed seed).
+class Segmenter {
+ public:
+  explicit Segmenter(const SegmentationParams& params = {});
+  [[nodiscard]] SegmentationResult Segment(const cv::Mat& points_C, const cv::Mat& colour) const;
+  [[nodiscard]] const SegmentationParams& params() const { return params_; }
+
+ private:
+  SegmentationParams params_;
+};
+
+/// The least-squares intersection of 3-D lines (instrument axes over several frames meet at the
+/// trocar): the point minimising the sum of squared distances to the lines.
+struct RcmEstimate {
+  bool valid = false;        ///< At least two lines, not all parallel (conditioning below).
+  Vec3 point = Vec3::Zero();
+  double rms_distance_m = 0.0;  ///< RMS distance of the point to the lines.
+  double min_eigenvalue = 0.0;  ///< Of Σ(I − d dᵀ)/n: 0 when the lines are parallel.
+  int lines = 0;
+};
+
+/// `points[i]`, `dirs[i]`: a point and a direction of line i (any frame, directions any length).
+[[nodiscard]] RcmEstimate EstimateRcm(const std::vector<Vec3>& points, const std::vector<Vec3>& dirs);
+
+}  // namespace trocar::perception

@@ -1,0 +1,245 @@
+#include "trocar/perception/segmentation.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <pcl/features/normal_3d.h>
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+#include <pcl/sample_consensus/method_types.h>
+#include <pcl/sample_consensus/model_types.h>
+#include <pcl/search/kdtree.h>
+#include <pcl/segmentation/euclidean_cluster_comparator.h>
+#include <pcl/segmentation/organized_connected_component_segmentation.h>
+#include <pcl/segmentation/sac_segmentation.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "trocar/common/status.hpp"
+
+namespace trocar::perception {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+bool Finite(const cv::Vec3f& p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
+
+/// Distance from the image border of pixel (u, v).
+int BorderDistance(const cv::Point& px, cv::Size size) {
+  return std::min({px.x, px.y, size.width - 1 - px.x, size.height - 1 - px.y});
+}
+
+}  // namespace
+
+Segmenter::Segmenter(const SegmentationParams& p) : params_(p) {
+  if (p.candidate_stride_px < 1 || p.organ_stride_px < 1) throw InputError("segmenter: strides must be >= 1");
+  if (!(p.min_radius_m > 0.0) || !(p.max_radius_m > p.min_radius_m))
+    throw InputError("segmenter: need 0 < min_radius_m < max_radius_m");
+  if (p.max_instruments < 0 || p.max_instruments > kLabelTissue - kLabelFirstInstrument)
+    throw InputError("segmenter: max_instruments must be in [0, 63]");
+}
+
+SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& colour) const {
+  if (points_C.type() != CV_32FC3 || colour.type() != CV_8UC3 || points_C.size() != colour.size())
+    throw InputError("segmenter: expected CV_32FC3 points and CV_8UC3 colour of one size");
+  const SegmentationParams& p = params_;
+  const auto t0 = Clock::now();
+  SegmentationResult out;
+  const cv::Size size = points_C.size();
+  out.labels = cv::Mat(size, CV_16UC1, cv::Scalar(kLabelUnknown));
+
+  // 1. Colour prior.
+  cv::Mat hsv, grey, black, mask;
+  cv::cvtColor(colour, hsv, cv::COLOR_BGR2HSV);
+  cv::inRange(hsv, cv::Scalar(0, 0, p.min_instrument_value),
+              cv::Scalar(180, p.max_instrument_saturation - 1, p.max_instrument_value), grey);
+  cv::inRange(hsv, cv::Scalar(0, 0, 0), cv::Scalar(180, 255, p.max_black_value - 1), black);
+  cv::bitwise_or(grey, black, mask);
+  cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  const auto t1 = Clock::now();
+
+  // 2. Candidate points on the subsampled grid, their normals, and RANSAC cylinders.
+  auto cloud = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+  std::vector<cv::Point> pixel_of;
+  for (int v = 0; v < size.height; v += p.candidate_stride_px)
+    for (int u = 0; u < size.width; u += p.candidate_stride_px) {
+      const cv::Vec3f q = points_C.at<cv::Vec3f>(v, u);
+      if (!mask.at<unsigned char>(v, u) || !Finite(q)) continue;
+      cloud->push_back(pcl::PointXYZ(q[0], q[1], q[2]));
+      pixel_of.emplace_back(u, v);
+    }
+  std::vector<bool> taken(cloud->size(), false);
+  for (int k = 0; k < p.max_instruments; ++k) {
+    auto sub = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+    std::vector<int> sub_to_all;
+    for (std::size_t i = 0; i < cloud->size(); ++i)
+      if (!taken[i]) {
+        sub->push_back((*cloud)[i]);
+        sub_to_all.push_back(static_cast<int>(i));
+      }
+    if (static_cast<int>(sub->size()) < p.min_instrument_points) break;
+    auto normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
+    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
+    ne.setSearchMethod(pcl::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
+    ne.setInputCloud(sub);
+    ne.setKSearch(p.normal_neighbours);
+    ne.compute(*normals);
+
+    pcl::SACSegmentationFromNormals<pcl::PointXYZ, pcl::Normal> seg;
+    seg.setOptimizeCoefficients(true);
+    seg.setModelType(pcl::SACMODEL_CYLINDER);
+    seg.setMethodType(pcl::SAC_RANSAC);
+    seg.setNormalDistanceWeight(p.normal_distance_weight);
+    seg.setMaxIterations(p.ransac_iterations);
+    seg.setDistanceThreshold(p.cylinder_distance_m);
+    seg.setRadiusLimits(p.min_radius_m, p.max_radius_m);
+    seg.setInputCloud(sub);
+    seg.setInputNormals(normals);
+    pcl::PointIndices inliers;
+    pcl::ModelCoefficients coeff;
+    seg.segment(inliers, coeff);
+    if (static_cast<int>(inliers.indices.size()) < p.min_instrument_points || coeff.values.size() != 7) break;
+
+    InstrumentDetection det;
+    det.axis_point_C = Vec3(coeff.values[0], coeff.values[1], coeff.values[2]);
+    det.axis_dir_C = Vec3(coeff.values[3], coeff.values[4], coeff.values[5]).normalized();
+    det.radius_m = coeff.values[6];
+    det.inliers = static_cast<int>(inliers.indices.size());
+    double tmin = std::numeric_limits<double>::infinity(), tmax = -tmin;
+    cv::Point px_min, px_max;
+    for (const int i : inliers.indices) {
+      const auto& q = (*sub)[i];
+      const double t = (Vec3(q.x, q.y, q.z) - det.axis_point_C).dot(det.axis_dir_C);
+      if (t < tmin) { tmin = t; px_min = pixel_of[sub_to_all[i]]; }
+      if (t > tmax) { tmax = t; px_max = pixel_of[sub_to_all[i]]; }
+    }
+    // A shaft is long: a "cylinder" shorter than two diameters is a blob of grey tissue.
+    if (tmax - tmin < 4.0 * det.radius_m) {
+      for (const int i : inliers.indices) taken[sub_to_all[i]] = true;
+      continue;
+    }
+    // The trocar side leaves the image: the end nearer the border is the base.
+    if (BorderDistance(px_max, size) < BorderDistance(px_min, size)) {
+      det.axis_dir_C = -det.axis_dir_C;
+      std::swap(tmin, tmax);
+      tmin = -tmin;
+      tmax = -tmax;
+    }
+    det.base_C = det.axis_point_C + tmin * det.axis_dir_C;
+    det.tip_C = det.axis_point_C + tmax * det.axis_dir_C;
+    // Remove every candidate of this tool (inliers and its jaws near the axis) before the next fit.
+    for (std::size_t i = 0; i < cloud->size(); ++i) {
+      const Vec3 q((*cloud)[i].x, (*cloud)[i].y, (*cloud)[i].z);
+      const double t = (q - det.axis_point_C).dot(det.axis_dir_C);
+      const double r = (q - det.axis_point_C - t * det.axis_dir_C).norm();
+      if (r <= det.radius_m + 2.0 * p.label_margin_m) taken[i] = true;
+    }
+    out.instruments.push_back(det);
+  }
+  const auto t2 = Clock::now();
+
+  // 3. Labels: the tools by geometry, the rest with depth is tissue.
+  for (int v = 0; v < size.height; ++v) {
+    const auto* q = points_C.ptr<cv::Vec3f>(v);
+    auto* l = out.labels.ptr<std::uint16_t>(v);
+    for (int u = 0; u < size.width; ++u) {
+      if (!Finite(q[u])) continue;
+      l[u] = kLabelTissue;
+      const Vec3 x(q[u][0], q[u][1], q[u][2]);
+      for (std::size_t k = 0; k < out.instruments.size(); ++k) {
+        const InstrumentDetection& d = out.instruments[k];
+        const double t = (x - d.base_C).dot(d.axis_dir_C);
+        const double len = (d.tip_C - d.base_C).norm();
+        if (t < -p.label_margin_m || t > len + p.label_margin_m) continue;
+        if ((x - d.base_C - t * d.axis_dir_C).norm() <= d.radius_m + p.label_margin_m) {
+          l[u] = static_cast<std::uint16_t>(kLabelFirstInstrument + k);
+          ++out.instruments[k].pixels;
+          break;
+        }
+      }
+    }
+  }
+  const auto t3 = Clock::now();
+
+  // 4. Organs: Euclidean connected components of the tissue on the organised grid.
+  const int s = p.organ_stride_px;
+  auto grid = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>((size.width + s - 1) / s, (size.height + s - 1) / s);
+  grid->is_dense = false;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (int gv = 0; gv < static_cast<int>(grid->height); ++gv)
+    for (int gu = 0; gu < static_cast<int>(grid->width); ++gu) {
+      const int u = gu * s, v = gv * s;
+      const cv::Vec3f q = points_C.at<cv::Vec3f>(v, u);
+      auto& g = grid->at(gu, gv);
+      if (out.labels.at<std::uint16_t>(v, u) == kLabelTissue) g = pcl::PointXYZ(q[0], q[1], q[2]);
+      else g = pcl::PointXYZ(nan, nan, nan);
+    }
+  auto comparator = pcl::make_shared<pcl::EuclideanClusterComparator<pcl::PointXYZ, pcl::Label>>();
+  comparator->setInputCloud(grid);
+  comparator->setDistanceThreshold(static_cast<float>(p.organ_cluster_distance_m), false);
+  pcl::OrganizedConnectedComponentSegmentation<pcl::PointXYZ, pcl::Label> occ(comparator);
+  occ.setInputCloud(grid);
+  pcl::PointCloud<pcl::Label> cluster_labels;
+  std::vector<pcl::PointIndices> clusters;
+  occ.segment(cluster_labels, clusters);
+  std::vector<std::pair<std::size_t, std::size_t>> by_size;  // (size, cluster)
+  const std::size_t min_grid = std::max<std::size_t>(1, static_cast<std::size_t>(p.min_organ_pixels / (s * s)));
+  for (std::size_t c = 0; c < clusters.size(); ++c)
+    if (clusters[c].indices.size() >= min_grid) by_size.emplace_back(clusters[c].indices.size(), c);
+  std::sort(by_size.rbegin(), by_size.rend());
+  const std::size_t max_organs = std::numeric_limits<std::uint16_t>::max() - kLabelFirstOrgan;
+  cv::Mat organ_grid(static_cast<int>(grid->height), static_cast<int>(grid->width), CV_16UC1, cv::Scalar(0));
+  for (std::size_t k = 0; k < by_size.size() && k < max_organs; ++k)
+    for (const int idx : clusters[by_size[k].second].indices)
+      organ_grid.at<std::uint16_t>(idx / static_cast<int>(grid->width), idx % static_cast<int>(grid->width)) =
+          static_cast<std::uint16_t>(kLabelFirstOrgan + k);
+  out.organs = static_cast<int>(std::min(by_size.size(), max_organs));
+  for (int v = 0; v < size.height; ++v) {
+    auto* l = out.labels.ptr<std::uint16_t>(v);
+    const auto* g = organ_grid.ptr<std::uint16_t>(v / s);
+    for (int u = 0; u < size.width; ++u)
+      if (l[u] == kLabelTissue && g[u / s] != 0) l[u] = g[u / s];
+  }
+  const auto t4 = Clock::now();
+  out.timings = {Ms(t0, t1), Ms(t1, t2), Ms(t2, t3), Ms(t3, t4), Ms(t0, t4)};
+  return out;
+}
+
+RcmEstimate EstimateRcm(const std::vector<Vec3>& points, const std::vector<Vec3>& dirs) {
+  RcmEstimate e;
+  e.lines = static_cast<int>(std::min(points.size(), dirs.size()));
+  if (e.lines < 2) return e;
+  // Σ (I − d dᵀ)(x − a) = 0: the normal equations of the squared distances to the lines.
+  Mat3 A = Mat3::Zero();
+  Vec3 b = Vec3::Zero();
+  for (int i = 0; i < e.lines; ++i) {
+    const double n = dirs[i].norm();
+    if (!(n > 0.0)) return e;
+    const Vec3 d = dirs[i] / n;
+    const Mat3 P = Mat3::Identity() - d * d.transpose();
+    A += P;
+    b += P * points[i];
+  }
+  const Eigen::SelfAdjointEigenSolver<Mat3> eig(A / e.lines);
+  e.min_eigenvalue = eig.eigenvalues()(0);
+  if (e.min_eigenvalue < 1e-6) return e;  // lines within ~0.1° of parallel: no intersection
+  e.point = A.ldlt().solve(b);
+  double sq = 0.0;
+  for (int i = 0; i < e.lines; ++i) {
+    const Vec3 d = dirs[i].normalized();
+    const Vec3 r = (e.point - points[i]) - (e.point - points[i]).dot(d) * d;
+    sq += r.squaredNorm();
+  }
+  e.rms_distance_m = std::sqrt(sq / e.lines);
+  e.valid = true;
+  return e;
+}
+
+}  // namespace trocar::perception

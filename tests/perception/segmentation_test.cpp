@@ -1,0 +1,107 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <set>
+
+#include "synthetic_frame.hpp"
+#include "test_config.hpp"
+#include "trocar/common/status.hpp"
+#include "trocar/perception/segmentation.hpp"
+
+namespace trocar::perception {
+namespace {
+
+double AngleDeg(const Vec3& a, const Vec3& b) {
+  return std::acos(std::min(1.0, std::abs(a.normalized().dot(b.normalized())))) * 180.0 / M_PI;
+}
+
+TEST(Segmentation, InstrumentIouAndShaftAxisOnRenderedFrames) {
+  std::mt19937 rng(test::Seed());
+  const Segmenter seg;
+  double worst_iou = 1.0, worst_angle = 0.0;
+  for (int k = 0; k < 12; ++k) {
+    const test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour);
+    SCOPED_TRACE(::testing::Message() << "frame " << k);
+    ASSERT_EQ(r.instruments.size(), 1u);
+    long inter = 0, uni = 0;
+    for (int v = 0; v < f.truth.rows; ++v)
+      for (int u = 0; u < f.truth.cols; ++u) {
+        const bool t = f.truth.at<unsigned char>(v, u) == 2;
+        const bool p = r.labels.at<std::uint16_t>(v, u) == kLabelFirstInstrument;
+        inter += t && p;
+        uni += t || p;
+      }
+    const double iou = double(inter) / double(uni);
+    const InstrumentDetection& d = r.instruments[0];
+    const double angle = AngleDeg(d.axis_dir_C, f.shaft_tip - f.shaft_base);
+    worst_iou = std::min(worst_iou, iou);
+    worst_angle = std::max(worst_angle, angle);
+    EXPECT_GE(iou, 0.8);
+    EXPECT_LE(angle, 2.0);
+    EXPECT_NEAR(d.radius_m, f.shaft_radius, 0.0005);
+    // The axis points from the border (trocar side) towards the tip.
+    EXPECT_GT(d.axis_dir_C.dot(f.shaft_tip - f.shaft_base), 0.0);
+    // The fitted tip lies on the true axis near the true tip (the rounded end is partly hidden).
+    EXPECT_LT((d.tip_C - f.shaft_tip).norm(), 2.0 * f.shaft_radius + 0.002);
+    // Wall and bladder are different organ clusters.
+    std::set<int> wall, bladder;
+    for (int v = 0; v < f.truth.rows; v += 4)
+      for (int u = 0; u < f.truth.cols; u += 4) {
+        const int l = r.labels.at<std::uint16_t>(v, u);
+        if (l < kLabelFirstOrgan) continue;
+        (f.truth.at<unsigned char>(v, u) == 0 ? wall : f.truth.at<unsigned char>(v, u) == 1 ? bladder : wall).insert(l);
+      }
+    EXPECT_GE(r.organs, 2);
+    for (const int l : bladder) EXPECT_EQ(wall.count(l), 0u) << "label " << l << " in both organs";
+  }
+  std::printf("instrument IoU >= %.3f, shaft axis within %.3f deg over 12 rendered frames\n", worst_iou, worst_angle);
+}
+
+TEST(Segmentation, NoInstrumentOnTissueOnly) {
+  std::mt19937 rng(test::Seed() + 1);
+  test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+  // Replace the tool's pixels by the wall behind: a frame of tissue only.
+  for (int v = 0; v < f.truth.rows; ++v)
+    for (int u = 0; u < f.truth.cols; ++u)
+      if (f.truth.at<unsigned char>(v, u) == 2) f.points_C.at<cv::Vec3f>(v, u) = cv::Vec3f::all(NAN);
+  const SegmentationResult r = Segmenter().Segment(f.points_C, f.colour);
+  EXPECT_TRUE(r.instruments.empty());
+}
+
+TEST(RcmEstimate, RecoversTheTrocarFromNoisyAxesAndRejectsParallelLines) {
+  std::mt19937 rng(test::Seed());
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Vec3 rcm(0.05 * n(rng), 0.05 * n(rng), 0.05 * n(rng));
+    std::vector<Vec3> pts, dirs;
+    for (int i = 0; i < 10; ++i) {
+      // Axes through the trocar within a 40° cone, seen with 0.3 mm / 0.2° errors.
+      const Vec3 d = (Vec3(0, 0, 1) + 0.35 * Vec3(n(rng), n(rng), 0)).normalized();
+      const Vec3 noisy_d = (d + 0.0035 * Vec3(n(rng), n(rng), n(rng))).normalized();
+      pts.push_back(rcm + 0.08 * d + 0.0003 * Vec3(n(rng), n(rng), n(rng)));
+      dirs.push_back(noisy_d);
+    }
+    const RcmEstimate e = EstimateRcm(pts, dirs);
+    ASSERT_TRUE(e.valid);
+    EXPECT_LT((e.point - rcm).norm(), 0.003) << trial;  // ~3σ of the propagated axis errors
+    EXPECT_LT(e.rms_distance_m, 0.002);
+  }
+  EXPECT_FALSE(EstimateRcm({Vec3(0, 0, 0), Vec3(1, 0, 0)}, {Vec3(0, 0, 1), Vec3(0, 0, 2)}).valid);
+  EXPECT_FALSE(EstimateRcm({Vec3(0, 0, 0)}, {Vec3(0, 0, 1)}).valid);
+  // Two exact lines crossing at (1, 2, 3).
+  const RcmEstimate x = EstimateRcm({Vec3(1, 2, 0), Vec3(0, 2, 3)}, {Vec3(0, 0, 1), Vec3(1, 0, 0)});
+  ASSERT_TRUE(x.valid);
+  EXPECT_LT((x.point - Vec3(1, 2, 3)).norm(), 1e-12);
+}
+
+TEST(Segmentation, BadInputIsAnInputError) {
+  EXPECT_THROW((void)Segmenter().Segment(cv::Mat(4, 4, CV_32FC3), cv::Mat(4, 5, CV_8UC3)), InputError);
+  SegmentationParams p;
+  p.max_radius_m = p.min_radius_m;
+  EXPECT_THROW(Segmenter{p}, InputError);
+}
+
+}  // namespace
+}  // namespace trocar::perception
