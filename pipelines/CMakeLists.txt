@@ -1,8 +1,9 @@
 # The `trocar` command: thin subcommands composing the module libraries.
 add_executable(trocar src/main.cpp src/info_command.cpp src/modulate_command.cpp src/json_input.cpp
                       src/depthmap_command.cpp src/scene_io.cpp src/depthmap_regress_command.cpp
-                      src/dtr_command.cpp)
+                      src/dtr_command.cpp src/perception_commands.cpp)
 trocar_target_defaults(trocar)
-target_link_libraries(trocar PRIVATE trocar::common trocar::control trocar::datasets CLI11::CLI11
+target_link_libraries(trocar PRIVATE trocar::common trocar::control trocar::perception trocar::datasets
+                                     opencv_imgproc opencv_calib3d CLI11::CLI11
                                      nlohmann_json::nlohmann_json)
 install(TARGETS trocar EXPORT trocarTargets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

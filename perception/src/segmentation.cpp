@@ -68,8 +68,11 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
   // 2. Candidate points on the subsampled grid, their normals, and RANSAC cylinders.
   auto cloud = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
   std::vector<cv::Point> pixel_of;
-  for (int v = 0; v < size.height; v += p.candidate_stride_px)
-    for (int u = 0; u < size.width; u += p.candidate_stride_px) {
+  int stride = p.candidate_stride_px;
+  const int n_mask = cv::countNonZero(mask);
+  while (n_mask / (stride * stride) > p.max_candidates) ++stride;
+  for (int v = 0; v < size.height; v += stride)
+    for (int u = 0; u < size.width; u += stride) {
       const cv::Vec3f q = points_C.at<cv::Vec3f>(v, u);
       if (!mask.at<unsigned char>(v, u) || !Finite(q)) continue;
       cloud->push_back(pcl::PointXYZ(q[0], q[1], q[2]));

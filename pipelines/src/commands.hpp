@@ -15,6 +15,9 @@ Action AddModulateCommand(CLI::App& app);
 Action AddDepthmapCommand(CLI::App& app);
 Action AddDepthmapRegressCommand(CLI::App& app);
 Action AddDtrCommand(CLI::App& app);
+Action AddDepthCommand(CLI::App& app);
+Action AddSegmentCommand(CLI::App& app);
+Action AddCalibrateCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

@@ -27,6 +27,9 @@ int main(int argc, char** argv) {
   add(trocar::cli::AddDepthmapCommand(app));
   add(trocar::cli::AddDepthmapRegressCommand(app));
   add(trocar::cli::AddDtrCommand(app));
+  add(trocar::cli::AddDepthCommand(app));
+  add(trocar::cli::AddSegmentCommand(app));
+  add(trocar::cli::AddCalibrateCommand(app));
 
   // CLI11 reports an unknown first word as "A subcommand is required"; name it instead.
   const auto is_subcommand = [&](const std::string& word) {

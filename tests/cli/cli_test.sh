@@ -86,4 +86,39 @@ if [[ -f $geb ]]; then
 else
   echo "skip depthmap: $geb not found"
 fi
+# trocar depth / segment / calibrate on the shared SCARED pair and OpenCV chessboards.
+scared=${TROCAR_SHARED_DATA:-}/scared_ds1_kf1
+boards=${TROCAR_SHARED_DATA:-}/opencv_stereo_calib
+if [[ -f $scared/Left_Image.png ]]; then
+  L=$scared/Left_Image.png; R=$scared/Right_Image.png; C=$scared/calib_ds1_kf1_test_calib.json
+  pout=$tmp/perception; mkdir -p "$pout"
+  check depth_ok 0 '"residual_before_px":0\.[0-4]' stdout -- depth --left "$L" --right "$R" --calib "$C" --out "$pout/d.tiff"
+  for f in d.tiff d.ply d.png d.json; do
+    [[ -s $pout/$f ]] && echo "ok   depth_wrote_$f" || { echo "FAIL depth did not write $f"; fail=1; }
+  done
+  check segment_ok 0 '"instruments":\[' stdout -- segment --left "$L" --right "$R" --calib "$C" --out "$pout/s.png"
+  check depth_missing_image 2 'nope.png: image not found' stderr -- depth --left "$pout/nope.png" --right "$R" --calib "$C" --out "$pout/bad1.tiff"
+  head -c 5000 "$L" >"$pout/truncated.png"
+  check depth_truncated_image 2 'truncated.png: unreadable or truncated' stderr -- depth --left "$pout/truncated.png" --right "$R" --calib "$C" --out "$pout/bad2.tiff"
+  grep -v '"T"' "$C" | sed 's/"R": {/"T_removed": 1, "R": {/' >"$pout/no_t.json"
+  python3 - "$C" "$pout/no_t.json" <<'PY' 2>/dev/null || sed '/"T": {/,/}/d' "$C" >"$pout/no_t.json"
+import json, sys
+d = json.load(open(sys.argv[1])); d.pop("T"); json.dump(d, open(sys.argv[2], "w"))
+PY
+  check depth_calib_missing_key 2 'no_t.json: T: missing' stderr -- depth --left "$L" --right "$R" --calib "$pout/no_t.json" --out "$pout/bad3.tiff"
+  check depth_wrong_size 2 'is for 1280x1024 images' stderr -- depth --left "$boards/left01.jpg" --right "$boards/right01.jpg" --calib "$C" --out "$pout/bad4.tiff"
+  check depth_mismatched_pair 2 'left01.jpg is 640x480 but .*Right_Image.png is 1280x1024' stderr -- depth --left "$boards/left01.jpg" --right "$R" --calib "$C" --out "$pout/bad5.tiff"
+  if ls "$pout" | grep -q '^bad'; then echo "FAIL depth left output behind on bad input"; fail=1
+  else echo "ok   depth_no_output_on_bad_input"; fi
+else
+  echo "skip depth: $scared not found"
+fi
+if [[ -f $boards/stereo_calib.xml ]]; then
+  check calibrate_rms_under_half_pixel 0 '"rms_px":0\.[0-4]' stdout -- calibrate --list "$boards/stereo_calib.xml" --out "$tmp/cal.yaml"
+  check calibrate_output_reads_back 0 '"residual_before_px"' stdout -- depth --left "$boards/left01.jpg" --right "$boards/right01.jpg" --calib "$tmp/cal.yaml" --min-depth 0.2 --max-depth 2 --out "$tmp/board_depth.tiff"
+  echo '<?xml version="1.0"?><opencv_storage><imagelist>"left01.jpg"</imagelist></opencv_storage>' >"$tmp/odd.xml"
+  check calibrate_odd_list 2 'odd.xml: imagelist: expected left/right pairs' stderr -- calibrate --list "$tmp/odd.xml" --out "$tmp/cal2.yaml"
+else
+  echo "skip calibrate: $boards not found"
+fi
 exit $fail

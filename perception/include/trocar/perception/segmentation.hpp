@@ -30,7 +30,8 @@ struct SegmentationParams {
   double normal_distance_weight = 0.005;
   double min_radius_m = 0.0015;        ///< Laparoscopic instruments: 3–12 mm diameter.
   double max_radius_m = 0.0065;
-  int ransac_iterations = 500;
+  int ransac_iterations = 200;         ///< RANSAC stops earlier once a shaft explains its points.
+  int max_candidates = 3000;           ///< The stride grows until at most this many candidates remain.
   int min_instrument_points = 60;      ///< Inliers (on the subsampled grid) to accept a shaft.
   int max_instruments = 3;
   double label_margin_m = 0.002;       ///< Pixels within radius + margin of a fitted axis are the tool.

@@ -1,0 +1,309 @@
+// `trocar depth`, `trocar segment`, `trocar calibrate`: the perception jobs on stereo pairs.
+// Thin: read inputs (datasets), run perception, write outputs all or nothing, print one JSON line.
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+
+#include "commands.hpp"
+#include "json_input.hpp"
+#include "trocar/datasets/calibration_io.hpp"
+#include "trocar/datasets/frame_io.hpp"
+#include "trocar/datasets/image_io.hpp"
+#include "trocar/perception/segmentation.hpp"
+#include "trocar/perception/stereo_depth.hpp"
+
+namespace trocar::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct StereoOptions {
+  std::string left, right, calib, out, profile = "fast";
+  int working_width = 640;
+  double min_depth = 0.035, max_depth = 0.30;
+};
+
+void AddStereoOptions(CLI::App* cmd, StereoOptions* o) {
+  cmd->add_option("--left", o->left, "Left image (unrectified)")->required();
+  cmd->add_option("--right", o->right, "Right image (unrectified)")->required();
+  cmd->add_option("--calib", o->calib, "Stereo calibration (OpenCV FileStorage YAML/XML/JSON)")->required();
+  cmd->add_option("--working-width", o->working_width, "Matching resolution width [px] (0: full)")
+      ->capture_default_str();
+  cmd->add_option("--profile", o->profile, "Matcher profile: fast (real time) or accurate (LR + WLS)")
+      ->check(CLI::IsMember({"fast", "accurate"}))->capture_default_str();
+  cmd->add_option("--min-depth", o->min_depth, "Nearest depth searched [m]")->capture_default_str();
+  cmd->add_option("--max-depth", o->max_depth, "Farthest depth searched [m]")->capture_default_str();
+}
+
+json Vec(const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+/// Reads the pair and the calibration, checks their sizes, and runs the depth pipeline.
+perception::DepthFrame RunDepth(const StereoOptions& o, StereoCalibration* calib_out = nullptr) {
+  StereoCalibration calib = datasets::ReadStereoCalibration(o.calib);
+  const cv::Mat left = datasets::ReadColourImage(o.left), right = datasets::ReadColourImage(o.right);
+  auto size = [](const cv::Mat& m) { return std::to_string(m.cols) + "x" + std::to_string(m.rows); };
+  if (left.size() != right.size())
+    throw InputError(o.left + " is " + size(left) + " but " + o.right + " is " + size(right));
+  if (calib.width == 0) {
+    calib.width = left.cols;
+    calib.height = left.rows;
+  } else if (calib.width != left.cols || calib.height != left.rows) {
+    throw InputError(o.left + " is " + size(left) + " but " + o.calib + " is for " + std::to_string(calib.width) +
+                     "x" + std::to_string(calib.height) + " images");
+  }
+  perception::StereoDepthParams p;
+  p.rectifier.working_width_px = o.working_width;
+  p.min_depth_m = o.min_depth;
+  p.max_depth_m = o.max_depth;
+  if (o.profile == "accurate") p.matcher = perception::StereoMatcherParams::Accurate();
+  if (calib_out) *calib_out = calib;
+  try {
+    perception::StereoDepth depth(calib, p);
+    return depth.Process(left, right);
+  } catch (const InputError& e) {
+    throw InputError(o.calib + ": " + e.what());
+  }
+}
+
+json DepthJson(const perception::DepthFrame& f) {
+  const int known = cv::countNonZero(f.depth_m == f.depth_m);
+  return {{"width", f.depth_m.cols},
+          {"height", f.depth_m.rows},
+          {"valid_fraction", double(known) / double(f.depth_m.total())},
+          {"timings_ms", {{"rectify", f.timings.rectify_ms}, {"self_check", f.timings.check_ms},
+                          {"match", f.timings.match_ms}, {"depth", f.timings.depth_ms}, {"total", f.timings.total_ms}}},
+          {"rectification", {{"residual_before_px", f.check.residual_before_px},
+                             {"residual_after_px", f.check.residual_after_px},
+                             {"corrected", f.check.corrected}, {"matches", f.check.matches},
+                             {"valid", f.check.valid}}}};
+}
+
+json CameraJson(const CameraIntrinsics& c) {
+  json K = json::array();
+  for (int r = 0; r < 3; ++r) K.push_back(json::array({c.K(r, 0), c.K(r, 1), c.K(r, 2)}));
+  return {{"K", K}, {"distortion", c.distortion}};
+}
+
+fs::path Sibling(const fs::path& p, const std::string& ext) {
+  fs::path s = p;
+  return s.replace_extension(ext);
+}
+
+void WriteFloatTiffMat(const fs::path& path, const cv::Mat& m) {
+  datasets::WriteFloatTiff(path, m.rows, m.cols, std::span<const float>(m.ptr<float>(0), m.total()));
+}
+
+void WriteText(const fs::path& path, const std::string& text) {
+  std::ofstream out(path);
+  out << text << "\n";
+  if (!out) throw Error(path.string() + ": write failed");
+}
+
+/// A colour overlay of the labels: instruments in green, organs in distinct hues.
+cv::Mat LabelPreview(const cv::Mat& labels, const cv::Mat& colour) {
+  cv::Mat out = colour.clone();
+  for (int v = 0; v < labels.rows; ++v)
+    for (int u = 0; u < labels.cols; ++u) {
+      const int l = labels.at<std::uint16_t>(v, u);
+      cv::Vec3b tint;
+      if (l == perception::kLabelUnknown) continue;
+      if (l < perception::kLabelTissue) tint = cv::Vec3b(0, 255, 0);
+      else if (l == perception::kLabelTissue) continue;
+      else {
+        const int k = l - perception::kLabelFirstOrgan;
+        tint = cv::Vec3b(static_cast<unsigned char>(80 * (k % 3) + 60), static_cast<unsigned char>(40 * (k % 5)),
+                         static_cast<unsigned char>(255 - 60 * (k % 4)));
+      }
+      auto& px = out.at<cv::Vec3b>(v, u);
+      for (int c = 0; c < 3; ++c) px[c] = static_cast<unsigned char>((px[c] + tint[c]) / 2);
+    }
+  return out;
+}
+
+}  // namespace
+
+Action AddDepthCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("depth", "Stereo depth of one pair in the unrectified left camera frame");
+  auto o = std::make_shared<StereoOptions>();
+  AddStereoOptions(cmd, o.get());
+  cmd->add_option("--out", o->out, "Depth TIFF (metres, NaN unknown); writes also .ply, .png, .json")->required();
+  return [o] {
+    const fs::path out(o->out);
+    if (out.extension() != ".tiff" && out.extension() != ".tif")
+      throw InputError(o->out + ": the output must be a .tiff or .tif file");
+    const perception::DepthFrame f = RunDepth(*o);
+    json line = DepthJson(f);
+    const json sidecar = {{"what", "depth, metres, z in the unrectified left camera frame C; NaN unknown"},
+                          {"camera", CameraJson(f.camera)}, {"left", o->left}, {"right", o->right},
+                          {"calibration", o->calib}, {"profile", o->profile}, {"trocar", kVersionString},
+                          {"frame", line}};
+    datasets::WriteAllOrNothing({
+        {out, [&](const fs::path& t) { WriteFloatTiffMat(t, f.depth_m); }},
+        {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour); }},
+        {Sibling(out, ".png"), [&](const fs::path& t) {
+           datasets::WriteColourPng(t, f.depth_m.rows, f.depth_m.cols,
+                                    std::span<const float>(f.depth_m.ptr<float>(0), f.depth_m.total()),
+                                    static_cast<float>(o->min_depth), static_cast<float>(o->max_depth));
+         }},
+        {Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); }},
+    });
+    std::cout << line.dump() << std::endl;
+    return kExitOk;
+  };
+}
+
+Action AddSegmentCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("segment", "Depth, then instruments (capsules) and organs (labels) of one pair");
+  auto o = std::make_shared<StereoOptions>();
+  AddStereoOptions(cmd, o.get());
+  cmd->add_option("--out", o->out, "Label image (16-bit PNG); writes also .preview.png, .ply, .json")->required();
+  return [o] {
+    const fs::path out(o->out);
+    if (out.extension() != ".png") throw InputError(o->out + ": the output must be a .png file");
+    const perception::DepthFrame f = RunDepth(*o);
+    const perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
+    json tools = json::array();
+    for (std::size_t k = 0; k < s.instruments.size(); ++k) {
+      const auto& d = s.instruments[k];
+      tools.push_back({{"label", perception::kLabelFirstInstrument + k}, {"radius_m", d.radius_m},
+                       {"tip_C", Vec(d.tip_C)}, {"base_C", Vec(d.base_C)}, {"axis_dir_C", Vec(d.axis_dir_C)},
+                       {"pixels", d.pixels}, {"inliers", d.inliers}});
+    }
+    json line = DepthJson(f);
+    line["instruments"] = tools;
+    line["organs"] = s.organs;
+    line["timings_ms"]["segment"] = {{"colour", s.timings.colour_ms}, {"fit", s.timings.fit_ms},
+                                     {"label", s.timings.label_ms}, {"organs", s.timings.organs_ms},
+                                     {"total", s.timings.total_ms}};
+    const json sidecar = {{"labels", {{"unknown", perception::kLabelUnknown},
+                                      {"instrument_first", perception::kLabelFirstInstrument},
+                                      {"tissue", perception::kLabelTissue},
+                                      {"organ_first", perception::kLabelFirstOrgan}}},
+                          {"camera", CameraJson(f.camera)}, {"frame", line}, {"trocar", kVersionString}};
+    fs::path preview = out;
+    preview.replace_extension(".preview.png");
+    datasets::WriteAllOrNothing({
+        {out, [&](const fs::path& t) { datasets::WriteImage(t, s.labels); }},
+        {preview, [&](const fs::path& t) { datasets::WriteImage(t, LabelPreview(s.labels, f.colour)); }},
+        {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour, s.labels); }},
+        {Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); }},
+    });
+    std::cout << line.dump() << std::endl;
+    return kExitOk;
+  };
+}
+
+namespace {
+
+struct CalibrateOptions {
+  std::string list, out;
+  int board_cols = 9, board_rows = 6;
+  double square_m = 0.025;
+};
+
+/// Image pairs from an OpenCV image list (`<imagelist>` of left, right, left, right, ...;
+/// paths relative to the list).
+std::vector<std::pair<fs::path, fs::path>> ReadImageList(const fs::path& list) {
+  if (!fs::is_regular_file(list)) throw InputError(list.string() + ": image list not found");
+  cv::FileStorage fsr;
+  try {
+    fsr.open(list.string(), cv::FileStorage::READ);
+  } catch (const cv::Exception& e) {
+    throw InputError(list.string() + ": not an OpenCV FileStorage image list: " + e.err);
+  }
+  const cv::FileNode n = fsr["imagelist"];
+  if (n.empty() || !(n.isSeq() || n.isString()))
+    throw InputError(list.string() + ": imagelist: missing or not a sequence of file names");
+  std::vector<std::string> names;
+  if (n.isString()) names.push_back(n.string());
+  else
+    for (const auto& it : n) names.push_back(static_cast<std::string>(it));
+  if (names.size() % 2 != 0 || names.empty())
+    throw InputError(list.string() + ": imagelist: expected left/right pairs, got " + std::to_string(names.size()) + " names");
+  std::vector<std::pair<fs::path, fs::path>> pairs;
+  for (std::size_t i = 0; i < names.size(); i += 2)
+    pairs.emplace_back(list.parent_path() / names[i], list.parent_path() / names[i + 1]);
+  return pairs;
+}
+
+}  // namespace
+
+Action AddCalibrateCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("calibrate", "Stereo calibration from chessboard pairs (OpenCV)");
+  auto o = std::make_shared<CalibrateOptions>();
+  cmd->add_option("--list", o->list, "OpenCV image list (left, right, left, right, ...)")->required();
+  cmd->add_option("--board-cols", o->board_cols, "Inner corners per row")->capture_default_str();
+  cmd->add_option("--board-rows", o->board_rows, "Inner corners per column")->capture_default_str();
+  cmd->add_option("--square", o->square_m, "Chessboard square side [m]")->capture_default_str();
+  cmd->add_option("--out", o->out, "Calibration to write (.yaml, .xml or .json)")->required();
+  return [o] {
+    const auto pairs = ReadImageList(o->list);
+    const cv::Size board(o->board_cols, o->board_rows);
+    std::vector<std::vector<cv::Point2f>> lp, rp;
+    std::vector<std::vector<cv::Point3f>> obj;
+    std::vector<cv::Point3f> corners3;
+    for (int r = 0; r < board.height; ++r)
+      for (int c = 0; c < board.width; ++c)
+        corners3.emplace_back(float(c * o->square_m), float(r * o->square_m), 0.f);
+    cv::Size size;
+    json skipped = json::array();
+    for (const auto& [lf, rf] : pairs) {
+      const cv::Mat l = datasets::ReadColourImage(lf), r = datasets::ReadColourImage(rf);
+      if (size.area() == 0) size = l.size();
+      if (l.size() != size || r.size() != size)
+        throw InputError(lf.string() + ": image size differs from the first pair's");
+      std::vector<cv::Point2f> cl, cr;
+      cv::Mat gl, gr;
+      cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
+      cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
+      const int flags = cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE;
+      if (!cv::findChessboardCorners(gl, board, cl, flags) || !cv::findChessboardCorners(gr, board, cr, flags)) {
+        skipped.push_back(lf.filename().string());
+        continue;
+      }
+      const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
+      cv::cornerSubPix(gl, cl, cv::Size(11, 11), cv::Size(-1, -1), term);
+      cv::cornerSubPix(gr, cr, cv::Size(11, 11), cv::Size(-1, -1), term);
+      lp.push_back(cl);
+      rp.push_back(cr);
+      obj.push_back(corners3);
+    }
+    if (obj.size() < 3)
+      throw InputError(o->list + ": the chessboard was found in " + std::to_string(obj.size()) +
+                       " pairs; at least 3 are needed");
+    cv::Mat K1, D1, K2, D2, R, T, E, F;
+    std::vector<cv::Mat> rv, tv;
+    const double rms1 = cv::calibrateCamera(obj, lp, size, K1, D1, rv, tv);
+    const double rms2 = cv::calibrateCamera(obj, rp, size, K2, D2, rv, tv);
+    const double rms = cv::stereoCalibrate(obj, lp, rp, K1, D1, K2, D2, size, R, T, E, F, cv::CALIB_USE_INTRINSIC_GUESS,
+                                           cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 100, 1e-6));
+    StereoCalibration calib;
+    calib.width = size.width;
+    calib.height = size.height;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) {
+        calib.left.K(r, c) = K1.at<double>(r, c);
+        calib.right.K(r, c) = K2.at<double>(r, c);
+        calib.R_right_left(r, c) = R.at<double>(r, c);
+      }
+    calib.left.distortion.assign(D1.begin<double>(), D1.end<double>());
+    calib.right.distortion.assign(D2.begin<double>(), D2.end<double>());
+    calib.t_right_left_m = Vec3(T.at<double>(0), T.at<double>(1), T.at<double>(2));
+    datasets::WriteStereoCalibration(o->out, calib, rms);
+    std::cout << json{{"pairs_used", obj.size()}, {"pairs_skipped", skipped}, {"rms_px", rms},
+                      {"rms_left_px", rms1}, {"rms_right_px", rms2}, {"baseline_m", calib.baseline_m()},
+                      {"out", o->out}}.dump()
+              << std::endl;
+    return kExitOk;
+  };
+}
+
+}  // namespace trocar::cli
