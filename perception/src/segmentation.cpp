@@ -63,6 +63,18 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
   cv::inRange(hsv, cv::Scalar(0, 0, 0), cv::Scalar(180, 255, p.max_black_value - 1), black);
   cv::bitwise_or(grey, black, mask);
   cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  {
+    cv::Mat blobs, stats, centroids;
+    const int n = cv::connectedComponentsWithStats(mask, blobs, stats, centroids, 8, CV_32S);
+    const double min_area = p.min_blob_fraction * size.area();
+    std::vector<unsigned char> keep(static_cast<std::size_t>(n), 0);
+    for (int i = 1; i < n; ++i) keep[i] = stats.at<int>(i, cv::CC_STAT_AREA) >= min_area ? 255 : 0;
+    for (int v = 0; v < size.height; ++v) {
+      const auto* b = blobs.ptr<int>(v);
+      auto* m = mask.ptr<unsigned char>(v);
+      for (int u = 0; u < size.width; ++u) m[u] = keep[b[u]];
+    }
+  }
   const auto t1 = Clock::now();
 
   // 2. Candidate points on the subsampled grid, their normals, and RANSAC cylinders.

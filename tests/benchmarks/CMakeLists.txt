@@ -11,3 +11,9 @@ add_executable(bench_mapping mapping_bench.cpp)
 trocar_target_defaults(bench_mapping)
 target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar_test_support octomap
                       benchmark::benchmark)
+
+add_executable(bench_perception perception_bench.cpp)
+trocar_target_defaults(bench_perception)
+target_link_libraries(bench_perception PRIVATE trocar::perception trocar::datasets trocar_test_support
+                      opencv_imgcodecs benchmark::benchmark)
+target_compile_definitions(bench_perception PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <random>
 
+#include "scared_pair.hpp"
 #include "test_config.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/calibration_io.hpp"
@@ -18,23 +19,8 @@
 namespace trocar::perception {
 namespace {
 
-const std::filesystem::path kScared = std::filesystem::path(TROCAR_SHARED_DATA) / "scared_ds1_kf1";
-
-struct ScaredPair {
-  StereoCalibration calib;
-  cv::Mat left, right;
-};
-
-const ScaredPair& Scared() {
-  static const ScaredPair p = [] {
-    ScaredPair s;
-    s.calib = datasets::ReadStereoCalibration(kScared / "calib_ds1_kf1_test_calib.json");
-    s.left = datasets::ReadColourImage(kScared / "Left_Image.png");
-    s.right = datasets::ReadColourImage(kScared / "Right_Image.png");
-    return s;
-  }();
-  return p;
-}
+using test::Scared;
+using test::ScaredPair;
 
 /// Pixels of the output grid seen by both cameras: inside the rectified left image, and at the
 /// far end of the working range still inside the rectified right image.

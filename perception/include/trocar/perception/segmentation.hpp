@@ -21,6 +21,10 @@ struct SegmentationParams {
   int min_instrument_value = 25;       ///< ...between this value (V, 0–255)...
   int max_instrument_value = 235;      ///< ...and this one (whiter is a specular highlight on tissue).
   int max_black_value = 45;            ///< Any pixel darker than this (V) is black shaft coating.
+  /// Connected candidate blobs smaller than this fraction of the image are dropped before the fit
+  /// (specular highlights, dark crevices): a 5 mm shaft 10 cm away at 640×512 is ~26 px wide, so
+  /// 0.4 % of the image (1,300 px) is 50 px of visible shaft.
+  double min_blob_fraction = 0.004;
   // Geometry: RANSAC cylinder fits of the shafts (PCL SACMODEL_CYLINDER with normals).
   int candidate_stride_px = 3;         ///< Candidate pixels subsampled on this grid for the fit.
   int normal_neighbours = 24;          ///< k of the k-nearest-neighbour normals.

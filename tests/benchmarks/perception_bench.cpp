@@ -1,0 +1,129 @@
+// Perception speed and accuracy, baselines in the same run:
+//  - the stereo depth pipeline on the SCARED pair (1280×1024 matched at 640×512: resize, rectify,
+//    self-check amortised over its 30-frame period, disparity, depth, organised cloud) and at full
+//    resolution; plain OpenCV StereoSGBM (documented defaults, same search range) on the same
+//    rectified 640×512 pair;
+//  - Middlebury Aloe accuracy (label: bad-pixel rate > 2 px with unknown counted as bad, MAE) for
+//    our two profiles and OpenCV's defaults;
+//  - segmentation of a rendered 640×512 frame (tests/lib/synthetic_frame.hpp).
+#include <benchmark/benchmark.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <random>
+
+#include "scared_pair.hpp"
+#include "stereo_metrics.hpp"
+#include "synthetic_frame.hpp"
+#include "trocar/datasets/calibration_io.hpp"
+#include "trocar/datasets/frame_io.hpp"
+#include "trocar/perception/segmentation.hpp"
+#include "trocar/perception/stereo_depth.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace trocar;
+using namespace trocar::perception;
+
+const fs::path kData(TROCAR_SHARED_DATA);
+
+using Scared = test::ScaredPair;
+const Scared& ScaredPair() { return test::Scared(); }
+
+/// Makes the PCL-ready organised cloud the pipeline hands on (points and colour together).
+void BuildCloud(const DepthFrame& f, std::vector<float>* xyzrgb) {
+  xyzrgb->resize(f.points_C.total() * 4);
+  float* o = xyzrgb->data();
+  for (int v = 0; v < f.points_C.rows; ++v) {
+    const auto* p = f.points_C.ptr<cv::Vec3f>(v);
+    const auto* c = f.colour.ptr<cv::Vec3b>(v);
+    for (int u = 0; u < f.points_C.cols; ++u, o += 4) {
+      o[0] = p[u][0];
+      o[1] = p[u][1];
+      o[2] = p[u][2];
+      const std::uint32_t rgb = (std::uint32_t(c[u][2]) << 16) | (std::uint32_t(c[u][1]) << 8) | c[u][0];
+      std::memcpy(&o[3], &rgb, sizeof(float));
+    }
+  }
+}
+
+void RunDepth(benchmark::State& state, int working_width, const StereoMatcherParams& matcher) {
+  const Scared& s = ScaredPair();
+  StereoDepthParams p;
+  p.rectifier.working_width_px = working_width;
+  p.matcher = matcher;
+  StereoDepth depth(s.calib, p);
+  std::vector<float> cloud;
+  for (auto _ : state) {
+    const DepthFrame f = depth.Process(s.left, s.right);
+    BuildCloud(f, &cloud);
+    benchmark::DoNotOptimize(cloud.data());
+  }
+}
+
+void BM_Depth_Scared_640_Fast(benchmark::State& state) { RunDepth(state, 640, {}); }
+void BM_Depth_Scared_640_Accurate(benchmark::State& state) { RunDepth(state, 640, StereoMatcherParams::Accurate()); }
+void BM_Depth_Scared_1280_Fast(benchmark::State& state) { RunDepth(state, 0, {}); }
+
+void BM_OpenCvSgbmDefaults_Scared_640(benchmark::State& state) {
+  const Scared& s = ScaredPair();
+  StereoDepth depth(s.calib);
+  cv::Mat lr, rr;
+  depth.rectifier().Rectify(s.left, s.right, &lr, &rr);
+  const int d0 = int(depth.min_disparity_px()), n = int(depth.max_disparity_px()) - d0 + 1;
+  for (auto _ : state) benchmark::DoNotOptimize(OpenCvDefaultSgbm(lr, rr, d0, n).data);
+}
+
+void BM_Aloe(benchmark::State& state, int which) {
+  const fs::path a = kData / "middlebury_aloe";
+  const cv::Mat l = cv::imread((a / "aloeL.jpg").string()), r = cv::imread((a / "aloeR.jpg").string());
+  const cv::Mat gt = cv::imread((a / "aloeGT.png").string(), cv::IMREAD_UNCHANGED);
+  cv::Mat d;
+  for (auto _ : state) {
+    d = which == 0 ? OpenCvDefaultSgbm(l, r, kAloeMinDisparity, kAloeNumDisparities)
+                   : StereoMatcher(AloeParams(which == 1 ? StereoMatcherParams{} : StereoMatcherParams::Accurate()))
+                         .Compute(l, r);
+    benchmark::DoNotOptimize(d.data);
+  }
+  const DisparityScore sc = ScoreDisparity(d, gt);
+  char label[160];
+  std::snprintf(label, sizeof label, "bad2=%.3f bad2_known=%.3f mae_px=%.2f density=%.3f", sc.bad2, sc.bad2_known,
+                sc.mae_px, sc.density);
+  state.SetLabel(label);
+}
+void BM_Aloe_OpenCvDefaults(benchmark::State& state) { BM_Aloe(state, 0); }
+void BM_Aloe_TrocarFast(benchmark::State& state) { BM_Aloe(state, 1); }
+void BM_Aloe_TrocarAccurate(benchmark::State& state) { BM_Aloe(state, 2); }
+
+void BM_Segment_Rendered_640(benchmark::State& state) {
+  std::mt19937 rng(20261213u);
+  const test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+  const Segmenter seg;
+  for (auto _ : state) benchmark::DoNotOptimize(seg.Segment(f.points_C, f.colour).labels.data);
+}
+
+void BM_Segment_Scared_640(benchmark::State& state) {
+  const Scared& s = ScaredPair();
+  StereoDepth depth(s.calib);
+  const DepthFrame f = depth.Process(s.left, s.right);
+  const Segmenter seg;
+  for (auto _ : state) benchmark::DoNotOptimize(seg.Segment(f.points_C, f.colour).labels.data);
+}
+
+BENCHMARK(BM_Depth_Scared_640_Fast)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+BENCHMARK(BM_Depth_Scared_640_Accurate)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Depth_Scared_1280_Fast)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_OpenCvSgbmDefaults_Scared_640)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Aloe_OpenCvDefaults)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_Aloe_TrocarFast)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_Aloe_TrocarAccurate)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_Segment_Rendered_640)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Segment_Scared_640)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
