@@ -20,6 +20,7 @@
 #include <limits>
 
 #include "trocar/common/status.hpp"
+#include "trocar/perception/pcl_cloud.hpp"
 
 namespace trocar::perception {
 namespace {
@@ -255,6 +256,71 @@ RcmEstimate EstimateRcm(const std::vector<Vec3>& points, const std::vector<Vec3>
   e.rms_distance_m = std::sqrt(sq / e.lines);
   e.valid = true;
   return e;
+}
+
+std::vector<int> RcmTracker::Add(const std::vector<InstrumentDetection>& detections) {
+  std::vector<int> ids(detections.size(), -1);
+  std::vector<bool> used(tracks_.size(), false);
+  for (std::size_t k = 0; k < detections.size(); ++k) {
+    const InstrumentDetection& d = detections[k];
+    int best = -1;
+    double best_dist = params_.max_line_distance_m;
+    for (std::size_t t = 0; t < tracks_.size(); ++t) {
+      if (used[t] || tracks_[t].dirs.empty()) continue;
+      const Vec3& a = tracks_[t].points.back();
+      const Vec3& u = tracks_[t].dirs.back();
+      if (std::acos(std::min(1.0, u.dot(d.axis_dir_C))) > params_.max_angle_change_rad) continue;
+      const Vec3 r = d.tip_C - a;
+      const double dist = (r - r.dot(u) * u).norm();
+      if (dist <= best_dist) {
+        best_dist = dist;
+        best = static_cast<int>(t);
+      }
+    }
+    if (best < 0) {
+      tracks_.push_back(Track{next_id_++, {}, {}, 0, {}});
+      used.push_back(false);
+      best = static_cast<int>(tracks_.size()) - 1;
+    }
+    Track& tr = tracks_[best];
+    used[best] = true;
+    tr.points.push_back(d.tip_C);
+    tr.dirs.push_back(d.axis_dir_C);
+    if (static_cast<int>(tr.points.size()) > params_.history) {
+      tr.points.erase(tr.points.begin());
+      tr.dirs.erase(tr.dirs.begin());
+    }
+    tr.missed = 0;
+    tr.rcm = static_cast<int>(tr.points.size()) >= params_.min_frames ? EstimateRcm(tr.points, tr.dirs) : RcmEstimate{};
+    ids[k] = tr.id;
+  }
+  for (std::size_t t = 0; t < tracks_.size(); ++t)
+    if (!used[t]) ++tracks_[t].missed;
+  std::erase_if(tracks_, [&](const Track& tr) { return tr.missed > params_.max_missed_frames; });
+  return ids;
+}
+
+void ToPclCloud(const cv::Mat& points_C, const cv::Mat& colour, pcl::PointCloud<pcl::PointXYZRGB>* cloud) {
+  if (points_C.type() != CV_32FC3 || colour.type() != CV_8UC3 || points_C.size() != colour.size())
+    throw InputError("ToPclCloud: expected CV_32FC3 points and CV_8UC3 colour of one size");
+  cloud->width = static_cast<std::uint32_t>(points_C.cols);
+  cloud->height = static_cast<std::uint32_t>(points_C.rows);
+  cloud->is_dense = false;
+  cloud->points.resize(points_C.total());
+  for (int v = 0; v < points_C.rows; ++v) {
+    const auto* p = points_C.ptr<cv::Vec3f>(v);
+    const auto* c = colour.ptr<cv::Vec3b>(v);
+    pcl::PointXYZRGB* o = &cloud->points[static_cast<std::size_t>(v) * points_C.cols];
+    for (int u = 0; u < points_C.cols; ++u) {
+      o[u].x = p[u][0];
+      o[u].y = p[u][1];
+      o[u].z = p[u][2];
+      o[u].b = c[u][0];
+      o[u].g = c[u][1];
+      o[u].r = c[u][2];
+      o[u].a = 255;
+    }
+  }
 }
 
 }  // namespace trocar::perception

@@ -31,9 +31,8 @@ struct StereoOptions {
   double min_depth = 0.035, max_depth = 0.30;
 };
 
+/// The options shared by the stereo commands (each adds its own --left/--right).
 void AddStereoOptions(CLI::App* cmd, StereoOptions* o) {
-  cmd->add_option("--left", o->left, "Left image (unrectified)")->required();
-  cmd->add_option("--right", o->right, "Right image (unrectified)")->required();
   cmd->add_option("--calib", o->calib, "Stereo calibration (OpenCV FileStorage YAML/XML/JSON)")->required();
   cmd->add_option("--working-width", o->working_width, "Matching resolution width [px] (0: full)")
       ->capture_default_str();
@@ -45,33 +44,44 @@ void AddStereoOptions(CLI::App* cmd, StereoOptions* o) {
 
 json Vec(const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); }
 
-/// Reads the pair and the calibration, checks their sizes, and runs the depth pipeline.
-perception::DepthFrame RunDepth(const StereoOptions& o, StereoCalibration* calib_out = nullptr) {
-  StereoCalibration calib = datasets::ReadStereoCalibration(o.calib);
-  const cv::Mat left = datasets::ReadColourImage(o.left), right = datasets::ReadColourImage(o.right);
-  auto size = [](const cv::Mat& m) { return std::to_string(m.cols) + "x" + std::to_string(m.rows); };
-  if (left.size() != right.size())
-    throw InputError(o.left + " is " + size(left) + " but " + o.right + " is " + size(right));
-  if (calib.width == 0) {
-    calib.width = left.cols;
-    calib.height = left.rows;
-  } else if (calib.width != left.cols || calib.height != left.rows) {
-    throw InputError(o.left + " is " + size(left) + " but " + o.calib + " is for " + std::to_string(calib.width) +
-                     "x" + std::to_string(calib.height) + " images");
+/// The depth pipeline of one calibration over one or more pairs (tables built once, the
+/// self-check running on its own period): reads each pair, checks its sizes, processes it.
+class DepthRunner {
+ public:
+  explicit DepthRunner(const StereoOptions& o) : o_(o), calib_(datasets::ReadStereoCalibration(o.calib)) {}
+
+  perception::DepthFrame Run(const std::string& left_path, const std::string& right_path) {
+    const cv::Mat left = datasets::ReadColourImage(left_path), right = datasets::ReadColourImage(right_path);
+    auto size = [](const cv::Mat& m) { return std::to_string(m.cols) + "x" + std::to_string(m.rows); };
+    if (left.size() != right.size())
+      throw InputError(left_path + " is " + size(left) + " but " + right_path + " is " + size(right));
+    if (calib_.width == 0) {
+      calib_.width = left.cols;
+      calib_.height = left.rows;
+    } else if (calib_.width != left.cols || calib_.height != left.rows) {
+      throw InputError(left_path + " is " + size(left) + " but " + o_.calib + " is for " +
+                       std::to_string(calib_.width) + "x" + std::to_string(calib_.height) + " images");
+    }
+    if (!depth_) {
+      perception::StereoDepthParams p;
+      p.rectifier.working_width_px = o_.working_width;
+      p.min_depth_m = o_.min_depth;
+      p.max_depth_m = o_.max_depth;
+      if (o_.profile == "accurate") p.matcher = perception::StereoMatcherParams::Accurate();
+      try {
+        depth_ = std::make_unique<perception::StereoDepth>(calib_, p);
+      } catch (const InputError& e) {
+        throw InputError(o_.calib + ": " + e.what());
+      }
+    }
+    return depth_->Process(left, right);
   }
-  perception::StereoDepthParams p;
-  p.rectifier.working_width_px = o.working_width;
-  p.min_depth_m = o.min_depth;
-  p.max_depth_m = o.max_depth;
-  if (o.profile == "accurate") p.matcher = perception::StereoMatcherParams::Accurate();
-  if (calib_out) *calib_out = calib;
-  try {
-    perception::StereoDepth depth(calib, p);
-    return depth.Process(left, right);
-  } catch (const InputError& e) {
-    throw InputError(o.calib + ": " + e.what());
-  }
-}
+
+ private:
+  StereoOptions o_;
+  StereoCalibration calib_;
+  std::unique_ptr<perception::StereoDepth> depth_;
+};
 
 json DepthJson(const perception::DepthFrame& f) {
   const int known = cv::countNonZero(f.depth_m == f.depth_m);
@@ -128,18 +138,25 @@ cv::Mat LabelPreview(const cv::Mat& labels, const cv::Mat& colour) {
   return out;
 }
 
+/// Depth and segmentation of one pair; writes its outputs and prints its JSON line.
+void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* runner,
+                  perception::RcmTracker* tracker);
+
 }  // namespace
 
 Action AddDepthCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("depth", "Stereo depth of one pair in the unrectified left camera frame");
   auto o = std::make_shared<StereoOptions>();
+  cmd->add_option("--left", o->left, "Left image (unrectified)")->required();
+  cmd->add_option("--right", o->right, "Right image (unrectified)")->required();
   AddStereoOptions(cmd, o.get());
   cmd->add_option("--out", o->out, "Depth TIFF (metres, NaN unknown); writes also .ply, .png, .json")->required();
   return [o] {
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif")
       throw InputError(o->out + ": the output must be a .tiff or .tif file");
-    const perception::DepthFrame f = RunDepth(*o);
+    DepthRunner runner(*o);
+    const perception::DepthFrame f = runner.Run(o->left, o->right);
     json line = DepthJson(f);
     const json sidecar = {{"what", "depth, metres, z in the unrectified left camera frame C; NaN unknown"},
                           {"camera", CameraJson(f.camera)}, {"left", o->left}, {"right", o->right},
@@ -161,47 +178,84 @@ Action AddDepthCommand(CLI::App& app) {
 }
 
 Action AddSegmentCommand(CLI::App& app) {
-  auto* cmd = app.add_subcommand("segment", "Depth, then instruments (capsules) and organs (labels) of one pair");
+  auto* cmd = app.add_subcommand(
+      "segment", "Depth, then instruments (capsules) and organs (labels) of one pair or a sequence of pairs");
   auto o = std::make_shared<StereoOptions>();
+  auto lefts = std::make_shared<std::vector<std::string>>();
+  auto rights = std::make_shared<std::vector<std::string>>();
+  cmd->add_option("--left", *lefts, "Left image(s), unrectified, in time order")->required();
+  cmd->add_option("--right", *rights, "Right image(s), as many as --left")->required();
   AddStereoOptions(cmd, o.get());
-  cmd->add_option("--out", o->out, "Label image (16-bit PNG); writes also .preview.png, .ply, .json")->required();
-  return [o] {
+  cmd->add_option("--out", o->out,
+                  "Label image (16-bit PNG; with several pairs NAME_000000.png, ...); writes also .preview.png, "
+                  ".ply, .json")
+      ->required();
+  return [o, lefts, rights] {
     const fs::path out(o->out);
     if (out.extension() != ".png") throw InputError(o->out + ": the output must be a .png file");
-    const perception::DepthFrame f = RunDepth(*o);
-    const perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
-    json tools = json::array();
-    for (std::size_t k = 0; k < s.instruments.size(); ++k) {
-      const auto& d = s.instruments[k];
-      tools.push_back({{"label", perception::kLabelFirstInstrument + k}, {"radius_m", d.radius_m},
-                       {"tip_C", Vec(d.tip_C)}, {"base_C", Vec(d.base_C)}, {"axis_dir_C", Vec(d.axis_dir_C)},
-                       {"pixels", d.pixels}, {"inliers", d.inliers}});
+    if (lefts->size() != rights->size())
+      throw InputError("--left has " + std::to_string(lefts->size()) + " images but --right has " +
+                       std::to_string(rights->size()));
+    perception::RcmTracker tracker;
+    DepthRunner runner(*o);
+    for (std::size_t i = 0; i < lefts->size(); ++i) {
+      StereoOptions frame = *o;
+      frame.left = (*lefts)[i];
+      frame.right = (*rights)[i];
+      fs::path frame_out = out;
+      if (lefts->size() > 1) {
+        char suffix[32];
+        std::snprintf(suffix, sizeof suffix, "_%06zu", i);
+        frame_out.replace_filename(out.stem().string() + suffix + ".png");
+      }
+      SegmentFrame(frame, frame_out, &runner, &tracker);
     }
-    json line = DepthJson(f);
-    line["instruments"] = tools;
-    line["organs"] = s.organs;
-    line["timings_ms"]["segment"] = {{"colour", s.timings.colour_ms}, {"fit", s.timings.fit_ms},
-                                     {"label", s.timings.label_ms}, {"organs", s.timings.organs_ms},
-                                     {"total", s.timings.total_ms}};
-    const json sidecar = {{"labels", {{"unknown", perception::kLabelUnknown},
-                                      {"instrument_first", perception::kLabelFirstInstrument},
-                                      {"tissue", perception::kLabelTissue},
-                                      {"organ_first", perception::kLabelFirstOrgan}}},
-                          {"camera", CameraJson(f.camera)}, {"frame", line}, {"trocar", kVersionString}};
-    fs::path preview = out;
-    preview.replace_extension(".preview.png");
-    datasets::WriteAllOrNothing({
-        {out, [&](const fs::path& t) { datasets::WriteImage(t, s.labels); }},
-        {preview, [&](const fs::path& t) { datasets::WriteImage(t, LabelPreview(s.labels, f.colour)); }},
-        {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour, s.labels); }},
-        {Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); }},
-    });
-    std::cout << line.dump() << std::endl;
+    json rcm = json::array();
+    for (const auto& t : tracker.tracks())
+      rcm.push_back({{"track", t.id}, {"frames", t.points.size()}, {"valid", t.rcm.valid},
+                     {"rcm_C", Vec(t.rcm.point)}, {"rms_distance_m", t.rcm.rms_distance_m}});
+    std::cout << json{{"rcm_estimates", rcm}}.dump() << std::endl;
     return kExitOk;
   };
 }
 
 namespace {
+
+void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* runner,
+                  perception::RcmTracker* tracker) {
+  const StereoOptions* o = &frame;  // the frame's own inputs
+  const perception::DepthFrame f = runner->Run(o->left, o->right);
+  const perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
+  const std::vector<int> tracks = tracker->Add(s.instruments);
+  json tools = json::array();
+  for (std::size_t k = 0; k < s.instruments.size(); ++k) {
+    const auto& d = s.instruments[k];
+    tools.push_back({{"label", perception::kLabelFirstInstrument + k}, {"track", tracks[k]}, {"radius_m", d.radius_m},
+                     {"tip_C", Vec(d.tip_C)}, {"base_C", Vec(d.base_C)}, {"axis_dir_C", Vec(d.axis_dir_C)},
+                     {"pixels", d.pixels}, {"inliers", d.inliers}});
+  }
+  json line = DepthJson(f);
+  line["instruments"] = tools;
+  line["organs"] = s.organs;
+  line["timings_ms"]["segment"] = {{"colour", s.timings.colour_ms}, {"fit", s.timings.fit_ms},
+                                   {"label", s.timings.label_ms}, {"organs", s.timings.organs_ms},
+                                   {"total", s.timings.total_ms}};
+  const json sidecar = {{"labels", {{"unknown", perception::kLabelUnknown},
+                                    {"instrument_first", perception::kLabelFirstInstrument},
+                                    {"tissue", perception::kLabelTissue},
+                                    {"organ_first", perception::kLabelFirstOrgan}}},
+                        {"camera", CameraJson(f.camera)}, {"frame", line}, {"trocar", kVersionString}};
+  fs::path preview = out;
+  preview.replace_extension(".preview.png");
+  datasets::WriteAllOrNothing({
+      {out, [&](const fs::path& t) { datasets::WriteImage(t, s.labels); }},
+      {preview, [&](const fs::path& t) { datasets::WriteImage(t, LabelPreview(s.labels, f.colour)); }},
+      {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour, s.labels); }},
+      {Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); }},
+  });
+  line["left"] = o->left;
+  std::cout << line.dump() << std::endl;
+}
 
 struct CalibrateOptions {
   std::string list, out;

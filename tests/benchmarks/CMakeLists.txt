@@ -15,5 +15,5 @@ target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar_test_support 
 add_executable(bench_perception perception_bench.cpp)
 trocar_target_defaults(bench_perception)
 target_link_libraries(bench_perception PRIVATE trocar::perception trocar::datasets trocar_test_support
-                      opencv_imgcodecs benchmark::benchmark)
+                      opencv_imgcodecs pcl_common benchmark::benchmark)
 target_compile_definitions(bench_perception PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")

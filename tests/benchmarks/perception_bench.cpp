@@ -10,6 +10,9 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
+
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -20,6 +23,7 @@
 #include "synthetic_frame.hpp"
 #include "trocar/datasets/calibration_io.hpp"
 #include "trocar/datasets/frame_io.hpp"
+#include "trocar/perception/pcl_cloud.hpp"
 #include "trocar/perception/segmentation.hpp"
 #include "trocar/perception/stereo_depth.hpp"
 
@@ -34,34 +38,17 @@ const fs::path kData(TROCAR_SHARED_DATA);
 using Scared = test::ScaredPair;
 const Scared& ScaredPair() { return test::Scared(); }
 
-/// Makes the PCL-ready organised cloud the pipeline hands on (points and colour together).
-void BuildCloud(const DepthFrame& f, std::vector<float>* xyzrgb) {
-  xyzrgb->resize(f.points_C.total() * 4);
-  float* o = xyzrgb->data();
-  for (int v = 0; v < f.points_C.rows; ++v) {
-    const auto* p = f.points_C.ptr<cv::Vec3f>(v);
-    const auto* c = f.colour.ptr<cv::Vec3b>(v);
-    for (int u = 0; u < f.points_C.cols; ++u, o += 4) {
-      o[0] = p[u][0];
-      o[1] = p[u][1];
-      o[2] = p[u][2];
-      const std::uint32_t rgb = (std::uint32_t(c[u][2]) << 16) | (std::uint32_t(c[u][1]) << 8) | c[u][0];
-      std::memcpy(&o[3], &rgb, sizeof(float));
-    }
-  }
-}
-
 void RunDepth(benchmark::State& state, int working_width, const StereoMatcherParams& matcher) {
   const Scared& s = ScaredPair();
   StereoDepthParams p;
   p.rectifier.working_width_px = working_width;
   p.matcher = matcher;
   StereoDepth depth(s.calib, p);
-  std::vector<float> cloud;
+  pcl::PointCloud<pcl::PointXYZRGB> cloud;
   for (auto _ : state) {
     const DepthFrame f = depth.Process(s.left, s.right);
-    BuildCloud(f, &cloud);
-    benchmark::DoNotOptimize(cloud.data());
+    ToPclCloud(f.points_C, f.colour, &cloud);
+    benchmark::DoNotOptimize(cloud.points.data());
   }
 }
 

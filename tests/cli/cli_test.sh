@@ -97,6 +97,9 @@ if [[ -f $scared/Left_Image.png ]]; then
     [[ -s $pout/$f ]] && echo "ok   depth_wrote_$f" || { echo "FAIL depth did not write $f"; fail=1; }
   done
   check segment_ok 0 '"instruments":\[' stdout -- segment --left "$L" --right "$R" --calib "$C" --out "$pout/s.png"
+  check segment_sequence 0 '^\{"rcm_estimates":\[' stdout -- segment --left "$L" "$L" --right "$R" "$R" --calib "$C" --out "$pout/seq.png"
+  [[ -s $pout/seq_000001.png ]] && echo "ok   segment_sequence_frames" || { echo "FAIL segment did not write seq_000001.png"; fail=1; }
+  check segment_count_mismatch 2 '--left has 2 images but --right has 1' stderr -- segment --left "$L" "$L" --right "$R" --calib "$C" --out "$pout/bad6.png"
   check depth_missing_image 2 'nope.png: image not found' stderr -- depth --left "$pout/nope.png" --right "$R" --calib "$C" --out "$pout/bad1.tiff"
   head -c 5000 "$L" >"$pout/truncated.png"
   check depth_truncated_image 2 'truncated.png: unreadable or truncated' stderr -- depth --left "$pout/truncated.png" --right "$R" --calib "$C" --out "$pout/bad2.tiff"

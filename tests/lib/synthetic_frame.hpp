@@ -66,28 +66,44 @@ inline std::optional<Hit> RayCapsule(const Vec3& d, const Vec3& a, const Vec3& b
   return best;
 }
 
-/// Renders a 640×512 frame (f = 517 px: SCARED at half resolution). The shaft enters from the
-/// left or right border at a seeded angle; `depth_noise_m` is the σ of the range noise.
-inline SyntheticFrame RenderSyntheticFrame(std::mt19937& rng, double depth_noise_m = 0.0002) {
+/// The random scene of one frame: wall, bladder and one shaft (capsule from base to tip).
+struct SyntheticScene {
+  Vec3 wall_n, bladder_c, shaft_base, shaft_tip;
+  double wall_off = 0.0, bladder_r = 0.022, shaft_radius = 0.003;
+};
+
+/// A seeded scene: the shaft enters from the left or right border at a random angle, its tip near
+/// the image centre 6.5–8.5 cm from the lens, 5–8 mm in diameter.
+inline SyntheticScene RandomSyntheticScene(std::mt19937& rng) {
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  SyntheticScene sc;
+  sc.wall_n = Vec3(0.15 * (U(rng) - 0.5), 0.3 + 0.2 * U(rng), -1.0).normalized();
+  sc.wall_off = sc.wall_n.dot(Vec3(0, 0, 0.12));
+  sc.bladder_c = Vec3(0.015 * (U(rng) - 0.5) + 0.012, 0.01 + 0.01 * U(rng), 0.095);
+  const bool from_left = U(rng) < 0.5;
+  sc.shaft_radius = 0.0025 + 0.0015 * U(rng);
+  sc.shaft_tip = Vec3(0.01 * (U(rng) - 0.5), 0.01 * (U(rng) - 0.5), 0.065 + 0.02 * U(rng));
+  const double ang = (U(rng) - 0.5) * 0.8;
+  const Vec3 out_dir = Vec3((from_left ? -1.0 : 1.0) * std::cos(ang), std::sin(ang), -0.25 - 0.25 * U(rng)).normalized();
+  sc.shaft_base = sc.shaft_tip + 0.12 * out_dir;  // beyond the image border
+  return sc;
+}
+
+/// Renders a 640×512 frame of `sc` (f = 517 px: SCARED at half resolution); `depth_noise_m` is
+/// the σ of the range noise.
+inline SyntheticFrame RenderSyntheticScene(const SyntheticScene& sc, std::mt19937& rng,
+                                           double depth_noise_m = 0.0002) {
   const int w = 640, h = 512;
   const double f = 517.0, cx = 319.5, cy = 255.5;
-  std::uniform_real_distribution<double> U(0.0, 1.0);
   SyntheticFrame out;
   out.points_C = cv::Mat(h, w, CV_32FC3);
   out.colour = cv::Mat(h, w, CV_8UC3);
   out.truth = cv::Mat(h, w, CV_8UC1);
-  // Wall: tilted plane about 12 cm away; bladder: sphere in front of it.
-  const Vec3 wall_n = Vec3(0.15 * (U(rng) - 0.5), 0.3 + 0.2 * U(rng), -1.0).normalized();
-  const double wall_off = wall_n.dot(Vec3(0, 0, 0.12));
-  const Vec3 bladder_c(0.015 * (U(rng) - 0.5) + 0.012, 0.01 + 0.01 * U(rng), 0.095);
-  const double bladder_r = 0.022;
-  // Shaft: 5–8 mm instrument from a side, tip near the image centre, 6–9 cm from the lens.
-  const bool from_left = U(rng) < 0.5;
-  out.shaft_radius = 0.0025 + 0.0015 * U(rng);
-  out.shaft_tip = Vec3(0.01 * (U(rng) - 0.5), 0.01 * (U(rng) - 0.5), 0.065 + 0.02 * U(rng));
-  const double ang = (U(rng) - 0.5) * 0.8;  // in-image direction spread
-  const Vec3 out_dir = Vec3((from_left ? -1.0 : 1.0) * std::cos(ang), std::sin(ang), -0.25 - 0.25 * U(rng)).normalized();
-  out.shaft_base = out.shaft_tip + 0.12 * out_dir;  // beyond the image border
+  out.shaft_base = sc.shaft_base;
+  out.shaft_tip = sc.shaft_tip;
+  out.shaft_radius = sc.shaft_radius;
+  const Vec3 wall_n = sc.wall_n, bladder_c = sc.bladder_c;
+  const double wall_off = sc.wall_off, bladder_r = sc.bladder_r;
   std::normal_distribution<double> noise(0.0, depth_noise_m);
   cv::Mat tex(h / 4 + 1, w / 4 + 1, CV_32F);
   cv::theRNG().state = rng();
@@ -125,6 +141,12 @@ inline SyntheticFrame RenderSyntheticFrame(std::mt19937& rng, double depth_noise
                                                   cv::saturate_cast<unsigned char>(rgb[0]));
     }
   return out;
+}
+
+/// A random scene, rendered.
+inline SyntheticFrame RenderSyntheticFrame(std::mt19937& rng, double depth_noise_m = 0.0002) {
+  const SyntheticScene sc = RandomSyntheticScene(rng);
+  return RenderSyntheticScene(sc, rng, depth_noise_m);
 }
 
 }  // namespace trocar::test

@@ -7,7 +7,11 @@
 #include "synthetic_frame.hpp"
 #include "test_config.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/perception/pcl_cloud.hpp"
 #include "trocar/perception/segmentation.hpp"
+
+#include <pcl/point_cloud.h>
+#include <pcl/point_types.h>
 
 namespace trocar::perception {
 namespace {
@@ -94,6 +98,51 @@ TEST(RcmEstimate, RecoversTheTrocarFromNoisyAxesAndRejectsParallelLines) {
   const RcmEstimate x = EstimateRcm({Vec3(1, 2, 0), Vec3(0, 2, 3)}, {Vec3(0, 0, 1), Vec3(1, 0, 0)});
   ASSERT_TRUE(x.valid);
   EXPECT_LT((x.point - Vec3(1, 2, 3)).norm(), 1e-12);
+}
+
+TEST(RcmTracker, FindsTheTrocarOfAShaftPivotingAcrossRenderedFrames) {
+  // One instrument pivots about a fixed trocar 12 cm from its tip (outside the view), its tip
+  // sweeping a ±1.5 cm loop in 20 frames (4.7 mm per frame, within the tracker's 1 cm gate);
+  // every frame is rendered, segmented, and its axis handed to the tracker.
+  std::mt19937 rng(test::Seed() + 7);
+  test::SyntheticScene sc = test::RandomSyntheticScene(rng);
+  const Vec3 trocar = sc.shaft_base;
+  const Vec3 tip0 = sc.shaft_tip;
+  RcmTracker tracker;
+  const Segmenter seg;
+  for (int k = 0; k < 20; ++k) {
+    const double a = 2.0 * M_PI * k / 20.0;
+    sc.shaft_tip = tip0 + 0.015 * Vec3(std::cos(a), std::sin(a), 0.3 * std::sin(2 * a));
+    sc.shaft_base = trocar;
+    const test::SyntheticFrame f = test::RenderSyntheticScene(sc, rng);
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour);
+    ASSERT_EQ(r.instruments.size(), 1u) << "frame " << k;
+    const std::vector<int> ids = tracker.Add(r.instruments);
+    EXPECT_EQ(ids[0], 0) << "the shaft must stay one track";
+  }
+  ASSERT_EQ(tracker.tracks().size(), 1u);
+  const RcmEstimate& e = tracker.tracks()[0].rcm;
+  ASSERT_TRUE(e.valid);
+  std::printf("RCM from 20 rendered frames: error %.2f mm, rms line distance %.2f mm\n",
+              1e3 * (e.point - trocar).norm(), 1e3 * e.rms_distance_m);
+  // Axis errors of ~0.2° over a 12 cm lever with a ±7° sweep: a few millimetres at worst.
+  EXPECT_LT((e.point - trocar).norm(), 0.005);
+}
+
+TEST(PclCloud, IsOrganisedAndCarriesPointsAndColour) {
+  std::mt19937 rng(test::Seed());
+  const test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+  pcl::PointCloud<pcl::PointXYZRGB> cloud;
+  ToPclCloud(f.points_C, f.colour, &cloud);
+  ASSERT_TRUE(cloud.isOrganized());
+  EXPECT_EQ(cloud.width, 640u);
+  EXPECT_EQ(cloud.height, 512u);
+  const cv::Vec3f p = f.points_C.at<cv::Vec3f>(100, 200);
+  const cv::Vec3b c = f.colour.at<cv::Vec3b>(100, 200);
+  EXPECT_EQ(cloud.at(200, 100).x, p[0]);
+  EXPECT_EQ(cloud.at(200, 100).z, p[2]);
+  EXPECT_EQ(cloud.at(200, 100).r, c[2]);
+  EXPECT_EQ(cloud.at(200, 100).b, c[0]);
 }
 
 TEST(Segmentation, BadInputIsAnInputError) {

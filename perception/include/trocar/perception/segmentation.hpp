@@ -93,4 +93,36 @@ struct RcmEstimate {
 /// `points[i]`, `dirs[i]`: a point and a direction of line i (any frame, directions any length).
 [[nodiscard]] RcmEstimate EstimateRcm(const std::vector<Vec3>& points, const std::vector<Vec3>& dirs);
 
+struct RcmTrackerParams {
+  int history = 60;                    ///< Axes kept per instrument (the newest).
+  double max_angle_change_rad = 0.35;  ///< A detection joins a track whose last axis is within
+  double max_line_distance_m = 0.01;   ///< this angle and whose line passes this close to its tip
+                                       ///< (a tip at 0.3 m/s moves 1 cm between frames at 30 Hz).
+  int min_frames = 5;                  ///< Axes needed before an estimate is reported.
+  int max_missed_frames = 30;          ///< A track unseen this long is dropped.
+};
+
+/// Follows instrument shafts over frames (nearest axis line, gated) and estimates each one's
+/// trocar as the least-squares intersection of its recent axes. The camera is assumed still
+/// between the frames used (an endoscope held by its own arm); pass axes in a fixed frame otherwise.
+class RcmTracker {
+ public:
+  struct Track {
+    int id = 0;
+    std::vector<Vec3> points, dirs;  ///< Recent axes (a point on each and its direction).
+    int missed = 0;
+    RcmEstimate rcm;
+  };
+
+  explicit RcmTracker(const RcmTrackerParams& params = {}) : params_(params) {}
+  /// Adds one frame's detections; returns, per detection, the id of the track it joined.
+  std::vector<int> Add(const std::vector<InstrumentDetection>& detections);
+  [[nodiscard]] const std::vector<Track>& tracks() const { return tracks_; }
+
+ private:
+  RcmTrackerParams params_;
+  std::vector<Track> tracks_;
+  int next_id_ = 0;
+};
+
 }  // namespace trocar::perception
