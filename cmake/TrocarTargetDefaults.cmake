@@ -16,8 +16,12 @@ endfunction()
 
 # Sanitizers apply to everything built in the tree (libraries, tests, tools) so that
 # instrumented and uninstrumented code never mix; they are a build-wide choice.
+# Eigen switches to its own aligned malloc under ASan (__SANITIZE_ADDRESS__), while the
+# uninstrumented PCL libraries allocate Eigen-aligned point vectors with plain malloc: a cloud
+# filled inside PCL and freed in our code would then be freed the wrong way. glibc's (and ASan's)
+# malloc is 16-byte aligned, which is all Eigen needs without AVX, so keep plain malloc everywhere.
 if(TROCAR_SANITIZE)
-  set(_san "-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all")
+  set(_san "-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all -DEIGEN_MALLOC_ALREADY_ALIGNED=1")
   string(APPEND CMAKE_CXX_FLAGS " ${_san}")
   string(APPEND CMAKE_EXE_LINKER_FLAGS " -fsanitize=address,undefined")
   string(APPEND CMAKE_SHARED_LINKER_FLAGS " -fsanitize=address,undefined")

@@ -39,8 +39,8 @@ if(TROCAR_BUILD_TESTS)
     SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp perception/segmentation_test.cpp
     LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs pcl_common)
   trocar_add_unit_test(datasets_tests
-    SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp
-    LIBS trocar::datasets)
+    SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp
+    LIBS trocar::datasets opencv_imgcodecs opencv_videoio)
 
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command

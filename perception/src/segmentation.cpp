@@ -92,21 +92,26 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       pixel_of.emplace_back(u, v);
     }
   std::vector<bool> taken(cloud->size(), false);
+  // Normals once, on every candidate (the shaft's neighbourhoods do not change between rounds).
+  auto all_normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
+  if (static_cast<int>(cloud->size()) >= p.min_instrument_points) {
+    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
+    ne.setSearchMethod(pcl::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
+    ne.setInputCloud(cloud);
+    ne.setKSearch(p.normal_neighbours);
+    ne.compute(*all_normals);
+  }
   for (int k = 0; k < p.max_instruments; ++k) {
     auto sub = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+    auto normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
     std::vector<int> sub_to_all;
     for (std::size_t i = 0; i < cloud->size(); ++i)
-      if (!taken[i]) {
+      if (!taken[i] && std::isfinite((*all_normals)[i].normal_x)) {
         sub->push_back((*cloud)[i]);
+        normals->push_back((*all_normals)[i]);
         sub_to_all.push_back(static_cast<int>(i));
       }
     if (static_cast<int>(sub->size()) < p.min_instrument_points) break;
-    auto normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
-    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
-    ne.setSearchMethod(pcl::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
-    ne.setInputCloud(sub);
-    ne.setKSearch(p.normal_neighbours);
-    ne.compute(*normals);
 
     pcl::SACSegmentationFromNormals<pcl::PointXYZ, pcl::Normal> seg;
     seg.setOptimizeCoefficients(true);

@@ -5,15 +5,16 @@
 #include <cstdint>
 #include <vector>
 
+#include "trocar/common/labels.hpp"
 #include "trocar/common/types.hpp"
 
 namespace trocar::perception {
 
-/// Label values of the label image (CV_16UC1).
-inline constexpr std::uint16_t kLabelUnknown = 0;          ///< No depth.
-inline constexpr std::uint16_t kLabelFirstInstrument = 1;  ///< Instrument i has label 1 + i.
-inline constexpr std::uint16_t kLabelTissue = 64;          ///< Tissue in no organ cluster.
-inline constexpr std::uint16_t kLabelFirstOrgan = 65;      ///< Organ cluster j has label 65 + j.
+// Label values: trocar/common/labels.hpp (shared with the synthetic scene's ground truth).
+using trocar::kLabelFirstInstrument;
+using trocar::kLabelFirstOrgan;
+using trocar::kLabelTissue;
+using trocar::kLabelUnknown;
 
 struct SegmentationParams {
   // Colour prior: instruments are grey or black metal (HSV, OpenCV's 8-bit scales).

@@ -1,0 +1,367 @@
+#include "trocar/datasets/sequence.hpp"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <sstream>
+
+#include "trocar/common/status.hpp"
+#include "trocar/datasets/calibration_io.hpp"
+#include "trocar/datasets/frame_io.hpp"
+#include "trocar/datasets/image_io.hpp"
+
+namespace trocar::datasets {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+/// Reads a frame's image, turning a bad file into a skip reason instead of an exception.
+bool TryRead(const fs::path& path, cv::Mat* out, std::string* problem) {
+  try {
+    *out = ReadColourImage(path);
+    return true;
+  } catch (const InputError& e) {
+    *problem = e.what();
+    return false;
+  }
+}
+
+fs::path FindCalibration(const fs::path& explicit_path, const std::vector<fs::path>& candidates,
+                         const fs::path& where) {
+  if (!explicit_path.empty()) return explicit_path;
+  for (const auto& c : candidates)
+    if (fs::is_regular_file(c)) return c;
+  std::string names;
+  for (const auto& c : candidates) names += (names.empty() ? "" : ", ") + c.filename().string();
+  throw InputError(where.string() + ": no calibration found (looked for " + names + "; give one with --calib)");
+}
+
+StereoCalibration LoadCalibration(const fs::path& path, const cv::Size& image_size) {
+  StereoCalibration c = ReadStereoCalibration(path);
+  if (c.width == 0) {
+    c.width = image_size.width;
+    c.height = image_size.height;
+  }
+  return c;
+}
+
+/// SCARED keyframe: one frame, optional ground-truth depth.
+class ScaredKeyframe final : public StereoSequence {
+ public:
+  ScaredKeyframe(const fs::path& dir, const OpenOptions& o) : dir_(dir) {
+    const cv::Mat probe = ReadColourImage(dir / "Left_Image.png");
+    calib_ = LoadCalibration(
+        FindCalibration(o.calibration, {dir / "endoscope_calibration.yaml", dir.parent_path() / "endoscope_calibration.yaml"},
+                        dir),
+        probe.size());
+  }
+  const StereoCalibration& calibration() const override { return calib_; }
+  std::optional<long> size() const override { return 1; }
+  std::string description() const override { return "SCARED keyframe " + dir_.string(); }
+  ReadResult Next(StereoFrame* f, std::string* problem) override {
+    if (done_) return ReadResult::kEnd;
+    done_ = true;
+    *f = StereoFrame{};
+    f->source = dir_.string();
+    if (!TryRead(dir_ / "Left_Image.png", &f->left, problem) || !TryRead(dir_ / "Right_Image.png", &f->right, problem))
+      return ReadResult::kSkipped;
+    const fs::path gt = dir_ / "left_depth_map.tiff";
+    if (fs::is_regular_file(gt)) {
+      const cv::Mat xyz = cv::imread(gt.string(), cv::IMREAD_UNCHANGED);
+      if (xyz.empty() || xyz.depth() != CV_32F || xyz.channels() != 3) {
+        *problem = gt.string() + ": expected an HxWx3 float32 XYZ image (mm)";
+        return ReadResult::kSkipped;
+      }
+      f->depth_m.create(xyz.size(), CV_32F);
+      for (int v = 0; v < xyz.rows; ++v)
+        for (int u = 0; u < xyz.cols; ++u) {
+          const float z = xyz.at<cv::Vec3f>(v, u)[2];  // OpenCV reads TIFF channels as stored (X, Y, Z)
+          f->depth_m.at<float>(v, u) = (std::isfinite(z) && z > 0.f) ? z * 1e-3f : std::numeric_limits<float>::quiet_NaN();
+        }
+    }
+    return ReadResult::kFrame;
+  }
+
+ private:
+  fs::path dir_;
+  StereoCalibration calib_;
+  bool done_ = false;
+};
+
+std::vector<fs::path> ImagesIn(const fs::path& dir) {
+  std::vector<fs::path> out;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    std::string ext = e.path().extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (e.is_regular_file() && (ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".bmp" || ext == ".tif" || ext == ".tiff"))
+      out.push_back(e.path());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+/// left/ and right/ folders of images paired by sorted order; frames at 1 Hz stamps unless the
+/// options say otherwise (folders carry no time).
+class PairFolder final : public StereoSequence {
+ public:
+  PairFolder(const fs::path& dir, const OpenOptions& o) : dir_(dir), fps_(o.video_fps > 0 ? o.video_fps : 1.0) {
+    lefts_ = ImagesIn(dir / "left");
+    rights_ = ImagesIn(dir / "right");
+    if (lefts_.empty()) throw InputError(dir.string() + ": empty sequence (no images in left/)");
+    if (lefts_.size() != rights_.size())
+      throw InputError(dir.string() + ": left/ has " + std::to_string(lefts_.size()) + " images but right/ has " +
+                       std::to_string(rights_.size()));
+    const fs::path cal = FindCalibration(o.calibration, {dir / "calibration.yaml", dir / "calibration.yml",
+                                                         dir / "calibration.xml", dir / "calibration.json"}, dir);
+    // The size comes from the first readable image.
+    cv::Size size;
+    for (const auto& p : lefts_) {
+      cv::Mat m;
+      std::string ignored;
+      if (TryRead(p, &m, &ignored)) {
+        size = m.size();
+        break;
+      }
+    }
+    calib_ = LoadCalibration(cal, size);
+  }
+  const StereoCalibration& calibration() const override { return calib_; }
+  std::optional<long> size() const override { return static_cast<long>(lefts_.size()); }
+  std::string description() const override { return "image pairs " + dir_.string(); }
+  ReadResult Next(StereoFrame* f, std::string* problem) override {
+    if (next_ >= lefts_.size()) return ReadResult::kEnd;
+    const std::size_t i = next_++;
+    *f = StereoFrame{};
+    f->index = static_cast<long>(i);
+    f->stamp_s = static_cast<double>(i) / fps_;
+    f->source = lefts_[i].string();
+    if (!TryRead(lefts_[i], &f->left, problem) || !TryRead(rights_[i], &f->right, problem)) return ReadResult::kSkipped;
+    return ReadResult::kFrame;
+  }
+
+ private:
+  fs::path dir_;
+  double fps_;
+  std::vector<fs::path> lefts_, rights_;
+  StereoCalibration calib_;
+  std::size_t next_ = 0;
+};
+
+/// A stereo video: each frame holds both views, stacked or side by side.
+class StereoVideo final : public StereoSequence {
+ public:
+  StereoVideo(const fs::path& path, const OpenOptions& o) : path_(path), layout_(o.layout) {
+    if (!fs::is_regular_file(path)) throw InputError(path.string() + ": video not found");
+    if (!cap_.open(path.string()) || !cap_.isOpened()) throw InputError(path.string() + ": cannot open the video");
+    fps_ = o.video_fps > 0 ? o.video_fps : cap_.get(cv::CAP_PROP_FPS);
+    if (!(fps_ > 0)) fps_ = 25.0;
+    const long n = static_cast<long>(cap_.get(cv::CAP_PROP_FRAME_COUNT));
+    if (n > 0) count_ = n;
+    const int w = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), h = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT));
+    if (w <= 0 || h <= 0) throw InputError(path.string() + ": empty sequence (no video frames)");
+    const cv::Size view = layout_ == StereoLayout::kStacked ? cv::Size(w, h / 2) : cv::Size(w / 2, h);
+    // SCARED keeps the calibration beside data/: look there and beside the video.
+    calib_ = LoadCalibration(FindCalibration(o.calibration, {path.parent_path() / "endoscope_calibration.yaml",
+                                                             path.parent_path().parent_path() / "endoscope_calibration.yaml"},
+                                             path),
+                             view);
+  }
+  const StereoCalibration& calibration() const override { return calib_; }
+  std::optional<long> size() const override { return count_; }
+  std::string description() const override { return "stereo video " + path_.string(); }
+  ReadResult Next(StereoFrame* f, std::string* problem) override {
+    cv::Mat both;
+    const long i = next_;
+    if (!cap_.read(both) || both.empty()) {
+      // A decode failure before the known end is a bad frame; try the next one (bounded).
+      if (count_ && i < *count_ && failures_ < 16) {
+        ++next_;
+        ++failures_;
+        *problem = path_.string() + ": frame " + std::to_string(i) + " could not be decoded";
+        return ReadResult::kSkipped;
+      }
+      return ReadResult::kEnd;
+    }
+    ++next_;
+    *f = StereoFrame{};
+    f->index = i;
+    f->stamp_s = static_cast<double>(i) / fps_;
+    f->source = path_.string() + "#" + std::to_string(i);
+    if (layout_ == StereoLayout::kStacked) {
+      f->left = both.rowRange(0, both.rows / 2).clone();
+      f->right = both.rowRange(both.rows / 2, both.rows / 2 * 2).clone();
+    } else {
+      f->left = both.colRange(0, both.cols / 2).clone();
+      f->right = both.colRange(both.cols / 2, both.cols / 2 * 2).clone();
+    }
+    return ReadResult::kFrame;
+  }
+
+ private:
+  fs::path path_;
+  StereoLayout layout_;
+  cv::VideoCapture cap_;
+  double fps_ = 25.0;
+  std::optional<long> count_;
+  long next_ = 0;
+  int failures_ = 0;
+  StereoCalibration calib_;
+};
+
+json VecJson(const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+Vec3 JsonVec(const json& j, const std::string& where) {
+  if (!j.is_array() || j.size() != 3 || !j[0].is_number() || !j[1].is_number() || !j[2].is_number())
+    throw InputError(where + ": expected [x, y, z]");
+  return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
+}
+
+/// trocar's recorded format (docs/datasets.md).
+class Recording final : public StereoSequence {
+ public:
+  Recording(const fs::path& dir, const OpenOptions& o) : dir_(dir) {
+    const fs::path index = dir / "sequence.json";
+    std::ifstream in(index);
+    if (!in) throw InputError(index.string() + ": cannot open");
+    try {
+      index_ = json::parse(in);
+    } catch (const json::exception& e) {
+      throw InputError(index.string() + ": not valid JSON: " + e.what());
+    }
+    auto need = [&](const char* key) -> const json& {
+      if (!index_.contains(key)) throw InputError(index.string() + ": " + key + ": missing");
+      return index_[key];
+    };
+    if (need("format") != "trocar-sequence") throw InputError(index.string() + ": format: expected \"trocar-sequence\"");
+    if (need("version") != 1) throw InputError(index.string() + ": version: only version 1 is known");
+    if (!need("frames").is_array() || index_["frames"].empty())
+      throw InputError(index.string() + ": frames: empty sequence");
+    if (!need("calibration").is_string()) throw InputError(index.string() + ": calibration: expected a file name");
+    calib_ = ReadStereoCalibration(o.calibration.empty() ? dir / index_["calibration"].get<std::string>() : o.calibration);
+    if (calib_.width == 0) throw InputError(index.string() + ": the calibration has no image size");
+  }
+  const StereoCalibration& calibration() const override { return calib_; }
+  std::optional<long> size() const override { return static_cast<long>(index_["frames"].size()); }
+  std::string description() const override { return "trocar recording " + dir_.string(); }
+  ReadResult Next(StereoFrame* f, std::string* problem) override {
+    const json& frames = index_["frames"];
+    if (next_ >= frames.size()) return ReadResult::kEnd;
+    const std::size_t i = next_++;
+    const std::string where = (dir_ / "sequence.json").string() + ": frames[" + std::to_string(i) + "]";
+    *f = StereoFrame{};
+    try {
+      const json& r = frames[i];
+      f->index = r.at("index").get<long>();
+      f->stamp_s = r.at("stamp_s").get<double>();
+      f->source = (dir_ / r.at("left").get<std::string>()).string();
+      if (!TryRead(dir_ / r.at("left").get<std::string>(), &f->left, problem) ||
+          !TryRead(dir_ / r.at("right").get<std::string>(), &f->right, problem))
+        return ReadResult::kSkipped;
+      if (r.contains("depth") && !r["depth"].is_null()) {
+        const FloatImage d = ReadFloatTiff(dir_ / r["depth"].get<std::string>());
+        f->depth_m = cv::Mat(d.rows, d.cols, CV_32F, const_cast<float*>(d.data.data())).clone();
+      }
+      if (r.contains("labels") && !r["labels"].is_null()) {
+        const fs::path lp = dir_ / r["labels"].get<std::string>();
+        f->labels = cv::imread(lp.string(), cv::IMREAD_UNCHANGED);
+        if (f->labels.empty() || f->labels.type() != CV_16UC1) {
+          *problem = lp.string() + ": unreadable or not a 16-bit label image";
+          return ReadResult::kSkipped;
+        }
+      }
+      for (const json& t : r.value("instruments", json::array())) {
+        InstrumentPose p;
+        p.label = t.at("label").get<int>();
+        p.rcm_C = JsonVec(t.at("rcm_C"), where);
+        p.tip_C = JsonVec(t.at("tip_C"), where);
+        p.wrist_C = JsonVec(t.at("wrist_C"), where);
+        p.radius_m = t.at("radius_m").get<double>();
+        p.jaw_opening_rad = t.value("jaw_opening_rad", 0.0);
+        f->instruments.push_back(p);
+      }
+    } catch (const json::exception& e) {
+      *problem = where + ": " + e.what();
+      return ReadResult::kSkipped;
+    } catch (const Error& e) {
+      *problem = e.what();
+      return ReadResult::kSkipped;
+    }
+    return ReadResult::kFrame;
+  }
+
+ private:
+  fs::path dir_;
+  json index_;
+  StereoCalibration calib_;
+  std::size_t next_ = 0;
+};
+
+}  // namespace
+
+std::unique_ptr<StereoSequence> OpenSequence(const fs::path& path, const OpenOptions& options) {
+  if (fs::is_directory(path)) {
+    if (fs::is_regular_file(path / "sequence.json")) return std::make_unique<Recording>(path, options);
+    if (fs::is_regular_file(path / "Left_Image.png") || fs::is_regular_file(path / "Right_Image.png"))
+      return std::make_unique<ScaredKeyframe>(path, options);
+    if (fs::is_directory(path / "left") && fs::is_directory(path / "right"))
+      return std::make_unique<PairFolder>(path, options);
+    throw InputError(path.string() + ": not a sequence (no sequence.json, Left_Image.png, or left/ and right/)");
+  }
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (ext == ".mp4" || ext == ".avi" || ext == ".mkv" || ext == ".mov") return std::make_unique<StereoVideo>(path, options);
+  if (!fs::exists(path)) throw InputError(path.string() + ": sequence not found");
+  throw InputError(path.string() + ": not a sequence (expected a directory or a video file)");
+}
+
+RecordingWriter::RecordingWriter(const fs::path& dir, const StereoCalibration& calib) : dir_(dir) {
+  if (calib.width <= 0 || calib.height <= 0) throw InputError("recording: the calibration needs an image size");
+  fs::create_directories(dir / "frames");
+  WriteStereoCalibration(dir / "calibration.yaml", calib);
+}
+
+void RecordingWriter::Append(const StereoFrame& f) {
+  char stem[32];
+  std::snprintf(stem, sizeof stem, "frames/%06ld", f.index);
+  const std::string s(stem);
+  json r = {{"index", f.index}, {"stamp_s", f.stamp_s}, {"left", s + "_left.png"}, {"right", s + "_right.png"},
+            {"depth", nullptr}, {"labels", nullptr}};
+  std::vector<std::pair<fs::path, std::function<void(const fs::path&)>>> out;
+  out.push_back({dir_ / (s + "_left.png"), [&](const fs::path& t) { WriteImage(t, f.left); }});
+  out.push_back({dir_ / (s + "_right.png"), [&](const fs::path& t) { WriteImage(t, f.right); }});
+  if (!f.depth_m.empty()) {
+    r["depth"] = s + "_depth.tiff";
+    out.push_back({dir_ / (s + "_depth.tiff"), [&](const fs::path& t) {
+                     const cv::Mat d = f.depth_m.isContinuous() ? f.depth_m : f.depth_m.clone();
+                     WriteFloatTiff(t, d.rows, d.cols, std::span<const float>(d.ptr<float>(0), d.total()));
+                   }});
+  }
+  if (!f.labels.empty()) {
+    r["labels"] = s + "_labels.png";
+    out.push_back({dir_ / (s + "_labels.png"), [&](const fs::path& t) { WriteImage(t, f.labels); }});
+  }
+  json tools = json::array();
+  for (const InstrumentPose& p : f.instruments)
+    tools.push_back({{"label", p.label}, {"rcm_C", VecJson(p.rcm_C)}, {"tip_C", VecJson(p.tip_C)},
+                     {"wrist_C", VecJson(p.wrist_C)}, {"radius_m", p.radius_m}, {"jaw_opening_rad", p.jaw_opening_rad}});
+  r["instruments"] = tools;
+  WriteAllOrNothing(out);
+  entries_.push_back(r.dump());
+  std::string index = "{\"format\":\"trocar-sequence\",\"version\":1,\"calibration\":\"calibration.yaml\",\"frames\":[\n";
+  for (std::size_t i = 0; i < entries_.size(); ++i) index += (i ? ",\n" : "") + entries_[i];
+  index += "\n]}\n";
+  WriteAllOrNothing({{dir_ / "sequence.json", [&](const fs::path& t) {
+                        std::ofstream o(t);
+                        o << index;
+                        if (!o) throw Error(t.string() + ": write failed");
+                      }}});
+}
+
+}  // namespace trocar::datasets
