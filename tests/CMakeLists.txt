@@ -36,10 +36,10 @@ if(TROCAR_BUILD_TESTS)
     SOURCES mapping/golden_test.cpp
     LIBS trocar::mapping trocar::datasets trocar_test_support octomap)
   trocar_add_unit_test(perception_tests
-    SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp perception/segmentation_test.cpp
+    SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp perception/segmentation_test.cpp perception/synthetic_stereo_test.cpp
     LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs pcl_common)
   trocar_add_unit_test(datasets_tests
-    SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp
+    SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
     LIBS trocar::datasets opencv_imgcodecs opencv_videoio)
 
   if(TROCAR_BUILD_PIPELINES)

@@ -166,9 +166,11 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
   }
   const auto t2 = Clock::now();
 
-  // 3. Labels: the tools by geometry, the rest with depth is tissue.
+  // 3. Labels: the tools by geometry (and their metal-coloured wrist and jaws in line with the
+  // shaft beyond its fitted end); the rest with depth is tissue.
   for (int v = 0; v < size.height; ++v) {
     const auto* q = points_C.ptr<cv::Vec3f>(v);
+    const auto* mk = mask.ptr<unsigned char>(v);
     auto* l = out.labels.ptr<std::uint16_t>(v);
     for (int u = 0; u < size.width; ++u) {
       if (!Finite(q[u])) continue;
@@ -177,7 +179,7 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       for (std::size_t k = 0; k < out.instruments.size(); ++k) {
         const InstrumentDetection& d = out.instruments[k];
         const double t = (x - d.base_C).dot(d.axis_dir_C);
-        const double len = (d.tip_C - d.base_C).norm();
+        const double len = (d.tip_C - d.base_C).norm() + (mk[u] ? p.tip_extension_m : 0.0);
         if (t < -p.label_margin_m || t > len + p.label_margin_m) continue;
         if ((x - d.base_C - t * d.axis_dir_C).norm() <= d.radius_m + p.label_margin_m) {
           l[u] = static_cast<std::uint16_t>(kLabelFirstInstrument + k);
@@ -185,6 +187,33 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
           break;
         }
       }
+    }
+  }
+  // Pixels without depth (the left band only one camera sees, stereo holes on bright metal) in a
+  // metal-coloured blob that a fitted tool occupies belong to that tool.
+  if (!out.instruments.empty()) {
+    cv::Mat blobs;
+    const int n = cv::connectedComponents(mask, blobs, 8, CV_32S);
+    std::vector<std::vector<int>> votes(static_cast<std::size_t>(n), std::vector<int>(out.instruments.size(), 0));
+    for (int v = 0; v < size.height; ++v) {
+      const auto* b = blobs.ptr<int>(v);
+      const auto* l = out.labels.ptr<std::uint16_t>(v);
+      for (int u = 0; u < size.width; ++u)
+        if (b[u] > 0 && l[u] >= kLabelFirstInstrument && l[u] < kLabelTissue) ++votes[b[u]][l[u] - kLabelFirstInstrument];
+    }
+    std::vector<int> owner(static_cast<std::size_t>(n), -1);
+    for (int c = 1; c < n; ++c) {
+      const auto it = std::max_element(votes[c].begin(), votes[c].end());
+      if (*it > 0) owner[c] = static_cast<int>(it - votes[c].begin());
+    }
+    for (int v = 0; v < size.height; ++v) {
+      const auto* b = blobs.ptr<int>(v);
+      auto* l = out.labels.ptr<std::uint16_t>(v);
+      for (int u = 0; u < size.width; ++u)
+        if (l[u] == kLabelUnknown && owner[b[u]] >= 0) {
+          l[u] = static_cast<std::uint16_t>(kLabelFirstInstrument + owner[b[u]]);
+          ++out.instruments[owner[b[u]]].pixels;
+        }
     }
   }
   const auto t3 = Clock::now();

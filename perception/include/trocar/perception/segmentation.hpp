@@ -40,6 +40,9 @@ struct SegmentationParams {
   int min_instrument_points = 60;      ///< Inliers (on the subsampled grid) to accept a shaft.
   int max_instruments = 3;
   double label_margin_m = 0.002;       ///< Pixels within radius + margin of a fitted axis are the tool.
+  /// Metal-coloured pixels on the axis up to this far beyond the fitted shaft's end are the tool
+  /// too (wrist and jaws: about 2 cm on laparoscopic instruments).
+  double tip_extension_m = 0.02;
   // Organs: Euclidean clustering of the tissue on the organised grid.
   double organ_cluster_distance_m = 0.004;  ///< Neighbouring pixels closer than this join a cluster.
   int min_organ_pixels = 400;          ///< Smaller clusters stay plain tissue.

@@ -1,0 +1,178 @@
+// The synthetic scene against independent truth: a brute-force ray cast of its own triangles
+// (Möller–Trumbore over every triangle) and capsules (closed form), written in this test.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "trocar/common/labels.hpp"
+#include "trocar/common/status.hpp"
+#include "trocar/datasets/synthetic_scene.hpp"
+
+namespace trocar::datasets {
+namespace {
+
+struct Oracle {
+  double t = std::numeric_limits<double>::infinity();
+  std::uint16_t label = kLabelUnknown;
+};
+
+/// Brute force: the nearest of every triangle and capsule along o + t d.
+Oracle CastBruteForce(const SyntheticRenderer& r, const Vec3& o, const Vec3& d,
+                      const std::vector<SyntheticRenderer::LabelledTriangle>& tris,
+                      const std::vector<SyntheticRenderer::LabelledCapsule>& caps) {
+  Oracle best;
+  for (const auto& tr : tris) {  // Möller–Trumbore
+    const Vec3 e1 = tr.b - tr.a, e2 = tr.c - tr.a, p = d.cross(e2);
+    const double det = e1.dot(p);
+    if (std::abs(det) < 1e-18) continue;
+    const Vec3 s = o - tr.a;
+    const double u = s.dot(p) / det;
+    if (u < 0 || u > 1) continue;
+    const Vec3 q = s.cross(e1);
+    const double v = d.dot(q) / det;
+    if (v < 0 || u + v > 1) continue;
+    const double t = e2.dot(q) / det;
+    if (t > 0 && t < best.t) best = {t, tr.label};
+  }
+  for (const auto& lc : caps) {  // capsule: nearest t with distance(o + t d, axis) = r, by bisection on a fine march
+    const Capsule& c = lc.capsule;
+    auto inside = [&](double t) {
+      const Vec3 x = o + t * d;
+      const Vec3 ab = c.axis.b - c.axis.a;
+      const double s = std::clamp((x - c.axis.a).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+      return (x - c.axis.At(s)).norm() <= c.radius_m;
+    };
+    const double step = 2e-4;  // 0.2 mm along a ray with |d| ≈ 1: smaller than every jaw
+    for (double t = step; t < std::min(best.t, 0.5); t += step)
+      if (inside(t)) {
+        double lo = t - step, hi = t;
+        for (int k = 0; k < 40; ++k) (inside(0.5 * (lo + hi)) ? hi : lo) = 0.5 * (lo + hi);
+        if (hi < best.t) best = {hi, lc.label};
+        break;
+      }
+  }
+  (void)r;
+  return best;
+}
+
+TEST(SyntheticScene, GroundTruthDepthAndLabelsEqualABruteForceRayCast) {
+  SyntheticRenderer r(DefaultScenario());
+  const StereoFrame f = r.Render(0, 3.2);  // both instruments in view, breathing mid-cycle
+  const auto tris = r.Triangles();
+  const auto caps = r.Capsules();
+  const StereoCalibration& c = r.calibration();
+  const double fx = c.left.K(0, 0), cx = c.left.K(0, 2), cy = c.left.K(1, 2);
+  std::mt19937 rng(20261213u);
+  std::uniform_int_distribution<int> U(0, c.width - 1), V(0, c.height - 1);
+  int tool_pixels = 0, edge_mismatch = 0, interior_mismatch = 0;
+  double worst_depth = 0.0;
+  for (int k = 0; k < 300; ++k) {
+    const int u = U(rng), v = V(rng);
+    auto ray = [&](double uu, double vv) {
+      return Vec3(r.T_W_C().linear() * Vec3((uu - cx) / fx, (vv - cy) / fx, 1.0));
+    };
+    const Oracle o = CastBruteForce(r, r.T_W_C().translation(), ray(u, v), tris, caps);
+    const float z = f.depth_m.at<float>(v, u);
+    const std::uint16_t l = f.labels.at<std::uint16_t>(v, u);
+    tool_pixels += o.label < kLabelTissue && o.label != kLabelUnknown;
+    if (o.label == l) {
+      ASSERT_TRUE(std::isfinite(z));
+      // Float rays and vertices: 1e-5 m; the capsule oracle's bisection is far finer.
+      worst_depth = std::max(worst_depth, std::abs(z - o.t));
+      EXPECT_NEAR(z, o.t, 1e-5) << u << "," << v;
+    } else {
+      // A different label is allowed only within one pixel of an edge: some ray of the pixel's
+      // ±1 px neighbourhood must see the renderer's label.
+      bool near_edge = false;
+      for (int dv = -1; dv <= 1 && !near_edge; ++dv)
+        for (int du = -1; du <= 1 && !near_edge; ++du)
+          near_edge = CastBruteForce(r, r.T_W_C().translation(), ray(u + du, v + dv), tris, caps).label == l;
+      (near_edge ? edge_mismatch : interior_mismatch)++;
+    }
+  }
+  std::printf("300 pixels: worst depth difference %.2g m, %d label mismatches at edges, %d inside; %d tool pixels\n",
+              worst_depth, edge_mismatch, interior_mismatch, tool_pixels);
+  EXPECT_EQ(interior_mismatch, 0);
+  EXPECT_GT(tool_pixels, 10);  // the check covers instruments, not only tissue
+}
+
+TEST(SyntheticScene, InstrumentEdgesInTheLabelsMatchTheCapsulesWithinOnePixel) {
+  // Along image rows crossing each shaft, the label boundary must lie within one pixel of where
+  // the analytic capsule's silhouette is (first row pixel whose ray hits the capsule, by brute force).
+  SyntheticRenderer r(DefaultScenario());
+  const StereoFrame f = r.Render(0, 3.2);
+  const auto caps = r.Capsules();
+  const StereoCalibration& c = r.calibration();
+  const double fx = c.left.K(0, 0), cx = c.left.K(0, 2), cy = c.left.K(1, 2);
+  int checked = 0;
+  for (int v = 20; v < c.height - 20; v += 37) {
+    for (int u = 1; u < c.width; ++u) {
+      const std::uint16_t a = f.labels.at<std::uint16_t>(v, u - 1), b = f.labels.at<std::uint16_t>(v, u);
+      if (a == b || (a >= kLabelTissue && b >= kLabelTissue)) continue;
+      // A label edge involving an instrument: the analytic capsule hit must change within ±1 px.
+      const std::uint16_t tool = a < kLabelTissue ? a : b;
+      auto hits_tool = [&](double uu) {
+        const Vec3 d = r.T_W_C().linear() * Vec3((uu - cx) / fx, (v - cy) / fx, 1.0);
+        const Vec3 o = r.T_W_C().translation();
+        for (const auto& lc : caps) {
+          if (lc.label != tool) continue;
+          const Capsule& cp = lc.capsule;
+          // Distance between the ray (a line from o) and the capsule axis segment, exactly.
+          const Segment ray_seg{o, o + 0.5 * d};
+          if (Distance(Capsule{ray_seg, 0.0}, cp).distance_m <= 0.0) return true;
+        }
+        return false;
+      };
+      bool changes = false;
+      for (double uu = u - 2.0; uu <= u + 1.0 && !changes; uu += 1.0) changes = hits_tool(uu) != hits_tool(uu + 1.0);
+      EXPECT_TRUE(changes) << "row " << v << " col " << u;
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 4);
+}
+
+TEST(SyntheticScene, DeterministicBreathingAndPoses) {
+  SyntheticRenderer r(DefaultScenario());
+  const StereoFrame a = r.Render(5, 1.0), b = r.Render(5, 1.0);
+  EXPECT_EQ(cv::norm(a.left, b.left, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.right, b.right, cv::NORM_INF), 0.0);
+  // A quarter breathing period later the tissue has moved, by at most twice the amplitude.
+  const StereoFrame q = r.Render(6, 2.0);
+  double moved = 0.0;
+  for (int v = 0; v < a.depth_m.rows; v += 8)
+    for (int u = 0; u < a.depth_m.cols; u += 8)
+      if (a.labels.at<std::uint16_t>(v, u) >= kLabelFirstOrgan && q.labels.at<std::uint16_t>(v, u) == a.labels.at<std::uint16_t>(v, u))
+        moved = std::max(moved, double(std::abs(a.depth_m.at<float>(v, u) - q.depth_m.at<float>(v, u))));
+  EXPECT_GT(moved, 0.0005);
+  EXPECT_LT(moved, 0.02);
+  // Poses in C: the commanded tool's RCM lies on its shaft line through the tip.
+  ASSERT_EQ(a.instruments.size(), 2u);
+  for (const auto& p : a.instruments) {
+    const Vec3 axis = (p.tip_C - p.rcm_C).normalized();
+    const Vec3 w = p.wrist_C - p.rcm_C;
+    EXPECT_LT((w - w.dot(axis) * axis).norm(), 1e-9);
+  }
+}
+
+TEST(SyntheticScene, InvalidScenariosNameTheField) {
+  Scenario s = DefaultScenario();
+  s.task.commanded_instrument = "nobody";
+  try {
+    SyntheticRenderer r(s);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("commanded_instrument 'nobody'"), std::string::npos) << e.what();
+  }
+  s = DefaultScenario();
+  s.instruments[0].keys[1].t_s = -1.0;
+  EXPECT_THROW(SyntheticRenderer{s}, InputError);
+  s = DefaultScenario();
+  s.organs[0].radii_m.x() = 0.0;
+  EXPECT_THROW(SyntheticRenderer{s}, InputError);
+}
+
+}  // namespace
+}  // namespace trocar::datasets

@@ -1,0 +1,94 @@
+// The synthetic scene through the perception pipeline: the rendered pair, read back through its
+// written calibration, must give back the scene's own ground-truth depth (synthetic-scene
+// acceptance), and its instruments must be segmented (perception acceptance on rendered frames).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include "trocar/common/labels.hpp"
+#include "trocar/datasets/calibration_io.hpp"
+#include "trocar/datasets/synthetic_scene.hpp"
+#include "trocar/perception/segmentation.hpp"
+#include "trocar/perception/stereo_depth.hpp"
+
+namespace trocar::perception {
+namespace {
+
+TEST(SyntheticStereo, MatchingTheRenderedPairReproducesTheGroundTruthDepth) {
+  datasets::SyntheticRenderer r(datasets::DefaultScenario());
+  const auto path = std::filesystem::temp_directory_path() / ("trocar_synth_calib_" + std::to_string(::getpid()) + ".yaml");
+  datasets::WriteStereoCalibration(path, r.calibration());
+  const StereoCalibration calib = datasets::ReadStereoCalibration(path);
+  std::filesystem::remove(path);
+  for (const double t : {0.0, 3.2, 7.5}) {
+    const datasets::StereoFrame f = r.Render(0, t);
+    StereoDepthParams p;
+    p.rectifier.working_width_px = 0;  // rendered at 640×512 already
+    StereoDepth depth(calib, p);
+    const DepthFrame d = depth.Process(f.left, f.right);
+    std::vector<double> rel;
+    long tissue = 0;
+    double signed_sum = 0, dsum = 0;
+    for (int v = 0; v < d.depth_m.rows; ++v)
+      for (int u = 0; u < d.depth_m.cols; ++u) {
+        if (f.labels.at<std::uint16_t>(v, u) < kLabelFirstOrgan) continue;
+        ++tissue;
+        const float z = d.depth_m.at<float>(v, u), g = f.depth_m.at<float>(v, u);
+        if (std::isfinite(z) && std::isfinite(g)) { rel.push_back(std::abs(z - g) / g); signed_sum += (z - g) / g; dsum += (depth.rectifier().focal_px() * depth.rectifier().baseline_m()) * (1.0 / g - 1.0 / z); }
+      }
+    ASSERT_FALSE(rel.empty());
+    std::printf("mean signed rel %.4f, mean disparity error %.3f px\n", signed_sum / rel.size(), dsum / rel.size());
+    std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
+    const double median = rel[rel.size() / 2];
+    std::printf("t = %.1f s: median depth error %.3f %% of depth on %.1f %% of the tissue pixels\n", t, 100 * median,
+                100.0 * rel.size() / tissue);
+    EXPECT_LT(median, 0.01);
+    EXPECT_GT(rel.size(), 0.7 * tissue);
+    EXPECT_LT(d.check.residual_before_px, 0.5);  // an ideal rig: nothing to correct
+  }
+}
+
+TEST(SyntheticStereo, InstrumentsOfTheRenderedSceneAreSegmented) {
+  datasets::SyntheticRenderer r(datasets::DefaultScenario());
+  const datasets::StereoFrame f = r.Render(0, 3.2);
+  StereoDepthParams p;
+  p.rectifier.working_width_px = 0;
+  StereoDepth depth(r.calibration(), p);
+  const DepthFrame d = depth.Process(f.left, f.right);
+  const SegmentationResult s = Segmenter().Segment(d.points_C, d.colour);
+
+  std::printf("rendered scene: %zu instruments found, %d organs\n", s.instruments.size(), s.organs);
+  ASSERT_GE(s.instruments.size(), 1u);
+  // Each detection is one of the true shafts: axis within 2°, radius within 1 mm.
+  for (const auto& det : s.instruments) {
+    double best = 180.0;
+    for (const auto& truth : f.instruments) {
+      const Vec3 axis = (truth.wrist_C - truth.rcm_C).normalized();
+      const double ang = std::acos(std::min(1.0, std::abs(axis.dot(det.axis_dir_C)))) * 180.0 / M_PI;
+      if (std::abs(det.radius_m - truth.radius_m) < 0.001) best = std::min(best, ang);
+    }
+    EXPECT_LT(best, 2.0);
+  }
+  // Instrument IoU of the best-overlapping true instrument for each detection.
+  for (std::size_t k = 0; k < s.instruments.size(); ++k) {
+    double best_iou = 0.0;
+    for (const auto& truth : f.instruments) {
+      long inter = 0, uni = 0;
+      for (int v = 0; v < s.labels.rows; ++v)
+        for (int u = 0; u < s.labels.cols; ++u) {
+          const bool t = f.labels.at<std::uint16_t>(v, u) == truth.label;
+          const bool q = s.labels.at<std::uint16_t>(v, u) == kLabelFirstInstrument + k;
+          inter += t && q;
+          uni += t || q;
+        }
+      best_iou = std::max(best_iou, double(inter) / double(uni));
+    }
+    std::printf("detection %zu: instrument IoU %.3f\n", k, best_iou);
+    EXPECT_GE(best_iou, 0.8);
+  }
+}
+
+}  // namespace
+}  // namespace trocar::perception
