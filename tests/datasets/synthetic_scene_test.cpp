@@ -36,22 +36,27 @@ Oracle CastBruteForce(const SyntheticRenderer& r, const Vec3& o, const Vec3& d,
     const double t = e2.dot(q) / det;
     if (t > 0 && t < best.t) best = {t, tr.label};
   }
-  for (const auto& lc : caps) {  // capsule: nearest t with distance(o + t d, axis) = r, by bisection on a fine march
+  for (const auto& lc : caps) {
+    // Capsule: the distance from o + t d to the axis segment is convex in t, so the points
+    // inside form one interval: golden-section search for the nearest approach, then bisection
+    // for the entry (independent of the renderer's closed form).
     const Capsule& c = lc.capsule;
-    auto inside = [&](double t) {
+    auto gap = [&](double t) {
       const Vec3 x = o + t * d;
       const Vec3 ab = c.axis.b - c.axis.a;
       const double s = std::clamp((x - c.axis.a).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
-      return (x - c.axis.At(s)).norm() <= c.radius_m;
+      return (x - c.axis.At(s)).norm() - c.radius_m;
     };
-    const double step = 2e-4;  // 0.2 mm along a ray with |d| ≈ 1: smaller than every jaw
-    for (double t = step; t < std::min(best.t, 0.5); t += step)
-      if (inside(t)) {
-        double lo = t - step, hi = t;
-        for (int k = 0; k < 40; ++k) (inside(0.5 * (lo + hi)) ? hi : lo) = 0.5 * (lo + hi);
-        if (hi < best.t) best = {hi, lc.label};
-        break;
-      }
+    double lo = 0.0, hi = 0.5;
+    for (int k = 0; k < 200; ++k) {
+      const double m1 = lo + 0.381966 * (hi - lo), m2 = hi - 0.381966 * (hi - lo);
+      (gap(m1) < gap(m2) ? hi : lo) = (gap(m1) < gap(m2) ? m2 : m1);
+    }
+    const double tmin = 0.5 * (lo + hi);
+    if (gap(tmin) > 0.0 || gap(0.0) <= 0.0) continue;
+    double a = 0.0, b = tmin;
+    for (int k = 0; k < 80; ++k) (gap(0.5 * (a + b)) <= 0.0 ? b : a) = 0.5 * (a + b);
+    if (b < best.t) best = {b, lc.label};
   }
   (void)r;
   return best;
@@ -79,7 +84,7 @@ TEST(SyntheticScene, GroundTruthDepthAndLabelsEqualABruteForceRayCast) {
     tool_pixels += o.label < kLabelTissue && o.label != kLabelUnknown;
     if (o.label == l) {
       ASSERT_TRUE(std::isfinite(z));
-      // Float rays and vertices: 1e-5 m; the capsule oracle's bisection is far finer.
+      // Float rays and vertices: 1e-5 m (the oracles are exact to ~1e-12 m).
       worst_depth = std::max(worst_depth, std::abs(z - o.t));
       EXPECT_NEAR(z, o.t, 1e-5) << u << "," << v;
     } else {
