@@ -31,6 +31,7 @@ find_package(OpenCV 4.5 REQUIRED COMPONENTS core imgcodecs imgproc calib3d video
 find_package(nlohmann_json 3.10 REQUIRED)  # trocar recordings (datasets), JSON inputs (pipelines)
 if(TROCAR_BUILD_PIPELINES)
   find_package(CLI11 2.1 REQUIRED)
+  find_package(yaml-cpp 0.7 REQUIRED)  # scenario files (YAML is parsed only in pipelines/)
 endif()
 if(TROCAR_BUILD_TESTS)
   find_package(GTest REQUIRED)

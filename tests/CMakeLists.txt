@@ -43,6 +43,14 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::datasets opencv_imgcodecs opencv_videoio)
 
   if(TROCAR_BUILD_PIPELINES)
+    # The pipelines' input parsers (scenario YAML), compiled from their sources.
+    trocar_add_unit_test(pipelines_tests
+      SOURCES pipelines/scenario_yaml_test.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/scenario_yaml.cpp
+      LIBS trocar::datasets yaml-cpp)
+    target_include_directories(pipelines_tests PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
+  endif()
+
+  if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:trocar>
                      ${CMAKE_CURRENT_SOURCE_DIR}/data)

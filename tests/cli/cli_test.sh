@@ -124,4 +124,14 @@ if [[ -f $boards/stereo_calib.xml ]]; then
 else
   echo "skip calibrate: $boards not found"
 fi
+# trocar sim: the built-in scenario, a scenario file, bad scenarios.
+check sim_render_default 0 '"frames":2' stdout -- sim render --frames 2 --out "$tmp/sim"
+[[ -s $tmp/sim/sequence.json && -s $tmp/sim/scenario.yaml && -s $tmp/sim/frames/000001_labels.png ]] \
+  && echo "ok   sim_wrote_recording" || { echo "FAIL sim did not write the recording"; fail=1; }
+check sim_render_file 0 '"scenario":"bladder_pushing"' stdout -- sim render "$(dirname "$data")/../datasets/scenarios/bladder_pushing.yaml" --frames 1 --out "$tmp/sim2"
+check sim_scenario_prints_yaml 0 '^name: bladder_pushing' stdout -- sim scenario
+printf 'name: x\nfsp: 20\n' >"$tmp/bad_scenario.yaml"
+check sim_bad_key 2 'bad_scenario.yaml: fsp: unknown key' stderr -- sim render "$tmp/bad_scenario.yaml" --frames 1 --out "$tmp/sim3"
+check sim_missing_file 2 'nope.yaml: cannot open' stderr -- sim render "$tmp/nope.yaml" --frames 1 --out "$tmp/sim4"
+check sim_needs_a_verb 2 'subcommand is required' stderr -- sim
 exit $fail

@@ -1,0 +1,252 @@
+#include "scenario_yaml.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "trocar/common/status.hpp"
+
+namespace trocar::cli {
+namespace {
+
+/// A YAML node with its key path, for errors ("scenario.yaml: instruments[1].keys[0].tip_m: ...").
+class Node {
+ public:
+  Node(YAML::Node n, std::string file, std::string path) : n_(std::move(n)), file_(std::move(file)), path_(std::move(path)) {}
+
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw InputError(file_ + ": " + (path_.empty() ? std::string("(top level)") : path_) + ": " + what);
+  }
+  void OnlyKeys(std::initializer_list<const char*> keys) const {
+    if (!n_.IsMap()) Fail("expected a mapping");
+    const std::set<std::string> allowed(keys.begin(), keys.end());
+    for (const auto& kv : n_) {
+      const std::string k = kv.first.as<std::string>();
+      if (!allowed.count(k)) Child(k).Fail("unknown key");
+    }
+  }
+  bool Has(const char* key) const { return n_.IsMap() && n_[key]; }
+  Node Child(const std::string& key) const { return Node(n_[key], file_, path_.empty() ? key : path_ + "." + key); }
+  Node At(std::size_t i) const { return Node(n_[i], file_, path_ + "[" + std::to_string(i) + "]"); }
+  std::size_t SeqSize() const {
+    if (!n_.IsSequence()) Fail("expected a list");
+    return n_.size();
+  }
+  double Number() const {
+    if (!n_.IsScalar()) Fail("expected a number");
+    try {
+      return n_.as<double>();
+    } catch (const YAML::Exception&) {
+      Fail("expected a number, got '" + n_.Scalar() + "'");
+    }
+  }
+  std::string String() const {
+    if (!n_.IsScalar()) Fail("expected a string");
+    return n_.Scalar();
+  }
+  Vec3 Vector3() const {
+    if (!n_.IsSequence() || n_.size() != 3) Fail("expected [x, y, z]");
+    return {At(0).Number(), At(1).Number(), At(2).Number()};
+  }
+  // Optional fields keep their defaults.
+  void Get(const char* key, double* v) const { if (Has(key)) *v = Child(key).Number(); }
+  void Get(const char* key, int* v) const {
+    if (!Has(key)) return;
+    const double d = Child(key).Number();
+    if (d != static_cast<int>(d)) Child(key).Fail("expected an integer");
+    *v = static_cast<int>(d);
+  }
+  void Get(const char* key, unsigned* v) const {
+    int i = static_cast<int>(*v);
+    Get(key, &i);
+    if (i < 0) Child(key).Fail("expected a non-negative integer");
+    *v = static_cast<unsigned>(i);
+  }
+  void Get(const char* key, std::string* v) const { if (Has(key)) *v = Child(key).String(); }
+  void Get(const char* key, Vec3* v) const { if (Has(key)) *v = Child(key).Vector3(); }
+
+ private:
+  YAML::Node n_;
+  std::string file_, path_;
+};
+
+datasets::OrganSpec ReadOrgan(const Node& n) {
+  n.OnlyKeys({"name", "centre_m", "radii_m", "albedo", "bumps_m", "breathing_m"});
+  datasets::OrganSpec o;
+  if (!n.Has("name")) n.Child("name").Fail("missing");
+  n.Get("name", &o.name);
+  n.Get("centre_m", &o.centre_W);
+  n.Get("radii_m", &o.radii_m);
+  n.Get("albedo", &o.albedo);
+  n.Get("bumps_m", &o.bumps_m);
+  n.Get("breathing_m", &o.breathing_m);
+  return o;
+}
+
+}  // namespace
+
+datasets::Scenario ParseScenario(const std::string& text, const std::string& source) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    throw InputError(source + ": not valid YAML: " + e.what());
+  }
+  const Node top(root, source, "");
+  top.OnlyKeys({"name", "seed", "fps", "breathing_period_s", "wall", "organs", "instruments", "endoscope", "task"});
+  datasets::Scenario s;
+  top.Get("name", &s.name);
+  top.Get("seed", &s.seed);
+  top.Get("fps", &s.fps);
+  top.Get("breathing_period_s", &s.breathing_period_s);
+  if (top.Has("wall")) s.wall = ReadOrgan(top.Child("wall"));
+  if (top.Has("organs")) {
+    const Node l = top.Child("organs");
+    for (std::size_t i = 0; i < l.SeqSize(); ++i) s.organs.push_back(ReadOrgan(l.At(i)));
+  }
+  if (top.Has("instruments")) {
+    const Node l = top.Child("instruments");
+    for (std::size_t i = 0; i < l.SeqSize(); ++i) {
+      const Node n = l.At(i);
+      n.OnlyKeys({"name", "trocar_m", "shaft_radius_m", "wrist_length_m", "jaw_length_m", "jaw_radius_m", "keys"});
+      datasets::InstrumentSpec t;
+      if (!n.Has("name")) n.Child("name").Fail("missing");
+      if (!n.Has("trocar_m")) n.Child("trocar_m").Fail("missing");
+      if (!n.Has("keys")) n.Child("keys").Fail("missing");
+      n.Get("name", &t.name);
+      n.Get("trocar_m", &t.trocar_W);
+      n.Get("shaft_radius_m", &t.shaft_radius_m);
+      n.Get("wrist_length_m", &t.wrist_length_m);
+      n.Get("jaw_length_m", &t.jaw_length_m);
+      n.Get("jaw_radius_m", &t.jaw_radius_m);
+      const Node keys = n.Child("keys");
+      for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+        const Node kn = keys.At(k);
+        kn.OnlyKeys({"t_s", "tip_m", "jaw_opening_rad"});
+        if (!kn.Has("t_s") || !kn.Has("tip_m")) kn.Fail("needs t_s and tip_m");
+        datasets::InstrumentKey key;
+        kn.Get("t_s", &key.t_s);
+        kn.Get("tip_m", &key.tip_W);
+        kn.Get("jaw_opening_rad", &key.jaw_opening_rad);
+        t.keys.push_back(key);
+      }
+      s.instruments.push_back(t);
+    }
+  }
+  if (top.Has("endoscope")) {
+    const Node e = top.Child("endoscope");
+    e.OnlyKeys({"position_m", "look_at_m", "up", "width", "height", "focal_px_at_1280", "baseline_m", "light_power",
+                "noise_levels"});
+    e.Get("position_m", &s.endoscope.position_W);
+    e.Get("look_at_m", &s.endoscope.look_at_W);
+    e.Get("up", &s.endoscope.up_W);
+    e.Get("width", &s.endoscope.width);
+    e.Get("height", &s.endoscope.height);
+    e.Get("focal_px_at_1280", &s.endoscope.focal_px_at_1280);
+    e.Get("baseline_m", &s.endoscope.baseline_m);
+    e.Get("light_power", &s.endoscope.light_power);
+    e.Get("noise_levels", &s.endoscope.noise_levels);
+  }
+  if (top.Has("task")) {
+    const Node t = top.Child("task");
+    t.OnlyKeys({"commanded_instrument", "target_organ", "goal_m", "goal_normal", "push_depth_m", "hold_s", "safe_m",
+                "appro_s", "push_s", "release_s", "depart_s"});
+    t.Get("commanded_instrument", &s.task.commanded_instrument);
+    t.Get("target_organ", &s.task.target_organ);
+    t.Get("goal_m", &s.task.goal_W);
+    t.Get("goal_normal", &s.task.goal_normal_W);
+    t.Get("push_depth_m", &s.task.push_depth_m);
+    t.Get("hold_s", &s.task.hold_s);
+    t.Get("safe_m", &s.task.safe_W);
+    t.Get("appro_s", &s.task.appro_s);
+    t.Get("push_s", &s.task.push_s);
+    t.Get("release_s", &s.task.release_s);
+    t.Get("depart_s", &s.task.depart_s);
+  }
+  try {
+    s.Validate();
+  } catch (const InputError& e) {
+    throw InputError(source + ": " + e.what());
+  }
+  return s;
+}
+
+datasets::Scenario LoadScenario(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path.string() + ": cannot open the scenario");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ParseScenario(ss.str(), path.string());
+}
+
+namespace {
+
+void EmitVec(YAML::Emitter& e, const char* key, const Vec3& v) {
+  e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq << v.x() << v.y() << v.z() << YAML::EndSeq;
+}
+
+void EmitOrgan(YAML::Emitter& e, const datasets::OrganSpec& o) {
+  e << YAML::BeginMap << YAML::Key << "name" << YAML::Value << o.name;
+  EmitVec(e, "centre_m", o.centre_W);
+  EmitVec(e, "radii_m", o.radii_m);
+  EmitVec(e, "albedo", o.albedo);
+  e << YAML::Key << "bumps_m" << YAML::Value << o.bumps_m << YAML::Key << "breathing_m" << YAML::Value << o.breathing_m
+    << YAML::EndMap;
+}
+
+}  // namespace
+
+std::string ScenarioYaml(const datasets::Scenario& s) {
+  YAML::Emitter e;
+  e.SetDoublePrecision(15);  // round-trips the scenario to ~1e-15 relative, and prints 0.03 as 0.03
+  e << YAML::BeginMap;
+  e << YAML::Key << "name" << YAML::Value << s.name << YAML::Key << "seed" << YAML::Value << s.seed;
+  e << YAML::Key << "fps" << YAML::Value << s.fps << YAML::Key << "breathing_period_s" << YAML::Value
+    << s.breathing_period_s;
+  e << YAML::Key << "wall" << YAML::Value;
+  EmitOrgan(e, s.wall);
+  e << YAML::Key << "organs" << YAML::Value << YAML::BeginSeq;
+  for (const auto& o : s.organs) EmitOrgan(e, o);
+  e << YAML::EndSeq;
+  e << YAML::Key << "endoscope" << YAML::Value << YAML::BeginMap;
+  EmitVec(e, "position_m", s.endoscope.position_W);
+  EmitVec(e, "look_at_m", s.endoscope.look_at_W);
+  EmitVec(e, "up", s.endoscope.up_W);
+  e << YAML::Key << "width" << YAML::Value << s.endoscope.width << YAML::Key << "height" << YAML::Value
+    << s.endoscope.height << YAML::Key << "focal_px_at_1280" << YAML::Value << s.endoscope.focal_px_at_1280
+    << YAML::Key << "baseline_m" << YAML::Value << s.endoscope.baseline_m << YAML::Key << "light_power" << YAML::Value
+    << s.endoscope.light_power << YAML::Key << "noise_levels" << YAML::Value << s.endoscope.noise_levels << YAML::EndMap;
+  e << YAML::Key << "instruments" << YAML::Value << YAML::BeginSeq;
+  for (const auto& t : s.instruments) {
+    e << YAML::BeginMap << YAML::Key << "name" << YAML::Value << t.name;
+    EmitVec(e, "trocar_m", t.trocar_W);
+    e << YAML::Key << "shaft_radius_m" << YAML::Value << t.shaft_radius_m << YAML::Key << "wrist_length_m"
+      << YAML::Value << t.wrist_length_m << YAML::Key << "jaw_length_m" << YAML::Value << t.jaw_length_m << YAML::Key
+      << "jaw_radius_m" << YAML::Value << t.jaw_radius_m;
+    e << YAML::Key << "keys" << YAML::Value << YAML::BeginSeq;
+    for (const auto& k : t.keys) {
+      e << YAML::Flow << YAML::BeginMap << YAML::Key << "t_s" << YAML::Value << k.t_s;
+      EmitVec(e, "tip_m", k.tip_W);
+      e << YAML::Key << "jaw_opening_rad" << YAML::Value << k.jaw_opening_rad << YAML::EndMap;
+    }
+    e << YAML::EndSeq << YAML::EndMap;
+  }
+  e << YAML::EndSeq;
+  e << YAML::Key << "task" << YAML::Value << YAML::BeginMap;
+  e << YAML::Key << "commanded_instrument" << YAML::Value << s.task.commanded_instrument << YAML::Key << "target_organ"
+    << YAML::Value << s.task.target_organ;
+  EmitVec(e, "goal_m", s.task.goal_W);
+  EmitVec(e, "goal_normal", s.task.goal_normal_W);
+  e << YAML::Key << "push_depth_m" << YAML::Value << s.task.push_depth_m << YAML::Key << "hold_s" << YAML::Value
+    << s.task.hold_s;
+  EmitVec(e, "safe_m", s.task.safe_W);
+  e << YAML::Key << "appro_s" << YAML::Value << s.task.appro_s << YAML::Key << "push_s" << YAML::Value << s.task.push_s
+    << YAML::Key << "release_s" << YAML::Value << s.task.release_s << YAML::Key << "depart_s" << YAML::Value
+    << s.task.depart_s << YAML::EndMap;
+  e << YAML::EndMap;
+  return std::string(e.c_str()) + "\n";
+}
+
+}  // namespace trocar::cli

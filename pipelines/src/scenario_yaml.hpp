@@ -1,0 +1,20 @@
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "trocar/datasets/synthetic_scene.hpp"
+
+/// Scenario files (YAML, docs/datasets.md): strict reading (unknown keys, wrong types and
+/// missing required keys are errors naming the file and the key path) and writing.
+namespace trocar::cli {
+
+/// Reads a scenario; keys left out take the defaults of the datasets::Scenario structs.
+/// Throws trocar::InputError naming the file and the key.
+datasets::Scenario LoadScenario(const std::filesystem::path& path);
+/// Parses YAML text (for tests and the built-in scenario); `source` names it in errors.
+datasets::Scenario ParseScenario(const std::string& text, const std::string& source);
+/// The YAML of a scenario (every field).
+std::string ScenarioYaml(const datasets::Scenario& scenario);
+
+}  // namespace trocar::cli
