@@ -17,3 +17,7 @@ trocar_target_defaults(bench_perception)
 target_link_libraries(bench_perception PRIVATE trocar::perception trocar::datasets trocar_test_support
                       opencv_imgcodecs pcl_common benchmark::benchmark)
 target_compile_definitions(bench_perception PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}")
+
+add_executable(bench_datasets datasets_bench.cpp)
+trocar_target_defaults(bench_datasets)
+target_link_libraries(bench_datasets PRIVATE trocar::datasets benchmark::benchmark)
