@@ -97,7 +97,22 @@ struct ToolGeom {
   /// shaft), then the wrist and the two jaws.
   static constexpr int kShaftPieces = 12;
   std::array<Capsule, kShaftPieces + 3> caps;
+  /// Brushed-steel grain fixed to the tool: kGrainAlong samples per 0.3 m of length (1 per
+  /// 0.15 mm) × kGrainAround around the axis, values 0.7–1.3 (precomputed value noise).
+  static constexpr int kGrainAlong = 2048, kGrainAround = 64;
+  std::vector<float> grain;
 };
+
+void MakeGrain(ToolGeom* t) {
+  t->grain.resize(static_cast<std::size_t>(ToolGeom::kGrainAlong) * ToolGeom::kGrainAround);
+  for (int i = 0; i < ToolGeom::kGrainAlong; ++i)
+    for (int j = 0; j < ToolGeom::kGrainAround; ++j) {
+      const double along = 0.3 * i / ToolGeom::kGrainAlong, ang = 2 * kPi * j / ToolGeom::kGrainAround;
+      const double g = ValueNoise(Vec3(along * 1500.0, std::cos(ang) * 8.0, std::sin(ang) * 8.0), t->label * 977U) * 0.6 +
+                       ValueNoise(Vec3(along * 300.0, std::cos(ang) * 2.0, std::sin(ang) * 2.0), t->label * 131U) * 0.4;
+      t->grain[static_cast<std::size_t>(i) * ToolGeom::kGrainAround + j] = float(0.7 + 0.6 * g);
+    }
+}
 
 void ToolBounds(const RTCBoundsFunctionArguments* args) {
   const auto* tool = static_cast<const ToolGeom*>(args->geometryUserPtr);
@@ -248,6 +263,9 @@ Pose3 LookAt(const EndoscopeSpec& e) {
   return T;
 }
 
+/// v / |v| with one division (Eigen's normalized() divides each component).
+inline Eigen::Vector3f Unit(const Eigen::Vector3f& v) { return v * (1.0f / std::sqrt(v.squaredNorm())); }
+
 /// Radiance to 8-bit level: a highlight shoulder (x·(4/3)/(1 + x/3), reaching 1 at x = 3, so
 /// bright metal near the lens is not clipped) and display gamma 1/2.2, tabulated over [0, 3].
 constexpr int kToneSteps = 8192;
@@ -321,7 +339,8 @@ struct SyntheticRenderer::Impl {
   std::vector<const OrganMesh*> mesh_of_geom;
   std::vector<const ToolGeom*> tool_of_geom;
   double f = 0, cx = 0, cy = 0;
-  std::vector<Vec3> dirs_W;  // per pixel: R_W_C · ((u − cx)/f, (v − cy)/f, 1), both views
+  float light_power = 1.0f;
+  std::vector<Eigen::Vector3f> dirs_W;  // per pixel: R_W_C · ((u − cx)/f, (v − cy)/f, 1), both views
 
   ~Impl() {
     if (scene) rtcReleaseScene(scene);
@@ -386,20 +405,23 @@ struct SyntheticRenderer::Impl {
     Vec3 ng;
   };
 
-  Vec3 Shade(const Hit& rh, const Vec3& origin, const Vec3& dir, const Vec3& light) const {
-    const Vec3 p = origin + double(rh.t) * dir;
-    const Vec3 v = -dir.normalized();
-    Vec3 n;
-    Vec3 albedo;
-    double ks;
+  /// Radiance (linear RGB) of a hit seen along `dir` from `origin`, lit from `light` (single
+  /// precision: colour needs no more, and it halves the shading time).
+  Eigen::Vector3f Shade(const Hit& rh, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
+                        const Eigen::Vector3f& light) const {
+    using V3 = Eigen::Vector3f;
+    const V3 p = origin + rh.t * dir;
+    const V3 v = -Unit(dir);
+    V3 n, albedo;
+    float ks;
     int shininess_log2;  // Blinn–Phong exponent 2^k, by repeated squaring
     const OrganMesh* m = mesh_of_geom[rh.geom_id];
     if (m) {
       const std::uint32_t* t = &m->tris[3 * rh.prim_id];
       const float b1 = rh.u, b2 = rh.v, b0 = 1.0f - b1 - b2;
       const OrganMesh::Attr &a0 = m->attr[t[0]], &a1 = m->attr[t[1]], &a2 = m->attr[t[2]];
-      n = Vec3(b0 * a0.nx + b1 * a1.nx + b2 * a2.nx, b0 * a0.ny + b1 * a1.ny + b2 * a2.ny,
-               b0 * a0.nz + b1 * a1.nz + b2 * a2.nz).normalized();
+      n = Unit(V3(b0 * a0.nx + b1 * a1.nx + b2 * a2.nx, b0 * a0.ny + b1 * a1.ny + b2 * a2.ny,
+                  b0 * a0.nz + b1 * a1.nz + b2 * a2.nz));
       const float s = b0 * a0.s + b1 * a1.s + b2 * a2.s, tt = b0 * a0.t + b1 * a1.t + b2 * a2.t;
       // Bilinear texture lookup (nearest texels would make blocky, pixel-locking texture).
       const float fx = std::clamp(s * kTexW - 0.5f, 0.0f, kTexW - 1.001f), fy = std::clamp(tt * kTexH - 0.5f, 0.0f, kTexH - 1.001f);
@@ -410,33 +432,33 @@ struct SyntheticRenderer::Impl {
       for (int ch = 0; ch < 3; ++ch)
         albedo[ch] = ((1 - ay) * ((1 - ax) * row0[x0][ch] + ax * row0[x0 + 1][ch]) +
                       ay * ((1 - ax) * row1[x0][ch] + ax * row1[x0 + 1][ch])) * (1.0f / 255.0f);
-      ks = 0.22;
+      ks = 0.22f;
       shininess_log2 = 5;  // 32: wet tissue
     } else {
-      n = rh.ng.normalized();
+      n = Unit(rh.ng.cast<float>());
       // Brushed steel with fine marks fixed to the tool (axial/circumferential coordinates), so
       // stereo matching finds texture on the shaft as it does on real, scratched instruments.
       const ToolGeom* tool = tool_of_geom[rh.geom_id];
       const Capsule& cap = tool->caps[rh.prim_id];
       const Vec3 w = (cap.axis.b - cap.axis.a).normalized(), e1 = AnyPerpendicular(w), e2 = w.cross(e1);
-      const Vec3 q = p - tool->caps[0].axis.a;
-      const double along = q.dot(w), ang = std::atan2(q.dot(e2), q.dot(e1));
-      const double grain = ValueNoise(Vec3(along * 1500.0, ang * 8.0, 0.5), tool->label * 977U) * 0.6 +
-                           ValueNoise(Vec3(along * 300.0, ang * 2.0, 3.5), tool->label * 131U) * 0.4;
-      albedo = Vec3(0.30, 0.30, 0.31) * (0.7 + 0.6 * grain);
-      ks = 0.55;
+      const Vec3 q = p.cast<double>() - tool->caps[0].axis.a;
+      const double along = std::abs(q.dot(w)), ang = std::atan2(q.dot(e2), q.dot(e1)) + kPi;
+      const int i = std::min(ToolGeom::kGrainAlong - 1, static_cast<int>(along / 0.3 * ToolGeom::kGrainAlong));
+      const int j = static_cast<int>(ang / (2 * kPi) * ToolGeom::kGrainAround) % ToolGeom::kGrainAround;
+      albedo = V3(0.30f, 0.30f, 0.31f) * tool->grain[static_cast<std::size_t>(i) * ToolGeom::kGrainAround + j];
+      ks = 0.55f;
       shininess_log2 = 4;  // 16: brushed steel
     }
     if (n.dot(v) < 0) n = -n;
-    const Vec3 l_vec = light - p;
-    const double r = l_vec.norm();
-    const Vec3 l = l_vec / r;
-    const double e = sc.endoscope.light_power * (0.08 / r) * (0.08 / r);
-    const double diff = std::max(0.0, n.dot(l));
-    const Vec3 hvec = (l + v).normalized();
-    double spec = diff > 0 ? std::max(0.0, n.dot(hvec)) : 0.0;
+    const V3 l_vec = light - p;
+    const float inv_r = 1.0f / std::sqrt(l_vec.squaredNorm()), r = 1.0f / inv_r;
+    const V3 l = l_vec * inv_r;
+    const float e = light_power * (0.08f / r) * (0.08f / r);
+    const float diff = std::max(0.0f, n.dot(l));
+    const V3 hvec = Unit(l + v);
+    float spec = diff > 0 ? std::max(0.0f, n.dot(hvec)) : 0.0f;
     for (int k = 0; k < shininess_log2; ++k) spec *= spec;
-    return albedo * (0.04 + diff * e) + Vec3::Constant(ks * spec * e);
+    return albedo * (0.04f + diff * e) + V3::Constant(ks * spec * e);
   }
 
   void RenderView(const Vec3& centre_W, bool left, long index, cv::Mat* colour, cv::Mat* depth,
@@ -450,20 +472,22 @@ struct SyntheticRenderer::Impl {
     }
     const float sigma = static_cast<float>(sc.endoscope.noise_levels);
     const auto& tone = ToneTable();
+    const Eigen::Vector3f origin_f = centre_W.cast<float>(), light_f = light.cast<float>();
     const std::uint32_t frame_key = Hash(static_cast<std::uint32_t>(index) * 2U + (left ? 0U : 1U) + sc.seed * 7919U);
     // Coherent primary rays in 4×4 packets (Embree's rtcIntersect16: ~5× single rays here).
     const int tiles_y = (H + 3) / 4, tiles_x = (W + 3) / 4;
     cv::parallel_for_(cv::Range(0, tiles_y), [&](const cv::Range& band) {
       RTCIntersectContext ctx;
-      RTCRayHit16 rh;
-      int valid[16];
-      Vec3 dirs[16];
+      // Embree reads packets and their valid masks with aligned 64-byte loads.
+      alignas(64) RTCRayHit16 rh;
+      alignas(64) int valid[16];
+      Eigen::Vector3f dirs[16];
       for (int ty = band.start; ty < band.end; ++ty)
         for (int tx = 0; tx < tiles_x; ++tx) {
           for (int k = 0; k < 16; ++k) {
             const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
             valid[k] = (u < W && v < H) ? -1 : 0;
-            dirs[k] = valid[k] ? dirs_W[static_cast<std::size_t>(v) * W + u] : Vec3::UnitZ();
+            dirs[k] = valid[k] ? dirs_W[static_cast<std::size_t>(v) * W + u] : Eigen::Vector3f::UnitZ();
             rh.ray.org_x[k] = float(centre_W.x());
             rh.ray.org_y[k] = float(centre_W.y());
             rh.ray.org_z[k] = float(centre_W.z());
@@ -485,11 +509,11 @@ struct SyntheticRenderer::Impl {
             if (!valid[k]) continue;
             const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
             const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
-            Vec3 rgb = Vec3::Zero();
+            Eigen::Vector3f rgb = Eigen::Vector3f::Zero();
             if (hit)
               rgb = Shade({rh.hit.geomID[k], rh.hit.primID[k], rh.hit.u[k], rh.hit.v[k], rh.ray.tfar[k],
                            Vec3(rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k])},
-                          centre_W, dirs[k], light);
+                          origin_f, dirs[k], light_f);
             if (left) {
               depth->at<float>(v, u) = hit ? rh.ray.tfar[k] : std::numeric_limits<float>::quiet_NaN();
               labels->at<std::uint16_t>(v, u) = hit ? label_of_geom[rh.hit.geomID[k]] : kLabelUnknown;
@@ -498,7 +522,7 @@ struct SyntheticRenderer::Impl {
             NoiseTriple((std::uint64_t(frame_key) << 32) | std::uint32_t(v * W + u), noise);
             auto& c = colour->at<cv::Vec3b>(v, u);
             for (int ch = 0; ch < 3; ++ch) {  // tone curve, gamma, 8 bits, sensor noise; BGR order
-              const double x = std::clamp(rgb[2 - ch], 0.0, kToneMax);
+              const float x = std::clamp(rgb[2 - ch], 0.0f, float(kToneMax));
               c[ch] = cv::saturate_cast<unsigned char>(tone[static_cast<int>(x * (kToneSteps / kToneMax))] + sigma * noise[ch]);
             }
           }
@@ -526,7 +550,9 @@ SyntheticRenderer::SyntheticRenderer(const Scenario& scenario) : impl_(std::make
   m.dirs_W.resize(static_cast<std::size_t>(e.width) * e.height);
   for (int v = 0; v < e.height; ++v)
     for (int u = 0; u < e.width; ++u)  // z in C = 1: a ray's tfar is its depth
-      m.dirs_W[static_cast<std::size_t>(v) * e.width + u] = m.T_W_C.linear() * Vec3((u - m.cx) / m.f, (v - m.cy) / m.f, 1.0);
+      m.dirs_W[static_cast<std::size_t>(v) * e.width + u] =
+          (m.T_W_C.linear() * Vec3((u - m.cx) / m.f, (v - m.cy) / m.f, 1.0)).cast<float>();
+  m.light_power = static_cast<float>(e.light_power);
 
   m.device = rtcNewDevice(nullptr);
   if (!m.device) throw Error("synthetic renderer: cannot create an Embree device");
@@ -556,6 +582,7 @@ SyntheticRenderer::SyntheticRenderer(const Scenario& scenario) : impl_(std::make
   for (std::size_t i = 0; i < m.tools.size(); ++i) {
     ToolGeom& t = m.tools[i];
     t.label = static_cast<std::uint16_t>(kLabelFirstInstrument + i);
+    MakeGrain(&t);
     t.geom = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_USER);
     rtcSetGeometryUserPrimitiveCount(t.geom, static_cast<unsigned>(t.caps.size()));
     rtcSetGeometryUserData(t.geom, &t);
