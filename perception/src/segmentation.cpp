@@ -7,6 +7,7 @@
 #include <pcl/point_types.h>
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
+#include <pcl/sample_consensus/sac_model_cylinder.h>
 #include <pcl/search/kdtree.h>
 #include <pcl/segmentation/euclidean_cluster_comparator.h>
 #include <pcl/segmentation/organized_connected_component_segmentation.h>
@@ -15,6 +16,7 @@
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -68,8 +70,27 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
     cv::Mat blobs, stats, centroids;
     const int n = cv::connectedComponentsWithStats(mask, blobs, stats, centroids, 8, CV_32S);
     const double min_area = p.min_blob_fraction * size.area();
+    // Second moments of each blob's pixels: elongation = sqrt(λ_max / λ_min).
+    std::vector<std::array<double, 5>> mom(static_cast<std::size_t>(n), {0, 0, 0, 0, 0});  // x, y, xx, yy, xy
+    for (int v = 0; v < size.height; ++v) {
+      const auto* b = blobs.ptr<int>(v);
+      for (int u = 0; u < size.width; ++u)
+        if (b[u] > 0) {
+          auto& m = mom[b[u]];
+          m[0] += u, m[1] += v, m[2] += double(u) * u, m[3] += double(v) * v, m[4] += double(u) * v;
+        }
+    }
     std::vector<unsigned char> keep(static_cast<std::size_t>(n), 0);
-    for (int i = 1; i < n; ++i) keep[i] = stats.at<int>(i, cv::CC_STAT_AREA) >= min_area ? 255 : 0;
+    for (int i = 1; i < n; ++i) {
+      const double a = stats.at<int>(i, cv::CC_STAT_AREA);
+      if (a < min_area) continue;
+      const auto& m = mom[i];
+      const double mx = m[0] / a, my = m[1] / a;
+      const double sxx = m[2] / a - mx * mx, syy = m[3] / a - my * my, sxy = m[4] / a - mx * my;
+      const double tr = sxx + syy, det = sxx * syy - sxy * sxy, disc = std::sqrt(std::max(0.0, tr * tr / 4 - det));
+      const double l1 = tr / 2 + disc, l2 = std::max(1e-9, tr / 2 - disc);
+      keep[i] = std::sqrt(l1 / l2) >= p.min_blob_elongation ? 255 : 0;
+    }
     for (int v = 0; v < size.height; ++v) {
       const auto* b = blobs.ptr<int>(v);
       auto* m = mask.ptr<unsigned char>(v);
@@ -119,14 +140,43 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
     seg.setMethodType(pcl::SAC_RANSAC);
     seg.setNormalDistanceWeight(p.normal_distance_weight);
     seg.setMaxIterations(p.ransac_iterations);
+    seg.setNumberOfThreads(1);  // OpenMP start-up per call costs more than it saves on ~1,500 points
     seg.setDistanceThreshold(p.cylinder_distance_m);
     seg.setRadiusLimits(p.min_radius_m, p.max_radius_m);
-    seg.setInputCloud(sub);
-    seg.setInputNormals(normals);
-    pcl::PointIndices inliers;
+    // RANSAC on every other candidate (half the cost of the hypotheses), then the inliers among
+    // all candidates (the same normal-weighted distance) and a least-squares fit on them.
+    auto half = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
+    auto half_normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
+    for (std::size_t i = 0; i < sub->size(); i += 2) {
+      half->push_back((*sub)[i]);
+      half_normals->push_back((*normals)[i]);
+    }
+    seg.setInputCloud(half);
+    seg.setInputNormals(half_normals);
+    pcl::PointIndices half_inliers;
     pcl::ModelCoefficients coeff;
-    seg.segment(inliers, coeff);
-    if (static_cast<int>(inliers.indices.size()) < p.min_instrument_points || coeff.values.size() != 7) break;
+    seg.segment(half_inliers, coeff);
+    if (static_cast<int>(half_inliers.indices.size()) < p.min_instrument_points / 2 || coeff.values.size() != 7) break;
+    pcl::PointIndices inliers;
+    {
+      pcl::SampleConsensusModelCylinder<pcl::PointXYZ, pcl::Normal> model(sub);
+      model.setInputNormals(normals);
+      model.setNormalDistanceWeight(p.normal_distance_weight);
+      Eigen::VectorXf c(7), refined(7);
+      for (int i = 0; i < 7; ++i) c[i] = coeff.values[i];
+      pcl::Indices in;
+      model.selectWithinDistance(c, p.cylinder_distance_m, in);
+      if (static_cast<int>(in.size()) < p.min_instrument_points) break;
+      // The least-squares fit (numerically differentiated Levenberg–Marquardt) on at most 1,000
+      // evenly spread inliers: more adds time, not accuracy.
+      pcl::Indices fit_set;
+      const std::size_t step = std::max<std::size_t>(1, in.size() / 1000);
+      for (std::size_t i = 0; i < in.size(); i += step) fit_set.push_back(in[i]);
+      model.optimizeModelCoefficients(fit_set, c, refined);
+      if (refined.allFinite() && refined[6] >= p.min_radius_m && refined[6] <= p.max_radius_m)
+        for (int i = 0; i < 7; ++i) coeff.values[i] = refined[i];
+      inliers.indices.assign(in.begin(), in.end());
+    }
 
     InstrumentDetection det;
     det.axis_point_C = Vec3(coeff.values[0], coeff.values[1], coeff.values[2]);

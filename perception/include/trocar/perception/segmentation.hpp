@@ -26,6 +26,9 @@ struct SegmentationParams {
   /// (specular highlights, dark crevices): a 5 mm shaft 10 cm away at 640×512 is ~26 px wide, so
   /// 0.4 % of the image (1,300 px) is 50 px of visible shaft.
   double min_blob_fraction = 0.004;
+  /// ...and blobs less elongated than this (major/minor axis of their second moments) too: a
+  /// shaft in view is a long band; pale tissue and highlights are roundish.
+  double min_blob_elongation = 2.0;
   // Geometry: RANSAC cylinder fits of the shafts (PCL SACMODEL_CYLINDER with normals).
   int candidate_stride_px = 3;         ///< Candidate pixels subsampled on this grid for the fit.
   int normal_neighbours = 24;          ///< k of the k-nearest-neighbour normals.
@@ -35,7 +38,7 @@ struct SegmentationParams {
   double normal_distance_weight = 0.005;
   double min_radius_m = 0.0015;        ///< Laparoscopic instruments: 3–12 mm diameter.
   double max_radius_m = 0.0065;
-  int ransac_iterations = 200;         ///< RANSAC stops earlier once a shaft explains its points.
+  int ransac_iterations = 100;         ///< RANSAC stops earlier once a shaft explains its points.
   int max_candidates = 3000;           ///< The stride grows until at most this many candidates remain.
   int min_instrument_points = 60;      ///< Inliers (on the subsampled grid) to accept a shaft.
   int max_instruments = 3;
