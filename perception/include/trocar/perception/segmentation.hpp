@@ -18,9 +18,13 @@ using trocar::kLabelUnknown;
 
 struct SegmentationParams {
   // Colour prior: instruments are grey or black metal (HSV, OpenCV's 8-bit scales).
-  int max_instrument_saturation = 60;  ///< S (0–255) below this is metal-grey...
-  int min_instrument_value = 25;       ///< ...between this value (V, 0–255)...
-  int max_instrument_value = 235;      ///< ...and this one (whiter is a specular highlight on tissue).
+  /// S (0–255) below this is metal-grey (steel is nearly neutral, S < 0.1; pale tissue such as
+  /// the bladder reaches S ≈ 0.2 after the camera's gamma, so the bound stays below that)...
+  int max_instrument_saturation = 32;
+  int min_instrument_value = 25;       ///< ...with at least this value (V, 0–255)...
+  /// ...and at most this one: specular stripes along a shaft are part of it (highlights on
+  /// tissue are small, round blobs that the blob filters below remove).
+  int max_instrument_value = 255;
   int max_black_value = 45;            ///< Any pixel darker than this (V) is black shaft coating.
   /// Connected candidate blobs smaller than this fraction of the image are dropped before the fit
   /// (specular highlights, dark crevices): a 5 mm shaft 10 cm away at 640×512 is ~26 px wide, so
