@@ -9,15 +9,12 @@
 #include <cmath>
 #include <vector>
 
-namespace trocar::perception {
-namespace {
+#include "internal/util.hpp"
 
-cv::Mat Grey(const cv::Mat& img) {
-  if (img.channels() == 1) return img;
-  cv::Mat g;
-  cv::cvtColor(img, g, cv::COLOR_BGR2GRAY);
-  return g;
-}
+namespace trocar::perception {
+using internal::Grey;
+
+namespace {
 
 double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;

@@ -23,14 +23,13 @@
 
 #include "trocar/common/status.hpp"
 #include "trocar/perception/pcl_cloud.hpp"
+#include "internal/util.hpp"
 
 namespace trocar::perception {
-namespace {
+using internal::Clock;
+using internal::Ms;
 
-using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
+namespace {
 
 bool Finite(const cv::Vec3f& p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
 
@@ -66,8 +65,12 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
   cv::inRange(hsv, cv::Scalar(0, 0, 0), cv::Scalar(180, 255, p.max_black_value - 1), black);
   cv::bitwise_or(grey, black, mask);
   cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  // The mask's 8-connected blobs; only whole blobs are dropped, so the kept ones are also the
+  // blobs of the final mask (reused for the pixels without depth, step 3).
+  cv::Mat blobs;
+  std::vector<unsigned char> keep;
   {
-    cv::Mat blobs, stats, centroids;
+    cv::Mat stats, centroids;
     const int n = cv::connectedComponentsWithStats(mask, blobs, stats, centroids, 8, CV_32S);
     const double min_area = p.min_blob_fraction * size.area();
     // Second moments of each blob's pixels: elongation = sqrt(λ_max / λ_min).
@@ -80,7 +83,7 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
           m[0] += u, m[1] += v, m[2] += double(u) * u, m[3] += double(v) * v, m[4] += double(u) * v;
         }
     }
-    std::vector<unsigned char> keep(static_cast<std::size_t>(n), 0);
+    keep.assign(static_cast<std::size_t>(n), 0);
     for (int i = 1; i < n; ++i) {
       const double a = stats.at<int>(i, cv::CC_STAT_AREA);
       if (a < min_area) continue;
@@ -242,14 +245,13 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
   // Pixels without depth (the left band only one camera sees, stereo holes on bright metal) in a
   // metal-coloured blob that a fitted tool occupies belong to that tool.
   if (!out.instruments.empty()) {
-    cv::Mat blobs;
-    const int n = cv::connectedComponents(mask, blobs, 8, CV_32S);
+    const int n = static_cast<int>(keep.size());
     std::vector<std::vector<int>> votes(static_cast<std::size_t>(n), std::vector<int>(out.instruments.size(), 0));
     for (int v = 0; v < size.height; ++v) {
       const auto* b = blobs.ptr<int>(v);
       const auto* l = out.labels.ptr<std::uint16_t>(v);
       for (int u = 0; u < size.width; ++u)
-        if (b[u] > 0 && l[u] >= kLabelFirstInstrument && l[u] < kLabelTissue) ++votes[b[u]][l[u] - kLabelFirstInstrument];
+        if (keep[b[u]] && l[u] >= kLabelFirstInstrument && l[u] < kLabelTissue) ++votes[b[u]][l[u] - kLabelFirstInstrument];
     }
     std::vector<int> owner(static_cast<std::size_t>(n), -1);
     for (int c = 1; c < n; ++c) {

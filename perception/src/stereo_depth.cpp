@@ -1,21 +1,19 @@
 #include "trocar/perception/stereo_depth.hpp"
 
-#include <opencv2/imgproc.hpp>
-
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <string>
 
 #include "trocar/common/status.hpp"
+#include "internal/util.hpp"
 
 namespace trocar::perception {
+using internal::Clock;
+using internal::Ms;
+
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point a, Clock::time_point b) {
-  return std::chrono::duration<double, std::milli>(b - a).count();
-}
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 
 StereoMatcherParams WithRange(StereoMatcherParams m, double d_min, double d_max) {
@@ -91,12 +89,9 @@ SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Ma
 DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
   DepthFrame out;
   const auto t0 = Clock::now();
-  if (right.size() != rectifier_.source_size())
-    throw InputError("right image size differs from the calibration's");
   cv::Mat right_w;
-  rectifier_.ResizeLeft(left, &out.colour);
-  if (rectifier_.working_size() == rectifier_.source_size()) right_w = right;
-  else cv::resize(right, right_w, rectifier_.working_size(), 0, 0, cv::INTER_AREA);
+  rectifier_.ToWorking(left, "left", &out.colour);
+  rectifier_.ToWorking(right, "right", &right_w);
   cv::Mat right_rect;
   rectifier_.RectifyWorking(out.colour, right_w, &out.left_rect, &right_rect);
   const auto t1 = Clock::now();

@@ -10,18 +10,14 @@
 #include <vector>
 
 #include "trocar/common/status.hpp"
+#include "internal/util.hpp"
 
 namespace trocar::perception {
+using internal::Grey;
+
 namespace {
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
-
-cv::Mat Grey(const cv::Mat& img) {
-  if (img.channels() == 1) return img;
-  cv::Mat g;
-  cv::cvtColor(img, g, cv::COLOR_BGR2GRAY);
-  return g;
-}
 
 /// The left-only occlusion test (ConsistencyCheck::kOcclusion): per row, the largest disparity
 /// landing on each right pixel wins; smaller ones landing there (beyond `tol`) are occluded.

@@ -108,21 +108,19 @@ void StereoRectifier::RebuildRightFixed() {
   right_map2_ = m2;
 }
 
-void StereoRectifier::ResizeLeft(const cv::Mat& left, cv::Mat* left_working) const {
-  if (left.size() != source_size_)
-    throw InputError("left image is " + SizeText(left.size()) + ", the calibration is for " + SizeText(source_size_));
-  if (working_size_ == source_size_) *left_working = left;
-  else cv::resize(left, *left_working, working_size_, 0, 0, cv::INTER_AREA);
+void StereoRectifier::ToWorking(const cv::Mat& image, const char* which, cv::Mat* working) const {
+  if (image.size() != source_size_)
+    throw InputError(std::string(which) + " image is " + SizeText(image.size()) + ", the calibration is for " +
+                     SizeText(source_size_));
+  if (working_size_ == source_size_) *working = image;
+  else cv::resize(image, *working, working_size_, 0, 0, cv::INTER_AREA);
 }
 
 void StereoRectifier::Rectify(const cv::Mat& left, const cv::Mat& right, cv::Mat* left_rect,
                               cv::Mat* right_rect) const {
-  if (right.size() != source_size_)
-    throw InputError("right image is " + SizeText(right.size()) + ", the calibration is for " + SizeText(source_size_));
   cv::Mat lw, rw;
-  ResizeLeft(left, &lw);
-  if (working_size_ == source_size_) rw = right;
-  else cv::resize(right, rw, working_size_, 0, 0, cv::INTER_AREA);
+  ToWorking(left, "left", &lw);
+  ToWorking(right, "right", &rw);
   RectifyWorking(lw, rw, left_rect, right_rect);
 }
 

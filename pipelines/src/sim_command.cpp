@@ -65,12 +65,11 @@ Action AddSimCommand(CLI::App& app) {
   render->add_option("--start", o->start_s, "Time of the first frame [s]")->capture_default_str();
   render->add_option("--out", o->out, "Output directory (sequence.json, calibration.yaml, frames/)")->required();
   auto* scenario = sim->add_subcommand("scenario", "Print the built-in scenario as YAML (a template for your own)");
-  return [o, render, scenario] {
+  return [o, scenario] {
     if (scenario->parsed()) {
       std::cout << ScenarioYaml(datasets::DefaultScenario());
       return kExitOk;
     }
-    (void)render;
     const datasets::Scenario sc = o->scenario.empty() ? datasets::DefaultScenario() : LoadScenario(o->scenario);
     datasets::SyntheticRenderer renderer(sc);
     const fs::path out(o->out);

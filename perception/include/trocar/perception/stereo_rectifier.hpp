@@ -39,8 +39,10 @@ class StereoRectifier {
   /// Area-averages each full-resolution image to the working resolution and rectifies it.
   /// Throws trocar::InputError when an image's size differs from the calibration's.
   void Rectify(const cv::Mat& left, const cv::Mat& right, cv::Mat* left_rect, cv::Mat* right_rect) const;
-  /// The working-resolution, unrectified left image (for colour and the output pixel grid).
-  void ResizeLeft(const cv::Mat& left, cv::Mat* left_working) const;
+  /// A source image area-averaged to the working resolution (unrectified; the left one is the
+  /// output's colour and pixel grid). `which` names it in the error when its size differs from
+  /// the calibration's (trocar::InputError).
+  void ToWorking(const cv::Mat& image, const char* which, cv::Mat* working) const;
   /// Rectifies working-resolution images (already resized).
   void RectifyWorking(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
                       cv::Mat* right_rect) const;
