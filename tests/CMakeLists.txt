@@ -31,6 +31,7 @@ if(TROCAR_BUILD_TESTS)
   trocar_add_unit_test(mapping_tests
     SOURCES mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp mapping/tissue_map_test.cpp
             mapping/instrument_tracks_test.cpp mapping/scene_snapshots_test.cpp
+            mapping/scene_update_test.cpp
     LIBS trocar::mapping trocar_test_support octomap)
   trocar_add_unit_test(golden_tests
     SOURCES mapping/golden_test.cpp

@@ -7,9 +7,11 @@
 #include <cstdint>
 #include <limits>
 #include <thread>
-#include <unordered_set>
+#include <unordered_map>
 
 #include "trocar/common/assert.hpp"
+#include "internal/voxel_grid.hpp"
+#include "internal/worker_pool.hpp"
 #include "trocar/mapping/internal/swept_cylinder.hpp"
 
 namespace trocar::mapping {
@@ -139,56 +141,203 @@ double PointBoxDistance(const Vec3& p, const Vec3& lo, const Vec3& hi, Vec3* clo
   return (p - *closest).norm();
 }
 
-// Exact distance from segment [a, b] to a box: the point-to-box distance is convex along the
-// segment, so golden-section search converges to the global minimum.
+// Exact distance from segment [a, b] to a box. The squared point–box distance along the segment
+// is a quadratic on each interval between the parameters where the segment crosses a slab plane
+// of the box (at most six): the minimum is at one interval's vertex or end, found in closed form.
 double SegmentBoxDistance(const Vec3& a, const Vec3& b, const Vec3& lo, const Vec3& hi,
                           Vec3* on_segment, Vec3* on_box) {
-  const auto f = [&](double s) {
-    Vec3 c;
-    return PointBoxDistance(a + s * (b - a), lo, hi, &c);
-  };
-  double l = 0.0, h = 1.0;
-  const double g = 0.6180339887498949;
-  double x1 = h - g * (h - l), x2 = l + g * (h - l), f1 = f(x1), f2 = f(x2);
-  for (int it = 0; it < 60; ++it) {
-    if (f1 <= f2) {
-      h = x2, x2 = x1, f2 = f1, x1 = h - g * (h - l), f1 = f(x1);
-    } else {
-      l = x1, x1 = x2, f1 = f2, x2 = l + g * (h - l), f2 = f(x2);
+  const Vec3 d = b - a;
+  double ts[8];
+  int n = 0;
+  ts[n++] = 0.0;
+  ts[n++] = 1.0;
+  for (int i = 0; i < 3; ++i) {
+    if (d[i] == 0.0) continue;
+    for (double bound : {lo[i], hi[i]}) {
+      const double t = (bound - a[i]) / d[i];
+      if (t > 0.0 && t < 1.0) ts[n++] = t;
     }
   }
-  double best_s = 0.5 * (l + h), best = f(best_s);
-  for (double s : {0.0, 1.0}) {
-    const double v = f(s);
+  std::sort(ts, ts + n);
+  double best = INFINITY, best_s = 0.0;
+  const auto consider = [&](double s) {
+    Vec3 c;
+    const double v = PointBoxDistance(a + s * d, lo, hi, &c);
     if (v < best) best = v, best_s = s;
+  };
+  for (int k = 0; k + 1 < n; ++k) {
+    const double t0 = ts[k], t1 = ts[k + 1];
+    consider(t0);
+    if (!(t1 > t0)) continue;
+    // On (t0, t1) each axis is below, inside or above its slab throughout: Σ (a_i + s d_i − e_i)²
+    // over the axes outside, e_i the bound they are outside of.
+    const Vec3 mid = a + 0.5 * (t0 + t1) * d;
+    double qa = 0.0, qb = 0.0;
+    for (int i = 0; i < 3; ++i) {
+      const double e = mid[i] < lo[i] ? lo[i] : (mid[i] > hi[i] ? hi[i] : NAN);
+      if (std::isnan(e)) continue;
+      qa += d[i] * d[i];
+      qb += 2.0 * d[i] * (a[i] - e);
+    }
+    if (qa > 0.0) consider(std::clamp(-qb / (2.0 * qa), t0, t1));
   }
-  *on_segment = a + best_s * (b - a);
+  consider(ts[n - 1]);
+  *on_segment = a + best_s * d;
   PointBoxDistance(*on_segment, lo, hi, on_box);
   return best;
 }
 
-// State of one piece's point query (rtcPointQuery's user pointer).
+// State of one piece's point query (rtcPointQuery's user pointer). The cubes are found through
+// the instance of their chunk: boxes_of_instance[instID].
 struct DistanceQuery {
-  const BoxData* boxes = nullptr;
+  const std::vector<const BoxData*>* boxes_of_instance = nullptr;
   Vec3 a, b;              // the piece of the capsule axis, world frame
   double half_length = 0.0;
+  bool midpoint_only = false;  // first pass: distance from the piece's midpoint only (cheap)
   double best = INFINITY;  // best axis-to-cube distance over all pieces so far
-  Vec3 axis_point, tissue_point;
+  Vec3 axis_point = Vec3::Constant(NAN), tissue_point = Vec3::Constant(NAN);
 };
 
 bool BoxPointQuery(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<DistanceQuery*>(args->userPtr);
-  const VoxelBox& box = q->boxes->boxes[args->primID];
+  const VoxelBox& box = (*q->boxes_of_instance)[args->context->instID[0]]->boxes[args->primID];
   const Vec3 h = Vec3::Constant(0.5 * box.size_m);
   Vec3 on_axis, on_box;
+  if (q->midpoint_only) {
+    const Vec3 mid = 0.5 * (q->a + q->b);
+    const double d = PointBoxDistance(mid, box.centre_W - h, box.centre_W + h, &on_box);
+    if (!(d < q->best)) return false;
+    q->best = d;
+    args->query->radius = static_cast<float>(d * (1.0 + 1e-6) + 1e-9);
+    return true;
+  }
+  // Cheap rejection: the piece lies within half its length of its midpoint.
+  if (PointBoxDistance(0.5 * (q->a + q->b), box.centre_W - h, box.centre_W + h, &on_box) - q->half_length >=
+      q->best) {
+    return false;
+  }
   const double d = SegmentBoxDistance(q->a, q->b, box.centre_W - h, box.centre_W + h, &on_axis, &on_box);
   if (!(d < q->best)) return false;
   q->best = d;
   q->axis_point = on_axis;
   q->tissue_point = on_box;
   // Every cube nearer to the piece than d lies within half its length + d of its midpoint.
-  args->query->radius = std::nextafter(static_cast<float>(q->half_length + d), INFINITY);
+  args->query->radius = static_cast<float>((q->half_length + d) * (1.0 + 1e-6) + 1e-9);
   return true;
+}
+
+// One chunk of the voxels (32³ finest voxels, internal/voxel_grid.hpp): its own Embree scenes, in
+// coordinates relative to its corner and instanced by translation in the top-level scenes.
+// Immutable once built, shared by every scene snapshot that contains it; a changed chunk is built
+// anew.
+struct Chunk {
+  std::uint64_t key = 0;
+  internal::ChunkBits bits;          // finest voxels
+  std::vector<VoxelBox> coarse;      // larger cubes whose centre lies in the chunk
+  Vec3 corner_W = Vec3::Zero();      // the chunk's lowest corner: its scenes' origin
+  BoxData boxes;                     // cubes with a face on free space (tool scene)
+  RTCScene ray = nullptr;            // quads: the faces that border free space
+  RTCScene tool = nullptr;           // user cubes, bounds inflated by max_tool_radius_m
+  std::size_t quads = 0;
+  std::size_t voxels = 0;
+  ~Chunk() {
+    if (ray) rtcReleaseScene(ray);
+    if (tool) rtcReleaseScene(tool);
+  }
+};
+using ChunkPtr = std::shared_ptr<const Chunk>;
+
+// Which faces the ray scene keeps (see RaycastSceneParams::view_origin_W).
+struct FaceCull {
+  bool on = false;
+  Vec3 view = Vec3::Zero();
+  double margin = 0.0;
+  // A face on the plane x[axis] = plane_W with outward normal side·e_axis faces the view point.
+  [[nodiscard]] bool Keep(int axis, int side, double plane_W) const {
+    return !on || side * (view[axis] - plane_W) > -margin;
+  }
+};
+
+void AddQuad(int axis, double plane, double a0, double a1, double b0, double b1,
+             std::vector<float>* v, std::vector<std::uint32_t>* idx) {
+  const int a1x = (axis + 1) % 3, a2x = (axis + 2) % 3;
+  const auto base = static_cast<std::uint32_t>(v->size() / 3);
+  const double s1[4] = {a0, a1, a1, a0}, s2[4] = {b0, b0, b1, b1};
+  for (int q = 0; q < 4; ++q) {
+    float p[3];
+    p[axis] = static_cast<float>(plane);
+    p[a1x] = static_cast<float>(s1[q]);
+    p[a2x] = static_cast<float>(s2[q]);
+    v->insert(v->end(), p, p + 3);
+  }
+  idx->insert(idx->end(), {base, base + 1, base + 2, base + 3});
+}
+
+// The quads of a chunk: the faces of its finest voxels that border free space (a face shared
+// with another occupied voxel of the chunk can never be hit first from free space; faces on the
+// chunk's boundary are kept), merged greedily into rectangles per face plane (the same surface,
+// several times fewer primitives), each grown by a hair (1e-5 res) so that rectangles meeting at
+// a T-junction leave no crack; and the six faces of each coarse cube. Faces that turn their back
+// on the view point are left out (FaceCull).
+void ChunkQuads(const Chunk& c, double res, const internal::VoxelIndex& origin, const FaceCull& cull,
+                std::vector<float>* v, std::vector<std::uint32_t>* idx) {
+  constexpr int S = internal::kChunkSide;
+  static_assert(S == 32, "face masks are 32-bit rows");
+  // mask[axis][side][plane][row] bit col: the face of voxel (plane, col, row) in the axis frame.
+  std::vector<std::uint32_t> mask(3 * 2 * S * S, 0u);
+  const auto m = [&](int axis, int side, int plane, int row) -> std::uint32_t& {
+    return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
+  };
+  c.bits.ForEach([&](int local) {
+    const int l[3] = {local >> 10, (local >> 5) & 31, local & 31};
+    for (int axis = 0; axis < 3; ++axis) {
+      for (int side = -1; side <= 1; side += 2) {
+        int n[3] = {l[0], l[1], l[2]};
+        n[axis] += side;
+        if (n[axis] >= 0 && n[axis] < S && c.bits.Test((n[0] << 10) | (n[1] << 5) | n[2])) continue;
+        const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
+        m(axis, side, l[axis], l[a2]) |= 1u << l[a1];
+      }
+    }
+  });
+  const int o[3] = {origin.x, origin.y, origin.z};
+  const double hair = 1e-5 * res;
+  for (int axis = 0; axis < 3; ++axis) {
+    for (int side = -1; side <= 1; side += 2) {
+      for (int plane = 0; plane < S; ++plane) {
+        const int face = plane + (side > 0 ? 1 : 0);  // the face's plane, in voxels from the corner
+        if (!cull.Keep(axis, side, (o[axis] + face) * res)) continue;
+        for (int row = 0; row < S; ++row) {
+          std::uint32_t& bits = m(axis, side, plane, row);
+          while (bits != 0) {
+            const int c0 = std::countr_zero(bits);
+            const int len = std::countr_one(bits >> c0);
+            const std::uint32_t run = (len == 32 ? ~0u : ((1u << len) - 1u)) << c0;
+            bits &= ~run;
+            int row_end = row + 1;
+            while (row_end < S && (m(axis, side, plane, row_end) & run) == run) {
+              m(axis, side, plane, row_end) &= ~run;
+              ++row_end;
+            }
+            AddQuad(axis, face * res, c0 * res - hair, (c0 + len) * res + hair, row * res - hair,
+                    row_end * res + hair, v, idx);
+          }
+        }
+      }
+    }
+  }
+  for (const VoxelBox& b : c.coarse) {
+    const Vec3 lo = b.centre_W - c.corner_W - Vec3::Constant(0.5 * b.size_m);
+    const Vec3 hi = lo + Vec3::Constant(b.size_m);
+    for (int axis = 0; axis < 3; ++axis) {
+      const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
+      for (int side = -1; side <= 1; side += 2) {
+        const double plane = side > 0 ? hi[axis] : lo[axis];
+        if (!cull.Keep(axis, side, plane + c.corner_W[axis])) continue;
+        AddQuad(axis, plane, lo[a1], hi[a1], lo[a2], hi[a2], v, idx);
+      }
+    }
+  }
 }
 
 }  // namespace
@@ -196,80 +345,185 @@ bool BoxPointQuery(RTCPointQueryFunctionArguments* args) {
 struct RaycastScene::Impl {
   RaycastSceneParams params;
   RTCDevice device = nullptr;
-  // Voxel scenes, rebuilt when the voxels change; top-level scenes instance them beside the
-  // capsules, so that moving a capsule rebuilds only a two-object top level.
-  RTCScene voxel_ray_scene = nullptr;   // quads (float, relative to `offset`)
-  RTCScene voxel_tool_scene = nullptr;  // user cubes, bounds inflated by max_tool_radius_m
-  RTCScene ray_scene = nullptr;         // instance(voxel_ray_scene) + capsules
-  RTCScene tool_scene = nullptr;        // instance(voxel_tool_scene) + capsules
-  Vec3 offset = Vec3::Zero();
-  std::vector<VoxelBox> voxels;
-  // Shared with every scene made by WithCapsules() from this one (their voxel scenes point at it).
-  std::shared_ptr<BoxData> tool_boxes = std::make_shared<BoxData>();
-  CapsuleData ray_capsules, tool_capsules;
-  std::size_t quads = 0;
-  std::size_t num_voxels = 0;
+  FaceCull cull;
+  double res = 0.0;  // finest voxel size (from the first voxels set)
+  std::vector<VoxelBox> pending;  // SetVoxels before Commit
+  std::unordered_map<std::uint64_t, ChunkPtr> chunks;
+  // Top-level scenes: instances of the chunks' ray / tool scenes; instance i is by_instance[i].
+  RTCScene ray_top = nullptr;
+  RTCScene tool_top = nullptr;
+  std::vector<ChunkPtr> by_instance;
+  std::vector<const BoxData*> boxes_of_instance;
+  // The capsules' scene (user geometry, bounds inflated by max_tool_radius_m), world coordinates.
+  RTCScene capsule_scene = nullptr;
+  std::shared_ptr<CapsuleData> capsules = std::make_shared<CapsuleData>();
+  std::size_t quads = 0, voxels = 0;
+  bool committed = false;
 
+  Impl() = default;
+  Impl(const Impl& o)
+      : params(o.params), device(o.device), cull(o.cull), res(o.res), chunks(o.chunks),
+        ray_top(o.ray_top), tool_top(o.tool_top), by_instance(o.by_instance),
+        boxes_of_instance(o.boxes_of_instance), capsule_scene(o.capsule_scene),
+        capsules(o.capsules), quads(o.quads), voxels(o.voxels), committed(o.committed) {
+    for (RTCScene sc : {ray_top, tool_top, capsule_scene}) {
+      if (sc) rtcRetainScene(sc);
+    }
+    if (device) rtcRetainDevice(device);
+  }
+  Impl& operator=(const Impl&) = delete;
   ~Impl() {
-    for (RTCScene sc : {ray_scene, tool_scene, voxel_ray_scene, voxel_tool_scene}) {
+    for (RTCScene sc : {ray_top, tool_top, capsule_scene}) {
       if (sc) rtcReleaseScene(sc);
     }
+    by_instance.clear();
+    chunks.clear();
     if (device) rtcReleaseDevice(device);
   }
 
-  // A top-level scene: the voxel scene as an identity instance, and the capsules.
-  RTCScene BuildTop(RTCScene voxel_scene, CapsuleData* capsules) {
-    RTCScene top = rtcNewScene(device);
-    rtcSetSceneBuildQuality(top, RTC_BUILD_QUALITY_LOW);
-    RTCGeometry inst = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
-    rtcSetGeometryInstancedScene(inst, voxel_scene);
-    const float identity[12] = {1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0};
-    rtcSetGeometryTransform(inst, 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, identity);
-    rtcCommitGeometry(inst);
-    rtcAttachGeometry(top, inst);
-    rtcReleaseGeometry(inst);
-    AttachCapsules(top, capsules);
-    rtcCommitScene(top);
-    return top;
+  // Builds a chunk's scenes from its voxels.
+  ChunkPtr BuildChunk(std::unique_ptr<Chunk> c) const {
+    const internal::VoxelIndex origin = internal::ChunkOrigin(c->key);
+    c->corner_W = Vec3(origin.x, origin.y, origin.z) * res;
+    c->voxels = static_cast<std::size_t>(c->bits.count) + c->coarse.size();
+    std::vector<float> v;
+    std::vector<std::uint32_t> idx;
+    ChunkQuads(*c, res, origin, cull, &v, &idx);
+    c->quads = idx.size() / 4;
+    c->ray = rtcNewScene(device);
+    // Watertight: a ray through the shared edge of two faces must not slip between them.
+    rtcSetSceneFlags(c->ray, RTC_SCENE_FLAG_ROBUST);
+    rtcSetSceneBuildQuality(c->ray, RTC_BUILD_QUALITY_MEDIUM);
+    if (c->quads > 0) {
+      RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_QUAD);
+      auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                                             3 * sizeof(float), v.size() / 3));
+      std::copy(v.begin(), v.end(), vb);
+      auto* ib = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(
+          g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(std::uint32_t), c->quads));
+      std::copy(idx.begin(), idx.end(), ib);
+      rtcCommitGeometry(g);
+      rtcAttachGeometry(c->ray, g);
+      rtcReleaseGeometry(g);
+    }
+    rtcCommitScene(c->ray);
+
+    // The tool scene's cubes: those with a face on free space (or on the chunk's boundary).
+    c->boxes.inflate = params.max_tool_radius_m;
+    c->boxes.offset = c->corner_W;
+    c->bits.ForEach([&](int local) {
+      const int l[3] = {local >> 10, (local >> 5) & 31, local & 31};
+      bool exposed = false;
+      for (int k = 0; k < 6 && !exposed; ++k) {
+        int n[3] = {l[0], l[1], l[2]};
+        n[k / 2] += (k % 2) ? 1 : -1;
+        exposed = n[k / 2] < 0 || n[k / 2] >= internal::kChunkSide ||
+                  !c->bits.Test((n[0] << 10) | (n[1] << 5) | n[2]);
+      }
+      if (exposed) c->boxes.boxes.push_back({internal::CentreOf(internal::FromLocal(origin, local), res), res});
+    });
+    c->boxes.boxes.insert(c->boxes.boxes.end(), c->coarse.begin(), c->coarse.end());
+    c->tool = rtcNewScene(device);
+    // The Morton builder: half the build time of the binned SAH for these user cubes, and no
+    // measurable loss in the swept-cylinder maps (BM_DepthMap_Tool2_5mm).
+    rtcSetSceneBuildQuality(c->tool, RTC_BUILD_QUALITY_LOW);
+    if (!c->boxes.boxes.empty()) {
+      RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_USER);
+      rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(c->boxes.boxes.size()));
+      rtcSetGeometryUserData(g, &c->boxes);
+      rtcSetGeometryBoundsFunction(g, BoxBounds, nullptr);
+      rtcSetGeometryIntersectFunction(g, BoxIntersect);
+      rtcSetGeometryOccludedFunction(g, Occluded);
+      rtcSetGeometryPointQueryFunction(g, BoxPointQuery);
+      rtcCommitGeometry(g);
+      rtcAttachGeometry(c->tool, g);
+      rtcReleaseGeometry(g);
+    }
+    rtcCommitScene(c->tool);
+    return ChunkPtr(c.release());
   }
 
-  void CommitTop() {
-    if (ray_scene) rtcReleaseScene(ray_scene);
-    if (tool_scene) rtcReleaseScene(tool_scene);
-    ray_capsules.offset = tool_capsules.offset = offset;
-    ray_capsules.inflate = 0.0;
-    tool_capsules.inflate = params.max_tool_radius_m;
-    ray_scene = BuildTop(voxel_ray_scene, &ray_capsules);
-    tool_scene = BuildTop(voxel_tool_scene, &tool_capsules);
+  // Rebuilds the two top-level scenes over the current chunks (a new pair: snapshots made
+  // earlier keep theirs).
+  void BuildTops() {
+    for (RTCScene* sc : {&ray_top, &tool_top}) {
+      if (*sc) rtcReleaseScene(*sc);
+      *sc = rtcNewScene(device);
+      rtcSetSceneFlags(*sc, RTC_SCENE_FLAG_ROBUST);
+      rtcSetSceneBuildQuality(*sc, RTC_BUILD_QUALITY_MEDIUM);
+    }
+    by_instance.clear();
+    boxes_of_instance.clear();
+    quads = voxels = 0;
+    for (const auto& [key, c] : chunks) {
+      const auto id = static_cast<unsigned>(by_instance.size());
+      const float t[12] = {1, 0, 0, 0, 1, 0, 0, 0, 1, static_cast<float>(c->corner_W.x()),
+                           static_cast<float>(c->corner_W.y()), static_cast<float>(c->corner_W.z())};
+      for (auto [top, sub] : {std::pair{ray_top, c->ray}, std::pair{tool_top, c->tool}}) {
+        RTCGeometry inst = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_INSTANCE);
+        rtcSetGeometryInstancedScene(inst, sub);
+        rtcSetGeometryTransform(inst, 0, RTC_FORMAT_FLOAT3X4_COLUMN_MAJOR, t);
+        rtcCommitGeometry(inst);
+        rtcAttachGeometryByID(top, inst, id);
+        rtcReleaseGeometry(inst);
+      }
+      by_instance.push_back(c);
+      boxes_of_instance.push_back(&c->boxes);
+      quads += c->quads;
+      voxels += c->voxels;
+    }
+    rtcCommitScene(ray_top);
+    rtcCommitScene(tool_top);
   }
 
-  void AttachCapsules(RTCScene scene, CapsuleData* data) {
-    if (data->capsules.empty()) return;
-    RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_USER);
-    rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(data->capsules.size()));
-    rtcSetGeometryUserData(g, data);
-    rtcSetGeometryBoundsFunction(g, CapsuleBounds, nullptr);
-    rtcSetGeometryIntersectFunction(g, CapsuleIntersect);
-    rtcSetGeometryOccludedFunction(g, Occluded);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(scene, g);
-    rtcReleaseGeometry(g);
+  void BuildCapsules(std::span<const Capsule> caps) {
+    if (capsule_scene) rtcReleaseScene(capsule_scene);
+    auto fresh = std::make_shared<CapsuleData>();
+    fresh->capsules.assign(caps.begin(), caps.end());  // caps may view the old data
+    capsules = std::move(fresh);
+    capsules->inflate = params.max_tool_radius_m;
+    capsule_scene = rtcNewScene(device);
+    rtcSetSceneBuildQuality(capsule_scene, RTC_BUILD_QUALITY_LOW);
+    if (!caps.empty()) {
+      RTCGeometry g = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_USER);
+      rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(caps.size()));
+      rtcSetGeometryUserData(g, capsules.get());
+      rtcSetGeometryBoundsFunction(g, CapsuleBounds, nullptr);
+      rtcSetGeometryIntersectFunction(g, CapsuleIntersect);
+      rtcSetGeometryOccludedFunction(g, Occluded);
+      rtcCommitGeometry(g);
+      rtcAttachGeometry(capsule_scene, g);
+      rtcReleaseGeometry(g);
+    }
+    rtcCommitScene(capsule_scene);
   }
 
-  // Casts n ≤ 16 rays from one origin; depth[i] as RaycastScene::Cast defines it. With ρ > 0 the
-  // centre ray through the quads goes first: it cannot be deeper than the first contact of the
-  // cylinder around it, so it bounds the tool scene's search.
+  // Whether the culled quads serve rays from `origin`.
+  [[nodiscard]] bool QuadsServe(const Vec3& origin) const {
+    return !cull.on || (origin - cull.view).cwiseAbs().maxCoeff() <= cull.margin;
+  }
+
+  // Casts n ≤ 16 rays from one origin; depth[i] as RaycastScene::Cast defines it. Voxels first,
+  // then the capsules within what the voxels left. With ρ > 0 the centre ray goes first: it
+  // cannot be deeper than the first contact of the cylinder around it, so it bounds the search.
   void CastPacket(const Vec3& origin, const Vec3* dirs, int n, double max_m, double rho,
                   double* depth) const {
-    if (rho > 0.0) {
-      double bound[kPacket];
-      CastPacket(origin, dirs, n, max_m, 0.0, bound);
-      Trace(tool_scene, origin, dirs, n, bound, rho, depth, /*exact_only=*/true);
-      return;
-    }
     double limit[kPacket];
-    std::fill(limit, limit + n, max_m);
-    Trace(ray_scene, origin, dirs, n, limit, 0.0, depth, false);
+    if (rho > 0.0) {
+      CastPacket(origin, dirs, n, max_m, 0.0, limit);
+      Trace(tool_top, origin, dirs, n, limit, rho, depth, /*exact_only=*/true);
+    } else {
+      std::fill(limit, limit + n, max_m);
+      if (QuadsServe(origin)) {
+        Trace(ray_top, origin, dirs, n, limit, 0.0, depth, false);
+      } else {  // culled faces may face this origin: the exact cubes instead
+        Trace(tool_top, origin, dirs, n, limit, 0.0, depth, true);
+      }
+    }
+    if (!capsules->capsules.empty()) {
+      std::copy(depth, depth + n, limit);
+      Trace(capsule_scene, origin, dirs, n, limit, rho, depth, true);
+    }
   }
 
   void Trace(RTCScene scene, const Vec3& origin, const Vec3* dirs, int n, const double* limit,
@@ -281,15 +535,14 @@ struct RaycastScene::Impl {
     ctx.rho = rho;
     alignas(64) RTCRayHit16 rh;
     alignas(64) int valid[kPacket];
-    const Vec3 o = origin - offset;
     for (int i = 0; i < kPacket; ++i) {
       const bool on = i < n;
       valid[i] = on ? -1 : 0;
       ctx.dir[i] = on ? dirs[i] : Vec3::UnitZ();
       ctx.best_t[i] = INFINITY;
-      rh.ray.org_x[i] = static_cast<float>(o.x());
-      rh.ray.org_y[i] = static_cast<float>(o.y());
-      rh.ray.org_z[i] = static_cast<float>(o.z());
+      rh.ray.org_x[i] = static_cast<float>(origin.x());
+      rh.ray.org_y[i] = static_cast<float>(origin.y());
+      rh.ray.org_z[i] = static_cast<float>(origin.z());
       rh.ray.dir_x[i] = static_cast<float>(ctx.dir[i].x());
       rh.ray.dir_y[i] = static_cast<float>(ctx.dir[i].y());
       rh.ray.dir_z[i] = static_cast<float>(ctx.dir[i].z());
@@ -319,7 +572,12 @@ RaycastScene::RaycastScene(const RaycastSceneParams& params) : impl_(std::make_u
   TROCAR_THROW_UNLESS(params.max_tool_radius_m >= 0.0, "max_tool_radius_m=",
                       params.max_tool_radius_m);
   TROCAR_THROW_UNLESS(params.num_threads >= 0, "num_threads=", params.num_threads);
+  TROCAR_THROW_UNLESS(params.cull_margin_m >= 0.0, "cull_margin_m=", params.cull_margin_m);
+  TROCAR_THROW_UNLESS(!params.view_origin_W || params.view_origin_W->allFinite(),
+                      "view_origin_W not finite");
   impl_->params = params;
+  impl_->cull = {params.view_origin_W.has_value(), params.view_origin_W.value_or(Vec3::Zero()),
+                 params.cull_margin_m};
   impl_->device = SharedDevice();
   TROCAR_THROW_UNLESS(impl_->device != nullptr, "Embree device creation failed, error=",
                       static_cast<int>(rtcGetDeviceError(nullptr)));
@@ -328,45 +586,158 @@ RaycastScene::RaycastScene(const RaycastSceneParams& params) : impl_(std::make_u
 RaycastScene::~RaycastScene() = default;
 RaycastScene::RaycastScene(RaycastScene&&) noexcept = default;
 RaycastScene& RaycastScene::operator=(RaycastScene&&) noexcept = default;
+RaycastScene::RaycastScene(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
 void RaycastScene::SetVoxels(std::span<const VoxelBox> voxels) {
-  impl_->voxels.assign(voxels.begin(), voxels.end());
+  impl_->pending.assign(voxels.begin(), voxels.end());
 }
 
 void RaycastScene::SetCapsules(std::span<const Capsule> capsules) {
-  impl_->ray_capsules.capsules.assign(capsules.begin(), capsules.end());
-  impl_->tool_capsules.capsules.assign(capsules.begin(), capsules.end());
+  impl_->capsules = std::make_shared<CapsuleData>();
+  impl_->capsules->capsules.assign(capsules.begin(), capsules.end());
 }
 
 std::size_t RaycastScene::num_quads() const { return impl_->quads; }
+std::size_t RaycastScene::num_voxels() const { return impl_->voxels; }
+std::size_t RaycastScene::num_chunks() const { return impl_->chunks.size(); }
+
+void RaycastScene::Commit() {
+  Impl& m = *impl_;
+  double finest = INFINITY;
+  for (const auto& v : m.pending) finest = std::min(finest, v.size_m);
+  if (std::isfinite(finest)) m.res = finest;
+  std::unordered_map<std::uint64_t, std::unique_ptr<Chunk>> building;
+  for (const auto& v : m.pending) {
+    TROCAR_THROW_UNLESS(v.size_m > 0.0 && v.centre_W.allFinite(), "voxel of size ", v.size_m);
+    const internal::VoxelIndex k = internal::IndexOf(v.centre_W, m.res);
+    auto& c = building[internal::ChunkKeyOf(k)];
+    if (!c) c = std::make_unique<Chunk>(), c->key = internal::ChunkKeyOf(k);
+    if (v.size_m <= m.res * (1.0 + 1e-9)) {
+      c->bits.Assign(internal::ChunkBits::Local(k), true);
+    } else {
+      c->coarse.push_back(v);
+    }
+  }
+  m.pending.clear();
+  m.pending.shrink_to_fit();
+  m.chunks.clear();
+  for (auto& [key, c] : building) m.chunks.emplace(key, m.BuildChunk(std::move(c)));
+  m.BuildTops();
+  m.BuildCapsules(m.capsules->capsules);
+  m.committed = true;
+}
+
+std::size_t RaycastScene::ApplyVoxelChanges(std::span<const VoxelChange> changes, double resolution_m) {
+  Impl& m = *impl_;
+  TROCAR_DEMAND(m.committed);
+  TROCAR_THROW_UNLESS(resolution_m > 0.0, "resolution_m=", resolution_m);
+  if (m.res == 0.0) m.res = resolution_m;
+  TROCAR_THROW_UNLESS(std::abs(resolution_m - m.res) <= 1e-9 * m.res, "resolution_m=", resolution_m,
+                      " differs from the scene's voxel size ", m.res);
+  if (changes.empty()) return 0;
+  std::unordered_map<std::uint64_t, std::unique_ptr<Chunk>> dirty;
+  for (const VoxelChange& ch : changes) {
+    const internal::VoxelIndex k = internal::IndexOf(ch.centre_W, m.res);
+    const std::uint64_t key = internal::ChunkKeyOf(k);
+    auto& c = dirty[key];
+    if (!c) {
+      c = std::make_unique<Chunk>();
+      c->key = key;
+      if (const auto it = m.chunks.find(key); it != m.chunks.end()) {
+        c->bits = it->second->bits;
+        c->coarse = it->second->coarse;
+      }
+    }
+    c->bits.Assign(internal::ChunkBits::Local(k), ch.occupied);
+  }
+  // Chunks build independently: spread them over the workers.
+  std::vector<std::pair<std::uint64_t, std::unique_ptr<Chunk>>> work;
+  for (auto& [key, c] : dirty) work.emplace_back(key, std::move(c));
+  std::vector<ChunkPtr> built(work.size());
+  const int threads = std::max(1, std::min<int>(static_cast<int>(work.size()),
+                                                m.params.num_threads > 0
+                                                    ? m.params.num_threads
+                                                    : static_cast<int>(std::thread::hardware_concurrency())));
+  internal::WorkerPool::Shared().Run(threads, [&](int t) {
+    for (std::size_t i = static_cast<std::size_t>(t); i < work.size(); i += static_cast<std::size_t>(threads)) {
+      if (work[i].second->bits.count > 0 || !work[i].second->coarse.empty()) {
+        built[i] = m.BuildChunk(std::move(work[i].second));
+      }
+    }
+  });
+  for (std::size_t i = 0; i < work.size(); ++i) {
+    if (built[i]) {
+      m.chunks[work[i].first] = std::move(built[i]);
+    } else {
+      m.chunks.erase(work[i].first);
+    }
+  }
+  m.BuildTops();
+  return work.size();
+}
+
+void RaycastScene::UpdateCapsules(std::span<const Capsule> capsules) {
+  TROCAR_DEMAND(impl_->committed);
+  impl_->BuildCapsules(capsules);
+}
+
+std::shared_ptr<RaycastScene> RaycastScene::Snapshot() const {
+  TROCAR_DEMAND(impl_->committed);
+  return std::shared_ptr<RaycastScene>(new RaycastScene(std::make_unique<Impl>(*impl_)));
+}
+
+std::shared_ptr<RaycastScene> RaycastScene::WithCapsules(std::span<const Capsule> capsules) const {
+  auto out = Snapshot();
+  out->impl_->BuildCapsules(capsules);
+  return out;
+}
 
 std::optional<TissueDistance> RaycastScene::DistanceToTissue(const Capsule& capsule,
                                                              double max_distance_m) const {
   const Impl& m = *impl_;
-  TROCAR_DEMAND(m.voxel_tool_scene != nullptr);
-  if (m.tool_boxes->boxes.empty()) return std::nullopt;
-  // The axis in pieces of at most 5 mm, each searched within half its length + the best distance
-  // of its midpoint (one Embree point query each); the best shrinks from piece to piece.
+  TROCAR_DEMAND(m.committed);
+  if (m.chunks.empty()) return std::nullopt;
+  // The axis in pieces of at most 5 mm. First pass: the nearest cube to each piece's midpoint (a
+  // point–box distance per candidate, cheap), an upper bound U on the axis-to-tissue distance.
+  // Second pass: each piece searched within half its length + the best so far (starting just
+  // above U) with exact segment–cube distances; the bound keeps the expensive candidates few.
   const double length = capsule.axis.Length();
   const int pieces = std::max(1, static_cast<int>(std::ceil(length / 0.005)));
   DistanceQuery q;
-  q.boxes = m.tool_boxes.get();
+  q.boxes_of_instance = &m.boxes_of_instance;
   q.best = max_distance_m + capsule.radius_m;
   q.half_length = 0.5 * length / pieces;
-  for (int k = 0; k < pieces; ++k) {
-    q.a = capsule.axis.At(static_cast<double>(k) / pieces);
-    q.b = capsule.axis.At(static_cast<double>(k + 1) / pieces);
-    const Vec3 mid = 0.5 * (q.a + q.b) - m.offset;
-    RTCPointQuery pq;
-    pq.x = static_cast<float>(mid.x());
-    pq.y = static_cast<float>(mid.y());
-    pq.z = static_cast<float>(mid.z());
-    pq.time = 0.0f;
-    pq.radius = std::nextafter(static_cast<float>(q.half_length + q.best), INFINITY);
-    RTCPointQueryContext ctx;
-    rtcInitPointQueryContext(&ctx);
-    rtcPointQuery(m.voxel_tool_scene, &pq, &ctx, nullptr, &q);
+  const auto query = [&](double radius) {
+    for (int k = 0; k < pieces; ++k) {
+      q.a = capsule.axis.At(static_cast<double>(k) / pieces);
+      q.b = capsule.axis.At(static_cast<double>(k + 1) / pieces);
+      const Vec3 mid = 0.5 * (q.a + q.b);
+      RTCPointQuery pq;
+      pq.x = static_cast<float>(mid.x());
+      pq.y = static_cast<float>(mid.y());
+      pq.z = static_cast<float>(mid.z());
+      pq.time = 0.0f;
+      // Padded against the float rounding of the instance transforms.
+      pq.radius = static_cast<float>((radius + q.best) * (1.0 + 1e-6) + 1e-9);
+      RTCPointQueryContext ctx;
+      rtcInitPointQueryContext(&ctx);
+      rtcPointQuery(m.tool_top, &pq, &ctx, nullptr, &q);
+    }
+  };
+  // The first pass grows its search radius from 2 mm (doubling) so that the cubes far away are
+  // not visited before a near one shrinks it: Embree's point queries do not visit in distance
+  // order.
+  q.midpoint_only = true;
+  const double limit = q.best;
+  for (double r = std::min(0.002, limit);; r = std::min(2.0 * r, limit)) {
+    q.best = r;
+    query(0.0);
+    if (q.best < r || r >= limit) break;
   }
+  q.midpoint_only = false;
+  q.best = std::min(q.best * (1.0 + 1e-9) + 1e-12, max_distance_m + capsule.radius_m);
+  query(q.half_length);
+  if (!q.axis_point.allFinite() || q.tissue_point.hasNaN()) return std::nullopt;
   if (!std::isfinite(q.best) || q.best > max_distance_m + capsule.radius_m) return std::nullopt;
   TissueDistance out;
   out.distance_m = q.best - capsule.radius_m;
@@ -377,141 +748,10 @@ std::optional<TissueDistance> RaycastScene::DistanceToTissue(const Capsule& caps
   out.vector_W = out.distance_m * out.direction_W;
   return out;
 }
-std::size_t RaycastScene::num_voxels() const { return impl_->num_voxels; }
-
-std::shared_ptr<RaycastScene> RaycastScene::WithCapsules(std::span<const Capsule> capsules) const {
-  const Impl& m = *impl_;
-  TROCAR_DEMAND(m.voxel_ray_scene != nullptr);
-  auto out = std::shared_ptr<RaycastScene>(new RaycastScene(std::make_unique<Impl>()));
-  Impl& n = *out->impl_;
-  n.params = m.params;
-  n.device = m.device;
-  rtcRetainDevice(n.device);
-  n.voxel_ray_scene = m.voxel_ray_scene;
-  n.voxel_tool_scene = m.voxel_tool_scene;
-  rtcRetainScene(n.voxel_ray_scene);
-  rtcRetainScene(n.voxel_tool_scene);
-  n.offset = m.offset;
-  n.tool_boxes = m.tool_boxes;
-  n.quads = m.quads;
-  n.num_voxels = m.num_voxels;
-  n.ray_capsules.capsules.assign(capsules.begin(), capsules.end());
-  n.tool_capsules.capsules.assign(capsules.begin(), capsules.end());
-  n.CommitTop();
-  return out;
-}
-
-RaycastScene::RaycastScene(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
-
-void RaycastScene::UpdateCapsules(std::span<const Capsule> capsules) {
-  TROCAR_DEMAND(impl_->voxel_ray_scene != nullptr);
-  SetCapsules(capsules);
-  impl_->CommitTop();
-}
-
-void RaycastScene::Commit() {
-  Impl& m = *impl_;
-  for (RTCScene* sc : {&m.voxel_ray_scene, &m.voxel_tool_scene}) {
-    if (*sc) rtcReleaseScene(*sc), *sc = nullptr;
-  }
-
-  // Offset: the centre of the voxels' bounding box, so float vertices keep their precision.
-  if (!m.voxels.empty()) {
-    Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
-    for (const auto& v : m.voxels) lo = lo.cwiseMin(v.centre_W), hi = hi.cwiseMax(v.centre_W);
-    m.offset = 0.5 * (lo + hi);
-  }
-  double finest = INFINITY;
-  for (const auto& v : m.voxels) finest = std::min(finest, v.size_m);
-
-  // Integer keys of the finest cubes, to drop faces shared by two of them.
-  const auto key = [&](const Vec3& p) {
-    const Vec3 g = (p / finest).array().floor();  // centres sit mid-cell: no rounding ties
-    return (static_cast<std::uint64_t>(static_cast<std::int64_t>(g.x()) + (1 << 20)) << 42) |
-           (static_cast<std::uint64_t>(static_cast<std::int64_t>(g.y()) + (1 << 20)) << 21) |
-           static_cast<std::uint64_t>(static_cast<std::int64_t>(g.z()) + (1 << 20));
-  };
-  std::unordered_set<std::uint64_t> finest_keys;
-  for (const auto& v : m.voxels) {
-    if (v.size_m <= finest * (1.0 + 1e-9)) finest_keys.insert(key(v.centre_W));
-  }
-
-  std::vector<float> vertices;
-  std::vector<std::uint32_t> indices;
-  m.tool_boxes = std::make_shared<BoxData>();  // scenes made earlier by WithCapsules keep theirs
-  m.tool_boxes->inflate = m.params.max_tool_radius_m;
-  for (const auto& v : m.voxels) {
-    const bool fine = v.size_m <= finest * (1.0 + 1e-9);
-    const double h = 0.5 * v.size_m;
-    bool exposed_any = false;
-    for (int axis = 0; axis < 3; ++axis) {
-      for (int side = -1; side <= 1; side += 2) {
-        if (fine) {
-          Vec3 n = v.centre_W;
-          n[axis] += side * v.size_m;
-          if (finest_keys.count(key(n))) continue;
-        }
-        exposed_any = true;
-        // The face's four corners, counter-clockwise seen from outside.
-        const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
-        const double s1[4] = {-1, 1, 1, -1}, s2[4] = {-1, -1, 1, 1};
-        const auto base = static_cast<std::uint32_t>(vertices.size() / 3);
-        for (int q = 0; q < 4; ++q) {
-          Vec3 p = v.centre_W - m.offset;
-          p[axis] += side * h;
-          p[a1] += (side > 0 ? s1[q] : s2[q]) * h;
-          p[a2] += (side > 0 ? s2[q] : s1[q]) * h;
-          vertices.insert(vertices.end(), {static_cast<float>(p.x()), static_cast<float>(p.y()),
-                                           static_cast<float>(p.z())});
-        }
-        indices.insert(indices.end(), {base, base + 1, base + 2, base + 3});
-      }
-    }
-    if (exposed_any) m.tool_boxes->boxes.push_back(v);
-  }
-  m.quads = indices.size() / 4;
-  m.num_voxels = m.voxels.size();
-
-  m.voxel_ray_scene = rtcNewScene(m.device);
-  // Watertight: a ray through the shared edge of two faces must not slip between them.
-  rtcSetSceneFlags(m.voxel_ray_scene, RTC_SCENE_FLAG_ROBUST);
-  rtcSetSceneBuildQuality(m.voxel_ray_scene, RTC_BUILD_QUALITY_MEDIUM);
-  if (m.quads > 0) {
-    RTCGeometry g = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_QUAD);
-    auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0,
-                                                           RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                                           vertices.size() / 3));
-    std::copy(vertices.begin(), vertices.end(), vb);
-    auto* ib = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(
-        g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(std::uint32_t), m.quads));
-    std::copy(indices.begin(), indices.end(), ib);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(m.voxel_ray_scene, g);
-    rtcReleaseGeometry(g);
-  }
-  rtcCommitScene(m.voxel_ray_scene);
-
-  m.tool_boxes->offset = m.offset;
-  m.voxel_tool_scene = rtcNewScene(m.device);
-  if (!m.tool_boxes->boxes.empty()) {
-    RTCGeometry g = rtcNewGeometry(m.device, RTC_GEOMETRY_TYPE_USER);
-    rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(m.tool_boxes->boxes.size()));
-    rtcSetGeometryUserData(g, m.tool_boxes.get());
-    rtcSetGeometryBoundsFunction(g, BoxBounds, nullptr);
-    rtcSetGeometryIntersectFunction(g, BoxIntersect);
-    rtcSetGeometryOccludedFunction(g, Occluded);
-    rtcSetGeometryPointQueryFunction(g, BoxPointQuery);
-    rtcCommitGeometry(g);
-    rtcAttachGeometry(m.voxel_tool_scene, g);
-    rtcReleaseGeometry(g);
-  }
-  rtcCommitScene(m.voxel_tool_scene);
-  m.CommitTop();
-}
 
 double RaycastScene::Cast(const Vec3& origin_W, const Vec3& dir_W, double max_m,
                           double r_tool_m) const {
-  TROCAR_DEMAND(impl_->ray_scene != nullptr);
+  TROCAR_DEMAND(impl_->committed);
   TROCAR_DEMAND(r_tool_m <= impl_->params.max_tool_radius_m);
   double depth;
   impl_->CastPacket(origin_W, &dir_W, 1, max_m, r_tool_m, &depth);
@@ -521,7 +761,7 @@ double RaycastScene::Cast(const Vec3& origin_W, const Vec3& dir_W, double max_m,
 DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
   TROCAR_THROW_UNLESS(spec.r_tool_m <= impl_->params.max_tool_radius_m, "r_tool_m=", spec.r_tool_m,
                       " exceeds the scene's max_tool_radius_m=", impl_->params.max_tool_radius_m);
-  TROCAR_DEMAND(impl_->ray_scene != nullptr);
+  TROCAR_DEMAND(impl_->committed);
   DepthMap map(spec);
   const int rows = map.rows();
   int n = impl_->params.num_threads > 0 ? impl_->params.num_threads
@@ -537,7 +777,8 @@ DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
   // blocks are dealt to the threads in turn.
   const int cols = map.cols();
   const int row_blocks = (rows + 3) / 4;
-  const auto work = [&](int t) {
+  n = std::clamp(n, 1, row_blocks);
+  internal::WorkerPool::Shared().Run(n, [&](int t) {
     Vec3 dirs[kPacket];
     double depth[kPacket];
     int cell_i[kPacket], cell_j[kPacket];
@@ -557,12 +798,7 @@ DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
         for (int k = 0; k < count; ++k) map.at(cell_i[k], cell_j[k]) = static_cast<float>(depth[k]);
       }
     }
-  };
-  n = std::clamp(n, 1, row_blocks);
-  std::vector<std::thread> threads;
-  for (int t = 1; t < n; ++t) threads.emplace_back(work, t);
-  work(0);
-  for (auto& th : threads) th.join();
+  });
   return map;
 }
 

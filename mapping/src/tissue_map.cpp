@@ -8,19 +8,77 @@
 #include <ostream>
 
 #include "trocar/common/assert.hpp"
+#include "internal/voxel_grid.hpp"
 
 namespace trocar::mapping {
-
-struct TissueMap::Impl {
-  std::unique_ptr<octomap::OcTree> tree;
-};
-
 namespace {
 octomap::point3d ToOcto(const Vec3& v) {
   return {static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z())};
 }
 Vec3 FromOcto(const octomap::point3d& p) { return {p.x(), p.y(), p.z()}; }
+}  // namespace
+
+struct TissueMap::Impl {
+  std::unique_ptr<octomap::OcTree> tree;
+  TissueMapParams params;
+  internal::VoxelGrid occupied;  // mirror of the tree's occupied leaves, finest voxels
+  bool inner_dirty = false;      // inner nodes not yet updated since the last lazy updates
+
+  [[nodiscard]] double res() const { return tree->getResolution(); }
+  static internal::VoxelIndex Index(const octomap::OcTreeKey& k) {
+    constexpr int kOff = 32768;  // octomap's tree_max_val at depth 16
+    return {static_cast<std::int32_t>(k[0]) - kOff, static_cast<std::int32_t>(k[1]) - kOff,
+            static_cast<std::int32_t>(k[2]) - kOff};
+  }
+  static octomap::OcTreeKey Key(const internal::VoxelIndex& v) {
+    constexpr int kOff = 32768;
+    return octomap::OcTreeKey(static_cast<octomap::key_type>(v.x + kOff),
+                              static_cast<octomap::key_type>(v.y + kOff),
+                              static_cast<octomap::key_type>(v.z + kOff));
+  }
+
+  // Updates one voxel and the mirror; records a flip.
+  void Update(const octomap::OcTreeKey& key, bool hit, IntegrateStats* stats,
+              std::vector<VoxelChange>* changes) {
+    const internal::VoxelIndex v = Index(key);
+    const bool was = occupied.Contains(v);
+    const octomap::OcTreeNode* n = tree->updateNode(key, hit, /*lazy_eval=*/true);
+    const bool now = n != nullptr && tree->isNodeOccupied(n);
+    if (was == now) return;
+    occupied.Assign(v, now);
+    (now ? stats->became_occupied : stats->became_free) += 1;
+    if (changes) changes->push_back({internal::CentreOf(v, res()), now});
+  }
+
+  // Rebuilds the mirror from the tree's leaves (after a read).
+  void MirrorLeaves() {
+    occupied.clear();
+    const double r = res();
+    for (auto it = tree->begin_leafs(), end = tree->end_leafs(); it != end; ++it) {
+      if (!tree->isNodeOccupied(*it)) continue;
+      const int n = static_cast<int>(std::lround(it.getSize() / r));  // finest voxels per edge
+      const Vec3 lo = FromOcto(it.getCoordinate()) - Vec3::Constant(0.5 * it.getSize() - 0.5 * r);
+      const internal::VoxelIndex first = internal::IndexOf(lo, r);
+      for (int x = 0; x < n; ++x) {
+        for (int y = 0; y < n; ++y) {
+          for (int z = 0; z < n; ++z) occupied.Assign({first.x + x, first.y + y, first.z + z}, true);
+        }
+      }
+    }
+  }
+
+  void IntegrateRays(std::span<const Vec3> points, std::span<const PointLabel> labels,
+                     const Vec3& origin_W, IntegrateStats* stats, std::vector<VoxelChange>* changes);
+  void IntegrateProjective(std::span<const Vec3> points, std::span<const PointLabel> labels,
+                           const Vec3& origin_W, IntegrateStats* stats,
+                           std::vector<VoxelChange>* changes);
+};
+
+namespace {
 bool Probability(double p) { return p > 0.0 && p < 1.0; }
+bool Usable(std::span<const PointLabel> labels, std::size_t i) {
+  return labels.empty() || labels[i] == PointLabel::kTissue;
+}
 }  // namespace
 
 TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>()) {
@@ -31,15 +89,13 @@ TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>())
   TROCAR_THROW_UNLESS(Probability(p.clamp_min) && Probability(p.clamp_max) &&
                           p.clamp_min < 0.5 && p.clamp_max > 0.5,
                       "clamp_min=", p.clamp_min, " clamp_max=", p.clamp_max);
+  TROCAR_THROW_UNLESS(p.clear_band_m >= 0.0, "clear_band_m=", p.clear_band_m);
   impl_->tree = std::make_unique<octomap::OcTree>(p.resolution_m);
   impl_->tree->setProbHit(p.prob_hit);
   impl_->tree->setProbMiss(p.prob_miss);
   impl_->tree->setClampingThresMin(p.clamp_min);
   impl_->tree->setClampingThresMax(p.clamp_max);
-  max_range_ = p.max_range_m;
-  clear_band_ = p.clear_band_m;
-  discretize_ = p.discretize;
-  TROCAR_THROW_UNLESS(p.clear_band_m >= 0.0, "clear_band_m=", p.clear_band_m);
+  impl_->params = p;
 }
 
 TissueMap::TissueMap(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -47,49 +103,185 @@ TissueMap::~TissueMap() = default;
 TissueMap::TissueMap(TissueMap&&) noexcept = default;
 TissueMap& TissueMap::operator=(TissueMap&&) noexcept = default;
 
-void TissueMap::Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
-                          const Vec3& sensor_origin_W) {
+IntegrateStats TissueMap::Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
+                                    const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes) {
   TROCAR_THROW_UNLESS(labels.empty() || labels.size() == points_W.size(),
                       "labels.size()=", labels.size(), " points.size()=", points_W.size());
-  auto& t = *impl_->tree;
+  TROCAR_THROW_UNLESS(sensor_origin_W.allFinite(), "sensor origin not finite");
+  IntegrateStats stats;
+  if (impl_->params.free_space == FreeSpace::kRayTraversal) {
+    impl_->IntegrateRays(points_W, labels, sensor_origin_W, &stats, changes);
+  } else {
+    impl_->IntegrateProjective(points_W, labels, sensor_origin_W, &stats, changes);
+  }
+  impl_->inner_dirty = true;
+  return stats;
+}
+
+void TissueMap::Impl::IntegrateRays(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
+                                    const Vec3& sensor_origin_W, IntegrateStats* stats,
+                                    std::vector<VoxelChange>* changes) {
+  auto& t = *tree;
   octomap::KeySet hits, misses;
   octomap::KeyRay ray;
   const octomap::point3d origin = ToOcto(sensor_origin_W);
   for (std::size_t i = 0; i < points_W.size(); ++i) {
-    if (!labels.empty() && labels[i] != PointLabel::kTissue) continue;
+    if (!Usable(labels, i)) continue;
     const Vec3& p = points_W[i];
     if (!p.allFinite()) continue;
     const Vec3 d = p - sensor_origin_W;
     const double range = d.norm();
     if (!(range > 0.0)) continue;
     const Vec3 u = d / range;
-    const bool in_range = range <= max_range_;
-    const double end_range = in_range ? range : max_range_;
+    const bool in_range = range <= params.max_range_m;
+    const double end_range = in_range ? range : params.max_range_m;
     const Vec3 end = sensor_origin_W + end_range * u;
     octomap::OcTreeKey end_key;
     if (!t.coordToKeyChecked(ToOcto(end), end_key)) continue;
     if (in_range) {
-      if (discretize_ && hits.count(end_key)) continue;  // this voxel's ray is already in
+      ++stats->points;
+      if (params.discretize && hits.count(end_key)) continue;  // this voxel's ray is already in
       hits.insert(end_key);
     }
-    const double start_range = clear_band_ > 0.0 ? std::max(0.0, end_range - clear_band_) : 0.0;
+    const double band = params.clear_band_m;
+    const double start_range = band > 0.0 ? std::max(0.0, end_range - band) : 0.0;
     const octomap::point3d start = start_range > 0.0 ? ToOcto(sensor_origin_W + start_range * u) : origin;
     if (t.computeRayKeys(start, ToOcto(end), ray)) {
       for (const octomap::OcTreeKey& k : ray) misses.insert(k);
     }
   }
   for (const octomap::OcTreeKey& k : misses) {
-    if (!hits.count(k)) t.updateNode(k, false, true);
+    if (!hits.count(k)) Update(k, false, stats, changes), ++stats->missed_voxels;
   }
-  for (const octomap::OcTreeKey& k : hits) t.updateNode(k, true, true);
-  t.updateInnerOccupancy();
+  for (const octomap::OcTreeKey& k : hits) Update(k, true, stats, changes);
+  stats->hit_voxels = hits.size();
+}
+
+// Projective carving (FreeSpace::kProjective). The viewing directions from the sensor are binned
+// on the tangent plane of their mean direction (a virtual pinhole camera): a cell of angular
+// size δ = res / (2 r̄) (r̄ the mean range) is half a voxel wide at the mean range, so the rays of
+// the cell through an occupied voxel's centre pass through that voxel. Each cell keeps the
+// nearest measured range; an occupied voxel whose far corner (centre range + ½√3 res) plus one
+// voxel of noise margin is nearer than its cell's range is a miss. Cells without measurements
+// clear nothing; hits win over misses in one frame, as in OctoMap's computeUpdate.
+void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
+                                          std::span<const PointLabel> labels,
+                                          const Vec3& sensor_origin_W, IntegrateStats* stats,
+                                          std::vector<VoxelChange>* changes) {
+  const double r = res();
+  const double max_range = params.max_range_m;
+  // Pass 1: the mean direction and range of the points.
+  Vec3 mean_dir = Vec3::Zero();
+  double range_sum = 0.0;
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < points_W.size(); ++i) {
+    if (!Usable(labels, i) || !points_W[i].allFinite()) continue;
+    const Vec3 d = points_W[i] - sensor_origin_W;
+    const double range = d.norm();
+    if (!(range > 0.0)) continue;
+    mean_dir += d / range;
+    range_sum += std::min(range, max_range);
+    ++n;
+  }
+  if (n == 0) return;
+  if (mean_dir.norm() < 1e-6) mean_dir = Vec3::UnitZ();
+  const Vec3 z = mean_dir.normalized();
+  const Vec3 x = (std::abs(z.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY()).cross(z).normalized();
+  const Vec3 y = z.cross(x);
+  const double mean_range = range_sum / static_cast<double>(n);
+
+  // Pass 2: hits (distinct voxels) and the tangent-plane extent of the rays.
+  internal::VoxelGrid hit_set;
+  std::vector<internal::VoxelIndex> hits;
+  double u_lo = INFINITY, u_hi = -INFINITY, v_lo = INFINITY, v_hi = -INFINITY;
+  constexpr double kMinCos = 0.0871557427;  // rays more than 85° off the mean direction are not binned
+  const auto tangent = [&](const Vec3& d, double* u, double* v) {
+    const double dz = d.dot(z);
+    if (dz < kMinCos * d.norm()) return false;
+    *u = d.dot(x) / dz, *v = d.dot(y) / dz;
+    return true;
+  };
+  for (std::size_t i = 0; i < points_W.size(); ++i) {
+    if (!Usable(labels, i) || !points_W[i].allFinite()) continue;
+    const Vec3 d = points_W[i] - sensor_origin_W;
+    const double range = d.norm();
+    if (!(range > 0.0)) continue;
+    double u, v;
+    if (tangent(d, &u, &v)) {
+      u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u), v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
+    }
+    if (range > max_range) continue;
+    ++stats->points;
+    const internal::VoxelIndex k = internal::IndexOf(points_W[i], r);
+    if (hit_set.Assign(k, true)) hits.push_back(k);
+  }
+
+  // Pass 3: the nearest range per cell.
+  std::vector<float> cell_range;
+  int cols = 0, rows = 0;
+  double delta = 0.0;
+  if (u_lo <= u_hi) {
+    constexpr int kMaxCells = 2048;  // per side; beyond, the cells grow (coarser carving)
+    delta = std::max({0.5 * r / mean_range, (u_hi - u_lo) / kMaxCells, (v_hi - v_lo) / kMaxCells});
+    cols = static_cast<int>((u_hi - u_lo) / delta) + 1;
+    rows = static_cast<int>((v_hi - v_lo) / delta) + 1;
+    cell_range.assign(static_cast<std::size_t>(cols) * static_cast<std::size_t>(rows), INFINITY);
+    for (std::size_t i = 0; i < points_W.size(); ++i) {
+      if (!Usable(labels, i) || !points_W[i].allFinite()) continue;
+      const Vec3 d = points_W[i] - sensor_origin_W;
+      double u, v;
+      if (!tangent(d, &u, &v)) continue;
+      const auto c = static_cast<std::size_t>((v - v_lo) / delta) * static_cast<std::size_t>(cols) +
+                     static_cast<std::size_t>((u - u_lo) / delta);
+      cell_range[c] = std::min(cell_range[c], static_cast<float>(std::min(d.norm(), max_range)));
+    }
+  }
+
+  // Pass 4: carve the occupied voxels seen through.
+  std::vector<internal::VoxelIndex> misses;
+  if (!cell_range.empty()) {
+    const double far_corner = 0.8660254037844387 * r + r;  // ½√3 res + one voxel of margin
+    const double band = params.clear_band_m;
+    occupied.ForEach([&](const internal::VoxelIndex& k) {
+      const Vec3 d = internal::CentreOf(k, r) - sensor_origin_W;
+      double u, v;
+      if (!tangent(d, &u, &v) || u < u_lo || v < v_lo) return;
+      const auto cu = static_cast<std::size_t>((u - u_lo) / delta);
+      const auto cv = static_cast<std::size_t>((v - v_lo) / delta);
+      if (cu >= static_cast<std::size_t>(cols) || cv >= static_cast<std::size_t>(rows)) return;
+      const double measured = cell_range[cv * static_cast<std::size_t>(cols) + cu];
+      const double range = d.norm();
+      if (!(range + far_corner < measured)) return;            // not seen through (or no data)
+      if (band > 0.0 && range < measured - band) return;       // outside the clearing band
+      if (!hit_set.Contains(k)) misses.push_back(k);
+    });
+  }
+  for (const auto& k : misses) Update(Key(k), false, stats, changes);
+  for (const auto& k : hits) Update(Key(k), true, stats, changes);
+  stats->missed_voxels = misses.size();
+  stats->hit_voxels = hits.size();
 }
 
 void TissueMap::MarkOccupied(std::span<const Vec3> points_W) {
   auto& t = *impl_->tree;
-  for (const Vec3& p : points_W) t.updateNode(ToOcto(p), t.getClampingThresMaxLog(), true);
-  t.updateInnerOccupancy();
+  for (const Vec3& p : points_W) {
+    octomap::OcTreeKey key;
+    if (!t.coordToKeyChecked(ToOcto(p), key)) continue;
+    t.updateNode(key, t.getClampingThresMaxLog(), true);
+    impl_->occupied.Assign(Impl::Index(key), true);
+  }
+  impl_->inner_dirty = true;
 }
+
+std::vector<VoxelBox> TissueMap::OccupiedVoxels() const {
+  std::vector<VoxelBox> out;
+  out.reserve(impl_->occupied.size());
+  const double r = impl_->res();
+  impl_->occupied.ForEach([&](const internal::VoxelIndex& k) { out.push_back({internal::CentreOf(k, r), r}); });
+  return out;
+}
+
+std::size_t TissueMap::NumOccupiedVoxels() const { return impl_->occupied.size(); }
 
 bool TissueMap::IsOccupied(const Vec3& p) const {
   const octomap::OcTreeNode* n = impl_->tree->search(ToOcto(p));
@@ -126,9 +318,9 @@ TissueMap TissueMap::ReadBinary(std::istream& in) {
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
   TROCAR_THROW_UNLESS(in.good() && impl->tree->readBinary(in),
                       "not a readable binary OctoMap (.bt) stream");
-  TissueMap m(std::move(impl));
-  m.max_range_ = TissueMapParams{}.max_range_m;
-  return m;
+  impl->params.resolution_m = impl->tree->getResolution();
+  impl->MirrorLeaves();
+  return TissueMap(std::move(impl));
 }
 
 TissueMap TissueMap::ReadFull(std::istream& in) {
@@ -138,16 +330,18 @@ TissueMap TissueMap::ReadFull(std::istream& in) {
   abstract.release();
   auto impl = std::make_unique<Impl>();
   impl->tree.reset(tree);
-  TissueMap m(std::move(impl));
-  m.max_range_ = TissueMapParams{}.max_range_m;
-  return m;
+  impl->params.resolution_m = impl->tree->getResolution();
+  impl->MirrorLeaves();
+  return TissueMap(std::move(impl));
 }
 
 void TissueMap::WriteBinary(std::ostream& out) const {
+  if (impl_->inner_dirty) impl_->tree->updateInnerOccupancy(), impl_->inner_dirty = false;
   TROCAR_THROW_UNLESS(impl_->tree->writeBinaryConst(out) && out.good(), "writing .bt failed");
 }
 
 void TissueMap::WriteFull(std::ostream& out) const {
+  if (impl_->inner_dirty) impl_->tree->updateInnerOccupancy(), impl_->inner_dirty = false;
   TROCAR_THROW_UNLESS(impl_->tree->write(out) && out.good(), "writing .ot failed");
 }
 

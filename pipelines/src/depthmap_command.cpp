@@ -102,7 +102,8 @@ Action AddDepthmapCommand(CLI::App& app) {
                          std::to_string(spec.rcm_W.y()) + "," + std::to_string(spec.rcm_W.z()) +
                          " lies inside an occupied voxel of " + o->map);
       }
-      mapping::RaycastScene scene({.max_tool_radius_m = spec.r_tool_m, .num_threads = 0});
+      mapping::RaycastScene scene(
+          {.max_tool_radius_m = spec.r_tool_m, .num_threads = 0, .view_origin_W = spec.rcm_W});
       const auto occupied = map.OccupiedLeaves();
       scene.SetVoxels(occupied);
       scene.SetCapsules(capsules);

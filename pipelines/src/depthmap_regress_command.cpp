@@ -87,7 +87,8 @@ Scene LoadScene(const fs::path& file) {
 }
 
 mapping::DepthMap Compute(const Scene& s) {
-  mapping::RaycastScene scene({.max_tool_radius_m = s.spec.r_tool_m, .num_threads = 0});
+  mapping::RaycastScene scene(
+      {.max_tool_radius_m = s.spec.r_tool_m, .num_threads = 0, .view_origin_W = s.spec.rcm_W});
   if (s.map) scene.SetVoxels(s.map->OccupiedLeaves());
   scene.SetCapsules(s.capsules);
   scene.Commit();

@@ -11,6 +11,13 @@ add_executable(bench_mapping mapping_bench.cpp)
 trocar_target_defaults(bench_mapping)
 target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar_test_support octomap
                       benchmark::benchmark)
+# OctoMap's dynamicEDT3D (Debian libdynamicedt3d-dev), the distance-query alternative measured
+# against Embree's point queries; the benchmark is left out where it is not installed.
+find_library(TROCAR_DYNAMICEDT3D_LIB dynamicedt3d)
+if(TROCAR_DYNAMICEDT3D_LIB)
+  target_link_libraries(bench_mapping PRIVATE ${TROCAR_DYNAMICEDT3D_LIB})
+  target_compile_definitions(bench_mapping PRIVATE TROCAR_HAVE_DYNAMICEDT3D)
+endif()
 
 add_executable(bench_perception perception_bench.cpp)
 trocar_target_defaults(bench_perception)

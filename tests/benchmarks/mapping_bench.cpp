@@ -1,13 +1,21 @@
 // RCM depth maps on a 1 mm synthetic abdomen (trocar/mapping/synthetic_scenes.hpp): the Embree scene
 // against OctoMap's castRay over the same 32,400 rays (90 × 360, θ_max 90°), in the same run; the
-// scene build; the swept-cylinder map (r_tool = 2.5 mm); integrating a 640 × 512 cloud.
+// scene build and its per-frame update; the swept-cylinder map (r_tool = 2.5 mm); integrating a
+// 640 × 512 cloud (projective carving, ray traversal, OctoMap's insertPointCloud); moving a capsule;
+// distances to the tissue (Embree point queries against OctoMap's dynamicEDT3D).
 #include <benchmark/benchmark.h>
 
+#include <array>
+#include <cmath>
 #include <string>
 
 #include <octomap/OcTree.h>
+#ifdef TROCAR_HAVE_DYNAMICEDT3D
+#include <dynamicEDT3D/dynamicEDTOctomap.h>
+#endif
 
 #include "trocar/mapping/raycast_scene.hpp"
+#include "trocar/mapping/scene_snapshots.hpp"
 #include "trocar/mapping/synthetic_scenes.hpp"
 #include "trocar/mapping/tissue_map.hpp"
 
@@ -16,10 +24,18 @@ namespace {
 using trocar::Vec3;
 using namespace trocar::mapping;
 
+constexpr double kRes = 0.001;
+const Vec3 kTrocar = trocar::mapping::synthetic::kAbdomenTrocar;
+
+const std::vector<Vec3>& AbdomenVoxels() {
+  static const auto v = trocar::mapping::synthetic::Abdomen(kRes);
+  return v;
+}
+
 const TissueMap& Abdomen() {
   static const TissueMap map = [] {
-    TissueMap m({.resolution_m = 0.001});
-    m.MarkOccupied(trocar::mapping::synthetic::Abdomen(0.001));
+    TissueMap m({.resolution_m = kRes});
+    m.MarkOccupied(AbdomenVoxels());
     return m;
   }();
   return map;
@@ -32,7 +48,7 @@ const std::vector<VoxelBox>& Leaves() {
 
 DepthMapSpec Spec(double r_tool) {
   DepthMapSpec s;
-  s.rcm_W = trocar::mapping::synthetic::kAbdomenTrocar;
+  s.rcm_W = kTrocar;
   s.axis_W = -Vec3::UnitZ();
   s.theta_max_rad = 1.5707963267948966;
   s.n_theta = 90;
@@ -42,13 +58,18 @@ DepthMapSpec Spec(double r_tool) {
   return s;
 }
 
+// The scene of the depth maps: faces culled for rays from the trocar (the RCM).
+RaycastScene MakeScene(bool cull, int threads) {
+  RaycastSceneParams p{.max_tool_radius_m = 0.005, .num_threads = threads};
+  if (cull) p.view_origin_W = kTrocar;
+  RaycastScene s(p);
+  s.SetVoxels(Leaves());
+  s.Commit();
+  return s;
+}
+
 const RaycastScene& Scene() {
-  static const RaycastScene scene = [] {
-    RaycastScene s({.max_tool_radius_m = 0.005, .num_threads = 2});
-    s.SetVoxels(Leaves());
-    s.Commit();
-    return s;
-  }();
+  static const RaycastScene scene = MakeScene(true, 2);
   return scene;
 }
 
@@ -57,19 +78,26 @@ void BM_DepthMap_Embree(benchmark::State& state) {
   const auto spec = Spec(0.0);
   for (auto _ : state) benchmark::DoNotOptimize(scene.ComputeDepthMap(spec).data().data());
   // A label, not counters: the CSV reporter of scripts/bench needs the same columns in every row.
-  state.SetLabel(std::to_string(Leaves().size()) + " leaves, " + std::to_string(scene.num_quads()) +
-                 " quads");
+  state.SetLabel(std::to_string(Leaves().size()) + " voxels; " + std::to_string(scene.num_quads()) +
+                 " quads; " + std::to_string(scene.num_chunks()) + " chunks");
 }
 BENCHMARK(BM_DepthMap_Embree)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_DepthMap_Embree1Thread(benchmark::State& state) {
-  RaycastScene s({.max_tool_radius_m = 0.0, .num_threads = 1});
-  s.SetVoxels(Leaves());
-  s.Commit();
+  const RaycastScene s = MakeScene(true, 1);
   const auto spec = Spec(0.0);
   for (auto _ : state) benchmark::DoNotOptimize(s.ComputeDepthMap(spec).data().data());
 }
 BENCHMARK(BM_DepthMap_Embree1Thread)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Without the back-face culling (any origin): what the culling buys.
+void BM_DepthMap_EmbreeNoCull(benchmark::State& state) {
+  const RaycastScene s = MakeScene(false, 2);
+  const auto spec = Spec(0.0);
+  for (auto _ : state) benchmark::DoNotOptimize(s.ComputeDepthMap(spec).data().data());
+  state.SetLabel(std::to_string(s.num_quads()) + " quads");
+}
+BENCHMARK(BM_DepthMap_EmbreeNoCull)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_DepthMap_OctomapCastRay(benchmark::State& state) {
   const TissueMap& map = Abdomen();
@@ -95,94 +123,214 @@ void BM_DepthMap_Tool2_5mm(benchmark::State& state) {
 }
 BENCHMARK(BM_DepthMap_Tool2_5mm)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// Building the whole scene from the map's voxels: what a frame would cost without the chunks.
 void BM_SceneBuild(benchmark::State& state) {
-  for (auto _ : state) {
-    RaycastScene s({.max_tool_radius_m = 0.005, .num_threads = 2});
-    s.SetVoxels(Leaves());
-    s.Commit();
-    benchmark::DoNotOptimize(s.num_quads());
-  }
+  for (auto _ : state) benchmark::DoNotOptimize(MakeScene(true, 2).num_quads());
 }
 BENCHMARK(BM_SceneBuild)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// A 640 × 512 organised cloud of the abdomen seen from the trocar (a 90° field of view).
-const std::vector<Vec3>& Cloud() {
-  static const std::vector<Vec3> cloud = [] {
-    std::vector<Vec3> pts;
-    const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
+// A breathing sequence of 640 × 512 organised clouds of the abdomen seen from the trocar (a 90°
+// field of view): frame k has every surface point moved along its ray by 2.5 % · sin(2πk / 80),
+// ±2.5 mm at 10 cm, a breath every 4 s at 20 Hz (abdominal wall motion under insufflation is a few
+// millimetres at 12–20 breaths per minute), so consecutive frames flip voxels as live tissue does.
+constexpr int kPhases = 80;
+const std::vector<Vec3>& BaseRays() {  // unit directions · depth, from the trocar
+  static const std::vector<Vec3> rays = [] {
+    std::vector<Vec3> out;
     for (int v = 0; v < 512; ++v) {
       for (int u = 0; u < 640; ++u) {
         const Vec3 d = Vec3((u - 319.5) / 320.0, (v - 255.5) / 320.0, -1.0).normalized();
-        pts.push_back(o + Scene().Cast(o, d, 0.3, 0.0) * d);
+        out.push_back(Scene().Cast(kTrocar, d, 0.3, 0.0) * d);
       }
     }
-    return pts;
+    return out;
   }();
+  return rays;
+}
+void CloudAt(int frame, std::vector<Vec3>* out) {
+  const double s = 1.0 + 0.025 * std::sin(2.0 * 3.141592653589793 * (frame % kPhases) / kPhases);
+  out->resize(BaseRays().size());
+  for (std::size_t i = 0; i < out->size(); ++i) (*out)[i] = kTrocar + s * BaseRays()[i];
+}
+const std::vector<Vec3>& Cloud(int frame) {
+  thread_local std::vector<Vec3> cloud;
+  CloudAt(frame, &cloud);
   return cloud;
 }
 
-void BM_Integrate640x512(benchmark::State& state) {
-  const auto& cloud = Cloud();
+std::string Describe(const IntegrateStats& s) {
+  return std::to_string(s.points) + " pts; " + std::to_string(s.hit_voxels) + " hit; " +
+         std::to_string(s.missed_voxels) + " missed; +" + std::to_string(s.became_occupied) + "/-" +
+         std::to_string(s.became_free) + " voxels";
+}
+
+// One frame into the abdomen map (310k occupied voxels), the next phase of the breathing.
+void IntegrateFrames(benchmark::State& state, const TissueMapParams& params) {
+  TissueMap m(params);
+  m.MarkOccupied(AbdomenVoxels());
+  for (int k = 0; k < kPhases; k += 4) m.Integrate(Cloud(k), {}, kTrocar);  // a breath to settle
+  int frame = 0;
+  IntegrateStats last;
+  std::vector<Vec3> cloud;
   for (auto _ : state) {
     state.PauseTiming();
-    TissueMap m({.resolution_m = 0.001});
+    CloudAt(frame++, &cloud);
     state.ResumeTiming();
-    m.Integrate(cloud, {}, trocar::mapping::synthetic::kAbdomenTrocar);
-    benchmark::DoNotOptimize(m.NumOccupiedLeaves());
+    last = m.Integrate(cloud, {}, kTrocar);
   }
+  state.SetLabel(Describe(last));
 }
+
+void BM_Integrate640x512(benchmark::State& state) { IntegrateFrames(state, {.resolution_m = kRes}); }
 BENCHMARK(BM_Integrate640x512)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+void BM_Integrate640x512_RayTraversal4cm(benchmark::State& state) {
+  IntegrateFrames(state, {.resolution_m = kRes, .free_space = FreeSpace::kRayTraversal, .clear_band_m = 0.04});
+}
+BENCHMARK(BM_Integrate640x512_RayTraversal4cm)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The baseline: OctoMap's own insertPointCloud of the same frame (whole rays, discretised).
 void BM_Octomap_InsertPointCloud640x512(benchmark::State& state) {
-  const auto& cloud = Cloud();
-  octomap::Pointcloud pc;
-  for (const auto& p : cloud) {
-    pc.push_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
+  octomap::OcTree tree(kRes);
+  for (const Vec3& p : AbdomenVoxels()) {
+    tree.updateNode(octomap::point3d(static_cast<float>(p.x()), static_cast<float>(p.y()),
+                                     static_cast<float>(p.z())),
+                    true, true);
   }
-  const auto& o = trocar::mapping::synthetic::kAbdomenTrocar;
+  octomap::Pointcloud pcs[2];
+  for (int k = 0; k < 2; ++k) {  // two consecutive frames of the breathing, alternated
+    for (const auto& p : Cloud(k)) {
+      pcs[k].push_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z()));
+    }
+  }
+  const octomap::point3d o(static_cast<float>(kTrocar.x()), static_cast<float>(kTrocar.y()),
+                           static_cast<float>(kTrocar.z()));
+  int phase = 0;
   for (auto _ : state) {
-    state.PauseTiming();
-    octomap::OcTree tree(0.001);
-    state.ResumeTiming();
-    tree.insertPointCloud(pc, octomap::point3d(static_cast<float>(o.x()), static_cast<float>(o.y()),
-                                               static_cast<float>(o.z())),
-                          0.25);
+    tree.insertPointCloud(pcs[phase], o, 0.25, false, true);
+    phase ^= 1;
     benchmark::DoNotOptimize(tree.size());
   }
 }
 BENCHMARK(BM_Octomap_InsertPointCloud640x512)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-}  // namespace
+// The writer's step after a frame is integrated: rebuild the chunks the frame changed and the top
+// levels, and publish a snapshot to the readers.
+void BM_SceneUpdateAfterFrame(benchmark::State& state) {
+  TissueMap m({.resolution_m = kRes});
+  m.MarkOccupied(AbdomenVoxels());
+  for (int k = 0; k < kPhases; k += 4) m.Integrate(Cloud(k), {}, kTrocar);
+  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = kTrocar});
+  scene.SetVoxels(m.OccupiedVoxels());
+  scene.Commit();
+  SceneSnapshots snapshots;
+  std::vector<VoxelChange> changes;
+  std::size_t chunks = 0;
+  int phase = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    changes.clear();
+    m.Integrate(Cloud(phase++), {}, kTrocar, &changes);
+    state.ResumeTiming();
+    chunks = scene.ApplyVoxelChanges(changes, kRes);
+    snapshots.Publish(scene.Snapshot(), 0.0);
+  }
+  state.SetLabel(std::to_string(changes.size()) + " flips; " + std::to_string(chunks) + " of " +
+                 std::to_string(scene.num_chunks()) + " chunks rebuilt");
+}
+BENCHMARK(BM_SceneUpdateAfterFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-namespace {
-
-// Moving one instrument capsule until the next map sees it: UpdateCapsules (top-level rebuild)
+// Moving one instrument capsule until the next map sees it: UpdateCapsules (the capsules' scene)
 // and one cast that hits the moved capsule.
 void BM_MoveCapsuleUntilSeen(benchmark::State& state) {
-  static RaycastScene scene = [] {
-    RaycastScene s({.max_tool_radius_m = 0.005, .num_threads = 2});
-    s.SetVoxels(Leaves());
-    s.Commit();
-    return s;
-  }();
-  const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
+  static RaycastScene scene = MakeScene(true, 2);
   double z = 0.04;
   for (auto _ : state) {
     z = z > 0.05 ? 0.04 : z + 1e-4;
     const trocar::Capsule cap{{Vec3(-0.03, 0.0, z), Vec3(0.03, 0.0, z)}, 0.004};
     scene.UpdateCapsules({&cap, 1});
-    benchmark::DoNotOptimize(scene.Cast(o, -Vec3::UnitZ(), 0.3, 0.0));
+    benchmark::DoNotOptimize(scene.Cast(kTrocar, -Vec3::UnitZ(), 0.3, 0.0));
   }
 }
 BENCHMARK(BM_MoveCapsuleUntilSeen)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 // Closest tissue to a 10 cm instrument inserted 4 cm from the bladder.
+const trocar::Capsule kProbe{{kTrocar, Vec3(0.01, 0.0, -0.0)}, 0.0025};
+
 void BM_DistanceToTissue(benchmark::State& state) {
-  const Vec3 o = trocar::mapping::synthetic::kAbdomenTrocar;
-  const trocar::Capsule cap{{o, Vec3(0.01, 0.0, -0.0)}, 0.0025};
-  for (auto _ : state) benchmark::DoNotOptimize(Scene().DistanceToTissue(cap, 0.05));
+  for (auto _ : state) benchmark::DoNotOptimize(Scene().DistanceToTissue(kProbe, 0.05));
 }
 BENCHMARK(BM_DistanceToTissue)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+#ifdef TROCAR_HAVE_DYNAMICEDT3D
+// The alternative: OctoMap's dynamicEDT3D, a dense Euclidean distance transform of the voxel
+// centres (clamped at 5 cm) over the cavity's bounding box, queried along the capsule's axis at
+// every voxel (distances between voxel centres: quantised, not to the cube surfaces), and its
+// incremental update after a breathing frame.
+struct Edt {
+  octomap::OcTree tree{kRes};
+  std::unique_ptr<DynamicEDTOctomap> edt;
+  Edt() {
+    for (const Vec3& p : AbdomenVoxels()) {
+      tree.updateNode(octomap::point3d(static_cast<float>(p.x()), static_cast<float>(p.y()),
+                                       static_cast<float>(p.z())),
+                      true, true);
+    }
+    tree.updateInnerOccupancy();
+    tree.enableChangeDetection(true);
+    edt = std::make_unique<DynamicEDTOctomap>(0.05f, &tree, octomap::point3d(-0.125f, -0.105f, -0.085f),
+                                              octomap::point3d(0.125f, 0.105f, 0.085f), false);
+    edt->update();
+  }
+};
+Edt& SharedEdt() {
+  static Edt e;
+  return e;
+}
+
+void BM_DynamicEdt3d_CapsuleDistance(benchmark::State& state) {
+  Edt& e = SharedEdt();
+  const double length = kProbe.axis.Length();
+  const int n = static_cast<int>(length / kRes) + 1;
+  for (auto _ : state) {
+    float best = 1e9f;
+    for (int k = 0; k <= n; ++k) {
+      const Vec3 p = kProbe.axis.At(static_cast<double>(k) / n);
+      float d;
+      octomap::point3d closest;
+      e.edt->getDistanceAndClosestObstacle(
+          octomap::point3d(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())), d,
+          closest);
+      best = std::min(best, d);
+    }
+    benchmark::DoNotOptimize(best);
+  }
+}
+BENCHMARK(BM_DynamicEdt3d_CapsuleDistance)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_DynamicEdt3d_UpdateAfterFrame(benchmark::State& state) {
+  Edt& e = SharedEdt();
+  TissueMap m({.resolution_m = kRes});
+  m.MarkOccupied(AbdomenVoxels());
+  for (int k = 0; k < kPhases; k += 4) m.Integrate(Cloud(k), {}, kTrocar);
+  std::vector<VoxelChange> changes;
+  int phase = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    changes.clear();
+    m.Integrate(Cloud(phase++), {}, kTrocar, &changes);
+    for (const VoxelChange& c : changes) {
+      e.tree.updateNode(octomap::point3d(static_cast<float>(c.centre_W.x()), static_cast<float>(c.centre_W.y()),
+                                         static_cast<float>(c.centre_W.z())),
+                        c.occupied ? 10.0f : -10.0f, true);  // saturate: a flip in this tree too
+    }
+    state.ResumeTiming();
+    e.edt->update();
+  }
+  state.SetLabel(std::to_string(changes.size()) + " flips");
+}
+BENCHMARK(BM_DynamicEdt3d_UpdateAfterFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
+#endif
 
 }  // namespace
 

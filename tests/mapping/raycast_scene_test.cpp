@@ -26,23 +26,20 @@ const octomap::OcTree& Tree(const TissueMap& m) {
 // A random tissue-like scene: blobs of occupied 1 mm voxels in front of an RCM at the origin.
 TissueMap RandomBlobs(std::mt19937_64& rng, double res, int blobs) {
   TissueMap map({.resolution_m = res});
-  auto& tree = const_cast<octomap::OcTree&>(Tree(map));
   std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<Vec3> voxels;
   for (int b = 0; b < blobs; ++b) {
     const Vec3 c(0.04 * u(rng), 0.04 * u(rng), 0.06 + 0.03 * u(rng));
     const double r = 0.003 + 0.006 * std::abs(u(rng));
     for (double x = -r; x <= r; x += res) {
       for (double y = -r; y <= r; y += res) {
         for (double z = -r; z <= r; z += res) {
-          if (x * x + y * y + z * z <= r * r) {
-            tree.updateNode(octomap::point3d(static_cast<float>(c.x() + x), static_cast<float>(c.y() + y),
-                                             static_cast<float>(c.z() + z)),
-                            true);
-          }
+          if (x * x + y * y + z * z <= r * r) voxels.push_back(c + Vec3(x, y, z));
         }
       }
     }
   }
+  map.MarkOccupied(voxels);
   return map;
 }
 
@@ -288,8 +285,10 @@ TEST(RaycastScene, DistanceToTissueMatchesBruteForce) {
     }
     ASSERT_TRUE(ours.has_value()) << k << " brute=" << brute;
     ++found;
-    ASSERT_LE(ours->distance_m, brute + 1e-9) << k;
-    ASSERT_GE(ours->distance_m, brute - 2.5e-5 - 1e-9) << k;
+    // The scene's cubes sit on the exact grid; OctoMap's leaf centres (the brute force's) are
+    // floats, up to half an ulp (~2e-9 m here) off in each coordinate.
+    ASSERT_LE(ours->distance_m, brute + 5e-9) << k;
+    ASSERT_GE(ours->distance_m, brute - 2.5e-5 - 5e-9) << k;
     // The reported points realise the distance.
     ASSERT_NEAR((ours->tissue_point_W - ours->axis_point_W).norm() - cap.radius_m, ours->distance_m,
                 1e-9);

@@ -32,13 +32,26 @@ std::vector<Vec3> PlaneCloud(double depth) {
 }
 
 TEST(TissueMap, IntegratesASurfaceAndClearsFreeSpace) {
-  TissueMap map;
+  TissueMap map({.free_space = FreeSpace::kRayTraversal});
   map.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
   EXPECT_TRUE(map.IsOccupied(Vec3(0.0005, 0.0005, 0.0805)));
   EXPECT_FALSE(map.IsOccupied(Vec3(0.0, 0.0, 0.05)));  // free along the rays
   const auto* free_node = Tree(map).search(0.0, 0.0, 0.05);
   ASSERT_NE(free_node, nullptr);  // known free, not unknown
   EXPECT_GT(map.NumOccupiedLeaves(), 1000u);
+  EXPECT_EQ(map.NumOccupiedVoxels(), map.NumOccupiedLeaves());
+}
+
+// Projective carving leaves space it has no reason to touch unknown, and agrees with the ray
+// traversal on what is occupied.
+TEST(TissueMap, ProjectiveIntegrationMatchesRayTraversalOnASurface) {
+  TissueMap projective;
+  TissueMap rays({.free_space = FreeSpace::kRayTraversal});
+  projective.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  rays.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
+  EXPECT_EQ(Tree(projective).search(0.0, 0.0, 0.05), nullptr);  // unknown
+  EXPECT_EQ(projective.NumOccupiedVoxels(), rays.NumOccupiedVoxels());
+  for (const VoxelBox& v : rays.OccupiedVoxels()) ASSERT_TRUE(projective.IsOccupied(v.centre_W));
 }
 
 TEST(TissueMap, SkipsInstrumentPoints) {
@@ -55,9 +68,13 @@ TEST(TissueMap, SkipsInstrumentPoints) {
 }
 
 // No ghosts: after a surface seen for 30 frames moves 1 cm away, its old voxels are cleared within
-// the bound the clamping implies (4 frames with the defaults; see TissueMapParams).
-TEST(TissueMap, MovingSurfaceLeavesNoGhost) {
-  TissueMap map;
+// the bound the clamping implies (4 frames with the defaults; see TissueMapParams), with either
+// way of clearing free space.
+class MovingSurface : public ::testing::TestWithParam<FreeSpace> {};
+INSTANTIATE_TEST_SUITE_P(BothModes, MovingSurface,
+                         ::testing::Values(FreeSpace::kProjective, FreeSpace::kRayTraversal));
+TEST_P(MovingSurface, LeavesNoGhost) {
+  TissueMap map({.free_space = GetParam()});
   for (int f = 0; f < 30; ++f) map.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
   ASSERT_TRUE(map.IsOccupied(Vec3(0.0005, 0.0005, 0.0805)));
   int frames = 0;
@@ -141,7 +158,11 @@ namespace {
 // Oracle: with the whole ray cleared and no discretisation, Integrate is OctoMap's own
 // insertPointCloud: the same occupied and free voxels, over frames of a slanted noisy surface.
 TEST(TissueMap, WholeRayIntegrationEqualsOctomapInsertPointCloud) {
-  TissueMap ours({.resolution_m = 0.001, .max_range_m = 0.1, .clear_band_m = 0.0, .discretize = false});
+  TissueMap ours({.resolution_m = 0.001,
+                  .max_range_m = 0.1,
+                  .free_space = FreeSpace::kRayTraversal,
+                  .clear_band_m = 0.0,
+                  .discretize = false});
   octomap::OcTree ref(0.001);
   ref.setProbHit(0.7);
   ref.setProbMiss(0.4);
@@ -182,8 +203,8 @@ TEST(TissueMap, WholeRayIntegrationEqualsOctomapInsertPointCloud) {
 
 // The default band clears only near the surface: space 6 cm in front of it stays unknown.
 TEST(TissueMap, ClearBandBoundsTheClearedSegment) {
-  TissueMap banded;  // 4 cm band
-  TissueMap whole({.clear_band_m = 0.0});
+  TissueMap banded({.free_space = FreeSpace::kRayTraversal, .clear_band_m = 0.04});
+  TissueMap whole({.free_space = FreeSpace::kRayTraversal, .clear_band_m = 0.0});
   banded.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
   whole.Integrate(PlaneCloud(0.0805), {}, Vec3::Zero());
   EXPECT_EQ(Tree(banded).search(0.0005, 0.0005, 0.0205), nullptr);   // unknown

@@ -17,6 +17,12 @@ struct VoxelBox {
   double size_m = 0.0;  ///< Edge length.
 };
 
+/// A finest voxel whose occupancy flipped (TissueMap::Integrate → RaycastScene::ApplyVoxelChanges).
+struct VoxelChange {
+  Vec3 centre_W = Vec3::Zero();
+  bool occupied = false;
+};
+
 /// The minimum distance from an instrument capsule to the tissue (the collision-risk vectors of
 /// paper §II-B, the tissue obstacle of the DS layer).
 struct TissueDistance {
@@ -31,17 +37,32 @@ struct RaycastSceneParams {
   /// Largest instrument radius the swept-cylinder queries will use; the tool scene's bounds are
   /// inflated by it. ≥ 0.
   double max_tool_radius_m = 0.005;
-  /// Threads used by ComputeDepthMap (0: one per hardware thread).
+  /// Threads used by ComputeDepthMap and ApplyVoxelChanges (0: one per hardware thread).
   int num_threads = 0;
+  /// The point the ray casts come from (the trocar, the RCM of the depth maps), if it is known:
+  /// the ray scene then leaves out every face that turns its back on it (a ray from a point
+  /// cannot hit the back of an axis-aligned face first: it would have to cross the cube's front
+  /// faces), which halves the faces the rays traverse. Casts (r_tool = 0) from farther than
+  /// cull_margin_m (in every coordinate) use the exact cubes of the tool scene instead: slower,
+  /// the same answer. nullopt: no culling.
+  std::optional<Vec3> view_origin_W = std::nullopt;
+  /// How far the cast origin may be from view_origin_W (per coordinate) and still use the culled
+  /// faces: a face is kept if it faces any point of that cube. ≥ 0. 5 mm covers the refinement
+  /// of a trocar estimate without a rebuild.
+  double cull_margin_m = 0.005;
 };
 
 /// The Embree scene that mirrors the obstacles of the world model: occupied OctoMap leaves as cubes
 /// and tracked instruments as capsules, and the ray casts of the RCM depth maps (DESIGN.md).
 ///
-/// Two Embree scenes are built from the same obstacles:
+/// The voxels are kept in chunks of 32³ finest voxels, each with its own pair of Embree scenes,
+/// instanced by translation in two top-level scenes, so that a frame rebuilds only the chunks it
+/// changed (ApplyVoxelChanges) and the top levels; the capsules are a third, small scene, cast
+/// after the voxels within what they left, so a moved instrument rebuilds only that.
 /// - the ray scene (r_tool = 0): each cube as the quads of its faces that border free space (a face
-///   shared with an occupied cube of the same size can never be hit first from free space), in
-///   single precision relative to the scene's centre; capsules as user geometry in double precision;
+///   shared with an occupied cube of the same chunk can never be hit first from free space),
+///   merged into rectangles per face plane, in single precision relative to the chunk's corner,
+///   optionally only the faces that face view_origin_W;
 /// - the tool scene (r_tool > 0): cubes and capsules as user geometry whose bounds are inflated by
 ///   max_tool_radius_m, intersected exactly, in double precision, with the *cylinder* of radius
 ///   r_tool swept along the ray: the reported depth is the smallest axial coordinate of any obstacle
@@ -51,9 +72,9 @@ struct RaycastSceneParams {
 /// cube vertex inside the cylinder, where a cube edge crosses the cylinder surface, or at the
 /// extreme point of a face's ellipse (face plane ∩ cylinder); all are enumerated.
 ///
-/// Thread-safety: Set*, Commit and UpdateCapsules are not thread-safe; the const queries (and
-/// WithCapsules) may run concurrently after Commit(). For a writer and readers at different rates,
-/// publish immutable scenes through SceneSnapshots.
+/// Thread-safety: Set*, Commit, ApplyVoxelChanges and UpdateCapsules are not thread-safe; the const
+/// queries (and Snapshot, WithCapsules) may run concurrently after Commit(). For a writer and
+/// readers at different rates, publish immutable scenes through SceneSnapshots.
 class RaycastScene {
  public:
   explicit RaycastScene(const RaycastSceneParams& params = {});
@@ -69,9 +90,19 @@ class RaycastScene {
   void SetCapsules(std::span<const Capsule> capsules);
   /// Builds the Embree scenes from what was set.
   void Commit();
-  /// Replaces the capsules after a Commit(): rebuilds only the top-level scenes (the voxels are
-  /// instanced), so a moved instrument is seen by the next query within microseconds.
+  /// Replaces the capsules after a Commit(): rebuilds only the capsules' scene, so a moved
+  /// instrument is seen by the next query within microseconds.
   void UpdateCapsules(std::span<const Capsule> capsules);
+
+  /// After a Commit(): applies the occupancy flips of finest voxels of edge `resolution_m` (what
+  /// TissueMap::Integrate reports), rebuilding only the chunks they touch, then the top levels.
+  /// Scenes made earlier by Snapshot()/WithCapsules() are left as they were. Coarse cubes of the
+  /// committed voxels are kept as they are. Returns the number of chunks rebuilt.
+  std::size_t ApplyVoxelChanges(std::span<const VoxelChange> changes, double resolution_m);
+
+  /// An immutable copy that shares every chunk (nothing is rebuilt): what a writer publishes
+  /// (SceneSnapshots) before it applies the next frame's changes to this scene. Requires Commit().
+  [[nodiscard]] std::shared_ptr<RaycastScene> Snapshot() const;
 
   /// A new scene with the same voxels (shared, not rebuilt) and these capsules; this scene is left
   /// as it is. The way to publish a moved instrument as a new snapshot (SceneSnapshots) while
@@ -96,6 +127,7 @@ class RaycastScene {
 
   [[nodiscard]] std::size_t num_quads() const;
   [[nodiscard]] std::size_t num_voxels() const;
+  [[nodiscard]] std::size_t num_chunks() const;
 
  private:
   struct Impl;

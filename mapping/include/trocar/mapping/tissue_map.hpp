@@ -12,6 +12,20 @@
 
 namespace trocar::mapping {
 
+/// How Integrate() clears free space (DESIGN: no ghosts of moving tissue).
+enum class FreeSpace : std::uint8_t {
+  /// Projective carving: the voxels the map holds occupied are projected into a grid of viewing
+  /// directions from the sensor; one whose far corner lies more than a voxel in front of the
+  /// nearest measured point in its direction is seen through, hence a miss. Unknown space stays
+  /// unknown (no free nodes are allocated): the cost is one projection per occupied voxel, not one
+  /// traversal per ray. The default.
+  kProjective,
+  /// OctoMap's ray traversal: every voxel on each ray (within clear_band_m of its end) is a miss,
+  /// known free afterwards; with clear_band_m = 0 and discretize = false it is exactly
+  /// octomap::OcTree::insertPointCloud. Costs a traversal of every ray.
+  kRayTraversal,
+};
+
 struct TissueMapParams {
   double resolution_m = 0.001;  ///< Leaf edge length. > 0.
   double max_range_m = 0.25;    ///< Points farther than this from the sensor are not inserted (their
@@ -24,21 +38,34 @@ struct TissueMapParams {
   /// −logit(0.4)⌉ = 4 frames whose rays pass through it (DESIGN: no ghosts of moving tissue).
   double clamp_min = 0.12;
   double clamp_max = 0.8;
-  /// Free space is cleared along the last `clear_band_m` of each ray before its end point, not
-  /// from the sensor (0: the whole ray, as octomap::OcTree::insertPointCloud does). Tissue moves by
-  /// millimetres to a few centimetres between frames (breathing, retraction), so a 4 cm band clears
-  /// every surface that moved away, at a fraction of the cost of the whole ray. ≥ 0.
-  double clear_band_m = 0.04;
-  /// One ray per end-point voxel (several pixels that land in one voxel update it once).
+  FreeSpace free_space = FreeSpace::kProjective;
+  /// Free space is cleared only within `clear_band_m` in front of each measured point (0: the
+  /// whole ray, as octomap::OcTree::insertPointCloud does). The band bounds the cost of
+  /// kRayTraversal (tissue moves by millimetres to a few centimetres between frames, so 4 cm
+  /// clears every surface that moved away); kProjective costs the same either way. ≥ 0.
+  double clear_band_m = 0.0;
+  /// kRayTraversal only: one ray per end-point voxel (pixels that land in one voxel update it once).
   bool discretize = true;
+};
+
+/// What one Integrate() did.
+struct IntegrateStats {
+  std::size_t points = 0;          ///< Tissue points within range.
+  std::size_t hit_voxels = 0;      ///< Distinct voxels hit.
+  std::size_t missed_voxels = 0;   ///< Voxels updated as misses.
+  std::size_t became_occupied = 0;
+  std::size_t became_free = 0;
 };
 
 /// Labels of an organised cloud's points.
 enum class PointLabel : std::uint8_t { kTissue = 0, kInstrument = 1, kInvalid = 2 };
 
-/// The tissue of the world model: an OctoMap occupancy octree (octomap::OcTree) behind a pimpl.
-/// Integrate() inserts a point cloud with its sensor origin, clearing free space along every ray;
-/// instrument points are skipped (tracked instruments are capsules, not tissue). Not thread-safe.
+/// The tissue of the world model: an OctoMap occupancy octree (octomap::OcTree) behind a pimpl,
+/// with a bit set of its occupied finest voxels beside it (what free-space carving iterates and
+/// what the Embree scene mirrors). Integrate() inserts a point cloud with its sensor origin and
+/// clears free space (FreeSpace); instrument points are skipped (tracked instruments are
+/// capsules, not tissue). Inner nodes are brought up to date lazily, before a write. Not
+/// thread-safe.
 class TissueMap {
  public:
   explicit TissueMap(const TissueMapParams& params = {});
@@ -50,12 +77,20 @@ class TissueMap {
   /// voxels on its ray within clear_band_m before it are misses (a voxel both hit and missed in one
   /// frame counts as hit, as in OctoMap's computeUpdate). `labels`, if not empty, has one label per
   /// point; kInstrument and kInvalid points and non-finite points are skipped.
-  void Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
-                 const Vec3& sensor_origin_W);
+  /// Voxels whose occupancy flipped are appended to *changes (if given): what the Embree scene
+  /// must rebuild (RaycastScene::ApplyVoxelChanges).
+  IntegrateStats Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
+                           const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes = nullptr);
 
   /// Marks the voxels holding `points_W` occupied at the clamping maximum (synthetic scenes,
-  /// tests); inner nodes are updated once at the end.
+  /// tests).
   void MarkOccupied(std::span<const Vec3> points_W);
+
+  /// The occupied voxels at the finest resolution (a coarse occupied leaf of a loaded map counts
+  /// as all the finest voxels it covers): what RaycastScene::SetVoxels takes for a scene that
+  /// ApplyVoxelChanges will keep up to date.
+  [[nodiscard]] std::vector<VoxelBox> OccupiedVoxels() const;
+  [[nodiscard]] std::size_t NumOccupiedVoxels() const;
 
   [[nodiscard]] bool IsOccupied(const Vec3& p_W) const;  ///< Unknown space is not occupied.
   [[nodiscard]] std::vector<VoxelBox> OccupiedLeaves() const;
@@ -81,9 +116,6 @@ class TissueMap {
   struct Impl;
   explicit TissueMap(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
-  double max_range_ = 0.25;
-  double clear_band_ = 0.04;
-  bool discretize_ = true;
 };
 
 }  // namespace trocar::mapping
