@@ -166,10 +166,21 @@ void ToolIntersect(const RTCIntersectFunctionNArguments* args) {
   const Capsule& c = tool->caps[args->primID];
   RTCRayN* ray = RTCRayHitN_RayN(args->rayhit, args->N);
   RTCHitN* hit = RTCRayHitN_HitN(args->rayhit, args->N);
+  // Lanes whose line misses the capsule's bounding sphere are rejected in single precision
+  // first: most lanes of a packet that reaches a capsule's box miss the capsule (a tenth of
+  // the exact test's cost; the sphere is inflated by a micrometre against float rounding).
+  const Eigen::Vector3f mid = (0.5 * (c.axis.a + c.axis.b)).cast<float>();
+  const float reach = float(0.5 * c.axis.Length() + c.radius_m + 1e-6), reach2 = reach * reach;
   for (unsigned i = 0; i < args->N; ++i) {
     if (!args->valid[i]) continue;
-    const Vec3 o(RTCRayN_org_x(ray, args->N, i), RTCRayN_org_y(ray, args->N, i), RTCRayN_org_z(ray, args->N, i));
-    const Vec3 d(RTCRayN_dir_x(ray, args->N, i), RTCRayN_dir_y(ray, args->N, i), RTCRayN_dir_z(ray, args->N, i));
+    const Eigen::Vector3f of(RTCRayN_org_x(ray, args->N, i), RTCRayN_org_y(ray, args->N, i),
+                             RTCRayN_org_z(ray, args->N, i));
+    const Eigen::Vector3f df(RTCRayN_dir_x(ray, args->N, i), RTCRayN_dir_y(ray, args->N, i),
+                             RTCRayN_dir_z(ray, args->N, i));
+    const Eigen::Vector3f m = mid - of;
+    const float md = m.dot(df), dd = df.squaredNorm();
+    if (m.squaredNorm() * dd - md * md > reach2 * dd) continue;
+    const Vec3 o = of.cast<double>(), d = df.cast<double>();
     double t;
     Vec3 n;
     if (!RayCapsule(o, d, c, &t, &n)) continue;
@@ -289,9 +300,13 @@ void NoiseTriple(std::uint64_t key, float out[3]) {
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
   z ^= z >> 31;
+  // The sum of two uniforms on {0, …, 1023}/1023, centred and scaled to unit variance (a
+  // triangular distribution: a cheap stand-in for Gaussian sensor noise). One multiplication
+  // instead of two divisions per channel: this runs for every pixel of both views.
+  constexpr float kScale = static_cast<float>(2.449489742783178 / 1023.0);
   for (int c = 0; c < 3; ++c) {
-    const double u1 = ((z >> (20 * c)) & 1023) / 1023.0, u2 = ((z >> (20 * c + 10)) & 1023) / 1023.0;
-    out[c] = static_cast<float>((u1 + u2 - 1.0) * 2.449489742783178);
+    const auto s = static_cast<float>(((z >> (20 * c)) & 1023) + ((z >> (20 * c + 10)) & 1023));
+    out[c] = (s - 1023.0f) * kScale;
   }
 }
 
@@ -451,9 +466,9 @@ struct SyntheticRenderer::Impl {
     }
     if (n.dot(v) < 0) n = -n;
     const V3 l_vec = light - p;
-    const float inv_r = 1.0f / std::sqrt(l_vec.squaredNorm()), r = 1.0f / inv_r;
+    const float inv_r2 = 1.0f / l_vec.squaredNorm(), inv_r = std::sqrt(inv_r2);
     const V3 l = l_vec * inv_r;
-    const float e = light_power * (0.08f / r) * (0.08f / r);
+    const float e = light_power * (0.08f * 0.08f) * inv_r2;  // inverse-square fall-off, 1 at 8 cm
     const float diff = std::max(0.0f, n.dot(l));
     const V3 hvec = Unit(l + v);
     float spec = diff > 0 ? std::max(0.0f, n.dot(hvec)) : 0.0f;

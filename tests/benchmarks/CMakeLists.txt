@@ -27,4 +27,4 @@ target_compile_definitions(bench_perception PRIVATE TROCAR_SHARED_DATA="${TROCAR
 
 add_executable(bench_datasets datasets_bench.cpp)
 trocar_target_defaults(bench_datasets)
-target_link_libraries(bench_datasets PRIVATE trocar::datasets benchmark::benchmark)
+target_link_libraries(bench_datasets PRIVATE trocar::datasets opencv_core benchmark::benchmark)
