@@ -225,20 +225,67 @@ void BM_SceneUpdateAfterFrame(benchmark::State& state) {
   scene.Commit();
   SceneSnapshots snapshots;
   std::vector<VoxelChange> changes;
-  std::size_t chunks = 0;
+  std::size_t chunks = 0, flips = 0, frames = 0;
   int phase = 0;
   for (auto _ : state) {
     state.PauseTiming();
     changes.clear();
     m.Integrate(Cloud(phase++), {}, kTrocar, &changes);
     state.ResumeTiming();
-    chunks = scene.ApplyVoxelChanges(changes, kRes);
+    chunks += scene.ApplyVoxelChanges(changes, kRes);
+    flips += changes.size();
+    ++frames;
     snapshots.Publish(scene.Snapshot(), 0.0);
   }
-  state.SetLabel(std::to_string(changes.size()) + " flips; " + std::to_string(chunks) + " of " +
-                 std::to_string(scene.num_chunks()) + " chunks rebuilt");
+  state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
+                 std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
+                 std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
 }
 BENCHMARK(BM_SceneUpdateAfterFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same writer's step when only part of the surface moves: the instrument presses the top of
+// the bladder (the surface within 2 cm of it) in by 0.5 mm a frame to 5 mm, then lets it back, a
+// 20-frame cycle; the rest of the scene is still.
+void PushedCloud(int frame, std::vector<Vec3>* out) {
+  const Vec3 bladder_top(0.0, 0.0, -0.02);
+  const int k = frame % 20;
+  const double depth = 0.0005 * (k < 10 ? k : 20 - k);
+  out->resize(BaseRays().size());
+  for (std::size_t i = 0; i < out->size(); ++i) {
+    const Vec3 p = kTrocar + BaseRays()[i];
+    const double r = BaseRays()[i].norm();
+    (*out)[i] = (p - bladder_top).norm() < 0.02 ? Vec3(kTrocar + (r + depth) / r * BaseRays()[i]) : p;
+  }
+}
+
+void BM_SceneUpdateAfterLocalPush(benchmark::State& state) {
+  TissueMap m({.resolution_m = kRes});
+  m.MarkOccupied(AbdomenVoxels());
+  std::vector<Vec3> cloud;
+  for (int k = 0; k < 20; ++k) PushedCloud(k, &cloud), m.Integrate(cloud, {}, kTrocar);
+  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = kTrocar});
+  scene.SetVoxels(m.OccupiedVoxels());
+  scene.Commit();
+  SceneSnapshots snapshots;
+  std::vector<VoxelChange> changes;
+  std::size_t chunks = 0, flips = 0, frames = 0;
+  int frame = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    changes.clear();
+    PushedCloud(frame++, &cloud);
+    m.Integrate(cloud, {}, kTrocar, &changes);
+    state.ResumeTiming();
+    chunks += scene.ApplyVoxelChanges(changes, kRes);
+    flips += changes.size();
+    ++frames;
+    snapshots.Publish(scene.Snapshot(), 0.0);
+  }
+  state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
+                 std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
+                 std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
+}
+BENCHMARK(BM_SceneUpdateAfterLocalPush)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Moving one instrument capsule until the next map sees it: UpdateCapsules (the capsules' scene)
 // and one cast that hits the moved capsule.
