@@ -158,7 +158,12 @@ double SegmentBoxDistance(const Vec3& a, const Vec3& b, const Vec3& lo, const Ve
       if (t > 0.0 && t < 1.0) ts[n++] = t;
     }
   }
-  std::sort(ts, ts + n);
+  for (int i = 1; i < n; ++i) {  // insertion sort of at most 8 values
+    const double v = ts[i];
+    int j = i;
+    for (; j > 0 && ts[j - 1] > v; --j) ts[j] = ts[j - 1];
+    ts[j] = v;
+  }
   double best = INFINITY, best_s = 0.0;
   const auto consider = [&](double s) {
     Vec3 c;

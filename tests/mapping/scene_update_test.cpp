@@ -3,7 +3,6 @@
 // map's voxels before and after a frame; a scene built from scratch from the map; an unculled
 // scene; OctoMap's own leaves.
 #include <gtest/gtest.h>
-#include <octomap/OcTree.h>
 
 #include <algorithm>
 #include <cmath>
@@ -17,10 +16,6 @@
 
 namespace trocar::mapping {
 namespace {
-
-const octomap::OcTree& Tree(const TissueMap& m) {
-  return *static_cast<const octomap::OcTree*>(m.octree());
-}
 
 // A 120 × 100 organised cloud seen from the origin (60° × 50° field of view): a sphere of radius
 // 1.5 cm in front of a floor at z = 0.1 m, with Gaussian range noise; the sphere centre moves.
@@ -40,12 +35,13 @@ std::vector<Vec3> Frame(const Vec3& sphere, std::mt19937_64& rng) {
 }
 
 using Key3 = std::tuple<long, long, long>;
+Key3 KeyOf(const Vec3& centre) {  // the 1 mm voxel holding a centre
+  return {std::lround(std::floor(centre.x() / 0.001)), std::lround(std::floor(centre.y() / 0.001)),
+          std::lround(std::floor(centre.z() / 0.001))};
+}
 std::set<Key3> Keys(const TissueMap& m) {
   std::set<Key3> out;
-  for (const VoxelBox& v : m.OccupiedVoxels()) {
-    out.emplace(std::lround(std::floor(v.centre_W.x() / 0.001)), std::lround(std::floor(v.centre_W.y() / 0.001)),
-                std::lround(std::floor(v.centre_W.z() / 0.001)));
-  }
+  for (const VoxelBox& v : m.OccupiedVoxels()) out.insert(KeyOf(v.centre_W));
   return out;
 }
 
@@ -102,8 +98,7 @@ TEST(SceneUpdate, IncrementalScenesEqualFullRebuilds) {
       // The flips are exactly the set difference.
       std::set<Key3> on, off;
       for (const VoxelChange& c : changes) {
-        const Key3 k{std::lround(std::floor(c.centre_W.x() / 0.001)), std::lround(std::floor(c.centre_W.y() / 0.001)),
-                     std::lround(std::floor(c.centre_W.z() / 0.001))};
+        const Key3 k = KeyOf(c.centre_W);
         ASSERT_TRUE((c.occupied ? on : off).insert(k).second) << "a voxel reported twice";
         ASSERT_EQ(new_keys.count(k), c.occupied ? 1u : 0u);
         ASSERT_EQ(old_keys.count(k), c.occupied ? 0u : 1u);
@@ -117,7 +112,7 @@ TEST(SceneUpdate, IncrementalScenesEqualFullRebuilds) {
       total_flips += changes.size();
       // The mirror is OctoMap's own set of occupied leaves (no pruning happens in Integrate).
       ASSERT_EQ(map.NumOccupiedVoxels(), map.NumOccupiedLeaves());
-      for (const VoxelBox& v : map.OccupiedLeaves()) ASSERT_EQ(new_keys.count({std::lround(std::floor(v.centre_W.x() / 0.001)), std::lround(std::floor(v.centre_W.y() / 0.001)), std::lround(std::floor(v.centre_W.z() / 0.001))}), 1u);
+      for (const VoxelBox& v : map.OccupiedLeaves()) ASSERT_EQ(new_keys.count(KeyOf(v.centre_W)), 1u);
 
       if (frame == 6) before = scene.Snapshot(), before_map = MapOf(*before, rcm, 0.0);
       scene.ApplyVoxelChanges(changes, 0.001);
@@ -141,7 +136,9 @@ TEST(SceneUpdate, IncrementalScenesEqualFullRebuilds) {
       const Capsule cap{{rcm, sphere + Vec3(0.03 * u(rng), 0.03 * u(rng), -0.025)}, 0.002};
       const auto a = scene.DistanceToTissue(cap, 0.05), b = full.DistanceToTissue(cap, 0.05);
       ASSERT_EQ(a.has_value(), b.has_value());
-      if (a) EXPECT_NEAR(a->distance_m, b->distance_m, 1e-12);
+      if (a) {
+        EXPECT_NEAR(a->distance_m, b->distance_m, 1e-12);
+      }
     }
   }
 }
