@@ -445,7 +445,7 @@ struct RaycastScene::Impl {
       rtcReleaseGeometry(g);
     }
     rtcCommitScene(c->tool);
-    return ChunkPtr(c.release());
+    return ChunkPtr(std::move(c));
   }
 
   // Rebuilds the two top-level scenes over the current chunks (a new pair: snapshots made
