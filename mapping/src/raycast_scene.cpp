@@ -31,8 +31,13 @@ struct QueryContext {
 };
 
 // Bounds are given to Embree relative to `offset` (the scene centre), as are its float rays.
+// An axis-aligned box, world frame: a face rectangle of the voxels (flat along one axis) or a
+// coarse cube.
+struct Aabb {
+  Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();
+};
 struct BoxData {
-  std::vector<VoxelBox> boxes;
+  std::vector<Aabb> boxes;
   double inflate = 0.0;
   Vec3 offset = Vec3::Zero();
 };
@@ -54,9 +59,9 @@ void SetBounds(const Vec3& lo, const Vec3& hi, RTCBounds* o) {
 
 void BoxBounds(const RTCBoundsFunctionArguments* args) {
   const auto* data = static_cast<const BoxData*>(args->geometryUserPtr);
-  const VoxelBox& b = data->boxes[args->primID];
-  const Vec3 h = Vec3::Constant(0.5 * b.size_m + data->inflate);
-  SetBounds(b.centre_W - data->offset - h, b.centre_W - data->offset + h, args->bounds_o);
+  const Aabb& b = data->boxes[args->primID];
+  const Vec3 h = Vec3::Constant(data->inflate);
+  SetBounds(b.lo - data->offset - h, b.hi - data->offset + h, args->bounds_o);
 }
 
 void CapsuleBounds(const RTCBoundsFunctionArguments* args) {
@@ -89,24 +94,23 @@ void ReportHit(const RTCIntersectFunctionNArguments* args, unsigned i, double t)
 void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
   const auto* data = static_cast<const BoxData*>(args->geometryUserPtr);
   const auto* ctx = reinterpret_cast<const QueryContext*>(args->context);
-  const VoxelBox& b = data->boxes[args->primID];
-  const Vec3 h = Vec3::Constant(0.5 * b.size_m);
-  const double reach = ctx->rho + 0.8660254037844387 * b.size_m;  // ρ + half the diagonal
+  const Aabb& b = data->boxes[args->primID];
+  const Vec3 centre = 0.5 * (b.lo + b.hi);
+  const double reach = ctx->rho + 0.5 * (b.hi - b.lo).norm();  // ρ + half the diagonal
   for (unsigned i = 0; i < args->N; ++i) {
     if (args->valid[i] == 0) continue;
     const Vec3& u = ctx->dir[i];
     // Cheap rejections: the cube's bounding sphere misses the cylinder, or lies beyond the best.
-    const Vec3 w = b.centre_W - ctx->origin;
+    const Vec3 w = centre - ctx->origin;
     const double ax = w.dot(u);
     if (ax - reach > ctx->best_t[i] || ax < -reach || (w - ax * u).squaredNorm() > reach * reach) {
       continue;
     }
     double t0, t1, t;
     const bool hit = ctx->rho > 0.0
-                         ? internal::BoxCylinderAxialRange(b.centre_W - h, b.centre_W + h,
-                                                           ctx->origin, u, ctx->rho, &t0, &t1)
-                         : internal::BoxRayRange(b.centre_W - h, b.centre_W + h, ctx->origin, u,
-                                                 &t0, &t1);
+                         ? internal::BoxCylinderAxialRange(b.lo, b.hi, ctx->origin, u, ctx->rho,
+                                                           &t0, &t1)
+                         : internal::BoxRayRange(b.lo, b.hi, ctx->origin, u, &t0, &t1);
     if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, i, t);
   }
 }
@@ -205,23 +209,22 @@ struct DistanceQuery {
 
 bool BoxPointQuery(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<DistanceQuery*>(args->userPtr);
-  const VoxelBox& box = (*q->boxes_of_instance)[args->context->instID[0]]->boxes[args->primID];
-  const Vec3 h = Vec3::Constant(0.5 * box.size_m);
+  const Aabb& box = (*q->boxes_of_instance)[args->context->instID[0]]->boxes[args->primID];
   Vec3 on_axis, on_box;
   if (q->midpoint_only) {
     const Vec3 mid = 0.5 * (q->a + q->b);
-    const double d = PointBoxDistance(mid, box.centre_W - h, box.centre_W + h, &on_box);
+    const double d = PointBoxDistance(mid, box.lo, box.hi, &on_box);
     if (!(d < q->best)) return false;
     q->best = d;
     args->query->radius = static_cast<float>(d * (1.0 + 1e-6) + 1e-9);
     return true;
   }
   // Cheap rejection: the piece lies within half its length of its midpoint.
-  if (PointBoxDistance(0.5 * (q->a + q->b), box.centre_W - h, box.centre_W + h, &on_box) - q->half_length >=
+  if (PointBoxDistance(0.5 * (q->a + q->b), box.lo, box.hi, &on_box) - q->half_length >=
       q->best) {
     return false;
   }
-  const double d = SegmentBoxDistance(q->a, q->b, box.centre_W - h, box.centre_W + h, &on_axis, &on_box);
+  const double d = SegmentBoxDistance(q->a, q->b, box.lo, box.hi, &on_axis, &on_box);
   if (!(d < q->best)) return false;
   q->best = d;
   q->axis_point = on_axis;
@@ -240,7 +243,7 @@ struct Chunk {
   internal::ChunkBits bits;          // finest voxels
   std::vector<VoxelBox> coarse;      // larger cubes whose centre lies in the chunk
   Vec3 corner_W = Vec3::Zero();      // the chunk's lowest corner: its scenes' origin
-  BoxData boxes;                     // cubes with a face on free space (tool scene)
+  BoxData boxes;                     // face rectangles and coarse cubes (tool scene)
   RTCScene ray = nullptr;            // quads: the faces that border free space
   RTCScene tool = nullptr;           // user cubes, bounds inflated by max_tool_radius_m
   std::size_t quads = 0;
@@ -278,14 +281,20 @@ void AddQuad(int axis, double plane, double a0, double a1, double b0, double b1,
   idx->insert(idx->end(), {base, base + 1, base + 2, base + 3});
 }
 
-// The quads of a chunk: the faces of its finest voxels that border free space (a face shared
-// with another occupied voxel of the chunk can never be hit first from free space; faces on the
-// chunk's boundary are kept), merged greedily into rectangles per face plane (the same surface,
-// several times fewer primitives), each grown by a hair (1e-5 res) so that rectangles meeting at
-// a T-junction leave no crack; and the six faces of each coarse cube. Faces that turn their back
-// on the view point are left out (FaceCull).
-void ChunkQuads(const Chunk& c, double res, const internal::VoxelIndex& origin, const FaceCull& cull,
-                std::vector<float>* v, std::vector<std::uint32_t>* idx) {
+// A face rectangle of a chunk, chunk-local: flat along `axis` (lo[axis] = hi[axis]), its outward
+// normal side · e_axis.
+struct FaceRect {
+  int axis = 0, side = 1;
+  Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();
+};
+
+// The faces of a chunk's finest voxels that border free space (a face shared with another
+// occupied voxel of the chunk can never be hit first from free space, nor touched first by an
+// instrument coming from free space; faces on the chunk's boundary are kept), merged greedily
+// into rectangles per face plane (the same surface, several times fewer primitives), each grown
+// by a hair (1e-5 res) in its plane so that rectangles meeting at a T-junction leave no crack
+// (never deeper: a hair's width of extra surface); and the six faces of each coarse cube.
+std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
   constexpr int S = internal::kChunkSide;
   static_assert(S == 32, "face masks are 32-bit rows");
   // mask[axis][side][plane][row] bit col: the face of voxel (plane, col, row) in the axis frame.
@@ -305,13 +314,13 @@ void ChunkQuads(const Chunk& c, double res, const internal::VoxelIndex& origin, 
       }
     }
   });
-  const int o[3] = {origin.x, origin.y, origin.z};
+  std::vector<FaceRect> out;
   const double hair = 1e-5 * res;
   for (int axis = 0; axis < 3; ++axis) {
+    const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
     for (int side = -1; side <= 1; side += 2) {
       for (int plane = 0; plane < S; ++plane) {
         const int face = plane + (side > 0 ? 1 : 0);  // the face's plane, in voxels from the corner
-        if (!cull.Keep(axis, side, (o[axis] + face) * res)) continue;
         for (int row = 0; row < S; ++row) {
           std::uint32_t& bits = m(axis, side, plane, row);
           while (bits != 0) {
@@ -324,8 +333,11 @@ void ChunkQuads(const Chunk& c, double res, const internal::VoxelIndex& origin, 
               m(axis, side, plane, row_end) &= ~run;
               ++row_end;
             }
-            AddQuad(axis, face * res, c0 * res - hair, (c0 + len) * res + hair, row * res - hair,
-                    row_end * res + hair, v, idx);
+            FaceRect r{axis, side, Vec3::Zero(), Vec3::Zero()};
+            r.lo[axis] = r.hi[axis] = face * res;
+            r.lo[a1] = c0 * res - hair, r.hi[a1] = (c0 + len) * res + hair;
+            r.lo[a2] = row * res - hair, r.hi[a2] = row_end * res + hair;
+            out.push_back(r);
           }
         }
       }
@@ -335,14 +347,14 @@ void ChunkQuads(const Chunk& c, double res, const internal::VoxelIndex& origin, 
     const Vec3 lo = b.centre_W - c.corner_W - Vec3::Constant(0.5 * b.size_m);
     const Vec3 hi = lo + Vec3::Constant(b.size_m);
     for (int axis = 0; axis < 3; ++axis) {
-      const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
       for (int side = -1; side <= 1; side += 2) {
-        const double plane = side > 0 ? hi[axis] : lo[axis];
-        if (!cull.Keep(axis, side, plane + c.corner_W[axis])) continue;
-        AddQuad(axis, plane, lo[a1], hi[a1], lo[a2], hi[a2], v, idx);
+        FaceRect r{axis, side, lo, hi};
+        r.lo[axis] = r.hi[axis] = side > 0 ? hi[axis] : lo[axis];
+        out.push_back(r);
       }
     }
   }
+  return out;
 }
 
 }  // namespace
@@ -391,9 +403,15 @@ struct RaycastScene::Impl {
     const internal::VoxelIndex origin = internal::ChunkOrigin(c->key);
     c->corner_W = Vec3(origin.x, origin.y, origin.z) * res;
     c->voxels = static_cast<std::size_t>(c->bits.count) + c->coarse.size();
+    const std::vector<FaceRect> faces = ChunkFaces(*c, res);
+    // The ray scene's quads: the faces that face the view point (FaceCull).
     std::vector<float> v;
     std::vector<std::uint32_t> idx;
-    ChunkQuads(*c, res, origin, cull, &v, &idx);
+    for (const FaceRect& f : faces) {
+      if (!cull.Keep(f.axis, f.side, f.lo[f.axis] + c->corner_W[f.axis])) continue;
+      const int a1 = (f.axis + 1) % 3, a2 = (f.axis + 2) % 3;
+      AddQuad(f.axis, f.lo[f.axis], f.lo[a1], f.hi[a1], f.lo[a2], f.hi[a2], &v, &idx);
+    }
     c->quads = idx.size() / 4;
     c->ray = rtcNewScene(device);
     // Watertight: a ray through the shared edge of two faces must not slip between them.
@@ -413,21 +431,12 @@ struct RaycastScene::Impl {
     }
     rtcCommitScene(c->ray);
 
-    // The tool scene's cubes: those with a face on free space (or on the chunk's boundary).
+    // The tool scene: every face rectangle, culled or not (an instrument or a distance query may
+    // come from anywhere), as exact user geometry in world coordinates.
     c->boxes.inflate = params.max_tool_radius_m;
     c->boxes.offset = c->corner_W;
-    c->bits.ForEach([&](int local) {
-      const int l[3] = {local >> 10, (local >> 5) & 31, local & 31};
-      bool exposed = false;
-      for (int k = 0; k < 6 && !exposed; ++k) {
-        int n[3] = {l[0], l[1], l[2]};
-        n[k / 2] += (k % 2) ? 1 : -1;
-        exposed = n[k / 2] < 0 || n[k / 2] >= internal::kChunkSide ||
-                  !c->bits.Test((n[0] << 10) | (n[1] << 5) | n[2]);
-      }
-      if (exposed) c->boxes.boxes.push_back({internal::CentreOf(internal::FromLocal(origin, local), res), res});
-    });
-    c->boxes.boxes.insert(c->boxes.boxes.end(), c->coarse.begin(), c->coarse.end());
+    c->boxes.boxes.reserve(faces.size());
+    for (const FaceRect& f : faces) c->boxes.boxes.push_back({f.lo + c->corner_W, f.hi + c->corner_W});
     c->tool = rtcNewScene(device);
     // The Morton builder: half the build time of the binned SAH for these user cubes, and no
     // measurable loss in the swept-cylinder maps (BM_DepthMap_Tool2_5mm).
