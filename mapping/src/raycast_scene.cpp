@@ -303,12 +303,15 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
     return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
   };
   c.bits.ForEach([&](int local) {
-    const int l[3] = {local >> 10, (local >> 5) & 31, local & 31};
+    const internal::VoxelIndex li = internal::FromLocal({}, local);
+    const int l[3] = {li.x, li.y, li.z};
     for (int axis = 0; axis < 3; ++axis) {
       for (int side = -1; side <= 1; side += 2) {
         int n[3] = {l[0], l[1], l[2]};
         n[axis] += side;
-        if (n[axis] >= 0 && n[axis] < S && c.bits.Test((n[0] << 10) | (n[1] << 5) | n[2])) continue;
+        if (n[axis] >= 0 && n[axis] < S && c.bits.Test(internal::ChunkBits::Local({n[0], n[1], n[2]}))) {
+          continue;
+        }
         const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
         m(axis, side, l[axis], l[a2]) |= 1u << l[a1];
       }
@@ -512,6 +515,12 @@ struct RaycastScene::Impl {
     rtcCommitScene(capsule_scene);
   }
 
+  // Threads for the parallel loops: params.num_threads, or one per hardware thread (≥ 1).
+  [[nodiscard]] int Threads() const {
+    return params.num_threads > 0 ? params.num_threads
+                                  : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  }
+
   // Whether the culled quads serve rays from `origin`.
   [[nodiscard]] bool QuadsServe(const Vec3& origin) const {
     return !cull.on || (origin - cull.view).cwiseAbs().maxCoeff() <= cull.margin;
@@ -668,10 +677,7 @@ std::size_t RaycastScene::ApplyVoxelChanges(std::span<const VoxelChange> changes
   std::vector<std::pair<std::uint64_t, std::unique_ptr<Chunk>>> work;
   for (auto& [key, c] : dirty) work.emplace_back(key, std::move(c));
   std::vector<ChunkPtr> built(work.size());
-  const int threads = std::max(1, std::min<int>(static_cast<int>(work.size()),
-                                                m.params.num_threads > 0
-                                                    ? m.params.num_threads
-                                                    : static_cast<int>(std::thread::hardware_concurrency())));
+  const int threads = std::max(1, std::min(static_cast<int>(work.size()), m.Threads()));
   internal::WorkerPool::Shared().Run(threads, [&](int t) {
     for (std::size_t i = static_cast<std::size_t>(t); i < work.size(); i += static_cast<std::size_t>(threads)) {
       if (work[i].second->bits.count > 0 || !work[i].second->coarse.empty()) {
@@ -778,8 +784,7 @@ DepthMap RaycastScene::ComputeDepthMap(const DepthMapSpec& spec) const {
   TROCAR_DEMAND(impl_->committed);
   DepthMap map(spec);
   const int rows = map.rows();
-  int n = impl_->params.num_threads > 0 ? impl_->params.num_threads
-                                         : static_cast<int>(std::thread::hardware_concurrency());
+  int n = impl_->Threads();
   // Directions from per-row and per-column sines and cosines (a trigonometric call per cell costs
   // as much as its ray).
   std::vector<double> st(static_cast<std::size_t>(rows)), ct(st.size());

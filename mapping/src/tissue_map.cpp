@@ -190,9 +190,16 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
   const Vec3 y = z.cross(x);
   const double mean_range = range_sum / static_cast<double>(n);
 
-  // Pass 2: hits (distinct voxels) and the tangent-plane extent of the rays.
+  // Pass 2: hits (distinct voxels), and each binnable ray's tangent-plane coordinates and range
+  // (kept for pass 3) with their extent.
   internal::VoxelGrid hit_set;
   std::vector<internal::VoxelIndex> hits;
+  struct Sample {
+    double u, v;
+    float range;  // clamped to max_range
+  };
+  std::vector<Sample> samples;
+  samples.reserve(n);
   double u_lo = INFINITY, u_hi = -INFINITY, v_lo = INFINITY, v_hi = -INFINITY;
   constexpr double kMinCos = 0.0871557427;  // rays more than 85° off the mean direction are not binned
   const auto tangent = [&](const Vec3& d, double* u, double* v) {
@@ -209,6 +216,7 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
     double u, v;
     if (tangent(d, &u, &v)) {
       u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u), v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
+      samples.push_back({u, v, static_cast<float>(std::min(range, max_range))});
     }
     if (range > max_range) continue;
     ++stats->points;
@@ -226,14 +234,10 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
     cols = static_cast<int>((u_hi - u_lo) / delta) + 1;
     rows = static_cast<int>((v_hi - v_lo) / delta) + 1;
     cell_range.assign(static_cast<std::size_t>(cols) * static_cast<std::size_t>(rows), INFINITY);
-    for (std::size_t i = 0; i < points_W.size(); ++i) {
-      if (!Usable(labels, i) || !points_W[i].allFinite()) continue;
-      const Vec3 d = points_W[i] - sensor_origin_W;
-      double u, v;
-      if (!tangent(d, &u, &v)) continue;
-      const auto c = static_cast<std::size_t>((v - v_lo) / delta) * static_cast<std::size_t>(cols) +
-                     static_cast<std::size_t>((u - u_lo) / delta);
-      cell_range[c] = std::min(cell_range[c], static_cast<float>(std::min(d.norm(), max_range)));
+    for (const Sample& smp : samples) {
+      const auto c = static_cast<std::size_t>((smp.v - v_lo) / delta) * static_cast<std::size_t>(cols) +
+                     static_cast<std::size_t>((smp.u - u_lo) / delta);
+      cell_range[c] = std::min(cell_range[c], smp.range);
     }
   }
 
