@@ -214,55 +214,17 @@ void BM_Octomap_InsertPointCloud640x512(benchmark::State& state) {
 }
 BENCHMARK(BM_Octomap_InsertPointCloud640x512)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// A frame generator: frame k's organised cloud into *out.
+using CloudFn = void (*)(int frame, std::vector<Vec3>* out);
+
 // The writer's step after a frame is integrated: rebuild the chunks the frame changed and the top
-// levels, and publish a snapshot to the readers.
-void BM_SceneUpdateAfterFrame(benchmark::State& state) {
-  TissueMap m({.resolution_m = kRes});
-  m.MarkOccupied(AbdomenVoxels());
-  for (int k = 0; k < kPhases; k += 4) m.Integrate(Cloud(k), {}, kTrocar);
-  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = kTrocar});
-  scene.SetVoxels(m.OccupiedVoxels());
-  scene.Commit();
-  SceneSnapshots snapshots;
-  std::vector<VoxelChange> changes;
-  std::size_t chunks = 0, flips = 0, frames = 0;
-  int phase = 0;
-  for (auto _ : state) {
-    state.PauseTiming();
-    changes.clear();
-    m.Integrate(Cloud(phase++), {}, kTrocar, &changes);
-    state.ResumeTiming();
-    chunks += scene.ApplyVoxelChanges(changes, kRes);
-    flips += changes.size();
-    ++frames;
-    snapshots.Publish(scene.Snapshot(), 0.0);
-  }
-  state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
-                 std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
-                 std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
-}
-BENCHMARK(BM_SceneUpdateAfterFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
-
-// The same writer's step when only part of the surface moves: the instrument presses the top of
-// the bladder (the surface within 2 cm of it) in by 0.5 mm a frame to 5 mm, then lets it back, a
-// 20-frame cycle; the rest of the scene is still.
-void PushedCloud(int frame, std::vector<Vec3>* out) {
-  const Vec3 bladder_top(0.0, 0.0, -0.02);
-  const int k = frame % 20;
-  const double depth = 0.0005 * (k < 10 ? k : 20 - k);
-  out->resize(BaseRays().size());
-  for (std::size_t i = 0; i < out->size(); ++i) {
-    const Vec3 p = kTrocar + BaseRays()[i];
-    const double r = BaseRays()[i].norm();
-    (*out)[i] = (p - bladder_top).norm() < 0.02 ? Vec3(kTrocar + (r + depth) / r * BaseRays()[i]) : p;
-  }
-}
-
-void BM_SceneUpdateAfterLocalPush(benchmark::State& state) {
+// levels, and publish a snapshot to the readers. The map is first settled on frames 0, step, …
+// below `settle`; the label gives the flips and chunks per timed frame.
+void SceneUpdateFrames(benchmark::State& state, CloudFn cloud_at, int settle, int step) {
   TissueMap m({.resolution_m = kRes});
   m.MarkOccupied(AbdomenVoxels());
   std::vector<Vec3> cloud;
-  for (int k = 0; k < 20; ++k) PushedCloud(k, &cloud), m.Integrate(cloud, {}, kTrocar);
+  for (int k = 0; k < settle; k += step) cloud_at(k, &cloud), m.Integrate(cloud, {}, kTrocar);
   RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = kTrocar});
   scene.SetVoxels(m.OccupiedVoxels());
   scene.Commit();
@@ -273,7 +235,7 @@ void BM_SceneUpdateAfterLocalPush(benchmark::State& state) {
   for (auto _ : state) {
     state.PauseTiming();
     changes.clear();
-    PushedCloud(frame++, &cloud);
+    cloud_at(frame++, &cloud);
     m.Integrate(cloud, {}, kTrocar, &changes);
     state.ResumeTiming();
     chunks += scene.ApplyVoxelChanges(changes, kRes);
@@ -285,6 +247,26 @@ void BM_SceneUpdateAfterLocalPush(benchmark::State& state) {
                  std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
                  std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
 }
+
+// The whole visible surface breathing (CloudAt).
+void BM_SceneUpdateAfterFrame(benchmark::State& state) { SceneUpdateFrames(state, CloudAt, kPhases, 4); }
+BENCHMARK(BM_SceneUpdateAfterFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Only part of the surface moving: the instrument presses the top of the bladder (the surface
+// within 2 cm of it) in by 0.5 mm a frame to 5 mm, then lets it back, a 20-frame cycle; the rest
+// of the scene is still.
+void PushedCloud(int frame, std::vector<Vec3>* out) {
+  const Vec3 bladder_top(0.0, 0.0, -0.02);
+  const int k = frame % 20;
+  const double depth = 0.0005 * (k < 10 ? k : 20 - k);
+  out->resize(BaseRays().size());
+  for (std::size_t i = 0; i < out->size(); ++i) {
+    const Vec3 p = kTrocar + BaseRays()[i];
+    const double r = BaseRays()[i].norm();
+    (*out)[i] = (p - bladder_top).norm() < 0.02 ? Vec3(kTrocar + (r + depth) / r * BaseRays()[i]) : p;
+  }
+}
+void BM_SceneUpdateAfterLocalPush(benchmark::State& state) { SceneUpdateFrames(state, PushedCloud, 20, 1); }
 BENCHMARK(BM_SceneUpdateAfterLocalPush)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Moving one instrument capsule until the next map sees it: UpdateCapsules (the capsules' scene)
