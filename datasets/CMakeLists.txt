@@ -4,3 +4,7 @@ trocar_add_module(datasets
           src/synthetic_scene.cpp src/default_scenario.cpp
   PUBLIC_DEPS trocar::common opencv_core
   PRIVATE_DEPS embree opencv_imgcodecs opencv_imgproc opencv_videoio nlohmann_json::nlohmann_json)
+# The renderer's per-packet shading and noise loops (synthetic_scene.cpp) vectorise only when the
+# compiler may evaluate both sides of a select and call sqrt without setting errno: neither
+# floating-point exceptions nor errno are read anywhere in trocar.
+set_source_files_properties(src/synthetic_scene.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")

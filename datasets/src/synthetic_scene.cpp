@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <numbers>
 #include <random>
@@ -78,7 +79,7 @@ struct OrganMesh {
   std::vector<Vec3> normal;            // unit outward normals at rest
   std::vector<std::array<float, 2>> uv;
   std::vector<std::uint32_t> tris;     // 3 per triangle
-  std::vector<cv::Vec3b> texture;      // kTexW × kTexH linear RGB albedo, 8 bits
+  std::vector<std::uint32_t> texture;  // kTexW × kTexH linear RGB albedo, 8 bits each, R lowest
   struct Attr {
     float nx, ny, nz, s, t;
   };
@@ -212,9 +213,8 @@ void MakeTexture(OrganMesh* m, std::uint32_t seed) {
         const Vec3 base = m->spec.albedo * (0.55 + 0.6 * mottle + 0.4 * (fine - 0.5));
         const Vec3 vessel_rgb(0.45, 0.05, 0.08);
         const Vec3 c = base * v + vessel_rgb * (1.0 - v);
-        m->texture[static_cast<std::size_t>(y) * kTexW + x] =
-            cv::Vec3b(cv::saturate_cast<unsigned char>(255 * c.x()), cv::saturate_cast<unsigned char>(255 * c.y()),
-                      cv::saturate_cast<unsigned char>(255 * c.z()));
+        const auto byte = [](double val) { return static_cast<std::uint32_t>(cv::saturate_cast<unsigned char>(255 * val)); };
+        m->texture[static_cast<std::size_t>(y) * kTexW + x] = byte(c.x()) | byte(c.y()) << 8 | byte(c.z()) << 16;
       }
   });
 }
@@ -274,8 +274,6 @@ Pose3 LookAt(const EndoscopeSpec& e) {
   return T;
 }
 
-/// v / |v| with one division (Eigen's normalized() divides each component).
-inline Eigen::Vector3f Unit(const Eigen::Vector3f& v) { return v * (1.0f / std::sqrt(v.squaredNorm())); }
 
 /// Radiance to 8-bit level: a highlight shoulder (x·(4/3)/(1 + x/3), reaching 1 at x = 3, so
 /// bright metal near the lens is not clipped) and display gamma 1/2.2, tabulated over [0, 3].
@@ -293,23 +291,40 @@ const std::array<float, kToneSteps + 1>& ToneTable() {
   return table;
 }
 
-/// Three unit-variance noise samples from one 64-bit hash (splitmix64): each is the sum of two
-/// 10-bit uniforms (triangular, variance 1/6), scaled.
-void NoiseTriple(std::uint64_t key, float out[3]) {
-  std::uint64_t z = key + 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  z ^= z >> 31;
-  // The sum of two uniforms on {0, …, 1023}/1023, centred and scaled to unit variance (a
-  // triangular distribution: a cheap stand-in for Gaussian sensor noise). One multiplication
-  // instead of two divisions per channel: this runs for every pixel of both views.
-  constexpr float kScale = static_cast<float>(2.449489742783178 / 1023.0);
-  for (int c = 0; c < 3; ++c) {
-    const auto s = static_cast<float>(((z >> (20 * c)) & 1023) + ((z >> (20 * c + 10)) & 1023));
-    out[c] = (s - 1023.0f) * kScale;
+/// Sensor noise and quantisation of one 4 × 4 packet, written as plain loops over the 16 lanes
+/// so that the compiler vectorises them (they run for every pixel of both views). level[c][k]:
+/// lane k's tone-mapped level (0–255, before noise) of channel c in RGB order; pixel[k]: its
+/// index in the image; out[k]: its BGR bytes.
+///
+/// The noise: three unit-variance samples per pixel, each the sum of two 10-bit uniforms
+/// (triangular, variance 1/6, scaled: a cheap stand-in for Gaussian sensor noise), from two
+/// 32-bit hashes keyed by the frame and view (key_a, key_b) of a hash of the pixel index, so the
+/// samples of different pixels, views and frames are unrelated (no fixed shift maps one view's
+/// noise onto another's, which a stereo matcher could lock onto).
+void NoisyQuantise(const float level[3][16], const std::uint32_t pixel[16], std::uint32_t key_a,
+                   std::uint32_t key_b, float sigma, std::uint8_t out[16][3]) {
+  std::uint32_t ha[16], hb[16];
+  for (int k = 0; k < 16; ++k) {
+    const std::uint32_t hp = Hash(pixel[k]);
+    ha[k] = Hash(hp ^ key_a);
+    hb[k] = Hash(hp ^ key_b);
   }
+  const float scale = sigma * static_cast<float>(2.449489742783178 / 1023.0);
+  float noisy[3][16];
+  for (int k = 0; k < 16; ++k) {
+    const std::uint32_t s0 = (ha[k] & 1023u) + ((ha[k] >> 10) & 1023u);
+    const std::uint32_t s1 = ((ha[k] >> 20) & 1023u) + (hb[k] & 1023u);
+    const std::uint32_t s2 = ((hb[k] >> 10) & 1023u) + ((hb[k] >> 20) & 1023u);
+    noisy[0][k] = level[0][k] + scale * (static_cast<float>(static_cast<int>(s0)) - 1023.0f);
+    noisy[1][k] = level[1][k] + scale * (static_cast<float>(static_cast<int>(s1)) - 1023.0f);
+    noisy[2][k] = level[2][k] + scale * (static_cast<float>(static_cast<int>(s2)) - 1023.0f);
+  }
+  for (int c = 0; c < 3; ++c)
+    for (int k = 0; k < 16; ++k) {  // round to the nearest level, within 0–255
+      const float x = std::min(255.0f, std::max(0.0f, noisy[c][k])) + 0.5f;
+      out[k][2 - c] = static_cast<std::uint8_t>(static_cast<int>(x));
+    }
 }
-
 
 }  // namespace
 
@@ -355,7 +370,17 @@ struct SyntheticRenderer::Impl {
   std::vector<const ToolGeom*> tool_of_geom;
   double f = 0, cx = 0, cy = 0;
   float light_power = 1.0f;
-  std::vector<Eigen::Vector3f> dirs_W;  // per pixel: R_W_C · ((u − cx)/f, (v − cy)/f, 1), both views
+  /// The primary rays of one 4 × 4 tile of pixels (lane k: column k % 4, row k / 4), structure of
+  /// arrays as Embree's packets take them: directions R_W_C · ((u − cx)/f, (v − cy)/f, 1) (z in
+  /// C = 1: a ray's tfar is its depth), the same for both views; lanes past the image's edge are
+  /// invalid.
+  struct TileRays {
+    alignas(64) float x[16];
+    alignas(64) float y[16];
+    alignas(64) float z[16];
+    alignas(64) int valid[16];
+  };
+  std::vector<TileRays> tile_rays;  // row-major over the tiles
 
   ~Impl() {
     if (scene) rtcReleaseScene(scene);
@@ -414,66 +439,103 @@ struct SyntheticRenderer::Impl {
     }
   }
 
-  struct Hit {
-    unsigned geom_id, prim_id;
-    float u, v, t;
-    Vec3 ng;
-  };
-
-  /// Radiance (linear RGB) of a hit seen along `dir` from `origin`, lit from `light` (single
-  /// precision: colour needs no more, and it halves the shading time).
-  Eigen::Vector3f Shade(const Hit& rh, const Eigen::Vector3f& origin, const Eigen::Vector3f& dir,
-                        const Eigen::Vector3f& light) const {
-    using V3 = Eigen::Vector3f;
-    const V3 p = origin + rh.t * dir;
-    const V3 v = -Unit(dir);
-    V3 n, albedo;
-    float ks;
-    int shininess_log2;  // Blinn–Phong exponent 2^k, by repeated squaring
-    const OrganMesh* m = mesh_of_geom[rh.geom_id];
-    if (m) {
-      const std::uint32_t* t = &m->tris[3 * rh.prim_id];
-      const float b1 = rh.u, b2 = rh.v, b0 = 1.0f - b1 - b2;
-      const OrganMesh::Attr &a0 = m->attr[t[0]], &a1 = m->attr[t[1]], &a2 = m->attr[t[2]];
-      n = Unit(V3(b0 * a0.nx + b1 * a1.nx + b2 * a2.nx, b0 * a0.ny + b1 * a1.ny + b2 * a2.ny,
-                  b0 * a0.nz + b1 * a1.nz + b2 * a2.nz));
-      const float s = b0 * a0.s + b1 * a1.s + b2 * a2.s, tt = b0 * a0.t + b1 * a1.t + b2 * a2.t;
-      // Bilinear texture lookup (nearest texels would make blocky, pixel-locking texture).
-      const float fx = std::clamp(s * kTexW - 0.5f, 0.0f, kTexW - 1.001f), fy = std::clamp(tt * kTexH - 0.5f, 0.0f, kTexH - 1.001f);
-      const int x0 = static_cast<int>(fx), y0 = static_cast<int>(fy);
-      const float ax = fx - x0, ay = fy - y0;
-      const cv::Vec3b* row0 = &m->texture[static_cast<std::size_t>(y0) * kTexW];
-      const cv::Vec3b* row1 = row0 + kTexW;
-      for (int ch = 0; ch < 3; ++ch)
-        albedo[ch] = ((1 - ay) * ((1 - ax) * row0[x0][ch] + ax * row0[x0 + 1][ch]) +
-                      ay * ((1 - ax) * row1[x0][ch] + ax * row1[x0 + 1][ch])) * (1.0f / 255.0f);
-      ks = 0.22f;
-      shininess_log2 = 5;  // 32: wet tissue
-    } else {
-      n = Unit(rh.ng.cast<float>());
-      // Brushed steel with fine marks fixed to the tool (axial/circumferential coordinates), so
-      // stereo matching finds texture on the shaft as it does on real, scratched instruments.
-      const ToolGeom* tool = tool_of_geom[rh.geom_id];
-      const Capsule& cap = tool->caps[rh.prim_id];
-      const Vec3 w = (cap.axis.b - cap.axis.a).normalized(), e1 = AnyPerpendicular(w), e2 = w.cross(e1);
-      const Vec3 q = p.cast<double>() - tool->caps[0].axis.a;
-      const double along = std::abs(q.dot(w)), ang = std::atan2(q.dot(e2), q.dot(e1)) + kPi;
-      const int i = std::min(ToolGeom::kGrainAlong - 1, static_cast<int>(along / 0.3 * ToolGeom::kGrainAlong));
-      const int j = static_cast<int>(ang / (2 * kPi) * ToolGeom::kGrainAround) % ToolGeom::kGrainAround;
-      albedo = V3(0.30f, 0.30f, 0.31f) * tool->grain[static_cast<std::size_t>(i) * ToolGeom::kGrainAround + j];
-      ks = 0.55f;
-      shininess_log2 = 4;  // 16: brushed steel
+  /// Radiance (linear RGB, rgb[c][k]) of the 16 lanes of a traced packet seen from `origin`
+  /// along dir[k], lit from `light`: Blinn–Phong with a texture albedo on tissue and brushed
+  /// steel on the instruments; lanes that hit nothing are black. Single precision (colour needs
+  /// no more), and in three passes so that the arithmetic runs on all lanes at once: the
+  /// per-lane lookups (triangle attributes, texels, instrument grain), the bilinear texture
+  /// blend, then the lighting; the last two are plain loops over the lanes that the compiler
+  /// vectorises.
+  void ShadePacket(const RTCRayHit16& rh, const TileRays& rays, const Eigen::Vector3f& origin,
+                   const Eigen::Vector3f& light, float rgb[3][16]) const {
+    const int* valid = rays.valid;
+    const float *dx = rays.x, *dy = rays.y, *dz = rays.z;
+    alignas(64) float nx[16], ny[16], nz[16], t[16], ks[16], r[16], g[16], b[16], ax[16], ay[16];
+    alignas(64) std::uint32_t w00[16], w10[16], w01[16], w11[16];
+    alignas(64) int textured[16], sharp[16];
+    for (int k = 0; k < 16; ++k) {
+      const bool hit = valid[k] && rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+      nx[k] = ny[k] = 0.0f, nz[k] = 1.0f, t[k] = hit ? rh.ray.tfar[k] : 1.0f;
+      ks[k] = r[k] = g[k] = b[k] = ax[k] = ay[k] = 0.0f;
+      w00[k] = w10[k] = w01[k] = w11[k] = 0u;
+      textured[k] = sharp[k] = 0;
+      if (!hit) continue;
+      const OrganMesh* m = mesh_of_geom[rh.hit.geomID[k]];
+      if (m) {
+        const std::uint32_t* tri = &m->tris[3 * rh.hit.primID[k]];
+        const float b1 = rh.hit.u[k], b2 = rh.hit.v[k], b0 = 1.0f - b1 - b2;
+        const OrganMesh::Attr &a0 = m->attr[tri[0]], &a1 = m->attr[tri[1]], &a2 = m->attr[tri[2]];
+        nx[k] = b0 * a0.nx + b1 * a1.nx + b2 * a2.nx;
+        ny[k] = b0 * a0.ny + b1 * a1.ny + b2 * a2.ny;
+        nz[k] = b0 * a0.nz + b1 * a1.nz + b2 * a2.nz;
+        const float ts = b0 * a0.s + b1 * a1.s + b2 * a2.s, tt = b0 * a0.t + b1 * a1.t + b2 * a2.t;
+        // Bilinear texture lookup (nearest texels would make blocky, pixel-locking texture).
+        const float fx = std::clamp(ts * kTexW - 0.5f, 0.0f, kTexW - 1.001f);
+        const float fy = std::clamp(tt * kTexH - 0.5f, 0.0f, kTexH - 1.001f);
+        const int x0 = static_cast<int>(fx), y0 = static_cast<int>(fy);
+        ax[k] = fx - x0, ay[k] = fy - y0;
+        const std::uint32_t* row0 = &m->texture[static_cast<std::size_t>(y0) * kTexW + x0];
+        w00[k] = row0[0], w10[k] = row0[1], w01[k] = row0[kTexW], w11[k] = row0[kTexW + 1];
+        textured[k] = 1;
+        ks[k] = 0.22f;
+        sharp[k] = 1;  // exponent 32: wet tissue
+      } else {
+        const Eigen::Vector3f ng(rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k]);
+        nx[k] = ng.x(), ny[k] = ng.y(), nz[k] = ng.z();
+        // Brushed steel with fine marks fixed to the tool (axial/circumferential coordinates), so
+        // stereo matching finds texture on the shaft as it does on real, scratched instruments.
+        const ToolGeom* tool = tool_of_geom[rh.hit.geomID[k]];
+        const Capsule& cap = tool->caps[rh.hit.primID[k]];
+        const Vec3 w = (cap.axis.b - cap.axis.a).normalized(), e1 = AnyPerpendicular(w), e2 = w.cross(e1);
+        const Vec3 q = (origin + t[k] * Eigen::Vector3f(dx[k], dy[k], dz[k])).cast<double>() - tool->caps[0].axis.a;
+        const double along = std::abs(q.dot(w)), ang = std::atan2(q.dot(e2), q.dot(e1)) + kPi;
+        const int i = std::min(ToolGeom::kGrainAlong - 1, static_cast<int>(along / 0.3 * ToolGeom::kGrainAlong));
+        const int j = static_cast<int>(ang / (2 * kPi) * ToolGeom::kGrainAround) % ToolGeom::kGrainAround;
+        const float grain = tool->grain[static_cast<std::size_t>(i) * ToolGeom::kGrainAround + j];
+        r[k] = 0.30f * grain, g[k] = 0.30f * grain, b[k] = 0.31f * grain;
+        ks[k] = 0.55f;  // exponent 16: brushed steel
+      }
     }
-    if (n.dot(v) < 0) n = -n;
-    const V3 l_vec = light - p;
-    const float inv_r2 = 1.0f / l_vec.squaredNorm(), inv_r = std::sqrt(inv_r2);
-    const V3 l = l_vec * inv_r;
-    const float e = light_power * (0.08f * 0.08f) * inv_r2;  // inverse-square fall-off, 1 at 8 cm
-    const float diff = std::max(0.0f, n.dot(l));
-    const V3 hvec = Unit(l + v);
-    float spec = diff > 0 ? std::max(0.0f, n.dot(hvec)) : 0.0f;
-    for (int k = 0; k < shininess_log2; ++k) spec *= spec;
-    return albedo * (0.04f + diff * e) + V3::Constant(ks * spec * e);
+    // Texels are RGBA bytes: channel c of word w is (w >> 8c) & 255.
+    for (int c = 0; c < 3; ++c) {
+      float* out = c == 0 ? r : (c == 1 ? g : b);
+      for (int k = 0; k < 16; ++k) {
+        const auto ch = [c](std::uint32_t w) { return static_cast<float>(static_cast<int>((w >> (8 * c)) & 255u)); };
+        const float v = ((1 - ay[k]) * ((1 - ax[k]) * ch(w00[k]) + ax[k] * ch(w10[k])) +
+                         ay[k] * ((1 - ax[k]) * ch(w01[k]) + ax[k] * ch(w11[k]))) * (1.0f / 255.0f);
+        out[k] = textured[k] ? v : out[k];
+      }
+    }
+    const float power = light_power * (0.08f * 0.08f);  // inverse-square fall-off, 1 at 8 cm
+    const float ox = origin.x(), oy = origin.y(), oz = origin.z();
+    const float Lx = light.x(), Ly = light.y(), Lz = light.z();
+    alignas(64) float out_r[16], out_g[16], out_b[16];
+    for (int k = 0; k < 16; ++k) {
+      const float px = ox + t[k] * dx[k], py = oy + t[k] * dy[k], pz = oz + t[k] * dz[k];
+      const float id = 1.0f / std::sqrt(dx[k] * dx[k] + dy[k] * dy[k] + dz[k] * dz[k]);
+      const float vx = -dx[k] * id, vy = -dy[k] * id, vz = -dz[k] * id;  // towards the eye
+      const float in = 1.0f / std::sqrt(nx[k] * nx[k] + ny[k] * ny[k] + nz[k] * nz[k]);
+      float mx = nx[k] * in, my = ny[k] * in, mz = nz[k] * in;
+      const float flip = mx * vx + my * vy + mz * vz < 0.0f ? -1.0f : 1.0f;  // the side seen
+      mx *= flip, my *= flip, mz *= flip;
+      const float lx = Lx - px, ly = Ly - py, lz = Lz - pz;
+      const float inv_r2 = 1.0f / (lx * lx + ly * ly + lz * lz), inv_r = std::sqrt(inv_r2);
+      const float ux = lx * inv_r, uy = ly * inv_r, uz = lz * inv_r;
+      const float e = power * inv_r2;
+      const float diff = std::max(0.0f, mx * ux + my * uy + mz * uz);
+      const float hx = ux + vx, hy = uy + vy, hz = uz + vz;
+      const float ih = 1.0f / std::sqrt(hx * hx + hy * hy + hz * hz);
+      float spec = diff > 0.0f ? std::max(0.0f, (mx * hx + my * hy + mz * hz) * ih) : 0.0f;
+      spec *= spec, spec *= spec, spec *= spec, spec *= spec;  // ^16
+      spec = sharp[k] ? spec * spec : spec;                    // ^32
+      const float lit = 0.04f + diff * e, gloss = ks[k] * spec * e;
+      out_r[k] = r[k] * lit + gloss;
+      out_g[k] = g[k] * lit + gloss;
+      out_b[k] = b[k] * lit + gloss;
+    }
+    std::copy(out_r, out_r + 16, rgb[0]);
+    std::copy(out_g, out_g + 16, rgb[1]);
+    std::copy(out_b, out_b + 16, rgb[2]);
   }
 
   void RenderView(const Vec3& centre_W, bool left, long index, cv::Mat* colour, cv::Mat* depth,
@@ -489,26 +551,24 @@ struct SyntheticRenderer::Impl {
     const auto& tone = ToneTable();
     const Eigen::Vector3f origin_f = centre_W.cast<float>(), light_f = light.cast<float>();
     const std::uint32_t frame_key = Hash(static_cast<std::uint32_t>(index) * 2U + (left ? 0U : 1U) + sc.seed * 7919U);
+    const std::uint32_t key_a = Hash(frame_key ^ 0x68e31da4U), key_b = Hash(frame_key ^ 0xb5297a4dU);
     // Coherent primary rays in 4×4 packets (Embree's rtcIntersect16: ~5× single rays here).
     const int tiles_y = (H + 3) / 4, tiles_x = (W + 3) / 4;
     cv::parallel_for_(cv::Range(0, tiles_y), [&](const cv::Range& band) {
       RTCIntersectContext ctx;
       // Embree reads packets and their valid masks with aligned 64-byte loads.
       alignas(64) RTCRayHit16 rh;
-      alignas(64) int valid[16];
-      Eigen::Vector3f dirs[16];
       for (int ty = band.start; ty < band.end; ++ty)
         for (int tx = 0; tx < tiles_x; ++tx) {
+          const TileRays& tr = tile_rays[static_cast<std::size_t>(ty) * tiles_x + tx];
+          const int* valid = tr.valid;
           for (int k = 0; k < 16; ++k) {
-            const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
-            valid[k] = (u < W && v < H) ? -1 : 0;
-            dirs[k] = valid[k] ? dirs_W[static_cast<std::size_t>(v) * W + u] : Eigen::Vector3f::UnitZ();
-            rh.ray.org_x[k] = float(centre_W.x());
-            rh.ray.org_y[k] = float(centre_W.y());
-            rh.ray.org_z[k] = float(centre_W.z());
-            rh.ray.dir_x[k] = float(dirs[k].x());
-            rh.ray.dir_y[k] = float(dirs[k].y());
-            rh.ray.dir_z[k] = float(dirs[k].z());
+            rh.ray.org_x[k] = origin_f.x();
+            rh.ray.org_y[k] = origin_f.y();
+            rh.ray.org_z[k] = origin_f.z();
+            rh.ray.dir_x[k] = tr.x[k];
+            rh.ray.dir_y[k] = tr.y[k];
+            rh.ray.dir_z[k] = tr.z[k];
             rh.ray.tnear[k] = 0.0f;
             rh.ray.tfar[k] = std::numeric_limits<float>::infinity();
             rh.ray.mask[k] = 0xFFFFFFFFu;
@@ -520,26 +580,25 @@ struct SyntheticRenderer::Impl {
           rtcInitIntersectContext(&ctx);
           ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
           rtcIntersect16(valid, scene, &ctx, &rh);
+          alignas(64) float rgb[3][16], level[3][16];
+          alignas(64) std::uint32_t pixel[16];
+          ShadePacket(rh, tr, origin_f, light_f, rgb);
           for (int k = 0; k < 16; ++k) {
-            if (!valid[k]) continue;
             const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
-            const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
-            Eigen::Vector3f rgb = Eigen::Vector3f::Zero();
-            if (hit)
-              rgb = Shade({rh.hit.geomID[k], rh.hit.primID[k], rh.hit.u[k], rh.hit.v[k], rh.ray.tfar[k],
-                           Vec3(rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k])},
-                          origin_f, dirs[k], light_f);
-            if (left) {
+            pixel[k] = static_cast<std::uint32_t>(v * W + u);
+            if (left && valid[k]) {
+              const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
               depth->at<float>(v, u) = hit ? rh.ray.tfar[k] : std::numeric_limits<float>::quiet_NaN();
               labels->at<std::uint16_t>(v, u) = hit ? label_of_geom[rh.hit.geomID[k]] : kLabelUnknown;
             }
-            float noise[3];
-            NoiseTriple((std::uint64_t(frame_key) << 32) | std::uint32_t(v * W + u), noise);
-            auto& c = colour->at<cv::Vec3b>(v, u);
-            for (int ch = 0; ch < 3; ++ch) {  // tone curve, gamma, 8 bits, sensor noise; BGR order
-              const float x = std::clamp(rgb[2 - ch], 0.0f, float(kToneMax));
-              c[ch] = cv::saturate_cast<unsigned char>(tone[static_cast<int>(x * (kToneSteps / kToneMax))] + sigma * noise[ch]);
-            }
+            for (int c = 0; c < 3; ++c)  // tone curve and gamma (ToneTable)
+              level[c][k] = tone[static_cast<int>(std::clamp(rgb[c][k], 0.0f, float(kToneMax)) * float(kToneSteps / kToneMax))];
+          }
+          std::uint8_t bgr[16][3];
+          NoisyQuantise(level, pixel, key_a, key_b, sigma, bgr);
+          for (int r = 0; r < 4 && 4 * ty + r < H; ++r) {  // the tile's rows, clipped at the image edge
+            const int n = std::min(4, W - 4 * tx);
+            std::memcpy(colour->ptr<std::uint8_t>(4 * ty + r) + 3 * (4 * tx), bgr[4 * r], static_cast<std::size_t>(3 * n));
           }
         }
     });
@@ -562,11 +621,18 @@ SyntheticRenderer::SyntheticRenderer(const Scenario& scenario) : impl_(std::make
   m.calib.right.distortion.assign(5, 0.0);
   m.calib.t_right_left_m = Vec3(-e.baseline_m, 0, 0);
   m.T_W_C = LookAt(e);
-  m.dirs_W.resize(static_cast<std::size_t>(e.width) * e.height);
-  for (int v = 0; v < e.height; ++v)
-    for (int u = 0; u < e.width; ++u)  // z in C = 1: a ray's tfar is its depth
-      m.dirs_W[static_cast<std::size_t>(v) * e.width + u] =
-          (m.T_W_C.linear() * Vec3((u - m.cx) / m.f, (v - m.cy) / m.f, 1.0)).cast<float>();
+  const int tiles_x = (e.width + 3) / 4, tiles_y = (e.height + 3) / 4;
+  m.tile_rays.resize(static_cast<std::size_t>(tiles_x) * tiles_y);
+  for (int ty = 0; ty < tiles_y; ++ty)
+    for (int tx = 0; tx < tiles_x; ++tx)
+      for (int k = 0; k < 16; ++k) {
+        const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
+        Impl::TileRays& tr = m.tile_rays[static_cast<std::size_t>(ty) * tiles_x + tx];
+        tr.valid[k] = (u < e.width && v < e.height) ? -1 : 0;
+        const Eigen::Vector3f d = tr.valid[k] ? Eigen::Vector3f((m.T_W_C.linear() * Vec3((u - m.cx) / m.f, (v - m.cy) / m.f, 1.0)).cast<float>())
+                                              : Eigen::Vector3f::UnitZ();
+        tr.x[k] = d.x(), tr.y[k] = d.y(), tr.z[k] = d.z();
+      }
   m.light_power = static_cast<float>(e.light_power);
 
   m.device = rtcNewDevice(nullptr);

@@ -162,6 +162,61 @@ TEST(SyntheticScene, DeterministicBreathingAndPoses) {
   }
 }
 
+// The sensor noise, from two renders of the same instant under different frame indices (only the
+// noise differs): the difference of two noisy 8-bit images has variance 2σ² + 2/12 (the noise
+// and the rounding of each), zero mean, and is uncorrelated between neighbouring pixels and
+// between the two views at any horizontal shift a stereo matcher would search (a noise field
+// shared by the views, shifted, would be matched as if it were texture). Pixels near 0 or 255
+// (clipped) are left out. Tolerances: 5 % on the standard deviation and |r| < 0.03, over
+// ~10⁵ samples per statistic (the sampling error of r is ~0.003).
+TEST(SyntheticScene, SensorNoiseHasItsVarianceAndIsIndependentAcrossPixelsAndViews) {
+  Scenario sc = DefaultScenario();
+  sc.endoscope.width = 320;
+  sc.endoscope.height = 256;
+  SyntheticRenderer r(sc);
+  const StereoFrame a = r.Render(3, 0.7), b = r.Render(4, 0.7);
+  cv::Mat dl, dr;
+  cv::subtract(a.left, b.left, dl, cv::noArray(), CV_32F);
+  cv::subtract(a.right, b.right, dr, cv::noArray(), CV_32F);
+  const auto usable = [](const cv::Mat& x, const cv::Mat& y, int v, int u, int c) {
+    const int p = x.at<cv::Vec3b>(v, u)[c], q = y.at<cv::Vec3b>(v, u)[c];
+    return p > 8 && p < 247 && q > 8 && q < 247;
+  };
+  double sum = 0, sum2 = 0;
+  long n = 0;
+  for (int v = 0; v < dl.rows; ++v)
+    for (int u = 0; u < dl.cols; ++u)
+      for (int c = 0; c < 3; ++c)
+        if (usable(a.left, b.left, v, u, c)) {
+          const double d = dl.at<cv::Vec3f>(v, u)[c];
+          sum += d, sum2 += d * d, ++n;
+        }
+  ASSERT_GT(n, 50000);
+  const double sigma = sc.endoscope.noise_levels, mean = sum / n, sd = std::sqrt(sum2 / n - mean * mean);
+  EXPECT_NEAR(mean, 0.0, 0.05);
+  EXPECT_NEAR(sd, std::sqrt(2 * sigma * sigma + 2.0 / 12.0), 0.05 * std::sqrt(2 * sigma * sigma));
+  // Correlation of x(v, u) with y(v, u + shift), channel by channel.
+  // x, y: differences of the pairs (xa, xb) and (ya, yb).
+  const auto corr = [&](const cv::Mat& x, const cv::Mat& xa, const cv::Mat& xb, const cv::Mat& y,
+                        const cv::Mat& ya, const cv::Mat& yb, int shift) {
+    double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+    long m = 0;
+    for (int v = 0; v < x.rows; ++v)
+      for (int u = 0; u + shift < x.cols; ++u)
+        for (int c = 0; c < 3; ++c) {
+          if (!usable(xa, xb, v, u, c) || !usable(ya, yb, v, u + shift, c)) continue;
+          const double p = x.at<cv::Vec3f>(v, u)[c], q = y.at<cv::Vec3f>(v, u + shift)[c];
+          sx += p, sy += q, sxx += p * p, syy += q * q, sxy += p * q, ++m;
+        }
+    const double cov = sxy / m - sx / m * sy / m;
+    return cov / std::sqrt((sxx / m - sx / m * sx / m) * (syy / m - sy / m * sy / m));
+  };
+  EXPECT_LT(std::abs(corr(dl, a.left, b.left, dl, a.left, b.left, 1)), 0.03);
+  for (int shift = 0; shift <= 64; shift += 4) {
+    EXPECT_LT(std::abs(corr(dl, a.left, b.left, dr, a.right, b.right, shift)), 0.03) << "shift " << shift;
+  }
+}
+
 TEST(SyntheticScene, InvalidScenariosNameTheField) {
   Scenario s = DefaultScenario();
   s.task.commanded_instrument = "nobody";
