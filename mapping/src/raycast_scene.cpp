@@ -243,9 +243,9 @@ struct Chunk {
   internal::ChunkBits bits;          // finest voxels
   std::vector<VoxelBox> coarse;      // larger cubes whose centre lies in the chunk
   Vec3 corner_W = Vec3::Zero();      // the chunk's lowest corner: its scenes' origin
-  BoxData boxes;                     // face rectangles and coarse cubes (tool scene)
+  BoxData boxes;                     // solid boxes of the voxels and coarse cubes (tool scene)
   RTCScene ray = nullptr;            // quads: the faces that border free space
-  RTCScene tool = nullptr;           // user cubes, bounds inflated by max_tool_radius_m
+  RTCScene tool = nullptr;           // user boxes, bounds inflated by max_tool_radius_m
   std::size_t quads = 0;
   std::size_t voxels = 0;
   ~Chunk() {
@@ -360,6 +360,51 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
   return out;
 }
 
+// The chunk's finest voxels merged greedily into solid boxes (runs along z grown over y, then
+// over x, each voxel in exactly one box), world frame, and its coarse cubes: the same solid as the
+// voxels, in several times fewer primitives than their face rectangles. The tool scene holds
+// them: an instrument's first contact with, and its distance to, a union of boxes is the least
+// over the boxes, wherever the instrument comes from.
+std::vector<Aabb> ChunkBoxes(const Chunk& c, double res) {
+  constexpr int S = internal::kChunkSide;
+  static_assert(S == 32, "rows along z are 32-bit words");
+  // rows[x][y]: bit z set for voxel (x, y, z) (ChunkBits::Local is x << 10 | y << 5 | z).
+  std::array<std::array<std::uint32_t, S>, S> rows{};
+  for (int x = 0; x < S; ++x) {
+    for (int y = 0; y < S; ++y) {
+      const int local = internal::ChunkBits::Local({x, y, 0});
+      rows[x][y] = static_cast<std::uint32_t>(c.bits.words[local >> 6] >> (local & 63));
+    }
+  }
+  std::vector<Aabb> out;
+  for (int x = 0; x < S; ++x) {
+    for (int y = 0; y < S; ++y) {
+      while (rows[x][y] != 0) {
+        const int z0 = std::countr_zero(rows[x][y]);
+        const int len = std::countr_one(rows[x][y] >> z0);
+        const std::uint32_t run = (len == 32 ? ~0u : ((1u << len) - 1u)) << z0;
+        int y1 = y + 1;
+        while (y1 < S && (rows[x][y1] & run) == run) ++y1;
+        int x1 = x + 1;
+        for (; x1 < S; ++x1) {
+          bool full = true;
+          for (int yy = y; yy < y1 && full; ++yy) full = (rows[x1][yy] & run) == run;
+          if (!full) break;
+        }
+        for (int xx = x; xx < x1; ++xx) {
+          for (int yy = y; yy < y1; ++yy) rows[xx][yy] &= ~run;
+        }
+        out.push_back({c.corner_W + res * Vec3(x, y, z0), c.corner_W + res * Vec3(x1, y1, z0 + len)});
+      }
+    }
+  }
+  for (const VoxelBox& b : c.coarse) {
+    const Vec3 h = Vec3::Constant(0.5 * b.size_m);
+    out.push_back({b.centre_W - h, b.centre_W + h});
+  }
+  return out;
+}
+
 }  // namespace
 
 struct RaycastScene::Impl {
@@ -434,12 +479,11 @@ struct RaycastScene::Impl {
     }
     rtcCommitScene(c->ray);
 
-    // The tool scene: every face rectangle, culled or not (an instrument or a distance query may
+    // The tool scene: the voxels as solid boxes (ChunkBoxes; an instrument or a distance query may
     // come from anywhere), as exact user geometry in world coordinates.
     c->boxes.inflate = params.max_tool_radius_m;
     c->boxes.offset = c->corner_W;
-    c->boxes.boxes.reserve(faces.size());
-    for (const FaceRect& f : faces) c->boxes.boxes.push_back({f.lo + c->corner_W, f.hi + c->corner_W});
+    c->boxes.boxes = ChunkBoxes(*c, res);
     c->tool = rtcNewScene(device);
     // The Morton builder: half the build time of the binned SAH for these user cubes, and no
     // measurable loss in the swept-cylinder maps (BM_DepthMap_Tool2_5mm).
