@@ -302,21 +302,34 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
   const auto m = [&](int axis, int side, int plane, int row) -> std::uint32_t& {
     return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
   };
-  c.bits.ForEach([&](int local) {
-    const internal::VoxelIndex li = internal::FromLocal({}, local);
-    const int l[3] = {li.x, li.y, li.z};
-    for (int axis = 0; axis < 3; ++axis) {
-      for (int side = -1; side <= 1; side += 2) {
-        int n[3] = {l[0], l[1], l[2]};
-        n[axis] += side;
-        if (n[axis] >= 0 && n[axis] < S && c.bits.Test(internal::ChunkBits::Local({n[0], n[1], n[2]}))) {
-          continue;
-        }
-        const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
-        m(axis, side, l[axis], l[a2]) |= 1u << l[a1];
-      }
+  // From the rows along z (ChunkBits::Local is x << 10 | y << 5 | z): a voxel's face towards a
+  // neighbour is exposed when the neighbour is clear or outside the chunk, found a row at a time.
+  std::array<std::array<std::uint32_t, S + 1>, S + 1> rows{};  // rows[x][y], zero past the edge
+  for (int x = 0; x < S; ++x) {
+    for (int y = 0; y < S; ++y) {
+      const int local = internal::ChunkBits::Local({x, y, 0});
+      rows[x][y] = static_cast<std::uint32_t>(c.bits.words[local >> 6] >> (local & 63));
     }
-  });
+  }
+  // The ±x and ±z faces of row (x, y), one bit per z, into their masks (a scatter per face).
+  const auto x_faces = [&](int side, int x, int y, std::uint32_t faces) {  // plane x, row z, bit y
+    for (; faces != 0; faces &= faces - 1) m(0, side, x, std::countr_zero(faces)) |= 1u << y;
+  };
+  const auto z_faces = [&](int side, int x, int y, std::uint32_t faces) {  // plane z, row y, bit x
+    for (; faces != 0; faces &= faces - 1) m(2, side, std::countr_zero(faces), y) |= 1u << x;
+  };
+  for (int x = 0; x < S; ++x) {
+    for (int y = 0; y < S; ++y) {
+      const std::uint32_t r = rows[x][y];
+      if (r == 0) continue;
+      m(1, +1, y, x) = r & ~rows[x][y + 1];  // plane y, row x, bit z
+      m(1, -1, y, x) = r & ~(y > 0 ? rows[x][y - 1] : 0u);
+      x_faces(+1, x, y, r & ~rows[x + 1][y]);
+      x_faces(-1, x, y, r & ~(x > 0 ? rows[x - 1][y] : 0u));
+      z_faces(+1, x, y, r & ~(r >> 1));
+      z_faces(-1, x, y, r & ~(r << 1));
+    }
+  }
   std::vector<FaceRect> out;
   const double hair = 1e-5 * res;
   for (int axis = 0; axis < 3; ++axis) {
