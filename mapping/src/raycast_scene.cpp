@@ -26,6 +26,7 @@ struct QueryContext {
   RTCIntersectContext embree;  // must be first: Embree passes &embree to the callbacks
   Vec3 origin;
   Vec3 dir[kPacket];
+  Vec3 e1[kPacket], e2[kPacket];  // with ρ > 0: unit vectors completing dir[i] to a right-handed frame
   double rho = 0.0;
   double best_t[kPacket];
 };
@@ -95,22 +96,31 @@ void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
   const auto* data = static_cast<const BoxData*>(args->geometryUserPtr);
   const auto* ctx = reinterpret_cast<const QueryContext*>(args->context);
   const Aabb& b = data->boxes[args->primID];
-  const Vec3 centre = 0.5 * (b.lo + b.hi);
-  const double reach = ctx->rho + 0.5 * (b.hi - b.lo).norm();  // ρ + half the diagonal
+  const Vec3 centre = 0.5 * (b.lo + b.hi), half = 0.5 * (b.hi - b.lo);
+  const Vec3 w = centre - ctx->origin;
+  // Loose by a relative hair so that a touching contact, which the exact test keeps, is never
+  // rejected here.
+  const double reach = ctx->rho * (1.0 + 1e-9) + 1e-15;
   for (unsigned i = 0; i < args->N; ++i) {
     if (args->valid[i] == 0) continue;
     const Vec3& u = ctx->dir[i];
-    // Cheap rejections: the cube's bounding sphere misses the cylinder, or lies beyond the best.
-    const Vec3 w = centre - ctx->origin;
-    const double ax = w.dot(u);
-    if (ax - reach > ctx->best_t[i] || ax < -reach || (w - ax * u).squaredNorm() > reach * reach) {
-      continue;
-    }
+    // Cheap rejections from the box's extent along the axis and across it (its projection's
+    // bounding square must meet the disk of radius ρ): a contact lies at or beyond the box's
+    // least axial coordinate, which must beat the best so far.
+    const double ax = w.dot(u), hu = half.cwiseProduct(u).cwiseAbs().sum();
+    if (ax - hu >= ctx->best_t[i] || ax + hu < 0.0) continue;
     double t0, t1, t;
-    const bool hit = ctx->rho > 0.0
-                         ? internal::BoxCylinderAxialRange(b.lo, b.hi, ctx->origin, u, ctx->rho,
-                                                           &t0, &t1)
-                         : internal::BoxRayRange(b.lo, b.hi, ctx->origin, u, &t0, &t1);
+    bool hit;
+    if (ctx->rho > 0.0) {
+      const Vec3 &e1 = ctx->e1[i], &e2 = ctx->e2[i];
+      if (std::abs(w.dot(e1)) - half.cwiseProduct(e1).cwiseAbs().sum() > reach ||
+          std::abs(w.dot(e2)) - half.cwiseProduct(e2).cwiseAbs().sum() > reach) {
+        continue;
+      }
+      hit = internal::BoxCylinderAxialRange(b.lo, b.hi, ctx->origin, u, ctx->rho, &t0, &t1);
+    } else {
+      hit = internal::BoxRayRange(b.lo, b.hi, ctx->origin, u, &t0, &t1);
+    }
     if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, i, t);
   }
 }
@@ -580,6 +590,8 @@ struct RaycastScene::Impl {
 
   // Whether the culled quads serve rays from `origin`.
   [[nodiscard]] bool QuadsServe(const Vec3& origin) const {
+    static const bool boxes_only = getenv("TROCAR_BOXES_ONLY") != nullptr;
+    if (boxes_only) return false;
     return !cull.on || (origin - cull.view).cwiseAbs().maxCoeff() <= cull.margin;
   }
 
@@ -619,6 +631,7 @@ struct RaycastScene::Impl {
       const bool on = i < n;
       valid[i] = on ? -1 : 0;
       ctx.dir[i] = on ? dirs[i] : Vec3::UnitZ();
+      if (rho > 0.0) ctx.e1[i] = AnyPerpendicular(ctx.dir[i]), ctx.e2[i] = ctx.dir[i].cross(ctx.e1[i]);
       ctx.best_t[i] = INFINITY;
       rh.ray.org_x[i] = static_cast<float>(origin.x());
       rh.ray.org_y[i] = static_cast<float>(origin.y());
