@@ -117,7 +117,7 @@ void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
           std::abs(w.dot(e2)) - half.cwiseProduct(e2).cwiseAbs().sum() > reach) {
         continue;
       }
-      hit = internal::BoxCylinderAxialRange(b.lo, b.hi, ctx->origin, u, ctx->rho, &t0, &t1);
+      hit = internal::BoxCylinderAxialRange(b.lo, b.hi, ctx->origin, u, e1, e2, ctx->rho, &t0, &t1);
     } else {
       hit = internal::BoxRayRange(b.lo, b.hi, ctx->origin, u, &t0, &t1);
     }

@@ -41,6 +41,13 @@ bool BoxRayRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u, d
 
 bool BoxCylinderAxialRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u, double rho,
                            double* t_min, double* t_max) {
+  const Vec3 e1 = AnyPerpendicular(u);
+  return BoxCylinderAxialRange(lo, hi, c, u, e1, u.cross(e1), rho, t_min, t_max);
+}
+
+bool BoxCylinderAxialRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u,
+                           const Vec3& e1, const Vec3& e2, double rho, double* t_min,
+                           double* t_max) {
   Range r;
   const double rho2 = rho * rho;
   const double scale = (hi - lo).norm() + rho;
@@ -77,12 +84,10 @@ bool BoxCylinderAxialRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const 
     }
   }
   // Face ellipses: the extreme points of (face plane ∩ cylinder surface) along u.
-  const Vec3 e1 = AnyPerpendicular(u);
-  const Vec3 e2 = u.cross(e1);
   for (int k = 0; k < 3; ++k) {
     if (std::abs(u[k]) < 1e-15) continue;  // face parallel to the axis: edges decide
     const int k1 = (k + 1) % 3, k2 = (k + 2) % 3;
-    const double amp = std::hypot(e1[k], e2[k]);
+    const double amp = std::sqrt(e1[k] * e1[k] + e2[k] * e2[k]);
     for (double F : {lo[k], hi[k]}) {
       const auto inside = [&](const Vec3& x) {
         const double tol = kSlack * scale;

@@ -11,6 +11,11 @@ namespace trocar::mapping::internal {
 /// [lo, hi] that lie within ρ of the line c + t u (u unit, ρ > 0). False when there is none.
 bool BoxCylinderAxialRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u, double rho,
                            double* t_min, double* t_max);
+/// The same with (u, e1, e2) a right-handed orthonormal frame given by the caller (computed once
+/// per ray rather than once per box).
+bool BoxCylinderAxialRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u,
+                           const Vec3& e1, const Vec3& e2, double rho, double* t_min,
+                           double* t_max);
 
 /// The same for a ray (ρ = 0): the slab test.
 bool BoxRayRange(const Vec3& lo, const Vec3& hi, const Vec3& c, const Vec3& u, double* t_min,
