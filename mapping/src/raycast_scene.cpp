@@ -312,14 +312,11 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
   const auto m = [&](int axis, int side, int plane, int row) -> std::uint32_t& {
     return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
   };
-  // From the rows along z (ChunkBits::Local is x << 10 | y << 5 | z): a voxel's face towards a
+  // From the rows along z (ChunkBits::RowAlongZ): a voxel's face towards a
   // neighbour is exposed when the neighbour is clear or outside the chunk, found a row at a time.
   std::array<std::array<std::uint32_t, S + 1>, S + 1> rows{};  // rows[x][y], zero past the edge
   for (int x = 0; x < S; ++x) {
-    for (int y = 0; y < S; ++y) {
-      const int local = internal::ChunkBits::Local({x, y, 0});
-      rows[x][y] = static_cast<std::uint32_t>(c.bits.words[local >> 6] >> (local & 63));
-    }
+    for (int y = 0; y < S; ++y) rows[x][y] = c.bits.RowAlongZ(x, y);
   }
   // The ±x and ±z faces of row (x, y), one bit per z, into their masks (a scatter per face).
   const auto x_faces = [&](int side, int x, int y, std::uint32_t faces) {  // plane x, row z, bit y
@@ -391,13 +388,10 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
 std::vector<Aabb> ChunkBoxes(const Chunk& c, double res) {
   constexpr int S = internal::kChunkSide;
   static_assert(S == 32, "rows along z are 32-bit words");
-  // rows[x][y]: bit z set for voxel (x, y, z) (ChunkBits::Local is x << 10 | y << 5 | z).
+  // rows[x][y]: bit z set for voxel (x, y, z).
   std::array<std::array<std::uint32_t, S>, S> rows{};
   for (int x = 0; x < S; ++x) {
-    for (int y = 0; y < S; ++y) {
-      const int local = internal::ChunkBits::Local({x, y, 0});
-      rows[x][y] = static_cast<std::uint32_t>(c.bits.words[local >> 6] >> (local & 63));
-    }
+    for (int y = 0; y < S; ++y) rows[x][y] = c.bits.RowAlongZ(x, y);
   }
   std::vector<Aabb> out;
   for (int x = 0; x < S; ++x) {

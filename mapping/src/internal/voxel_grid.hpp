@@ -56,6 +56,12 @@ struct ChunkBits {
     return ((k.x & kChunkMask) << (2 * kChunkBits)) | ((k.y & kChunkMask) << kChunkBits) | (k.z & kChunkMask);
   }
   [[nodiscard]] bool Test(int local) const { return (words[local >> 6] >> (local & 63)) & 1u; }
+  /// The 32 voxels (x, y, 0…31) of the chunk as the bits 0…31 (Local is x << 10 | y << 5 | z).
+  [[nodiscard]] std::uint32_t RowAlongZ(int x, int y) const {
+    static_assert(kChunkSide == 32, "a row along z is one half of a 64-bit word");
+    const int local = (x << (2 * kChunkBits)) | (y << kChunkBits);
+    return static_cast<std::uint32_t>(words[local >> 6] >> (local & 63));
+  }
   /// Sets or clears a bit; true when it changed.
   bool Assign(int local, bool on) {
     std::uint64_t& w = words[local >> 6];
