@@ -1,7 +1,7 @@
 configure_file(version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/include/trocar/common/version.hpp @ONLY)
 
 trocar_add_module(common
-  SOURCES src/status.cpp src/segment.cpp src/rcm.cpp src/camera.cpp
+  SOURCES src/status.cpp src/segment.cpp src/rcm.cpp src/camera.cpp src/dh_chain.cpp
   PUBLIC_DEPS Eigen3::Eigen)
 target_include_directories(trocar_common PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>)

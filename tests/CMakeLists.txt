@@ -22,7 +22,7 @@ endfunction()
 if(TROCAR_BUILD_TESTS)
   # One unit-test executable per module, mirroring its sources.
   trocar_add_unit_test(common_tests
-    SOURCES common/segment_test.cpp common/rcm_test.cpp common/status_test.cpp
+    SOURCES common/segment_test.cpp common/rcm_test.cpp common/status_test.cpp common/dh_chain_test.cpp
     LIBS trocar::common trocar_test_support)
   trocar_add_unit_test(planning_tests
     SOURCES planning/hermite_test.cpp planning/ds_modulation_test.cpp planning/closed_loop_test.cpp
@@ -41,6 +41,7 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs pcl_common)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
+            datasets/dvrk_io_test.cpp
     LIBS trocar::datasets opencv_imgcodecs opencv_videoio)
 
   if(TROCAR_BUILD_PIPELINES)
