@@ -343,7 +343,27 @@ void Scenario::Validate() const {
   if (organs.size() > 60) fail("at most 60 organs");
   if (instruments.size() > 8) fail("at most 8 instruments");
   for (const auto& t : instruments) {
-    if (t.keys.empty()) fail("instrument '" + t.name + "': needs at least one key");
+    if (t.psm) {
+      const PsmDrive& d = *t.psm;
+      const std::string who = "instrument '" + t.name + "': psm: ";
+      if (!t.keys.empty()) fail(who + "scripted keys and joint keys are exclusive");
+      if (d.chain.size() < 6) fail(who + "the arm and tool need at least 6 joints (yaw, pitch, insertion, roll, wrist pitch, wrist yaw), got " + std::to_string(d.chain.size()));
+      if (!((d.aim_W - t.trocar_W).norm() > 0)) fail(who + "aim must differ from the trocar");
+      if (d.keys.empty()) fail(who + "needs at least one joint key");
+      for (std::size_t k = 0; k < d.keys.size(); ++k) {
+        const JointKey& jk = d.keys[k];
+        const std::string at = who + "joint_keys[" + std::to_string(k) + "]: ";
+        if (k > 0 && !(jk.t_s > d.keys[k - 1].t_s)) fail(at + "times must increase");
+        if (jk.q.size() != d.chain.size()) fail(at + std::to_string(jk.q.size()) + " joint values for " + std::to_string(d.chain.size()) + " joints");
+        const std::size_t bad = d.chain.FirstOutOfLimits(jk.q);
+        if (bad < jk.q.size()) {
+          const DhJoint& j = d.chain.joints()[bad];
+          fail(at + j.name + " = " + std::to_string(jk.q[bad]) + " outside [" + std::to_string(j.q_min) + ", " + std::to_string(j.q_max) + "]");
+        }
+      }
+    } else if (t.keys.empty()) {
+      fail("instrument '" + t.name + "': needs at least one key");
+    }
     for (std::size_t k = 1; k < t.keys.size(); ++k)
       if (!(t.keys[k].t_s > t.keys[k - 1].t_s)) fail("instrument '" + t.name + "': key times must increase");
     if (!(t.shaft_radius_m > 0) || !(t.jaw_radius_m > 0) || !(t.jaw_length_m > 0) || !(t.wrist_length_m >= 0))
@@ -413,11 +433,22 @@ struct SyntheticRenderer::Impl {
   /// Shaft, wrist and jaws of instrument i as capsules (trocar/common/segment.hpp).
   std::vector<Capsule> ToolCapsules(std::size_t i, const InstrumentState& s) const {
     const InstrumentSpec& spec = sc.instruments[i];
+    const double h = 0.5 * s.jaw_opening_rad;
+    if (s.wrist) {  // from the arm's kinematics: the wrist may bend
+      const Vec3 uj = (s.tip_W - s.wrist->jaw_base_W).normalized();
+      const Vec3 w = s.wrist->jaw_axis_W.cross(uj).normalized();  // the jaws open in the plane ⊥ the axis
+      const Vec3& base = s.wrist->jaw_base_W;
+      const Vec3 ja = base + spec.jaw_length_m * (std::cos(h) * uj + std::sin(h) * w);
+      const Vec3 jb = base + spec.jaw_length_m * (std::cos(h) * uj - std::sin(h) * w);
+      return {Capsule{Segment{spec.trocar_W, s.wrist->wrist_W}, spec.shaft_radius_m},
+              Capsule{Segment{s.wrist->wrist_W, base}, 0.8 * spec.shaft_radius_m},
+              Capsule{Segment{base, ja}, spec.jaw_radius_m},
+              Capsule{Segment{base, jb}, spec.jaw_radius_m}};
+    }
     const Vec3 u = (s.tip_W - spec.trocar_W).normalized();
     const Vec3 w = AnyPerpendicular(u);
     const Vec3 jaw_base = s.tip_W - spec.jaw_length_m * u;
     const Vec3 wrist = jaw_base - spec.wrist_length_m * u;
-    const double h = 0.5 * s.jaw_opening_rad;
     const Vec3 ja = jaw_base + spec.jaw_length_m * (std::cos(h) * u + std::sin(h) * w);
     const Vec3 jb = jaw_base + spec.jaw_length_m * (std::cos(h) * u - std::sin(h) * w);
     return {Capsule{Segment{spec.trocar_W, wrist}, spec.shaft_radius_m},
@@ -694,13 +725,52 @@ const StereoCalibration& SyntheticRenderer::calibration() const { return impl_->
 const Pose3& SyntheticRenderer::T_W_C() const { return impl_->T_W_C; }
 const Scenario& SyntheticRenderer::scenario() const { return impl_->sc; }
 
+namespace {
+
+/// The state of a PSM-driven instrument at time t: joint keys interpolated linearly, then the
+/// chain's forward kinematics from the arm's base at the trocar (PsmDrive).
+InstrumentState PsmState(const InstrumentSpec& spec, double t) {
+  const PsmDrive& d = *spec.psm;
+  const auto& k = d.keys;
+  std::size_t j = 0;
+  while (j + 1 < k.size() && k[j + 1].t_s <= t) ++j;
+  std::vector<double> q = k[j].q;
+  double jaw = k[j].jaw_opening_rad;
+  if (j + 1 < k.size() && t > k[j].t_s) {
+    const double a = (t - k[j].t_s) / (k[j + 1].t_s - k[j].t_s);
+    for (std::size_t i = 0; i < q.size(); ++i) q[i] = (1 - a) * k[j].q[i] + a * k[j + 1].q[i];
+    jaw = (1 - a) * k[j].jaw_opening_rad + a * k[j + 1].jaw_opening_rad;
+  }
+  // The base's orientation: the least rotation taking the straight shaft (joints but the
+  // insertion at zero) onto the aim direction.
+  std::vector<double> straight(q.size(), 0.0);
+  straight[2] = q[2];
+  const Vec3 shaft_base = d.chain.T_base_frame(straight, 4).linear().col(2);
+  Pose3 T_W_base = Pose3::Identity();
+  T_W_base.linear() = Eigen::Quaterniond::FromTwoVectors(shaft_base, (d.aim_W - spec.trocar_W).normalized()).toRotationMatrix();
+  T_W_base.translation() = spec.trocar_W;
+  const Pose3 wrist = T_W_base * d.chain.T_base_frame(q, 4), yaw = T_W_base * d.chain.T_base_frame(q, 6);
+  const Pose3 tip = T_W_base * d.chain.T_base_tip(q);
+  InstrumentState s;
+  s.jaw_opening_rad = jaw;
+  s.wrist = InstrumentState::Wrist{wrist.translation(), yaw.translation(), yaw.linear().col(2)};
+  s.tip_W = yaw.translation() + spec.jaw_length_m * tip.linear().col(2);
+  return s;
+}
+
+}  // namespace
+
 std::vector<InstrumentState> SyntheticRenderer::ScriptedStates(double t) const {
   std::vector<InstrumentState> out;
   for (const auto& spec : impl_->sc.instruments) {
+    if (spec.psm) {
+      out.push_back(PsmState(spec, t));
+      continue;
+    }
     const auto& k = spec.keys;
     std::size_t j = 0;
     while (j + 1 < k.size() && k[j + 1].t_s <= t) ++j;
-    InstrumentState s{k[j].tip_W, k[j].jaw_opening_rad};
+    InstrumentState s{k[j].tip_W, k[j].jaw_opening_rad, std::nullopt};
     if (j + 1 < k.size() && t > k[j].t_s) {
       const double a = (t - k[j].t_s) / (k[j + 1].t_s - k[j].t_s);
       s.tip_W = (1 - a) * k[j].tip_W + a * k[j + 1].tip_W;

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/dvrk_io.hpp"
 
 namespace trocar::cli {
 namespace {
@@ -87,7 +88,8 @@ datasets::OrganSpec ReadOrgan(const Node& n) {
 
 }  // namespace
 
-datasets::Scenario ParseScenario(const std::string& text, const std::string& source) {
+datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
+                                 const std::filesystem::path& base_dir) {
   YAML::Node root;
   try {
     root = YAML::Load(text);
@@ -110,11 +112,40 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
     const Node l = top.Child("instruments");
     for (std::size_t i = 0; i < l.SeqSize(); ++i) {
       const Node n = l.At(i);
-      n.OnlyKeys({"name", "trocar_m", "shaft_radius_m", "wrist_length_m", "jaw_length_m", "jaw_radius_m", "keys"});
+      n.OnlyKeys({"name", "trocar_m", "shaft_radius_m", "wrist_length_m", "jaw_length_m", "jaw_radius_m", "keys", "psm"});
       datasets::InstrumentSpec t;
       if (!n.Has("name")) n.Child("name").Fail("missing");
       if (!n.Has("trocar_m")) n.Child("trocar_m").Fail("missing");
-      if (!n.Has("keys")) n.Child("keys").Fail("missing");
+      if (n.Has("psm") == n.Has("keys")) n.Child("keys").Fail("give either keys (scripted tip) or psm (joint keys)");
+      if (n.Has("psm")) {
+        const Node p = n.Child("psm");
+        p.OnlyKeys({"arm", "tool", "aim_m", "joint_keys"});
+        for (const char* k : {"arm", "tool", "aim_m", "joint_keys"}) {
+          if (!p.Has(k)) p.Child(k).Fail("missing");
+        }
+        datasets::PsmDrive d;
+        const auto resolve = [&](const std::string& f) {
+          const std::filesystem::path fp(f);
+          return std::filesystem::absolute(fp.is_absolute() ? fp : base_dir / fp).lexically_normal().string();
+        };
+        d.arm_file = resolve(p.Child("arm").String());
+        d.tool_file = resolve(p.Child("tool").String());
+        d.chain = datasets::ReadDvrkArmWithTool(d.arm_file, d.tool_file);
+        p.Get("aim_m", &d.aim_W);
+        const Node keys = p.Child("joint_keys");
+        for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+          const Node kn = keys.At(k);
+          kn.OnlyKeys({"t_s", "q", "jaw_opening_rad"});
+          if (!kn.Has("t_s") || !kn.Has("q")) kn.Fail("needs t_s and q");
+          datasets::JointKey key;
+          kn.Get("t_s", &key.t_s);
+          const Node q = kn.Child("q");
+          for (std::size_t qi = 0; qi < q.SeqSize(); ++qi) key.q.push_back(q.At(qi).Number());
+          kn.Get("jaw_opening_rad", &key.jaw_opening_rad);
+          d.keys.push_back(key);
+        }
+        t.psm = std::move(d);
+      }
       n.Get("name", &t.name);
       n.Get("trocar_m", &t.trocar_W);
       n.Get("shaft_radius_m", &t.shaft_radius_m);
@@ -122,7 +153,7 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
       n.Get("jaw_length_m", &t.jaw_length_m);
       n.Get("jaw_radius_m", &t.jaw_radius_m);
       const Node keys = n.Child("keys");
-      for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+      for (std::size_t k = 0; !t.psm && k < keys.SeqSize(); ++k) {
         const Node kn = keys.At(k);
         kn.OnlyKeys({"t_s", "tip_m", "jaw_opening_rad"});
         if (!kn.Has("t_s") || !kn.Has("tip_m")) kn.Fail("needs t_s and tip_m");
@@ -178,7 +209,7 @@ datasets::Scenario LoadScenario(const std::filesystem::path& path) {
   if (!in) throw InputError(path.string() + ": cannot open the scenario");
   std::stringstream ss;
   ss << in.rdbuf();
-  return ParseScenario(ss.str(), path.string());
+  return ParseScenario(ss.str(), path.string(), path.parent_path());
 }
 
 namespace {
@@ -225,6 +256,20 @@ std::string ScenarioYaml(const datasets::Scenario& s) {
     e << YAML::Key << "shaft_radius_m" << YAML::Value << t.shaft_radius_m << YAML::Key << "wrist_length_m"
       << YAML::Value << t.wrist_length_m << YAML::Key << "jaw_length_m" << YAML::Value << t.jaw_length_m << YAML::Key
       << "jaw_radius_m" << YAML::Value << t.jaw_radius_m;
+    if (t.psm) {
+      const datasets::PsmDrive& d = *t.psm;
+      e << YAML::Key << "psm" << YAML::Value << YAML::BeginMap << YAML::Key << "arm" << YAML::Value << d.arm_file
+        << YAML::Key << "tool" << YAML::Value << d.tool_file;
+      EmitVec(e, "aim_m", d.aim_W);
+      e << YAML::Key << "joint_keys" << YAML::Value << YAML::BeginSeq;
+      for (const auto& k : d.keys) {
+        e << YAML::Flow << YAML::BeginMap << YAML::Key << "t_s" << YAML::Value << k.t_s << YAML::Key << "q"
+          << YAML::Value << YAML::Flow << k.q << YAML::Key << "jaw_opening_rad" << YAML::Value << k.jaw_opening_rad
+          << YAML::EndMap;
+      }
+      e << YAML::EndSeq << YAML::EndMap << YAML::EndMap;
+      continue;
+    }
     e << YAML::Key << "keys" << YAML::Value << YAML::BeginSeq;
     for (const auto& k : t.keys) {
       e << YAML::Flow << YAML::BeginMap << YAML::Key << "t_s" << YAML::Value << k.t_s;

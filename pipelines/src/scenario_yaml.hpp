@@ -13,7 +13,9 @@ namespace trocar::cli {
 /// Throws trocar::InputError naming the file and the key.
 datasets::Scenario LoadScenario(const std::filesystem::path& path);
 /// Parses YAML text (for tests and the built-in scenario); `source` names it in errors.
-datasets::Scenario ParseScenario(const std::string& text, const std::string& source);
+/// Relative file names in it (a PSM's arm and tool files) are taken from `base_dir`.
+datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
+                                 const std::filesystem::path& base_dir = ".");
 /// The YAML of a scenario (every field).
 std::string ScenarioYaml(const datasets::Scenario& scenario);
 

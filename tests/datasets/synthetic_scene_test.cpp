@@ -3,11 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 #include <limits>
 #include <random>
 
 #include "trocar/common/labels.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/dvrk_io.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
 namespace trocar::datasets {
@@ -215,6 +217,85 @@ TEST(SyntheticScene, SensorNoiseHasItsVarianceAndIsIndependentAcrossPixelsAndVie
   for (int shift = 0; shift <= 64; shift += 4) {
     EXPECT_LT(std::abs(corr(dl, a.left, b.left, dr, a.right, b.right, shift)), 0.03) << "shift " << shift;
   }
+}
+
+// The surgeon's instrument held by the dVRK PSM (shared arm and tool files) instead of its script:
+// joint keys through the arm's kinematics. Truth: with yaw = pitch = 0 the shaft points at the
+// aim point; the wrist sits (insertion − 0.4318 + 0.4162) m from the RCM (the PSM's geometry:
+// insertion offset and tool length); a pure insertion step slides the wrist along the shaft by
+// that step; a wrist joint bends the jaws off the shaft line; and the rendered frame's depth and
+// labels agree with the brute-force cast of the scene's own geometry.
+TEST(SyntheticScene, APsmDrivenInstrumentFollowsTheArmsKinematics) {
+  Scenario sc = DefaultScenario();
+  InstrumentSpec& surgeon = sc.instruments[1];
+  const Vec3 aim = surgeon.keys[2].tip_W;  // in the middle of the view
+  const double reach = (aim - surgeon.trocar_W).norm();
+  const std::filesystem::path dvrk = std::filesystem::path(TROCAR_SHARED_DATA) / "dvrk";
+  PsmDrive d;
+  d.arm_file = (dvrk / "kinematic_PSM.json").string();
+  d.tool_file = (dvrk / "tool_LARGE_NEEDLE_DRIVER_400006.json").string();
+  d.chain = ReadDvrkArmWithTool(d.arm_file, d.tool_file);
+  d.aim_W = aim;
+  const double q3 = reach + 0.4318 - 0.4162 - 0.03;  // the wrist 3 cm short of the aim point
+  d.keys = {{0.0, {0, 0, q3, 0, 0, 0}, 0.3}, {1.0, {0, 0, q3 + 0.01, 0, 0, 0}, 0.3},
+            {2.0, {0.1, -0.05, q3 + 0.01, 0.5, 0.4, -0.3}, 0.5}};
+  surgeon.keys.clear();
+  surgeon.psm = d;
+  ASSERT_NO_THROW(sc.Validate());
+  SyntheticRenderer r(sc);
+  const auto wrist_at = [&](double t) { return r.ScriptedStates(t)[1].wrist->wrist_W; };
+  const Vec3 w0 = wrist_at(0.0), w1 = wrist_at(1.0);
+  EXPECT_LT(((w0 - surgeon.trocar_W).normalized() - (aim - surgeon.trocar_W).normalized()).norm(), 1e-9);
+  EXPECT_NEAR((w0 - surgeon.trocar_W).norm(), q3 - 0.4318 + 0.4162, 1e-9);
+  EXPECT_LT((w1 - w0 - 0.01 * (aim - surgeon.trocar_W).normalized()).norm(), 1e-9);
+  // Straight at t = 0 (jaws along the shaft), bent at t = 2 by the wrist joints.
+  const auto straight = r.ScriptedStates(0.0)[1], bent = r.ScriptedStates(2.0)[1];
+  const Vec3 axis0 = (straight.wrist->wrist_W - surgeon.trocar_W).normalized();
+  // (The files give π/2 as 1.5708: the straight jaws are off the shaft by ~1e-5 rad.)
+  EXPECT_LT(((straight.tip_W - straight.wrist->jaw_base_W).normalized() - axis0).norm(), 1e-4);
+  EXPECT_NEAR((straight.wrist->jaw_base_W - straight.wrist->wrist_W).norm(), 0.0091, 1e-9);
+  const Vec3 axis2 = (bent.wrist->wrist_W - surgeon.trocar_W).normalized();
+  EXPECT_GT(((bent.tip_W - bent.wrist->jaw_base_W).normalized() - axis2).norm(), 0.1);
+  // The rendered frame against the brute-force cast, over the instrument's own pixels.
+  const StereoFrame f = r.Render(0, 2.0);
+  const auto tris = r.Triangles();
+  const auto caps = r.Capsules();
+  const StereoCalibration& c = r.calibration();
+  const double fx = c.left.K(0, 0), cx = c.left.K(0, 2), cy = c.left.K(1, 2);
+  const std::uint16_t label = kLabelFirstInstrument + 1;
+  int checked = 0;
+  for (int v = 2; v < c.height - 2 && checked < 40; v += 3)
+    for (int u = 2; u < c.width - 2 && checked < 40; u += 3) {
+      bool interior = true;  // all 5 × 5 neighbours carry the instrument's label
+      for (int dv = -2; dv <= 2; ++dv)
+        for (int du = -2; du <= 2; ++du) interior &= f.labels.at<std::uint16_t>(v + dv, u + du) == label;
+      if (!interior) continue;
+      const Vec3 ray = r.T_W_C().linear() * Vec3((u - cx) / fx, (v - cy) / fx, 1.0);
+      const Oracle o = CastBruteForce(r, r.T_W_C().translation(), ray, tris, caps);
+      EXPECT_EQ(o.label, label) << u << "," << v;
+      EXPECT_NEAR(f.depth_m.at<float>(v, u), o.t, 1e-5) << u << "," << v;
+      ++checked;
+    }
+  EXPECT_GE(checked, 40) << cv::countNonZero(f.labels == label) << " pixels of the instrument";  // in view
+}
+
+TEST(SyntheticScene, PsmJointKeysOutsideTheLimitsNameTheJoint) {
+  Scenario sc = DefaultScenario();
+  const std::filesystem::path dvrk = std::filesystem::path(TROCAR_SHARED_DATA) / "dvrk";
+  PsmDrive d;
+  d.chain = ReadDvrkArmWithTool(dvrk / "kinematic_PSM.json", dvrk / "tool_LARGE_NEEDLE_DRIVER_400006.json");
+  d.aim_W = Vec3::Zero();
+  d.keys = {{0.0, {0, 0, 0.3, 0, 0, 0}, 0.0}};  // insertion beyond its 0.24 m
+  sc.instruments[1].keys.clear();
+  sc.instruments[1].psm = d;
+  try {
+    sc.Validate();
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("joint_keys[0]: insertion = 0.3"), std::string::npos) << e.what();
+  }
+  sc.instruments[1].psm->keys[0].q = {0, 0, 0.1};
+  EXPECT_THROW(sc.Validate(), InputError);
 }
 
 TEST(SyntheticScene, InvalidScenariosNameTheField) {

@@ -63,5 +63,55 @@ TEST(ScenarioYaml, ErrorsNameTheKey) {
   ExpectError("a: [\n", "not valid YAML");
 }
 
+// An instrument held by the dVRK PSM: the arm and tool files relative to the scenario's folder,
+// joint keys, a round trip through the writer, and errors naming the key.
+TEST(ScenarioYaml, PsmDrivenInstruments) {
+  const std::string dvrk = std::string(TROCAR_SHARED_DATA) + "/dvrk/";
+  const std::string yaml =
+      "instruments:\n"
+      "  - name: surgeon\n"
+      "    trocar_m: [-0.1, -0.04, 0.05]\n"
+      "    psm:\n"
+      "      arm: kinematic_PSM.json\n"
+      "      tool: tool_LARGE_NEEDLE_DRIVER_400006.json\n"
+      "      aim_m: [0.02, 0.0, 0.04]\n"
+      "      joint_keys:\n"
+      "        - {t_s: 0, q: [0, 0, 0.1, 0, 0, 0], jaw_opening_rad: 0.3}\n"
+      "        - {t_s: 2, q: [0.1, -0.1, 0.12, 0.2, 0.3, -0.2]}\n"
+      "task: {commanded_instrument: surgeon}\n";
+  const datasets::Scenario s = ParseScenario(yaml, "s.yaml", dvrk);
+  ASSERT_EQ(s.instruments.size(), 1u);
+  ASSERT_TRUE(s.instruments[0].psm.has_value());
+  const datasets::PsmDrive& d = *s.instruments[0].psm;
+  EXPECT_EQ(d.chain.size(), 6u);
+  ASSERT_EQ(d.keys.size(), 2u);
+  EXPECT_DOUBLE_EQ(d.keys[1].q[4], 0.3);
+  EXPECT_DOUBLE_EQ(d.keys[0].jaw_opening_rad, 0.3);
+  EXPECT_TRUE(std::filesystem::path(d.arm_file).is_absolute());
+  const datasets::Scenario back = ParseScenario(ScenarioYaml(s), "back.yaml", "/nonexistent");  // absolute paths
+  ASSERT_TRUE(back.instruments[0].psm.has_value());
+  EXPECT_EQ(back.instruments[0].psm->arm_file, d.arm_file);
+  EXPECT_EQ(back.instruments[0].psm->keys[1].q, d.keys[1].q);
+  EXPECT_LT((back.instruments[0].psm->aim_W - d.aim_W).norm(), 1e-12);
+
+  const auto error = [&](const std::string& text, const std::string& fragment) {
+    try {
+      (void)ParseScenario(text, "s.yaml", dvrk);
+      ADD_FAILURE() << "no error for " << text;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+    }
+  };
+  const std::string head = "instruments:\n  - name: t\n    trocar_m: [0, 0, 0.1]\n";
+  error(head + "    psm: {arm: kinematic_PSM.json, tool: tool_LARGE_NEEDLE_DRIVER_400006.json, joint_keys: []}\n",
+        "instruments[0].psm.aim_m: missing");
+  error(head + "    psm: {arm: nothere.json, tool: x.json, aim_m: [0, 0, 0], joint_keys: []}\n", "nothere.json: cannot open");
+  error(head + "    keys: [{t_s: 0, tip_m: [0, 0, 0]}]\n    psm: {arm: a, tool: b, aim_m: [0, 0, 0], joint_keys: []}\n",
+        "either keys (scripted tip) or psm");
+  error(head + "    psm: {arm: kinematic_PSM.json, tool: tool_LARGE_NEEDLE_DRIVER_400006.json, aim_m: [0, 0, 0],\n"
+               "          joint_keys: [{t_s: 0, q: [2.0, 0, 0.1, 0, 0, 0]}]}\n",
+        "joint_keys[0]: yaw = 2");
+}
+
 }  // namespace
 }  // namespace trocar::cli

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "trocar/common/camera.hpp"
+#include "trocar/common/dh_chain.hpp"
 #include "trocar/common/segment.hpp"
 #include "trocar/common/types.hpp"
 #include "trocar/datasets/sequence.hpp"
@@ -34,8 +35,31 @@ struct InstrumentKey {
   double jaw_opening_rad = 0.0;
 };
 
+/// A joint-space key of a PSM-held instrument: at `t_s` the chain's joints are `q` (in the
+/// chain's order, rad and m) with the jaws open by `jaw_opening_rad`; linear in between.
+struct JointKey {
+  double t_s = 0.0;
+  std::vector<double> q;
+  double jaw_opening_rad = 0.0;
+};
+
+/// An instrument held by a dVRK PSM (datasets/dvrk_io.hpp: the arm and tool files of
+/// ../shared/data/dvrk) whose remote centre of motion is the instrument's trocar: the arm's base
+/// frame has its origin at the trocar and is turned (by the least rotation) so that with all
+/// joints but the insertion at zero the shaft points at `aim_W`. The shaft ends at the wrist-pitch
+/// axis (frame 4 of the PSM + tool chain), the wrist reaches the wrist-yaw axis (frame 6), and
+/// the jaws, `jaw_length_m` long, leave it along the tool tip's z axis, opening about the
+/// wrist-yaw axis.
+struct PsmDrive {
+  std::string arm_file, tool_file;  ///< where `chain` was read from (written back to scenarios)
+  DhChain chain;                    ///< at least 6 joints: yaw, pitch, insertion, roll, wrist pitch, wrist yaw
+  Vec3 aim_W = Vec3::Zero();
+  std::vector<JointKey> keys;       ///< at least one
+};
+
 /// An instrument: a shaft from its trocar to the wrist, a wrist, and two jaws; it pivots about
-/// the trocar (its RCM), so its pose is its tip.
+/// the trocar (its RCM), so its pose is its tip — scripted (`keys`) or through the joints of a
+/// PSM (`psm`).
 struct InstrumentSpec {
   std::string name;
   Vec3 trocar_W = Vec3::Zero();
@@ -43,7 +67,8 @@ struct InstrumentSpec {
   double wrist_length_m = 0.009;   ///< Wrist capsule (behind the jaws).
   double jaw_length_m = 0.010;
   double jaw_radius_m = 0.0018;
-  std::vector<InstrumentKey> keys;  ///< Scripted motion; at least one key.
+  std::vector<InstrumentKey> keys;  ///< Scripted motion; at least one key unless `psm` drives it.
+  std::optional<PsmDrive> psm;      ///< Joint-space motion through the dVRK PSM (then `keys` is empty).
 };
 
 struct EndoscopeSpec {
@@ -92,10 +117,17 @@ struct Scenario {
 /// datasets/scenarios/bladder_pushing.yaml.
 [[nodiscard]] Scenario DefaultScenario();
 
-/// The pose of every instrument at time t from its scripted keys (frame W).
+/// The pose of every instrument at time t from its scripted keys (frame W). A straight
+/// instrument needs only its tip (the wrist and jaws lie on the line from the trocar); a
+/// PSM-driven one also gives its wrist (the end of the shaft), the base of its jaws and the axis
+/// the jaws open about, from the arm's kinematics.
 struct InstrumentState {
   Vec3 tip_W = Vec3::Zero();
   double jaw_opening_rad = 0.0;
+  struct Wrist {
+    Vec3 wrist_W, jaw_base_W, jaw_axis_W;
+  };
+  std::optional<Wrist> wrist;
 };
 
 /// Renders a scenario. Construction builds meshes and textures once; each Render() deforms the
