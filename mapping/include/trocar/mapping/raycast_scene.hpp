@@ -116,7 +116,9 @@ class RaycastScene {
 
   /// The closest tissue (occupied cubes; capsules are not tissue) to a capsule, within
   /// max_distance_m of its surface; nullopt when there is none. Exact (Embree point queries over
-  /// the cubes, exact segment–cube distances), thread-safe after Commit().
+  /// the cubes, exact segment–cube distances), thread-safe after Commit(). The tissue is solid: a
+  /// capsule whose axis enters an occupied cube is at distance −radius (in contact; the depth of
+  /// the penetration is not measured).
   [[nodiscard]] std::optional<TissueDistance> DistanceToTissue(const Capsule& capsule,
                                                                double max_distance_m) const;
 
