@@ -9,7 +9,7 @@ target_link_libraries(bench_planning PRIVATE trocar::planning trocar_test_suppor
 
 add_executable(bench_mapping mapping_bench.cpp)
 trocar_target_defaults(bench_mapping)
-target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar_test_support octomap
+target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar::datasets trocar_test_support octomap
                       benchmark::benchmark)
 # OctoMap's dynamicEDT3D (Debian libdynamicedt3d-dev), the distance-query alternative measured
 # against Embree's point queries; the benchmark is left out where it is not installed.

@@ -14,6 +14,8 @@
 #include <dynamicEDT3D/dynamicEDTOctomap.h>
 #endif
 
+#include "trocar/common/labels.hpp"
+#include "trocar/datasets/synthetic_scene.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
 #include "trocar/mapping/scene_snapshots.hpp"
 #include "trocar/mapping/synthetic_scenes.hpp"
@@ -268,6 +270,61 @@ void PushedCloud(int frame, std::vector<Vec3>* out) {
 }
 void BM_SceneUpdateAfterLocalPush(benchmark::State& state) { SceneUpdateFrames(state, PushedCloud, 20, 1); }
 BENCHMARK(BM_SceneUpdateAfterLocalPush)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same writer step on frames of trocar's own default scenario (the bladder-pushing case
+// study, docs/datasets.md): the left view's ground-truth depth at 640 × 512 as an organised cloud
+// (instrument pixels labelled, so skipped), tissue breathing 2 mm at 0.25 Hz and two instruments
+// moving, 20 frames a second. The map is built from 2 s of frames first; each timed step is the
+// next frame's scene update.
+void BM_SceneUpdateAfterRenderedFrame(benchmark::State& state) {
+  using namespace trocar::datasets;
+  SyntheticRenderer renderer(DefaultScenario());
+  const auto& calib = renderer.calibration();
+  const double f = calib.left.K(0, 0), cx = calib.left.K(0, 2), cy = calib.left.K(1, 2);
+  const Vec3 origin = renderer.T_W_C().translation();
+  std::vector<Vec3> cloud;
+  std::vector<PointLabel> labels;
+  const auto frame_cloud = [&](long k) {
+    const StereoFrame fr = renderer.Render(k, k / renderer.scenario().fps);
+    cloud.clear();
+    labels.clear();
+    for (int v = 0; v < fr.depth_m.rows; ++v) {
+      for (int u = 0; u < fr.depth_m.cols; ++u) {
+        const double z = fr.depth_m.at<float>(v, u);
+        const std::uint16_t l = fr.labels.at<std::uint16_t>(v, u);
+        cloud.push_back(renderer.T_W_C() * Vec3((u - cx) / f * z, (v - cy) / f * z, z));
+        labels.push_back(!std::isfinite(z) ? PointLabel::kInvalid
+                         : l < trocar::kLabelTissue ? PointLabel::kInstrument : PointLabel::kTissue);
+      }
+    }
+  };
+  TissueMap m({.resolution_m = kRes});
+  long frame = 0;
+  for (; frame < 40; ++frame) frame_cloud(frame), m.Integrate(cloud, labels, origin);
+  // Culled for the commanded instrument's trocar, the maps' RCM.
+  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2,
+                      .view_origin_W = renderer.scenario().instruments[0].trocar_W});
+  scene.SetVoxels(m.OccupiedVoxels());
+  scene.Commit();
+  SceneSnapshots snapshots;
+  std::vector<VoxelChange> changes;
+  std::size_t chunks = 0, flips = 0, frames = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    changes.clear();
+    frame_cloud(frame++);
+    m.Integrate(cloud, labels, origin, &changes);
+    state.ResumeTiming();
+    chunks += scene.ApplyVoxelChanges(changes, kRes);
+    flips += changes.size();
+    ++frames;
+    snapshots.Publish(scene.Snapshot(), 0.0);
+  }
+  state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
+                 std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
+                 std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
+}
+BENCHMARK(BM_SceneUpdateAfterRenderedFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 // Moving one instrument capsule until the next map sees it: UpdateCapsules (the capsules' scene)
 // and one cast that hits the moved capsule.
