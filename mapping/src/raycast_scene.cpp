@@ -286,29 +286,25 @@ void AddQuad(int axis, double plane, double a0, double a1, double b0, double b1,
     p[axis] = static_cast<float>(plane);
     p[a1x] = static_cast<float>(s1[q]);
     p[a2x] = static_cast<float>(s2[q]);
-    v->insert(v->end(), p, p + 3);
+    v->push_back(p[0]), v->push_back(p[1]), v->push_back(p[2]);
   }
-  idx->insert(idx->end(), {base, base + 1, base + 2, base + 3});
+  for (std::uint32_t k = 0; k < 4; ++k) idx->push_back(base + k);
 }
 
-// A face rectangle of a chunk, chunk-local: flat along `axis` (lo[axis] = hi[axis]), its outward
-// normal side · e_axis.
-struct FaceRect {
-  int axis = 0, side = 1;
-  Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();
-};
-
-// The faces of a chunk's finest voxels that border free space (a face shared with another
-// occupied voxel of the chunk can never be hit first from free space, nor touched first by an
-// instrument coming from free space; faces on the chunk's boundary are kept), merged greedily
-// into rectangles per face plane (the same surface, several times fewer primitives), each grown
-// by a hair (1e-5 res) in its plane so that rectangles meeting at a T-junction leave no crack
-// (never deeper: a hair's width of extra surface); and the six faces of each coarse cube.
-std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
+// The ray scene's quads of a chunk, chunk-local, appended to v (3 floats a vertex) and idx (4
+// vertices a quad): the faces of its finest voxels that border free space (a face shared with
+// another occupied voxel of the chunk can never be hit first from free space; faces on the
+// chunk's boundary are kept) and that face the view point (FaceCull: a whole face plane is kept
+// or dropped, before any merging), merged greedily into rectangles per face plane (the same
+// surface, several times fewer primitives), each grown by a hair (1e-5 res) in its plane so
+// that rectangles meeting at a T-junction leave no crack (never deeper: a hair's width of extra
+// surface); and the kept faces of each coarse cube.
+void ChunkQuads(const Chunk& c, double res, const FaceCull& cull, std::vector<float>* v,
+                std::vector<std::uint32_t>* idx) {
   constexpr int S = internal::kChunkSide;
   static_assert(S == 32, "face masks are 32-bit rows");
   // mask[axis][side][plane][row] bit col: the face of voxel (plane, col, row) in the axis frame.
-  std::vector<std::uint32_t> mask(3 * 2 * S * S, 0u);
+  std::array<std::uint32_t, 3 * 2 * S * S> mask{};
   const auto m = [&](int axis, int side, int plane, int row) -> std::uint32_t& {
     return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
   };
@@ -337,13 +333,12 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
       z_faces(-1, x, y, r & ~(r << 1));
     }
   }
-  std::vector<FaceRect> out;
   const double hair = 1e-5 * res;
   for (int axis = 0; axis < 3; ++axis) {
-    const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
     for (int side = -1; side <= 1; side += 2) {
       for (int plane = 0; plane < S; ++plane) {
         const int face = plane + (side > 0 ? 1 : 0);  // the face's plane, in voxels from the corner
+        if (!cull.Keep(axis, side, c.corner_W[axis] + face * res)) continue;
         for (int row = 0; row < S; ++row) {
           std::uint32_t& bits = m(axis, side, plane, row);
           while (bits != 0) {
@@ -356,11 +351,8 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
               m(axis, side, plane, row_end) &= ~run;
               ++row_end;
             }
-            FaceRect r{axis, side, Vec3::Zero(), Vec3::Zero()};
-            r.lo[axis] = r.hi[axis] = face * res;
-            r.lo[a1] = c0 * res - hair, r.hi[a1] = (c0 + len) * res + hair;
-            r.lo[a2] = row * res - hair, r.hi[a2] = row_end * res + hair;
-            out.push_back(r);
+            AddQuad(axis, face * res, c0 * res - hair, (c0 + len) * res + hair, row * res - hair,
+                    row_end * res + hair, v, idx);
           }
         }
       }
@@ -370,14 +362,14 @@ std::vector<FaceRect> ChunkFaces(const Chunk& c, double res) {
     const Vec3 lo = b.centre_W - c.corner_W - Vec3::Constant(0.5 * b.size_m);
     const Vec3 hi = lo + Vec3::Constant(b.size_m);
     for (int axis = 0; axis < 3; ++axis) {
+      const int a1 = (axis + 1) % 3, a2 = (axis + 2) % 3;
       for (int side = -1; side <= 1; side += 2) {
-        FaceRect r{axis, side, lo, hi};
-        r.lo[axis] = r.hi[axis] = side > 0 ? hi[axis] : lo[axis];
-        out.push_back(r);
+        const double plane = side > 0 ? hi[axis] : lo[axis];
+        if (!cull.Keep(axis, side, c.corner_W[axis] + plane)) continue;
+        AddQuad(axis, plane, lo[a1], hi[a1], lo[a2], hi[a2], v, idx);
       }
     }
   }
-  return out;
 }
 
 // The chunk's finest voxels merged greedily into solid boxes (runs along z grown over y, then
@@ -468,15 +460,12 @@ struct RaycastScene::Impl {
     const internal::VoxelIndex origin = internal::ChunkOrigin(c->key);
     c->corner_W = Vec3(origin.x, origin.y, origin.z) * res;
     c->voxels = static_cast<std::size_t>(c->bits.count) + c->coarse.size();
-    const std::vector<FaceRect> faces = ChunkFaces(*c, res);
     // The ray scene's quads: the faces that face the view point (FaceCull).
     std::vector<float> v;
     std::vector<std::uint32_t> idx;
-    for (const FaceRect& f : faces) {
-      if (!cull.Keep(f.axis, f.side, f.lo[f.axis] + c->corner_W[f.axis])) continue;
-      const int a1 = (f.axis + 1) % 3, a2 = (f.axis + 2) % 3;
-      AddQuad(f.axis, f.lo[f.axis], f.lo[a1], f.hi[a1], f.lo[a2], f.hi[a2], &v, &idx);
-    }
+    v.reserve(3 * 4 * 1024);
+    idx.reserve(4 * 1024);
+    ChunkQuads(*c, res, cull, &v, &idx);
     c->quads = idx.size() / 4;
     c->ray = rtcNewScene(device);
     // Watertight: a ray through the shared edge of two faces must not slip between them.
