@@ -32,8 +32,7 @@ struct QueryContext {
 };
 
 // Bounds are given to Embree relative to `offset` (the scene centre), as are its float rays.
-// An axis-aligned box, world frame: a face rectangle of the voxels (flat along one axis) or a
-// coarse cube.
+// An axis-aligned box, world frame: merged voxels (ChunkBoxes) or a coarse cube.
 struct Aabb {
   Vec3 lo = Vec3::Zero(), hi = Vec3::Zero();
 };

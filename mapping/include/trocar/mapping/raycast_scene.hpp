@@ -43,7 +43,7 @@ struct RaycastSceneParams {
   /// the ray scene then leaves out every face that turns its back on it (a ray from a point
   /// cannot hit the back of an axis-aligned face first: it would have to cross the cube's front
   /// faces), which halves the faces the rays traverse. Casts (r_tool = 0) from farther than
-  /// cull_margin_m (in every coordinate) use the exact rectangles of the tool scene instead: slower,
+  /// cull_margin_m (in every coordinate) use the exact solid boxes of the tool scene instead: slower,
   /// the same answer. nullopt: no culling.
   std::optional<Vec3> view_origin_W = std::nullopt;
   /// How far the cast origin may be from view_origin_W (per coordinate) and still use the culled
@@ -63,19 +63,17 @@ struct RaycastSceneParams {
 ///   shared with an occupied cube of the same chunk can never be hit first from free space),
 ///   merged into rectangles per face plane, in single precision relative to the chunk's corner,
 ///   optionally only the faces that face view_origin_W;
-/// - the tool scene (r_tool > 0, distances, casts from elsewhere): the same merged face rectangles,
-///   unculled (the first contact of an instrument coming from free space, and the nearest point of
-///   the tissue, lie on the boundary of the union of cubes), with the coarse cubes, and the
-///   capsules, as user geometry whose bounds are inflated by max_tool_radius_m, intersected
-///   exactly, in double precision, with the *cylinder* of radius r_tool swept along the ray: the
-///   reported depth is the smallest axial coordinate of any obstacle point within r_tool of the
-///   ray's line, i.e. the first contact of the flat-ended instrument. It is exact (up to the
-///   rectangles' 1e-5-voxel hair, which can only make it shallower), hence never deeper than the
-///   truth.
+/// - the tool scene (r_tool > 0, distances, casts from elsewhere): each chunk's voxels merged
+///   greedily into solid boxes (the same solid: each voxel in exactly one box), with the coarse
+///   cubes, and the capsules, as user geometry whose bounds are inflated by max_tool_radius_m,
+///   intersected exactly, in double precision, with the *cylinder* of radius r_tool swept along
+///   the ray: the reported depth is the smallest axial coordinate of any obstacle point within
+///   r_tool of the ray's line, i.e. the first contact of the flat-ended instrument. It is exact,
+///   hence never deeper than the truth.
 /// Exact box contact: the minimum of the axial coordinate over box ∩ cylinder is attained at a
 /// box vertex inside the cylinder, where a box edge crosses the cylinder surface, or at the
-/// extreme point of a face's ellipse (face plane ∩ cylinder); all are enumerated (a rectangle is a
-/// flat box).
+/// extreme point of a face's ellipse (face plane ∩ cylinder); all are enumerated, after cheap
+/// rejections by the box's extent along and across the ray.
 ///
 /// Thread-safety: Set*, Commit, ApplyVoxelChanges and UpdateCapsules are not thread-safe; the const
 /// queries (and Snapshot, WithCapsules) may run concurrently after Commit(). For a writer and
