@@ -572,8 +572,6 @@ struct RaycastScene::Impl {
 
   // Whether the culled quads serve rays from `origin`.
   [[nodiscard]] bool QuadsServe(const Vec3& origin) const {
-    static const bool boxes_only = getenv("TROCAR_BOXES_ONLY") != nullptr;
-    if (boxes_only) return false;
     return !cull.on || (origin - cull.view).cwiseAbs().maxCoeff() <= cull.margin;
   }
 
