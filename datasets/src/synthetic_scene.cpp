@@ -274,7 +274,6 @@ Pose3 LookAt(const EndoscopeSpec& e) {
   return T;
 }
 
-
 /// Radiance to 8-bit level: a highlight shoulder (x·(4/3)/(1 + x/3), reaching 1 at x = 3, so
 /// bright metal near the lens is not clipped) and display gamma 1/2.2, tabulated over [0, 3].
 constexpr int kToneSteps = 8192;

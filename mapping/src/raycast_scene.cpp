@@ -290,6 +290,17 @@ void AddQuad(int axis, double plane, double a0, double a1, double b0, double b1,
   for (std::uint32_t k = 0; k < 4; ++k) idx->push_back(base + k);
 }
 
+// A chunk's voxels as rows along z: rows[x][y] bit z is voxel (x, y, z) (ChunkBits::RowAlongZ),
+// with one row of zeros past the last x and the last y (the neighbours outside the chunk).
+using ChunkRows = std::array<std::array<std::uint32_t, internal::kChunkSide + 1>, internal::kChunkSide + 1>;
+ChunkRows RowsOf(const internal::ChunkBits& bits) {
+  ChunkRows rows{};
+  for (int x = 0; x < internal::kChunkSide; ++x) {
+    for (int y = 0; y < internal::kChunkSide; ++y) rows[x][y] = bits.RowAlongZ(x, y);
+  }
+  return rows;
+}
+
 // The ray scene's quads of a chunk, chunk-local, appended to v (3 floats a vertex) and idx (4
 // vertices a quad): the faces of its finest voxels that border free space (a face shared with
 // another occupied voxel of the chunk can never be hit first from free space; faces on the
@@ -307,12 +318,9 @@ void ChunkQuads(const Chunk& c, double res, const FaceCull& cull, std::vector<fl
   const auto m = [&](int axis, int side, int plane, int row) -> std::uint32_t& {
     return mask[static_cast<std::size_t>(((axis * 2 + (side > 0)) * S + plane) * S + row)];
   };
-  // From the rows along z (ChunkBits::RowAlongZ): a voxel's face towards a
-  // neighbour is exposed when the neighbour is clear or outside the chunk, found a row at a time.
-  std::array<std::array<std::uint32_t, S + 1>, S + 1> rows{};  // rows[x][y], zero past the edge
-  for (int x = 0; x < S; ++x) {
-    for (int y = 0; y < S; ++y) rows[x][y] = c.bits.RowAlongZ(x, y);
-  }
+  // From the rows along z: a voxel's face towards a neighbour is exposed when the neighbour is
+  // clear or outside the chunk, found a row at a time.
+  const ChunkRows rows = RowsOf(c.bits);
   // The ±x and ±z faces of row (x, y), one bit per z, into their masks (a scatter per face).
   const auto x_faces = [&](int side, int x, int y, std::uint32_t faces) {  // plane x, row z, bit y
     for (; faces != 0; faces &= faces - 1) m(0, side, x, std::countr_zero(faces)) |= 1u << y;
@@ -379,11 +387,7 @@ void ChunkQuads(const Chunk& c, double res, const FaceCull& cull, std::vector<fl
 std::vector<Aabb> ChunkBoxes(const Chunk& c, double res) {
   constexpr int S = internal::kChunkSide;
   static_assert(S == 32, "rows along z are 32-bit words");
-  // rows[x][y]: bit z set for voxel (x, y, z).
-  std::array<std::array<std::uint32_t, S>, S> rows{};
-  for (int x = 0; x < S; ++x) {
-    for (int y = 0; y < S; ++y) rows[x][y] = c.bits.RowAlongZ(x, y);
-  }
+  ChunkRows rows = RowsOf(c.bits);  // cleared as the boxes take the voxels
   std::vector<Aabb> out;
   for (int x = 0; x < S; ++x) {
     for (int y = 0; y < S; ++y) {

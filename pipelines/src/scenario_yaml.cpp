@@ -152,16 +152,18 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
       n.Get("wrist_length_m", &t.wrist_length_m);
       n.Get("jaw_length_m", &t.jaw_length_m);
       n.Get("jaw_radius_m", &t.jaw_radius_m);
-      const Node keys = n.Child("keys");
-      for (std::size_t k = 0; !t.psm && k < keys.SeqSize(); ++k) {
-        const Node kn = keys.At(k);
-        kn.OnlyKeys({"t_s", "tip_m", "jaw_opening_rad"});
-        if (!kn.Has("t_s") || !kn.Has("tip_m")) kn.Fail("needs t_s and tip_m");
-        datasets::InstrumentKey key;
-        kn.Get("t_s", &key.t_s);
-        kn.Get("tip_m", &key.tip_W);
-        kn.Get("jaw_opening_rad", &key.jaw_opening_rad);
-        t.keys.push_back(key);
+      if (!t.psm) {
+        const Node keys = n.Child("keys");
+        for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+          const Node kn = keys.At(k);
+          kn.OnlyKeys({"t_s", "tip_m", "jaw_opening_rad"});
+          if (!kn.Has("t_s") || !kn.Has("tip_m")) kn.Fail("needs t_s and tip_m");
+          datasets::InstrumentKey key;
+          kn.Get("t_s", &key.t_s);
+          kn.Get("tip_m", &key.tip_W);
+          kn.Get("jaw_opening_rad", &key.jaw_opening_rad);
+          t.keys.push_back(key);
+        }
       }
       s.instruments.push_back(t);
     }
