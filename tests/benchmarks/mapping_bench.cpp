@@ -219,26 +219,22 @@ BENCHMARK(BM_Octomap_InsertPointCloud640x512)->Unit(benchmark::kMillisecond)->Us
 // A frame generator: frame k's organised cloud into *out.
 using CloudFn = void (*)(int frame, std::vector<Vec3>* out);
 
-// The writer's step after a frame is integrated: rebuild the chunks the frame changed and the top
-// levels, and publish a snapshot to the readers. The map is first settled on frames 0, step, …
-// below `settle`; the label gives the flips and chunks per timed frame.
-void SceneUpdateFrames(benchmark::State& state, CloudFn cloud_at, int settle, int step) {
-  TissueMap m({.resolution_m = kRes});
-  m.MarkOccupied(AbdomenVoxels());
-  std::vector<Vec3> cloud;
-  for (int k = 0; k < settle; k += step) cloud_at(k, &cloud), m.Integrate(cloud, {}, kTrocar);
-  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = kTrocar});
+// The timed writer step after a frame is integrated into `m`: rebuild the chunks the frame changed
+// and the top levels, and publish a snapshot to the readers. `integrate_next` integrates the next
+// frame into m, appending the flips (untimed). The label gives the flips and chunks per frame.
+template <typename IntegrateNext>
+void TimeSceneUpdates(benchmark::State& state, const TissueMap& m, const Vec3& view_origin_W,
+                      IntegrateNext integrate_next) {
+  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2, .view_origin_W = view_origin_W});
   scene.SetVoxels(m.OccupiedVoxels());
   scene.Commit();
   SceneSnapshots snapshots;
   std::vector<VoxelChange> changes;
   std::size_t chunks = 0, flips = 0, frames = 0;
-  int frame = 0;
   for (auto _ : state) {
     state.PauseTiming();
     changes.clear();
-    cloud_at(frame++, &cloud);
-    m.Integrate(cloud, {}, kTrocar, &changes);
+    integrate_next(&changes);
     state.ResumeTiming();
     chunks += scene.ApplyVoxelChanges(changes, kRes);
     flips += changes.size();
@@ -248,6 +244,19 @@ void SceneUpdateFrames(benchmark::State& state, CloudFn cloud_at, int settle, in
   state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
                  std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
                  std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
+}
+
+// The abdomen seen from its trocar: the map is first settled on frames 0, step, … below `settle`.
+void SceneUpdateFrames(benchmark::State& state, CloudFn cloud_at, int settle, int step) {
+  TissueMap m({.resolution_m = kRes});
+  m.MarkOccupied(AbdomenVoxels());
+  std::vector<Vec3> cloud;
+  for (int k = 0; k < settle; k += step) cloud_at(k, &cloud), m.Integrate(cloud, {}, kTrocar);
+  int frame = 0;
+  TimeSceneUpdates(state, m, kTrocar, [&](std::vector<VoxelChange>* changes) {
+    cloud_at(frame++, &cloud);
+    m.Integrate(cloud, {}, kTrocar, changes);
+  });
 }
 
 // The whole visible surface breathing (CloudAt).
@@ -275,7 +284,7 @@ BENCHMARK(BM_SceneUpdateAfterLocalPush)->Unit(benchmark::kMillisecond)->UseRealT
 // study, docs/datasets.md): the left view's ground-truth depth at 640 × 512 as an organised cloud
 // (instrument pixels labelled, so skipped), tissue breathing 2 mm at 0.25 Hz and two instruments
 // moving, 20 frames a second. The map is built from 2 s of frames first; each timed step is the
-// next frame's scene update.
+// next frame's scene update, culled for the commanded instrument's trocar (the maps' RCM).
 void BM_SceneUpdateAfterRenderedFrame(benchmark::State& state) {
   using namespace trocar::datasets;
   SyntheticRenderer renderer(DefaultScenario());
@@ -301,28 +310,11 @@ void BM_SceneUpdateAfterRenderedFrame(benchmark::State& state) {
   TissueMap m({.resolution_m = kRes});
   long frame = 0;
   for (; frame < 40; ++frame) frame_cloud(frame), m.Integrate(cloud, labels, origin);
-  // Culled for the commanded instrument's trocar, the maps' RCM.
-  RaycastScene scene({.max_tool_radius_m = 0.005, .num_threads = 2,
-                      .view_origin_W = renderer.scenario().instruments[0].trocar_W});
-  scene.SetVoxels(m.OccupiedVoxels());
-  scene.Commit();
-  SceneSnapshots snapshots;
-  std::vector<VoxelChange> changes;
-  std::size_t chunks = 0, flips = 0, frames = 0;
-  for (auto _ : state) {
-    state.PauseTiming();
-    changes.clear();
-    frame_cloud(frame++);
-    m.Integrate(cloud, labels, origin, &changes);
-    state.ResumeTiming();
-    chunks += scene.ApplyVoxelChanges(changes, kRes);
-    flips += changes.size();
-    ++frames;
-    snapshots.Publish(scene.Snapshot(), 0.0);
-  }
-  state.SetLabel(std::to_string(flips / std::max<std::size_t>(frames, 1)) + " flips; " +
-                 std::to_string(chunks / std::max<std::size_t>(frames, 1)) + " of " +
-                 std::to_string(scene.num_chunks()) + " chunks rebuilt per frame");
+  TimeSceneUpdates(state, m, renderer.scenario().instruments[0].trocar_W,
+                   [&](std::vector<VoxelChange>* changes) {
+                     frame_cloud(frame++);
+                     m.Integrate(cloud, labels, origin, changes);
+                   });
 }
 BENCHMARK(BM_SceneUpdateAfterRenderedFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
 
