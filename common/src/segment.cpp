@@ -106,4 +106,53 @@ CapsuleDistance Distance(const Capsule& A, const Capsule& B) noexcept {
   return out;
 }
 
+Vec3 ClosestPointOnTriangle(const Vec3& x, const Vec3& a, const Vec3& b, const Vec3& c) noexcept {
+  const Vec3 ab = b - a, ac = c - a, ax = x - a;
+  const double d1 = ab.dot(ax), d2 = ac.dot(ax);
+  if (d1 <= 0.0 && d2 <= 0.0) return a;
+  const Vec3 bx = x - b;
+  const double d3 = ab.dot(bx), d4 = ac.dot(bx);
+  if (d3 >= 0.0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) return a + (d1 / (d1 - d3)) * ab;
+  const Vec3 cx = x - c;
+  const double d5 = ab.dot(cx), d6 = ac.dot(cx);
+  if (d6 >= 0.0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) return a + (d2 / (d2 - d6)) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) return b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b);
+  const double denom = va + vb + vc;
+  if (!(denom > 0.0)) {  // degenerate triangle: its longest edge
+    Vec3 best = ClosestPointOnSegment({a, b}, x);
+    for (const Segment& e : {Segment{b, c}, Segment{c, a}}) {
+      const Vec3 q = ClosestPointOnSegment(e, x);
+      if ((q - x).squaredNorm() < (best - x).squaredNorm()) best = q;
+    }
+    return best;
+  }
+  return a + ab * (vb / denom) + ac * (vc / denom);
+}
+
+double SegmentTriangleDistance(const Segment& S, const Vec3& a, const Vec3& b, const Vec3& c) noexcept {
+  // Does S cross the triangle? Signed volumes of S's end points against its plane, then the
+  // crossing point's barycentric signs.
+  const Vec3 n = (b - a).cross(c - a);
+  const double da = n.dot(S.a - a), db = n.dot(S.b - a);
+  if ((da <= 0.0 && db >= 0.0) || (da >= 0.0 && db <= 0.0)) {
+    if (da != db) {
+      const Vec3 p = S.a + (da / (da - db)) * (S.b - S.a);
+      const double u = n.dot((b - a).cross(p - a)), v = n.dot((c - b).cross(p - b)), w = n.dot((a - c).cross(p - c));
+      if ((u >= 0.0 && v >= 0.0 && w >= 0.0) || (u <= 0.0 && v <= 0.0 && w <= 0.0)) return 0.0;
+    }
+  }
+  double best = (ClosestPointOnTriangle(S.a, a, b, c) - S.a).norm();
+  best = std::min(best, (ClosestPointOnTriangle(S.b, a, b, c) - S.b).norm());
+  for (const Segment& e : {Segment{a, b}, Segment{b, c}, Segment{c, a}}) {
+    const SegmentClosestPoints cp = ClosestPoints(S, e);
+    best = std::min(best, (cp.q - cp.p).norm());
+  }
+  return best;
+}
+
 }  // namespace trocar

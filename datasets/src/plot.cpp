@@ -13,7 +13,7 @@ namespace trocar::datasets {
 
 void WritePlotPng(const std::filesystem::path& path, const std::vector<PlotSeries>& series,
                   const std::string& title, const std::string& x_label, const std::string& y_label,
-                  int width, int height) {
+                  int width, int height, bool equal_scale) {
   double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
   for (const auto& s : series) {
     for (const auto& [x, y] : s.xy) {
@@ -22,32 +22,37 @@ void WritePlotPng(const std::filesystem::path& path, const std::vector<PlotSerie
   }
   if (!(x1 >= x0)) x0 = 0, x1 = 1, y0 = 0, y1 = 1;
   const int margin = 70;
-  const double span = std::max({x1 - x0, y1 - y0, 1e-9}) * 1.1;
+  double span_x = std::max(x1 - x0, 1e-9) * 1.1, span_y = std::max(y1 - y0, 1e-9) * 1.1;
+  if (equal_scale) span_x = span_y = std::max(span_x, span_y);
   const double cx = 0.5 * (x0 + x1), cy = 0.5 * (y0 + y1);
-  const double scale = std::min(width - 2 * margin, height - 2 * margin) / span;
+  double scale_x = (width - 2 * margin) / span_x, scale_y = (height - 2 * margin) / span_y;
+  if (equal_scale) scale_x = scale_y = std::min(scale_x, scale_y);
   const auto px = [&](double x, double y) {
-    return cv::Point(static_cast<int>(std::lround(width / 2.0 + (x - cx) * scale)),
-                     static_cast<int>(std::lround(height / 2.0 - (y - cy) * scale)));
+    return cv::Point(static_cast<int>(std::lround(width / 2.0 + (x - cx) * scale_x)),
+                     static_cast<int>(std::lround(height / 2.0 - (y - cy) * scale_y)));
   };
   cv::Mat img(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   // Grid every "nice" step.
-  const double raw = span / 8.0;
-  const double mag = std::pow(10.0, std::floor(std::log10(raw)));
-  const double step = raw / mag < 2 ? 2 * mag : (raw / mag < 5 ? 5 * mag : 10 * mag);
-  for (double g = std::floor((cx - span) / step) * step; g <= cx + span; g += step) {
-    cv::line(img, px(g, cy - span), px(g, cy + span), cv::Scalar(230, 230, 230), 1);
+  const auto nice_step = [](double span) {
+    const double raw = span / 8.0;
+    const double mag = std::pow(10.0, std::floor(std::log10(raw)));
+    return raw / mag < 2 ? 2 * mag : (raw / mag < 5 ? 5 * mag : 10 * mag);
+  };
+  const double step_x = nice_step(span_x), step_y = nice_step(span_y);
+  for (double g = std::floor((cx - span_x) / step_x) * step_x; g <= cx + span_x; g += step_x) {
+    cv::line(img, px(g, cy - span_y), px(g, cy + span_y), cv::Scalar(230, 230, 230), 1);
     char buf[32];
-    std::snprintf(buf, sizeof buf, "%.3g", std::abs(g) < 1e-9 * step ? 0.0 : g);
-    const cv::Point p = px(g, cy - span / 2.2);
+    std::snprintf(buf, sizeof buf, "%.3g", std::abs(g) < 1e-9 * step_x ? 0.0 : g);
+    const cv::Point p = px(g, cy);
     if (p.x > margin && p.x < width - margin) {
       cv::putText(img, buf, cv::Point(p.x - 15, height - margin / 2), cv::FONT_HERSHEY_SIMPLEX, 0.4,
                   cv::Scalar(90, 90, 90), 1);
     }
   }
-  for (double g = std::floor((cy - span) / step) * step; g <= cy + span; g += step) {
-    cv::line(img, px(cx - span, g), px(cx + span, g), cv::Scalar(230, 230, 230), 1);
+  for (double g = std::floor((cy - span_y) / step_y) * step_y; g <= cy + span_y; g += step_y) {
+    cv::line(img, px(cx - span_x, g), px(cx + span_x, g), cv::Scalar(230, 230, 230), 1);
     char buf[32];
-    std::snprintf(buf, sizeof buf, "%.3g", std::abs(g) < 1e-9 * step ? 0.0 : g);
+    std::snprintf(buf, sizeof buf, "%.3g", std::abs(g) < 1e-9 * step_y ? 0.0 : g);
     const cv::Point p = px(cx, g);
     if (p.y > margin && p.y < height - margin) {
       cv::putText(img, buf, cv::Point(5, p.y + 4), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(90, 90, 90), 1);

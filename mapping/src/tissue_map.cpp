@@ -90,11 +90,14 @@ TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>())
                           p.clamp_min < 0.5 && p.clamp_max > 0.5,
                       "clamp_min=", p.clamp_min, " clamp_max=", p.clamp_max);
   TROCAR_THROW_UNLESS(p.clear_band_m >= 0.0, "clear_band_m=", p.clear_band_m);
+  TROCAR_THROW_UNLESS(p.occupancy_threshold > 0.0 && p.occupancy_threshold < p.clamp_max, "occupancy_threshold=",
+                      p.occupancy_threshold, " clamp_max=", p.clamp_max);
   impl_->tree = std::make_unique<octomap::OcTree>(p.resolution_m);
   impl_->tree->setProbHit(p.prob_hit);
   impl_->tree->setProbMiss(p.prob_miss);
   impl_->tree->setClampingThresMin(p.clamp_min);
   impl_->tree->setClampingThresMax(p.clamp_max);
+  impl_->tree->setOccupancyThres(p.occupancy_threshold);
   impl_->params = p;
 }
 

@@ -19,6 +19,7 @@ Action AddDepthCommand(CLI::App& app);
 Action AddSegmentCommand(CLI::App& app);
 Action AddCalibrateCommand(CLI::App& app);
 Action AddSimCommand(CLI::App& app);
+Action AddDemoCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

@@ -67,6 +67,15 @@ struct CapsuleDistance {
 /// Capsule–capsule minimum distance (exact; see ClosestPoints).
 [[nodiscard]] CapsuleDistance Distance(const Capsule& A, const Capsule& B) noexcept;
 
+/// The closest point of triangle (a, b, c) to x (Ericson, Real-Time Collision Detection §5.1.5:
+/// Voronoi regions of the vertices, edges and face).
+[[nodiscard]] Vec3 ClosestPointOnTriangle(const Vec3& x, const Vec3& a, const Vec3& b, const Vec3& c) noexcept;
+
+/// The minimum distance between segment S and triangle (a, b, c), exact: 0 where S crosses the
+/// triangle, otherwise the least of the distances from S's end points to the triangle and from
+/// the triangle's edges to S (the minimum of two convex sets lies on such a pair of features).
+[[nodiscard]] double SegmentTriangleDistance(const Segment& S, const Vec3& a, const Vec3& b, const Vec3& c) noexcept;
+
 /// A unit vector perpendicular to `v` (any, but deterministic); world x if v is zero.
 [[nodiscard]] Vec3 AnyPerpendicular(const Vec3& v) noexcept;
 

@@ -38,6 +38,10 @@ struct TissueMapParams {
   /// −logit(0.4)⌉ = 4 frames whose rays pass through it (DESIGN: no ghosts of moving tissue).
   double clamp_min = 0.12;
   double clamp_max = 0.8;
+  /// A voxel is occupied above this probability (OctoMap's default 0.5: one hit). With 0.75 and the
+  /// default prob_hit a voxel needs two hits without a miss between them: a stereo outlier that
+  /// lands in free space once is not an obstacle. In (0, clamp_max).
+  double occupancy_threshold = 0.5;
   FreeSpace free_space = FreeSpace::kProjective;
   /// Free space is cleared only within `clear_band_m` in front of each measured point (0: the
   /// whole ray, as octomap::OcTree::insertPointCloud does). The band bounds the cost of

@@ -1,0 +1,181 @@
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "trocar/control/arm.hpp"
+#include "trocar/control/task_fsm.hpp"
+#include "trocar/control/world.hpp"
+#include "trocar/mapping/depth_map.hpp"
+#include "trocar/planning/dtr.hpp"
+#include "trocar/planning/local_planner.hpp"
+
+namespace trocar::control {
+
+/// The bladder-pushing task (paper §IV-B) in W: approach a pose `approach_standoff_m` above the
+/// goal along its outward normal, push straight to `push_depth_m` below the goal surface, hold,
+/// release straight back to the approach pose, depart to the safe pose. Lengths m, times s.
+struct TaskControllerParams {
+  Vec3 goal_W = Vec3::Zero();
+  Vec3 goal_normal_W = Vec3::UnitZ();  ///< Outward surface normal at the goal (normalised here).
+  double push_depth_m = 0.008;
+  Vec3 safe_W = Vec3::Zero();
+  double appro_s = 6.0, push_s = 2.0, release_s = 2.0, depart_s = 6.0;
+  /// Appro ends this far above the goal along the normal (out of contact; Push closes it). The
+  /// rod keeps `approach_standoff_m − tool radius` from the goal's surface there. > tool radius.
+  double approach_standoff_m = 0.012;
+  /// A motion is done when the measured tip is within this of its goal and slower than
+  /// settle_speed_mps. > 0.
+  double goal_tolerance_m = 0.0005;
+  double settle_speed_mps = 0.003;
+  /// Z-emergency: the tip retracts along the tool axis at this speed until it is
+  /// retract_distance_m from the RCM (inside the cannula, out of the workspace).
+  double retract_speed_mps = 0.03;
+  double retract_distance_m = 0.02;
+  planning::DtrParams dtr;
+  planning::LocalPlannerParams local;
+  TaskFsmParams fsm;
+  /// The 20 Hz depth map of the commanded tool (rcm, axis and r_tool are set by the controller:
+  /// the arm's RCM, the direction to the goal, the DS tool radius).
+  mapping::DepthMapSpec map;
+  /// Tissue points farther than this from the rod are not DS obstacles. > 0.
+  double tissue_influence_m = 0.05;
+  /// The first rcm_exclusion_m of the rod from the RCM lies in the cannula through the abdominal
+  /// wall: tissue is measured from the rest of the rod (the port itself is not an obstacle). ≥ 0.
+  double rcm_exclusion_m = 0.015;
+  /// Capacity of the recorded trajectories (samples at 200 Hz). The controller stops recording
+  /// (never allocates) beyond it.
+  std::size_t max_samples = 200 * 120;
+};
+
+/// One 200 Hz sample of the planned (reference) tip, and the arm's measured tip at 20 Hz.
+struct TrajectorySample {
+  double t_s = 0.0;
+  Vec3 tip_W = Vec3::Zero();
+  TaskState state = TaskState::kIdle;
+  Status status = Status::kOk;
+};
+
+/// The planner threads of paper §IV-C around one commanded RCM tool and its arm:
+///  - StepMaps (20 Hz): collision risk inputs and the depth map DM of the tool's RCM from the
+///    newest world snapshot;
+///  - StepGlobal (100 Hz): the FSM's guards, then in Appro and Depart one DTR step
+///    (reconfigured CPs, the spline of eqs. (1)–(3)) and the next control point for the local
+///    planner;
+///  - StepLocal (200 Hz): DS modulation of the spline's velocity (eqs. (4)–(18)), the next tip
+///    reference; straight segments in Push and Release, the hold point in Hold, the retraction
+///    along the tool axis in Z-emergency, standstill in No-solution;
+///  - StepArm (20 Hz): servo_cp of the newest reference, measured_cp recorded.
+/// The loops share state through short critical sections (copies of a few vectors); none waits on
+/// another's computation. No allocation and no exceptions after construction: every input problem
+/// ends in a status and, through the FSM, in a defined state.
+class TaskController {
+ public:
+  /// Throws trocar::InputError naming the parameter for an invalid one.
+  TaskController(const TaskControllerParams& params, ArmPort* arm, const WorldMailbox* world);
+
+  /// Requests the start of the task (Idle → Appro at the next StepGlobal).
+  void Start() noexcept { start_.store(true, std::memory_order_release); }
+
+  void StepMaps(double t_s) noexcept;
+  void StepGlobal(double t_s) noexcept;
+  void StepLocal(double t_s) noexcept;
+  void StepArm(double t_s) noexcept;
+
+  /// Thread-safe reads.
+  [[nodiscard]] TaskState state() const noexcept;
+  [[nodiscard]] bool completed() const noexcept;
+  /// True once the task is over: completed, or in a safety state.
+  [[nodiscard]] bool finished() const noexcept;
+  /// The FSM (read it when the loops are stopped).
+  [[nodiscard]] const TaskFsm& fsm() const noexcept { return fsm_; }
+  [[nodiscard]] const std::vector<TrajectorySample>& planned() const noexcept { return planned_; }
+  [[nodiscard]] const std::vector<TrajectorySample>& executed() const noexcept { return executed_; }
+  /// The newest depth map (null before the first world snapshot).
+  [[nodiscard]] std::shared_ptr<const mapping::DepthMap> depth_map() const;
+  /// The DTR's current and original CPs, copied (for reports; allocates).
+  void ControlPoints(std::vector<Vec3>* cps, std::vector<Vec3>* original) const;
+  /// The phase goals: approach pose, push point, safe pose.
+  [[nodiscard]] Vec3 approach_W() const noexcept { return approach_W_; }
+  [[nodiscard]] Vec3 push_W() const noexcept { return push_W_; }
+  [[nodiscard]] const TaskControllerParams& params() const noexcept { return params_; }
+  /// Goal error at the end of each finished motion phase (Appro, Push, Release, Depart): the
+  /// measured tip's distance from the phase goal when the FSM left the phase; NaN if not reached.
+  [[nodiscard]] double phase_goal_error_m(TaskState s) const noexcept;
+
+ private:
+  enum class Mode : std::uint8_t { kStill, kSpline, kStraight, kRetract };
+  /// What StepGlobal tells StepLocal (under mu_).
+  struct Command {
+    std::uint64_t phase = 0;  ///< Incremented at every phase change: StepLocal resets.
+    TaskState state = TaskState::kIdle;
+    Mode mode = Mode::kStill;
+    planning::ControlPointTarget target;
+    bool tissue_is_obstacle = true;
+  };
+  /// What StepLocal tells StepGlobal and StepArm (under mu_).
+  struct Reference {
+    Vec3 tip_W = Vec3::Zero();
+    Status status = Status::kOk;
+    std::uint64_t phase = 0;
+    bool critical_is_tissue = false;  ///< The DS step's most critical obstacle
+    double critical_gap_m = INFINITY;
+  };
+
+  void EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) noexcept;
+  void UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept;
+  void GatherObstacles(const WorldSnapshot& w, double t_s) noexcept;
+  Vec3 PhaseGoal(TaskState s) const noexcept;
+
+  TaskControllerParams params_;
+  ArmPort* arm_;
+  const WorldMailbox* world_;
+  Vec3 rcm_W_, normal_W_, approach_W_, push_W_;
+  std::atomic<bool> start_{false};
+
+  // StepGlobal's own.
+  TaskFsm fsm_;
+  planning::DtrPlanner dtr_;
+  bool dtr_active_ = false;
+  double plan_t0_s_ = 0.0, plan_duration_s_ = 1.0;
+  std::vector<planning::HermiteSegment> segments_;
+  std::vector<planning::DtrObstacle> dtr_obstacles_;
+  planning::DtrStepReport dtr_report_;
+  TaskState last_state_ = TaskState::kIdle;
+  std::array<double, kNumTaskStates> phase_error_{};
+
+  // StepLocal's own.
+  planning::LocalPlanner local_;
+  planning::DsOutput ds_out_;
+  std::vector<planning::DsObstacle> ds_obstacles_;
+  std::uint64_t local_phase_ = 0;
+  Vec3 local_tip_ = Vec3::Zero();
+  Vec3 straight_from_ = Vec3::Zero();
+  bool have_local_ = false;
+  std::size_t shared_count_at_step_ = 0;
+
+  // Shared, under mu_ (short copies only).
+  mutable std::mutex mu_;
+  Command command_;
+  Reference reference_;
+  std::shared_ptr<const mapping::DepthMap> map_;
+  Vec3 measured_tip_ = Vec3::Zero();
+  double measured_speed_ = 0.0;
+  double measured_stamp_s_ = -1.0;
+  bool arm_fault_ = false;
+  bool completed_flag_ = false;
+  std::uint64_t command_phase_seen_ = 0;  // the phase whose local status the FSM may act on
+  std::vector<planning::DtrObstacle> shared_obstacles_;  // instruments, from StepMaps
+  std::size_t shared_obstacle_count_ = 0;
+  std::vector<planning::DsObstacle> shared_ds_;          // instruments as DS obstacles
+  std::size_t shared_ds_count_ = 0;
+  std::uint64_t maps_version_ = 0;
+  double world_stamp_s_ = -1.0;
+
+  std::vector<TrajectorySample> planned_, executed_;
+};
+
+}  // namespace trocar::control

@@ -1,0 +1,117 @@
+#pragma once
+
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <string_view>
+
+#include "trocar/common/status.hpp"
+
+/// The task state machine of the bladder-pushing phase (paper §IV-B, Fig. 4).
+namespace trocar::control {
+
+enum class TaskState : std::uint8_t {
+  kIdle,        ///< Waiting for the start of the manipulation.
+  kAppro,       ///< Approach along a smooth trajectory, arriving along the surface normal.
+  kPush,        ///< Straight push into the surface to the pre-defined depth.
+  kHold,        ///< Keep pushing for the hold time.
+  kRelease,     ///< Straight back out (antagonist of Push).
+  kDepart,      ///< Smooth trajectory to the safe pose (antagonist of Appro).
+  kZEmergency,  ///< Safety state: retract along the tool axis out of the workspace, alert.
+  kNoSolution,  ///< Safety state: stop, report, wait for an external solution.
+};
+inline constexpr int kNumTaskStates = 8;
+
+[[nodiscard]] std::string_view ToString(TaskState s) noexcept;
+[[nodiscard]] constexpr bool IsSafetyState(TaskState s) noexcept {
+  return s == TaskState::kZEmergency || s == TaskState::kNoSolution;
+}
+
+/// Why a goal of the task cannot be reached (the arm's reachability check).
+struct Reachability {
+  bool ok = true;
+  std::array<char, 160> reason{};  ///< NUL-terminated; empty when ok.
+};
+
+struct TaskFsmParams {
+  /// No fresh tissue map for this long while moving: Z-emergency. > 0.
+  double perception_timeout_s = 0.5;
+  /// The global planner's No-solution (a CP whose whole DM window is blocked) must last this long
+  /// before the task gives up (an instrument crossing the path blocks it for a moment). ≥ 0.
+  double no_solution_persist_s = 1.0;
+  /// The local planner's emergency (Γ ≤ 1, or no admissible velocity) must last this long: the DS
+  /// layer itself escapes along its escape direction, and a moment of it is its normal work; an
+  /// emergency it cannot resolve within this time ends in Z-emergency. ≥ 0.
+  double ds_emergency_persist_s = 0.25;
+  /// Contact deeper than the push depth plus this is an over-push: Z-emergency. > 0.
+  double over_push_m = 0.003;
+  double hold_s = 2.0;  ///< Time in Hold. ≥ 0.
+};
+
+/// What the guards look at, once per evaluation (the 100 Hz thread).
+struct FsmInputs {
+  double t_s = 0.0;
+  bool start = false;              ///< Idle → Appro when the task's goals are reachable.
+  Reachability goals;              ///< Every goal of the task (approach, push, safe pose).
+  bool motion_done = false;        ///< The current phase's motion reached its goal, settled.
+  Status dtr_status = Status::kOk; ///< Last global-planner step (Appro, Depart).
+  int dtr_blocked_cp = -1;
+  Status ds_status = Status::kOk;  ///< Last local-planner step.
+  bool ds_obstacle_is_tissue = false;  ///< Its most critical obstacle (for the log) ...
+  double ds_gap_m = INFINITY;          ///< ... and that obstacle's gap to the Γ = 1 surface.
+  double map_age_s = 0.0;          ///< Now − stamp of the newest tissue map.
+  double contact_depth_m = 0.0;    ///< Tip below the goal surface along −n (≤ 0: not touching).
+  double push_depth_m = 0.0;       ///< Target contact depth of Push.
+  bool arm_fault = false;          ///< The arm reports a fault or stopped answering.
+};
+
+/// One logged transition.
+struct Transition {
+  double t_s = 0.0;
+  TaskState from = TaskState::kIdle, to = TaskState::kIdle;
+  std::array<char, 200> reason{};  ///< NUL-terminated.
+};
+
+/// The FSM: guards from the planners' statuses, the contact depth, the hold time and the age of
+/// the perception; every transition logged with its reason. The safety states are terminal (they
+/// wait for the operator). Depart ends the task when its motion is done (`completed()`).
+/// No allocation, never throws (the transition log has a fixed capacity; transitions beyond it
+/// are counted, not logged).
+class TaskFsm {
+ public:
+  static constexpr std::size_t kLogCapacity = 64;
+
+  explicit TaskFsm(const TaskFsmParams& params = {});
+
+  /// Evaluates the guards once; returns true when the state changed.
+  bool Evaluate(const FsmInputs& in) noexcept;
+  /// Forces a safety state (or any state) with a reason, e.g. from a fault handler.
+  void Enter(TaskState to, double t_s, std::string_view reason) noexcept;
+
+  [[nodiscard]] TaskState state() const noexcept { return state_; }
+  [[nodiscard]] double entered_at_s() const noexcept { return entered_s_; }
+  [[nodiscard]] bool completed() const noexcept { return completed_; }
+  /// States entered so far (bit i: TaskState i), Idle included.
+  [[nodiscard]] std::uint32_t visited() const noexcept { return visited_; }
+  [[nodiscard]] std::size_t num_transitions() const noexcept { return count_; }
+  /// The logged transitions, oldest first (min(num_transitions, kLogCapacity) of them).
+  [[nodiscard]] const Transition& transition(std::size_t i) const noexcept { return log_[i]; }
+  [[nodiscard]] std::size_t num_logged() const noexcept {
+    return count_ < kLogCapacity ? count_ : kLogCapacity;
+  }
+  [[nodiscard]] const TaskFsmParams& params() const noexcept { return params_; }
+
+ private:
+  TaskFsmParams params_;
+  TaskState state_ = TaskState::kIdle;
+  double entered_s_ = 0.0;
+  double no_solution_since_s_ = -1.0;
+  double ds_emergency_since_s_ = -1.0;
+  bool completed_ = false;
+  std::uint32_t visited_ = 1u;
+  std::array<Transition, kLogCapacity> log_{};
+  std::size_t count_ = 0;
+};
+
+}  // namespace trocar::control

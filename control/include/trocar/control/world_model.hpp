@@ -1,0 +1,104 @@
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "trocar/common/camera.hpp"
+#include "trocar/common/segment.hpp"
+#include "trocar/control/world.hpp"
+#include "trocar/mapping/instrument_tracks.hpp"
+#include "trocar/mapping/raycast_scene.hpp"
+#include "trocar/mapping/tissue_map.hpp"
+#include "trocar/perception/segmentation.hpp"
+#include "trocar/perception/stereo_depth.hpp"
+
+namespace trocar::control {
+
+struct WorldModelParams {
+  perception::StereoDepthParams depth;
+  perception::SegmentationParams segmentation;
+  perception::RcmTrackerParams rcm_tracker;
+  mapping::TissueMapParams map;
+  mapping::RaycastSceneParams scene;
+  mapping::InstrumentTracksParams tracks;
+  /// A detected shaft whose visible axis lies within this of the commanded tool's rod (both ends)
+  /// and within commanded_angle_rad of its direction is the commanded tool itself, not an
+  /// obstacle. > 0.
+  double commanded_distance_m = 0.012;
+  double commanded_angle_rad = 0.2;
+  /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
+  /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
+  double unseen_shaft_m = 0.12;
+  /// Tissue points must be at least this far from every instrument capsule (the commanded one
+  /// included) to enter the map: the edges of a shaft's depth bleed into the background. ≥ 0.
+  double instrument_clearance_m = 0.003;
+  /// Pixels within this of an instrument pixel (working resolution) do not enter the map either:
+  /// stereo depth bleeds across an instrument's silhouette (a pixel of disparity error is
+  /// centimetres of depth at 10 cm), and such points would be tissue floating in free space. ≥ 0.
+  int instrument_dilation_px = 3;
+  /// Flying pixels: a point whose 3 × 3 neighbourhood spans more than this fraction of its depth
+  /// lies on a depth discontinuity (stereo interpolates across it, so the point floats between
+  /// the two surfaces) and does not enter the map. A surface 80° from facing the camera spans
+  /// ~4.4 % at 320 px across, so 5 % keeps every real slope short of grazing. > 0.
+  double max_depth_spread = 0.05;
+};
+
+/// Timings of one perceived frame, ms.
+struct WorldModelTimings {
+  double depth_ms = 0.0, segment_ms = 0.0, integrate_ms = 0.0, scene_ms = 0.0, total_ms = 0.0;
+};
+
+struct WorldModelReport {
+  WorldModelTimings timings;
+  std::size_t tissue_points = 0;
+  std::size_t voxels_flipped = 0;
+  std::size_t chunks_rebuilt = 0;
+  int instruments_detected = 0;
+  int commanded_detected = 0;  ///< Detections recognised as the commanded tool (dropped).
+  std::vector<int> expired_tracks;
+};
+
+/// The perception–mapping front end of the loop (DESIGN.md's data flow): a stereo pair → depth
+/// (StereoDepth) → instruments and tissue (Segmenter) → the tissue map (TissueMap, instrument
+/// pixels skipped) → the Embree scene (changed chunks rebuilt) with the tracked instruments'
+/// capsules → one WorldSnapshot published for the planners. Instruments other than the commanded
+/// one become tracks: their trocar is estimated from their axes over frames (RcmTracker), the
+/// capsule runs from it to the visible tip, the tip velocity is the difference of consecutive
+/// tips. Runs in one thread (the perception loop).
+class WorldModel {
+ public:
+  /// `T_W_C`: the left camera's pose (the endoscope is held still).
+  WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const WorldModelParams& params = {});
+
+  /// Processes one pair taken at `stamp_s`, `commanded_rod_W` the commanded tool's rod (RCM →
+  /// tip, from the arm's kinematics) and its radius; publishes a snapshot into `out`.
+  WorldModelReport Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
+                           const Capsule& commanded_rod_W, WorldMailbox* out);
+
+  [[nodiscard]] const mapping::TissueMap& tissue_map() const { return map_; }
+  [[nodiscard]] const perception::DepthFrame& last_depth() const { return depth_frame_; }
+  [[nodiscard]] const perception::SegmentationResult& last_segmentation() const { return seg_; }
+  [[nodiscard]] const Pose3& T_W_C() const { return T_W_C_; }
+
+ private:
+  WorldModelParams params_;
+  Pose3 T_W_C_;
+  perception::StereoDepth depth_;
+  perception::Segmenter segmenter_;
+  perception::RcmTracker rcm_tracker_;
+  mapping::TissueMap map_;
+  mapping::RaycastScene scene_;
+  mapping::InstrumentTracks tracks_;
+  bool scene_built_ = false;
+  std::uint64_t version_ = 0;
+  perception::DepthFrame depth_frame_;
+  perception::SegmentationResult seg_;
+  std::vector<Vec3> points_W_;
+  std::vector<mapping::PointLabel> labels_;
+  std::vector<mapping::VoxelChange> changes_;
+};
+
+}  // namespace trocar::control

@@ -1,0 +1,217 @@
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include <Eigen/Dense>
+
+#include "trocar/common/status.hpp"
+#include "trocar/control/arm.hpp"
+
+namespace trocar::control {
+namespace {
+
+void SetReason(Reachability* r, const char* fmt, auto... args) noexcept {
+  if (r == nullptr) return;
+  r->ok = false;
+  std::snprintf(r->reason.data(), r->reason.size(), fmt, args...);
+}
+
+}  // namespace
+
+SimulatedRcmArm::SimulatedRcmArm(const SimulatedRcmArmParams& p, const std::vector<double>& q0, double t0_s)
+    : params_(p), t_(t0_s) {
+  const std::size_t n = p.chain.size();
+  if (n < p.positioning_joints || p.positioning_joints == 0 || n > kMaxArmJoints) {
+    throw InputError("simulated arm: the chain has " + std::to_string(n) + " joints; needs at least " +
+                     std::to_string(p.positioning_joints) + " and at most " + std::to_string(kMaxArmJoints));
+  }
+  if (!(p.max_revolute_speed > 0.0) || !(p.max_prismatic_speed > 0.0) || !(p.latency_s >= 0.0)) {
+    throw InputError("simulated arm: speed limits must be > 0 and the latency >= 0");
+  }
+  if (q0.size() != n) {
+    throw InputError("simulated arm: " + std::to_string(q0.size()) + " initial joint values for a chain of " +
+                     std::to_string(n));
+  }
+  const std::size_t bad = p.chain.FirstOutOfLimits(q0);
+  if (bad < n) {
+    throw InputError("simulated arm: initial joint '" + p.chain.joints()[bad].name + "' = " +
+                     std::to_string(q0[bad]) + " is outside its limits");
+  }
+  q_.size = setpoint_.size = n;
+  for (std::size_t i = 0; i < n; ++i) q_.position[i] = setpoint_.position[i] = q0[i];
+  q_.stamp_s = setpoint_.stamp_s = t0_s;
+}
+
+Pose3 SimulatedRcmArm::Fk(const JointState& q) const noexcept {
+  Pose3 T = params_.T_W_base;
+  const auto& joints = params_.chain.joints();
+  for (std::size_t i = 0; i < joints.size(); ++i) T = T * DhChain::JointTransform(joints[i], q.position[i]);
+  return T * params_.chain.T_last_tip();
+}
+
+Vec3 SimulatedRcmArm::ForwardTip(const JointState& q) const noexcept { return Fk(q).translation(); }
+
+Status SimulatedRcmArm::InverseKinematics(const Vec3& tip_W, const JointState& q_hint, JointState* q,
+                                          Reachability* why) const noexcept {
+  if (why != nullptr) *why = Reachability{};
+  if (!tip_W.allFinite()) {
+    SetReason(why, "tip goal is not finite");
+    return Status::kInvalidInput;
+  }
+  JointState x = q_hint;
+  x.size = params_.chain.size();
+  constexpr int kIterations = 40;
+  constexpr double kTolerance = 1e-7;  // m
+  Vec3 f = ForwardTip(x) - tip_W;
+  for (int it = 0; it < kIterations && f.norm() > kTolerance * 1e-2; ++it) {
+    Mat3 J;
+    for (int c = 0; c < 3; ++c) {  // central differences: FK is smooth, 1e-6 steps give ~1e-12
+      JointState a = x, b = x;
+      a.position[c] += 1e-6;
+      b.position[c] -= 1e-6;
+      J.col(c) = (ForwardTip(a) - ForwardTip(b)) / 2e-6;
+    }
+    // Damped least squares: a plain Newton step where J is well conditioned.
+    const Mat3 A = J.transpose() * J + 1e-10 * Mat3::Identity();
+    Vec3 dx = A.ldlt().solve(-J.transpose() * f);
+    const double len = dx.norm();
+    if (len > 0.5) dx *= 0.5 / len;  // a trust region: no jump across the workspace
+    for (int c = 0; c < 3; ++c) x.position[c] += dx[c];
+    f = ForwardTip(x) - tip_W;
+  }
+  if (!(f.norm() <= kTolerance)) {
+    SetReason(why, "no joint solution places the tip at (%.4f, %.4f, %.4f) (residual %.2e m)", tip_W.x(),
+              tip_W.y(), tip_W.z(), f.norm());
+    return Status::kNoSolution;
+  }
+  const auto& joints = params_.chain.joints();
+  for (std::size_t i = 0; i < params_.positioning_joints; ++i) {
+    const DhJoint& j = joints[i];
+    if (!(x.position[i] >= j.q_min && x.position[i] <= j.q_max)) {
+      if (j.prismatic) {
+        SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.4f m, past its limits [%.4f, %.4f] m", tip_W.x(),
+                  tip_W.y(), tip_W.z(), j.name.c_str(), x.position[i], j.q_min, j.q_max);
+      } else {
+        SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.1f deg, outside the RCM cone [%.1f, %.1f] deg",
+                  tip_W.x(), tip_W.y(), tip_W.z(), j.name.c_str(), x.position[i] * 180.0 / M_PI,
+                  j.q_min * 180.0 / M_PI, j.q_max * 180.0 / M_PI);
+      }
+      return Status::kNoSolution;
+    }
+  }
+  *q = x;
+  return Status::kOk;
+}
+
+Reachability SimulatedRcmArm::Reachable(const Vec3& tip_W) const noexcept {
+  JointState hint;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    hint = setpoint_;
+  }
+  JointState q;
+  Reachability r;
+  (void)InverseKinematics(tip_W, hint, &q, &r);
+  return r;
+}
+
+void SimulatedRcmArm::AdvanceLocked(double now_s) noexcept {
+  if (!(now_s > t_)) return;
+  const auto& joints = params_.chain.joints();
+  const auto move_to = [&](double t_end) {
+    const double dt = t_end - t_;
+    if (dt <= 0.0) return;
+    for (std::size_t i = 0; i < q_.size; ++i) {
+      const double vmax = joints[i].prismatic ? params_.max_prismatic_speed : params_.max_revolute_speed;
+      const double err = setpoint_.position[i] - q_.position[i];
+      const double step = std::clamp(err, -vmax * dt, vmax * dt);
+      q_.position[i] += step;
+      q_.velocity[i] = step / dt;
+    }
+    t_ = t_end;
+  };
+  if (state_ == OperatingState::kFault) {  // stopped: holds its joints
+    for (std::size_t i = 0; i < q_.size; ++i) q_.velocity[i] = 0.0;
+    t_ = now_s;
+    q_.stamp_s = now_s;
+    return;
+  }
+  while (count_ > 0 && pending_[head_].deliver_s <= now_s) {
+    move_to(pending_[head_].deliver_s);
+    setpoint_ = pending_[head_].goal;
+    setpoint_.stamp_s = pending_[head_].deliver_s;
+    head_ = (head_ + 1) % pending_.size();
+    --count_;
+  }
+  move_to(now_s);
+  q_.stamp_s = now_s;
+}
+
+void SimulatedRcmArm::Advance(double now_s) noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  AdvanceLocked(now_s);
+}
+
+void SimulatedRcmArm::InjectFault() noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  state_ = OperatingState::kFault;
+}
+
+OperatingState SimulatedRcmArm::operating_state() const noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  return state_;
+}
+
+bool SimulatedRcmArm::measured_js(double now_s, JointState* out) noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  AdvanceLocked(now_s);
+  *out = q_;
+  return true;
+}
+
+bool SimulatedRcmArm::measured_cp(double now_s, CartesianState* out) noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  AdvanceLocked(now_s);
+  out->T_W_tip = Fk(q_);
+  out->stamp_s = q_.stamp_s;
+  return true;
+}
+
+bool SimulatedRcmArm::setpoint_js(double now_s, JointState* out) noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  AdvanceLocked(now_s);
+  *out = setpoint_;
+  return true;
+}
+
+bool SimulatedRcmArm::setpoint_cp(double now_s, CartesianState* out) noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  AdvanceLocked(now_s);
+  out->T_W_tip = Fk(setpoint_);
+  out->stamp_s = setpoint_.stamp_s;
+  return true;
+}
+
+Status SimulatedRcmArm::servo_cp(double now_s, const Pose3& T_W_tip_goal) noexcept {
+  JointState hint;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    AdvanceLocked(now_s);
+    if (state_ != OperatingState::kEnabled) return Status::kInvalidInput;
+    // The newest goal in flight (or the setpoint) seeds the solution: consecutive goals are close.
+    hint = count_ > 0 ? pending_[(head_ + count_ - 1) % pending_.size()].goal : setpoint_;
+  }
+  JointState goal;
+  const Status s = InverseKinematics(T_W_tip_goal.translation(), hint, &goal);
+  if (s != Status::kOk) return s;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (count_ == pending_.size()) {  // more goals in flight than the ring holds: drop the oldest
+    head_ = (head_ + 1) % pending_.size();
+    --count_;
+  }
+  pending_[(head_ + count_) % pending_.size()] = {now_s + params_.latency_s, goal};
+  ++count_;
+  return Status::kOk;
+}
+
+}  // namespace trocar::control

@@ -1,0 +1,372 @@
+#include "trocar/control/task_controller.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+namespace trocar::control {
+namespace {
+
+constexpr double kGlobalDt = 0.01;  // 100 Hz
+constexpr double kLocalDt = 0.005;  // 200 Hz
+
+void Fail(const std::string& what) { throw InputError("task controller: " + what); }
+
+}  // namespace
+
+TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, const WorldMailbox* world)
+    : params_(p), arm_(arm), world_(world), fsm_(p.fsm), dtr_(p.dtr), local_(p.local), ds_out_(local_.MakeOutput()) {
+  if (arm == nullptr || world == nullptr) Fail("needs an arm and a world mailbox");
+  if (!(p.goal_normal_W.norm() > 0.0) || !p.goal_normal_W.allFinite()) Fail("goal_normal must be a non-zero vector");
+  if (!(p.push_depth_m >= 0.0)) Fail("push_depth_m must be >= 0");
+  for (double d : {p.appro_s, p.push_s, p.release_s, p.depart_s}) {
+    if (!(d > 0.0)) Fail("phase durations (appro_s, push_s, release_s, depart_s) must be > 0");
+  }
+  if (!(p.approach_standoff_m > p.local.ds.tool_radius_m)) {
+    Fail("approach_standoff_m=" + std::to_string(p.approach_standoff_m) + " must exceed the tool radius " +
+         std::to_string(p.local.ds.tool_radius_m));
+  }
+  if (!(p.goal_tolerance_m > 0.0) || !(p.settle_speed_mps > 0.0)) Fail("goal_tolerance_m and settle_speed_mps must be > 0");
+  if (!(p.retract_speed_mps > 0.0) || !(p.retract_distance_m > 0.0)) Fail("retract_speed_mps and retract_distance_m must be > 0");
+  if (!(p.tissue_influence_m > 0.0)) Fail("tissue_influence_m must be > 0");
+  if (!(p.rcm_exclusion_m >= 0.0)) Fail("rcm_exclusion_m must be >= 0");
+  rcm_W_ = arm->rcm_W();
+  normal_W_ = p.goal_normal_W.normalized();
+  approach_W_ = p.goal_W + p.approach_standoff_m * normal_W_;
+  push_W_ = p.goal_W - p.push_depth_m * normal_W_;
+  params_.map.rcm_W = rcm_W_;
+  params_.map.axis_W = (p.goal_W - rcm_W_).normalized();
+  params_.map.r_tool_m = p.local.ds.tool_radius_m;
+  try {
+    params_.map.Validate();
+  } catch (const Error& e) {
+    Fail(std::string("depth map: ") + e.what());
+  }
+  segments_.reserve(p.dtr.max_cps);
+  dtr_obstacles_.resize(p.dtr.max_obstacles);
+  shared_obstacles_.resize(p.dtr.max_obstacles);
+  ds_obstacles_.resize(p.local.ds.max_obstacles);
+  shared_ds_.resize(p.local.ds.max_obstacles);
+  planned_.reserve(p.max_samples);
+  executed_.reserve(p.max_samples / 10 + 1);
+  phase_error_.fill(NAN);
+  CartesianState m;
+  if (arm->measured_cp(0.0, &m)) {
+    local_tip_ = reference_.tip_W = measured_tip_ = m.T_W_tip.translation();
+    measured_stamp_s_ = m.stamp_s;
+  }
+  have_local_ = true;
+}
+
+TaskState TaskController::state() const noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  return command_.state;
+}
+
+bool TaskController::completed() const noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  return completed_flag_;
+}
+
+bool TaskController::finished() const noexcept {
+  std::lock_guard<std::mutex> lock(mu_);
+  return completed_flag_ || IsSafetyState(command_.state);
+}
+
+std::shared_ptr<const mapping::DepthMap> TaskController::depth_map() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return map_;
+}
+
+void TaskController::ControlPoints(std::vector<Vec3>* cps, std::vector<Vec3>* original) const {
+  *cps = dtr_.cps();
+  *original = dtr_.original_cps();
+}
+
+double TaskController::phase_goal_error_m(TaskState s) const noexcept {
+  return phase_error_[static_cast<std::size_t>(s)];
+}
+
+Vec3 TaskController::PhaseGoal(TaskState s) const noexcept {
+  switch (s) {
+    case TaskState::kAppro: return approach_W_;
+    case TaskState::kPush:
+    case TaskState::kHold: return push_W_;
+    case TaskState::kRelease: return approach_W_;
+    case TaskState::kDepart: return params_.safe_W;
+    default: return reference_.tip_W;
+  }
+}
+
+void TaskController::StepMaps(double t_s) noexcept {
+  (void)t_s;
+  const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+  if (!w || !w->scene) return;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (w->version == maps_version_) return;
+  }
+  // The depth map of the commanded tool's RCM (DESIGN.md), r_tool = the tool radius: the DTR's
+  // collision test of its CPs (§II-A) and the DM^k windows.
+  std::shared_ptr<const mapping::DepthMap> map;
+  try {
+    map = std::make_shared<const mapping::DepthMap>(w->scene->ComputeDepthMap(params_.map));
+  } catch (...) {
+    map = nullptr;  // an allocation failure: the planners keep the previous map (and its age)
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  if (map) map_ = std::move(map);
+  maps_version_ = w->version;
+  world_stamp_s_ = w->stamp_s;
+  const std::size_t n = std::min({w->instruments.size(), shared_obstacles_.size(), shared_ds_.size()});
+  for (std::size_t i = 0; i < n; ++i) {
+    const mapping::InstrumentTrack& tr = w->instruments[i];
+    shared_obstacles_[i] = {tr.capsule(), Vec3::Zero(), tr.tip_velocity_W};
+    planning::DsObstacle& o = shared_ds_[i];
+    o.capsule = tr.capsule();
+    o.motion = planning::DsObstacle::Motion::kPivot;  // axis.a is its RCM
+    o.velocity_a = Vec3::Zero();
+    o.velocity_b = tr.tip_velocity_W;
+  }
+  shared_obstacle_count_ = shared_ds_count_ = n;
+}
+
+void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) noexcept {
+  Command c;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    c = command_;
+  }
+  ++c.phase;
+  c.state = s;
+  c.tissue_is_obstacle = true;
+  dtr_active_ = false;
+  const auto plan = [&](const planning::TrajectoryGoal& goal, const Vec3& start_dir, double duration) {
+    if (dtr_.Plan(rcm_W_, tip_ref, start_dir, goal) != Status::kOk) return false;
+    dtr_active_ = true;
+    plan_t0_s_ = t_s;
+    plan_duration_s_ = duration;
+    c.mode = Mode::kSpline;
+    return true;
+  };
+  bool ok = true;
+  switch (s) {
+    case TaskState::kAppro: {
+      const Vec3 d = approach_W_ - tip_ref;
+      ok = plan({approach_W_, -normal_W_, true}, d.norm() > 0 ? Vec3(d.normalized()) : -normal_W_, params_.appro_s);
+      break;
+    }
+    case TaskState::kDepart: {
+      const Vec3 d = params_.safe_W - tip_ref;
+      ok = d.norm() > 0 && plan({params_.safe_W, d.normalized(), false}, normal_W_, params_.depart_s);
+      break;
+    }
+    case TaskState::kPush:
+      c.mode = Mode::kStraight;
+      c.tissue_is_obstacle = false;  // contact is the task; instruments still modulate
+      c.target = {t_s + params_.push_s, push_W_, Vec3::Zero()};
+      break;
+    case TaskState::kHold:
+      c.mode = Mode::kStraight;
+      c.tissue_is_obstacle = false;
+      c.target = {t_s, push_W_, Vec3::Zero()};
+      break;
+    case TaskState::kRelease:
+      c.mode = Mode::kStraight;
+      c.tissue_is_obstacle = false;
+      c.target = {t_s + params_.release_s, approach_W_, Vec3::Zero()};
+      break;
+    case TaskState::kZEmergency: c.mode = Mode::kRetract; break;
+    case TaskState::kIdle:
+    case TaskState::kNoSolution: c.mode = Mode::kStill; break;
+  }
+  if (!ok) {
+    fsm_.Enter(TaskState::kNoSolution, t_s, "global planner cannot plan the phase (start at its goal, or too many control points)");
+    c.state = TaskState::kNoSolution;
+    c.mode = Mode::kStill;
+  }
+  if (dtr_active_) {
+    c.target = {t_s + plan_duration_s_, dtr_.cps().back(), Vec3::Zero()};
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  command_ = c;
+}
+
+void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept {
+  const std::shared_ptr<const mapping::DepthMap> map = [&] {
+    std::lock_guard<std::mutex> lock(mu_);
+    return map_;
+  }();
+  std::size_t n_obs;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    n_obs = shared_obstacle_count_;
+    std::copy_n(shared_obstacles_.begin(), n_obs, dtr_obstacles_.begin());
+  }
+  dtr_report_ = dtr_.Step(tip_ref, std::span(dtr_obstacles_.data(), n_obs), map.get(), kGlobalDt);
+  const std::size_t n = dtr_.cps().size();
+  const double knot = plan_duration_s_ / static_cast<double>(n - 1);
+  // The spline of eqs. (1)–(3): CP i at t0 + i·knot, interior velocities (CP_{i+1} − CP_{i−1}) / (2 knot),
+  // at rest at both ends (the task starts and stops each phase at rest).
+  dtr_.Spline(plan_t0_s_, knot, 0.5 / knot, Vec3::Zero(), Vec3::Zero(), &segments_);
+  const double tau = (t_s - plan_t0_s_) / knot;
+  const std::size_t k = std::min(n - 1, static_cast<std::size_t>(std::max(0.0, std::floor(tau))) + 1);
+  const double t_k = plan_t0_s_ + static_cast<double>(k) * knot;
+  const Vec3 v_k = k + 1 < n ? segments_[k - 1].Velocity(t_k) : Vec3::Zero();
+  std::lock_guard<std::mutex> lock(mu_);
+  command_.target = {t_k, dtr_.cps()[k], v_k};
+}
+
+void TaskController::StepGlobal(double t_s) noexcept {
+  Reference ref;
+  Vec3 measured;
+  double speed, world_stamp;
+  bool fault;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    ref = reference_;
+    measured = measured_tip_;
+    speed = measured_speed_;
+    world_stamp = world_stamp_s_;
+    fault = arm_fault_;
+  }
+  FsmInputs in;
+  in.t_s = t_s;
+  in.start = start_.load(std::memory_order_acquire);
+  const TaskState s = fsm_.state();
+  if (s == TaskState::kIdle && in.start) {
+    // Every goal of the task must be reachable before it starts (paper: No solution otherwise).
+    const char* names[3] = {"approach pose", "push point", "safe pose"};
+    const Vec3 goals[3] = {approach_W_, push_W_, params_.safe_W};
+    for (int g = 0; g < 3 && in.goals.ok; ++g) {
+      const Reachability r = arm_->Reachable(goals[g]);
+      if (!r.ok) {
+        in.goals.ok = false;
+        std::snprintf(in.goals.reason.data(), in.goals.reason.size(), "%s: %.140s", names[g], r.reason.data());
+      }
+    }
+  }
+  const Vec3 goal = PhaseGoal(s);
+  in.motion_done = (measured - goal).norm() <= params_.goal_tolerance_m && speed <= params_.settle_speed_mps &&
+                   (ref.tip_W - goal).norm() <= 0.5 * params_.goal_tolerance_m;
+  in.dtr_status = dtr_active_ ? dtr_report_.status : Status::kOk;
+  in.dtr_blocked_cp = dtr_report_.blocked_cp;
+  in.ds_status = ref.phase == command_phase_seen_ ? ref.status : Status::kOk;
+  in.ds_obstacle_is_tissue = ref.critical_is_tissue;
+  in.ds_gap_m = ref.critical_gap_m;
+  in.map_age_s = world_stamp >= 0.0 ? t_s - world_stamp : INFINITY;
+  in.contact_depth_m = (params_.goal_W - measured).dot(normal_W_);
+  in.push_depth_m = params_.push_depth_m;
+  in.arm_fault = fault;
+  const bool was_completed = fsm_.completed();
+  if (fsm_.Evaluate(in)) {
+    if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
+    EnterPhase(fsm_.state(), t_s, ref.tip_W);
+    std::lock_guard<std::mutex> lock(mu_);
+    command_phase_seen_ = command_.phase;
+  } else if (!was_completed && fsm_.completed()) {
+    phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
+    dtr_active_ = false;
+    std::lock_guard<std::mutex> lock(mu_);
+    completed_flag_ = true;
+    command_.mode = Mode::kStill;
+    ++command_.phase;
+    command_phase_seen_ = command_.phase;
+  }
+  if (dtr_active_) UpdateGlobalPlan(t_s, ref.tip_W);
+}
+
+void TaskController::StepLocal(double t_s) noexcept {
+  Command c;
+  std::size_t n_obs;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    c = command_;
+    n_obs = shared_ds_count_;
+    std::copy_n(shared_ds_.begin(), n_obs, ds_obstacles_.begin());
+  }
+  shared_count_at_step_ = n_obs;  // obstacles past these are tissue
+  Status status = Status::kOk;
+  bool critical_is_tissue = false;
+  double critical_gap = INFINITY;
+  if (c.phase != local_phase_) {
+    local_phase_ = c.phase;
+    if (c.mode == Mode::kSpline || c.mode == Mode::kStraight) local_.Reset(t_s, local_tip_, Vec3::Zero(), c.target);
+  }
+  switch (c.mode) {
+    case Mode::kStill: break;
+    case Mode::kRetract: {
+      // Z-emergency: along the tool axis towards the RCM, never past retract_distance_m from it.
+      const Vec3 d = local_tip_ - rcm_W_;
+      const double len = d.norm();
+      if (len > params_.retract_distance_m) {
+        local_tip_ = rcm_W_ + d * (std::max(params_.retract_distance_m, len - params_.retract_speed_mps * kLocalDt) / len);
+      }
+      break;
+    }
+    case Mode::kSpline:
+    case Mode::kStraight: {
+      const planning::ControlPointTarget& cur = local_.target();
+      if (cur.time_s != c.target.time_s || cur.position != c.target.position || cur.velocity != c.target.velocity) {
+        local_.SetTarget(c.target);
+      }
+      // Tissue enters the DS layer as its closest point to the rod (a zero-size capsule).
+      if (c.tissue_is_obstacle && n_obs < ds_obstacles_.size()) {
+        const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+        if (w && w->scene) {
+          const Vec3 d = local_tip_ - rcm_W_;
+          const double len = d.norm();
+          const Vec3 from = len > params_.rcm_exclusion_m ? Vec3(rcm_W_ + d * (params_.rcm_exclusion_m / len)) : local_tip_;
+          const Capsule rod{{from, local_tip_}, 0.0};
+          const std::optional<mapping::TissueDistance> td = w->scene->DistanceToTissue(rod, params_.tissue_influence_m);
+          if (td) {
+            planning::DsObstacle& o = ds_obstacles_[n_obs++];
+            o.capsule = {{td->tissue_point_W, td->tissue_point_W}, 0.0};
+            o.motion = planning::DsObstacle::Motion::kEndpoints;
+            o.velocity_a = o.velocity_b = Vec3::Zero();
+          }
+        }
+      }
+      status = local_.Step(rcm_W_, std::span<const planning::DsObstacle>(ds_obstacles_.data(), n_obs), kLocalDt, &ds_out_);
+      local_tip_ = local_.tip();
+      if (ds_out_.closest_obstacle >= 0 && static_cast<std::size_t>(ds_out_.closest_obstacle) < ds_out_.obstacles.size()) {
+        critical_is_tissue = static_cast<std::size_t>(ds_out_.closest_obstacle) >= shared_count_at_step_;
+        critical_gap = ds_out_.obstacles[static_cast<std::size_t>(ds_out_.closest_obstacle)].gap_m;
+      }
+      break;
+    }
+  }
+  if (planned_.size() < planned_.capacity()) planned_.push_back({t_s, local_tip_, c.state, status});
+  std::lock_guard<std::mutex> lock(mu_);
+  reference_ = {local_tip_, status, c.phase, critical_is_tissue, critical_gap};
+}
+
+void TaskController::StepArm(double t_s) noexcept {
+  Vec3 tip;
+  TaskState s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    tip = reference_.tip_W;
+    s = command_.state;
+  }
+  Pose3 goal = Pose3::Identity();
+  goal.translation() = tip;
+  const Status cmd = arm_->servo_cp(t_s, goal);
+  CartesianState m;
+  const bool ok = arm_->measured_cp(t_s, &m);
+  const bool fault = !ok || arm_->operating_state() == OperatingState::kFault;
+  if (executed_.size() < executed_.capacity()) {
+    executed_.push_back({t_s, ok ? Vec3(m.T_W_tip.translation()) : Vec3::Constant(NAN), s, cmd});
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  if (ok) {
+    const Vec3 p = m.T_W_tip.translation();
+    const double dt = m.stamp_s - measured_stamp_s_;
+    measured_speed_ = dt > 0.0 ? (p - measured_tip_).norm() / dt : measured_speed_;
+    measured_tip_ = p;
+    measured_stamp_s_ = m.stamp_s;
+  }
+  arm_fault_ = fault;
+}
+
+}  // namespace trocar::control

@@ -1,0 +1,139 @@
+#include "trocar/control/task_fsm.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+#include "trocar/common/assert.hpp"
+
+namespace trocar::control {
+
+std::string_view ToString(TaskState s) noexcept {
+  switch (s) {
+    case TaskState::kIdle: return "Idle";
+    case TaskState::kAppro: return "Appro";
+    case TaskState::kPush: return "Push";
+    case TaskState::kHold: return "Hold";
+    case TaskState::kRelease: return "Release";
+    case TaskState::kDepart: return "Depart";
+    case TaskState::kZEmergency: return "Z-emergency";
+    case TaskState::kNoSolution: return "No-solution";
+  }
+  return "?";
+}
+
+TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
+  TROCAR_THROW_UNLESS(p.perception_timeout_s > 0.0, "perception_timeout_s=", p.perception_timeout_s);
+  TROCAR_THROW_UNLESS(p.no_solution_persist_s >= 0.0, "no_solution_persist_s=", p.no_solution_persist_s);
+  TROCAR_THROW_UNLESS(p.ds_emergency_persist_s >= 0.0, "ds_emergency_persist_s=", p.ds_emergency_persist_s);
+  TROCAR_THROW_UNLESS(p.over_push_m > 0.0, "over_push_m=", p.over_push_m);
+  TROCAR_THROW_UNLESS(p.hold_s >= 0.0, "hold_s=", p.hold_s);
+}
+
+void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
+  if (count_ < kLogCapacity) {
+    Transition& tr = log_[count_];
+    tr.t_s = t_s;
+    tr.from = state_;
+    tr.to = to;
+    const std::size_t n = reason.size() < tr.reason.size() - 1 ? reason.size() : tr.reason.size() - 1;
+    for (std::size_t i = 0; i < n; ++i) tr.reason[i] = reason[i];
+    tr.reason[n] = '\0';
+  }
+  ++count_;
+  state_ = to;
+  entered_s_ = t_s;
+  no_solution_since_s_ = -1.0;
+  ds_emergency_since_s_ = -1.0;
+  visited_ |= 1u << static_cast<unsigned>(to);
+}
+
+bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
+  char why[200];
+  const TaskState s = state_;
+  if (IsSafetyState(s)) return false;  // terminal: the operator takes over
+  if (s == TaskState::kDepart && completed_) return false;
+  const bool moving = s != TaskState::kIdle;
+  // Safety guards first, in order of severity.
+  if (moving && in.arm_fault) {
+    Enter(TaskState::kZEmergency, in.t_s, "arm fault: the arm reports a fault or stopped answering");
+    return true;
+  }
+  if (moving && !(in.map_age_s <= params_.perception_timeout_s)) {
+    std::snprintf(why, sizeof why, "stale perception: no fresh map for %.3f s (timeout %.3f s)", in.map_age_s,
+                  params_.perception_timeout_s);
+    Enter(TaskState::kZEmergency, in.t_s, why);
+    return true;
+  }
+  if (moving && in.ds_status == Status::kEmergency) {
+    if (ds_emergency_since_s_ < 0.0) ds_emergency_since_s_ = in.t_s;
+  } else {
+    ds_emergency_since_s_ = -1.0;
+  }
+  if (ds_emergency_since_s_ >= 0.0 && in.t_s - ds_emergency_since_s_ >= params_.ds_emergency_persist_s) {
+    std::snprintf(why, sizeof why,
+                  "local planner emergency for %.2f s: %s %.4f m from its safety margin (inside it, or no admissible "
+                  "velocity keeps it out)",
+                  in.t_s - ds_emergency_since_s_, in.ds_obstacle_is_tissue ? "tissue" : "an instrument", in.ds_gap_m);
+    Enter(TaskState::kZEmergency, in.t_s, why);
+    return true;
+  }
+  if ((s == TaskState::kPush || s == TaskState::kHold) &&
+      in.contact_depth_m > in.push_depth_m + params_.over_push_m) {
+    std::snprintf(why, sizeof why, "over-push: contact depth %.4f m exceeds push depth %.4f m + %.4f m",
+                  in.contact_depth_m, in.push_depth_m, params_.over_push_m);
+    Enter(TaskState::kZEmergency, in.t_s, why);
+    return true;
+  }
+  if (s == TaskState::kAppro || s == TaskState::kDepart) {
+    if (in.dtr_status == Status::kNoSolution) {
+      if (no_solution_since_s_ < 0.0) no_solution_since_s_ = in.t_s;
+      if (in.t_s - no_solution_since_s_ >= params_.no_solution_persist_s) {
+        std::snprintf(why, sizeof why, "global planner: control point %d blocked in its whole depth-map window for %.2f s",
+                      in.dtr_blocked_cp, in.t_s - no_solution_since_s_);
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
+    } else {
+      no_solution_since_s_ = -1.0;
+    }
+  }
+  switch (s) {
+    case TaskState::kIdle:
+      if (!in.start) return false;
+      if (!in.goals.ok) {
+        std::snprintf(why, sizeof why, "unreachable goal: %.160s", in.goals.reason.data());
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
+      Enter(TaskState::kAppro, in.t_s, "start: goals reachable");
+      return true;
+    case TaskState::kAppro:
+      if (!in.motion_done) return false;
+      Enter(TaskState::kPush, in.t_s, "approach pose reached along the surface normal");
+      return true;
+    case TaskState::kPush:
+      if (!in.motion_done) return false;
+      std::snprintf(why, sizeof why, "push depth reached: contact %.4f m", in.contact_depth_m);
+      Enter(TaskState::kHold, in.t_s, why);
+      return true;
+    case TaskState::kHold:
+      if (in.t_s - entered_s_ < params_.hold_s) return false;
+      std::snprintf(why, sizeof why, "held %.2f s", in.t_s - entered_s_);
+      Enter(TaskState::kRelease, in.t_s, why);
+      return true;
+    case TaskState::kRelease:
+      if (!in.motion_done) return false;
+      Enter(TaskState::kDepart, in.t_s, "released: back at the approach pose");
+      return true;
+    case TaskState::kDepart:
+      if (!in.motion_done) return false;
+      completed_ = true;  // not a transition: reported by completed()
+      return false;
+    case TaskState::kZEmergency:
+    case TaskState::kNoSolution:
+      return false;
+  }
+  return false;
+}
+
+}  // namespace trocar::control

@@ -1,0 +1,157 @@
+#include "trocar/control/world_model.hpp"
+
+#include <chrono>
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+
+#include "trocar/common/labels.hpp"
+
+namespace trocar::control {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
+
+// Distance from p to the capsule's surface (negative inside).
+double CapsuleGap(const Capsule& c, const Vec3& p) {
+  return (ClosestPointOnSegment(c.axis, p) - p).norm() - c.radius_m;
+}
+
+}  // namespace
+
+WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const WorldModelParams& p)
+    : params_(p), T_W_C_(T_W_C), depth_(calib, p.depth), segmenter_(p.segmentation), rcm_tracker_(p.rcm_tracker),
+      map_(p.map), scene_(p.scene), tracks_(p.tracks) {
+  if (!(p.commanded_distance_m > 0.0) || !(p.commanded_angle_rad > 0.0) || !(p.unseen_shaft_m >= 0.0) ||
+      !(p.instrument_clearance_m >= 0.0) || p.instrument_dilation_px < 0 ||
+      !(p.max_depth_spread > 0.0)) {
+    throw InputError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m and "
+                     "instrument_clearance_m >= 0");
+  }
+}
+
+WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
+                                     const Capsule& commanded_rod_W, WorldMailbox* out) {
+  WorldModelReport rep;
+  const auto t0 = Clock::now();
+  depth_frame_ = depth_.Process(left, right);
+  const auto t1 = Clock::now();
+  seg_ = segmenter_.Segment(depth_frame_.points_C, depth_frame_.colour);
+  const auto t2 = Clock::now();
+  rep.timings.depth_ms = Ms(t0, t1);
+  rep.timings.segment_ms = Ms(t1, t2);
+
+  // Instruments: the commanded tool is recognised by its known rod and dropped; the others are
+  // tracked (their trocars from the axes over frames).
+  const Vec3 rod_dir = (commanded_rod_W.axis.b - commanded_rod_W.axis.a).normalized();
+  std::vector<perception::InstrumentDetection> others;
+  std::vector<Capsule> exclusion{{commanded_rod_W.axis, commanded_rod_W.radius_m}};
+  for (const perception::InstrumentDetection& d : seg_.instruments) {
+    const Vec3 tip = T_W_C_ * d.tip_C, base = T_W_C_ * d.base_C;
+    const Vec3 dir = T_W_C_.linear() * d.axis_dir_C;
+    const double near = std::max(CapsuleGap({commanded_rod_W.axis, 0.0}, tip), CapsuleGap({commanded_rod_W.axis, 0.0}, base));
+    const double angle = std::acos(std::clamp(std::abs(dir.dot(rod_dir)), 0.0, 1.0));
+    ++rep.instruments_detected;
+    if (near <= params_.commanded_distance_m + commanded_rod_W.radius_m && angle <= params_.commanded_angle_rad) {
+      ++rep.commanded_detected;
+      continue;
+    }
+    others.push_back(d);
+  }
+  const std::vector<int> ids = rcm_tracker_.Add(others);
+  for (std::size_t i = 0; i < others.size(); ++i) {
+    const perception::InstrumentDetection& d = others[i];
+    mapping::InstrumentTrack tr;
+    tr.id = ids[i];
+    tr.tip_W = T_W_C_ * d.tip_C;
+    tr.radius_m = d.radius_m;
+    tr.stamp_s = stamp_s;
+    const Vec3 dir = (T_W_C_.linear() * d.axis_dir_C).normalized();
+    tr.rcm_W = T_W_C_ * d.base_C - params_.unseen_shaft_m * dir;
+    for (const auto& t : rcm_tracker_.tracks()) {
+      if (t.id == tr.id && t.rcm.valid) tr.rcm_W = T_W_C_ * t.rcm.point;
+    }
+    for (const mapping::InstrumentTrack& prev : tracks_.tracks()) {
+      if (prev.id == tr.id && stamp_s > prev.stamp_s) tr.tip_velocity_W = (tr.tip_W - prev.tip_W) / (stamp_s - prev.stamp_s);
+    }
+    tracks_.Update(tr);
+  }
+  tracks_.Expire(stamp_s, &rep.expired_tracks);
+  std::vector<Capsule> capsules;
+  tracks_.Capsules(&capsules);
+  exclusion.insert(exclusion.end(), capsules.begin(), capsules.end());
+
+  // Tissue points in W; instrument pixels and points hugging an instrument are left out.
+  cv::Mat instrument = (seg_.labels >= kLabelFirstInstrument) & (seg_.labels < kLabelTissue);
+  if (params_.instrument_dilation_px > 0) {
+    const int k = 2 * params_.instrument_dilation_px + 1;
+    cv::dilate(instrument, instrument, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(k, k)));
+  }
+  // Depth discontinuities: the spread of z over each 3 × 3 neighbourhood (unknown pixels ignored).
+  cv::Mat z = depth_frame_.depth_m.clone(), z_lo = z.clone();
+  cv::patchNaNs(z, 0.0);
+  cv::patchNaNs(z_lo, 1e3);
+  cv::Mat z_max, z_min;
+  cv::dilate(z, z_max, cv::Mat());
+  cv::erode(z_lo, z_min, cv::Mat());
+  const cv::Mat& pts = depth_frame_.points_C;
+  points_W_.clear();
+  labels_.clear();
+  points_W_.reserve(pts.total());
+  labels_.reserve(pts.total());
+  for (int r = 0; r < pts.rows; ++r) {
+    const auto* row = pts.ptr<cv::Vec3f>(r);
+    const auto* lab = seg_.labels.ptr<std::uint16_t>(r);
+    const auto* near_instrument = instrument.ptr<std::uint8_t>(r);
+    const auto* hi = z_max.ptr<float>(r);
+    const auto* lo = z_min.ptr<float>(r);
+    for (int c = 0; c < pts.cols; ++c) {
+      const cv::Vec3f& q = row[c];
+      if (!std::isfinite(q[0]) || !std::isfinite(q[2])) continue;
+      if (hi[c] - lo[c] > params_.max_depth_spread * q[2]) continue;  // a flying pixel
+      const Vec3 p = T_W_C_ * Vec3(q[0], q[1], q[2]);
+      mapping::PointLabel l = lab[c] >= kLabelTissue && near_instrument[c] == 0 ? mapping::PointLabel::kTissue
+                                                                                : mapping::PointLabel::kInstrument;
+      if (l == mapping::PointLabel::kTissue) {
+        for (const Capsule& e : exclusion) {
+          if (CapsuleGap(e, p) < params_.instrument_clearance_m) {
+            l = mapping::PointLabel::kInstrument;
+            break;
+          }
+        }
+      }
+      rep.tissue_points += l == mapping::PointLabel::kTissue;
+      points_W_.push_back(p);
+      labels_.push_back(l);
+    }
+  }
+  changes_.clear();
+  const auto t3 = Clock::now();
+  map_.Integrate(points_W_, labels_, T_W_C_.translation(), &changes_);
+  const auto t4 = Clock::now();
+  rep.voxels_flipped = changes_.size();
+  if (!scene_built_) {
+    scene_.SetVoxels(map_.OccupiedVoxels());
+    scene_.SetCapsules(capsules);
+    scene_.Commit();
+    scene_built_ = true;
+    rep.chunks_rebuilt = scene_.num_chunks();
+  } else {
+    rep.chunks_rebuilt = scene_.ApplyVoxelChanges(changes_, map_.resolution_m());
+    scene_.UpdateCapsules(capsules);
+  }
+  auto w = std::make_shared<WorldSnapshot>();
+  w->scene = scene_.Snapshot();
+  w->instruments = tracks_.tracks();
+  w->stamp_s = stamp_s;
+  w->version = ++version_;
+  out->Publish(std::move(w));
+  const auto t5 = Clock::now();
+  rep.timings.integrate_ms = Ms(t3, t4);
+  rep.timings.scene_ms = Ms(t4, t5);
+  rep.timings.total_ms = Ms(t0, t5);
+  return rep;
+}
+
+}  // namespace trocar::control

@@ -1,0 +1,244 @@
+#include "closed_loop.hpp"
+
+#include <opencv2/imgproc.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <sstream>
+
+#include "trocar/common/labels.hpp"
+#include "trocar/common/segment.hpp"
+#include "trocar/datasets/dvrk_io.hpp"
+
+namespace trocar::cli {
+namespace {
+
+using control::TaskState;
+
+// The first `cannula_m` of a shaft from its trocar lies in the port through the abdominal wall:
+// the wall around the trocar is not an obstacle of that instrument.
+constexpr double kCannulaM = 0.015;
+
+// The part of a capsule farther than `clip` from the RCM along its axis (nullopt: none of it).
+std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip) {
+  Capsule out = c;
+  const Vec3 u = c.axis.b - c.axis.a;
+  const double len = u.norm();
+  if (len <= 0.0) return (c.axis.a - rcm).norm() > clip ? std::optional<Capsule>(c) : std::nullopt;
+  const Vec3 d = u / len;
+  const double sa = (c.axis.a - rcm).dot(d), sb = (c.axis.b - rcm).dot(d);
+  if (sb <= clip) return std::nullopt;
+  if (sa < clip) out.axis.a = c.axis.a + (clip - sa) * d;
+  return out;
+}
+
+// True surface gap between the commanded tool's capsules and the tissue triangles (exact
+// segment–triangle distances; a triangle whose first vertex is farther than the best gap plus
+// its longest edge cannot be nearer).
+double TissueGap(const std::vector<Capsule>& tool, const std::vector<datasets::SyntheticRenderer::LabelledTriangle>& tris) {
+  double best = INFINITY;
+  for (const Capsule& c : tool) {
+    double best_axis = INFINITY;
+    for (const auto& t : tris) {
+      const double edge = std::max({(t.b - t.a).norm(), (t.c - t.b).norm(), (t.a - t.c).norm()});
+      if ((ClosestPointOnSegment(c.axis, t.a) - t.a).norm() - edge > best_axis) continue;
+      best_axis = std::min(best_axis, SegmentTriangleDistance(c.axis, t.a, t.b, t.c));
+    }
+    best = std::min(best, best_axis - c.radius_m);
+  }
+  return best;
+}
+
+cv::Mat Overlay(const cv::Mat& left, const cv::Mat& labels_w, TaskState s, double t) {
+  cv::Mat out = left.clone();
+  cv::Mat labels;
+  cv::resize(labels_w, labels, left.size(), 0, 0, cv::INTER_NEAREST);
+  for (int r = 0; r < out.rows; ++r) {
+    auto* px = out.ptr<cv::Vec3b>(r);
+    const auto* l = labels.ptr<std::uint16_t>(r);
+    for (int c = 0; c < out.cols; ++c) {
+      if (l[c] >= kLabelFirstInstrument && l[c] < kLabelTissue) {
+        px[c] = cv::Vec3b(static_cast<uchar>(px[c][0] / 2 + 127), static_cast<uchar>(px[c][1] / 2),
+                          static_cast<uchar>(px[c][2] / 2));
+      }
+    }
+  }
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "t = %.2f s  %s", t, std::string(control::ToString(s)).c_str());
+  cv::putText(out, buf, cv::Point(12, 28), cv::FONT_HERSHEY_SIMPLEX, 0.7, cv::Scalar(255, 255, 255), 2);
+  return out;
+}
+
+}  // namespace
+
+control::TaskControllerParams TaskParamsFor(const datasets::Scenario& sc, const datasets::InstrumentSpec& tool) {
+  control::TaskControllerParams p;
+  const datasets::TaskSpec& t = sc.task;
+  p.goal_W = t.goal_W;
+  p.goal_normal_W = t.goal_normal_W;
+  p.push_depth_m = t.push_depth_m;
+  p.safe_W = t.safe_W;
+  p.appro_s = t.appro_s;
+  p.push_s = t.push_s;
+  p.release_s = t.release_s;
+  p.depart_s = t.depart_s;
+  p.fsm.hold_s = t.hold_s;
+  p.local.ds.tool_radius_m = tool.shaft_radius_m;
+  p.dtr.tool_radius_m = tool.shaft_radius_m;
+  p.approach_standoff_m = tool.shaft_radius_m + p.local.ds.safety_margin_m + 0.006;
+  // The 20 Hz map of the tool's RCM: 60° about the direction to the goal at 2° × 3° (3,600 rays
+  // with the swept cylinder of the shaft radius: well inside the 50 ms of its thread).
+  p.map.theta_max_rad = 60.0 * M_PI / 180.0;
+  p.map.n_theta = 30;
+  p.map.n_phi = 120;
+  p.map.r_max_m = 0.25;
+  p.rcm_exclusion_m = kCannulaM;
+  return p;
+}
+
+ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<void(double, double)>& progress) {
+  const auto wall0 = std::chrono::steady_clock::now();
+  datasets::Scenario sc = o.scenario;
+  if (o.goal_W) sc.task.goal_W = *o.goal_W;
+  sc.Validate();
+  std::size_t ci = sc.instruments.size();
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
+    if (sc.instruments[i].name == sc.task.commanded_instrument) ci = i;
+  }
+  if (ci == sc.instruments.size()) throw InputError("scenario: task.commanded_instrument names no instrument");
+  std::size_t ji = sc.instruments.size();
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
+    if (sc.instruments[i].name == o.jump_instrument) ji = i;
+  }
+  const datasets::InstrumentSpec& tool = sc.instruments[ci];
+  const Vec3 trocar = tool.trocar_W;
+  datasets::SyntheticRenderer renderer(sc);
+
+  // The simulated PSM: base at the trocar, turned so that the shaft at zero yaw and pitch points at
+  // the goal (the set-up joints place it so in the operating room).
+  const DhChain chain = datasets::ReadDvrkArmWithTool(o.arm_file, o.tool_file);
+  std::vector<double> qz(chain.size(), 0.0);
+  qz[2] = std::clamp(0.1, chain.joints()[2].q_min, chain.joints()[2].q_max);
+  control::SimulatedRcmArmParams ap;
+  ap.chain = chain;
+  ap.T_W_base.setIdentity();
+  ap.T_W_base.translation() = trocar;
+  ap.T_W_base.linear() = Eigen::Quaterniond::FromTwoVectors(chain.T_base_tip(qz).translation().normalized(),
+                                                            (sc.task.goal_W - trocar).normalized())
+                             .toRotationMatrix();
+  ap.latency_s = o.latency_s;
+  const Vec3 tip0 = renderer.ScriptedStates(0.0)[ci].tip_W;
+  control::JointState hint, q0js;
+  hint.size = chain.size();
+  for (std::size_t i = 0; i < chain.size(); ++i) hint.position[i] = qz[i];
+  control::Reachability why;
+  if (control::SimulatedRcmArm(ap, qz, 0.0).InverseKinematics(tip0, hint, &q0js, &why) != Status::kOk) {
+    throw InputError("scenario: instrument '" + tool.name + "': its first tip is outside the PSM's workspace: " +
+                     why.reason.data());
+  }
+  std::vector<double> q0(q0js.position.begin(), q0js.position.begin() + static_cast<long>(chain.size()));
+  control::SimulatedRcmArm arm(ap, q0, 0.0);
+
+  control::WorldModelParams wp;
+  wp.depth.rectifier.working_width_px = o.working_width;
+  wp.scene.view_origin_W = trocar;
+  wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
+  control::WorldMailbox mailbox;
+  control::WorldModel world(renderer.calibration(), renderer.T_W_C(), wp);
+  control::TaskControllerParams tp = TaskParamsFor(sc, tool);
+  control::TaskController controller(tp, &arm, &mailbox);
+
+  ClosedLoopResult res;
+  res.goal_W = sc.task.goal_W;
+  res.approach_W = controller.approach_W();
+  res.push_W = controller.push_W();
+  res.safe_W = sc.task.safe_W;
+  const double full = o.start_delay_s + sc.task.appro_s + sc.task.push_s + sc.task.hold_s + sc.task.release_s +
+                          sc.task.depart_s + 15.0;
+  const double duration = o.max_duration_s >= 0.0 ? std::min(o.max_duration_s, full) : full;
+  res.frames.reserve(static_cast<std::size_t>(duration * sc.fps) + 2);
+  long frame_index = 0;
+  control::Scheduler sched;
+  const bool wall = o.clock == control::ClockMode::kWall;
+  sched.AddLoop("perception", 1.0 / sc.fps, [&](double t) {
+    if (o.perception_stops_at_s >= 0.0 && t >= o.perception_stops_at_s) return;  // the camera went dark
+    control::CartesianState m;
+    arm.measured_cp(t, &m);
+    const Vec3 tip = m.T_W_tip.translation();
+    std::vector<datasets::InstrumentState> states = renderer.ScriptedStates(t);
+    states[ci].tip_W = tip;
+    states[ci].wrist.reset();  // the arm keeps the wrist straight
+    if (o.jump_at_s >= 0.0 && t >= o.jump_at_s && ji < states.size()) {
+      states[ji].tip_W = o.jump_tip_W;
+      states[ji].wrist.reset();
+    }
+    const datasets::StereoFrame frame = renderer.Render(frame_index, t, &states);
+    FrameRecord rec;
+    rec.t_s = t;
+    rec.state = controller.state();
+    rec.tip_W = tip;
+    rec.perception = world.Process(frame.left, frame.right, t, Capsule{{trocar, tip}, tool.shaft_radius_m}, &mailbox);
+    std::vector<Capsule> mine;
+    std::vector<Capsule> others;
+    for (const auto& c : renderer.Capsules()) {
+      (c.label == kLabelFirstInstrument + ci ? mine : others).push_back(c.capsule);
+    }
+    for (std::size_t i = 0; i < states.size(); ++i) {
+      if (i != ci) rec.other_tips_W.push_back(states[i].tip_W);
+    }
+    for (const Capsule& a : mine) {
+      for (const Capsule& b : others) rec.clearance_instruments_m = std::min(rec.clearance_instruments_m, Distance(a, b).distance_m);
+    }
+    std::vector<Capsule> inside;
+    for (const Capsule& a : mine) {
+      if (const auto clipped = ClipFromRcm(a, trocar, kCannulaM)) inside.push_back(*clipped);
+    }
+    rec.clearance_tissue_m = TissueGap(inside, renderer.Triangles());
+    if (o.keep_frame_every > 0 && frame_index % o.keep_frame_every == 0) {
+      res.kept_frames.emplace_back(t, Overlay(frame.left, world.last_segmentation().labels, rec.state, t));
+    }
+    res.frames.push_back(std::move(rec));
+    ++frame_index;
+    if (progress) progress(t, duration);
+  }, {.nice = wall ? 10 : 0});
+  sched.AddLoop("maps", 0.05, [&](double t) { controller.StepMaps(t); });
+  sched.AddLoop("dtr", 0.01, [&](double t) {
+    if (t >= o.start_delay_s) controller.Start();
+    controller.StepGlobal(t);
+  });
+  sched.AddLoop("ds", 0.005, [&](double t) { controller.StepLocal(t); });
+  sched.AddLoop("arm", 0.05, [&](double t) { controller.StepArm(t); });
+  sched.Run(o.clock, duration, [&] { return controller.finished(); });
+
+  res.loops = sched.stats();
+  res.planned = controller.planned();
+  res.executed = controller.executed();
+  const control::TaskFsm& fsm = controller.fsm();
+  for (std::size_t i = 0; i < fsm.num_logged(); ++i) res.transitions.push_back(fsm.transition(i));
+  res.states_visited = fsm.visited();
+  res.final_state = fsm.state();
+  res.completed = fsm.completed();
+  res.goal_error_m = -INFINITY;
+  for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kRelease, TaskState::kDepart}) {
+    const double e = controller.phase_goal_error_m(s);
+    if (std::isnan(e)) continue;
+    res.phase_errors.emplace_back(std::string(control::ToString(s)), e);
+    res.goal_error_m = std::max(res.goal_error_m, e);
+  }
+  if (res.phase_errors.empty()) res.goal_error_m = NAN;
+  for (const FrameRecord& f : res.frames) {
+    res.min_clearance_instruments_m = std::min(res.min_clearance_instruments_m, f.clearance_instruments_m);
+    const bool contact = f.state == TaskState::kPush || f.state == TaskState::kHold || f.state == TaskState::kRelease;
+    double& c = contact ? res.min_clearance_tissue_contact_m : res.min_clearance_tissue_free_m;
+    c = std::min(c, f.clearance_tissue_m);
+  }
+  res.last_depth_map = controller.depth_map();
+  controller.ControlPoints(&res.cps, &res.original_cps);
+  std::ostringstream bt;
+  world.tissue_map().WriteBinary(bt);
+  res.tissue_map_bt = bt.str();
+  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  return res;
+}
+
+}  // namespace trocar::cli

@@ -1,0 +1,80 @@
+#pragma once
+// The closed loop of `trocar demo` (and the fault tests): the synthetic scene is rendered, perceived,
+// mapped and planned for, and the simulated PSM moves the commanded instrument, which appears in the
+// next rendered frame.
+
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "trocar/control/scheduler.hpp"
+#include "trocar/control/task_controller.hpp"
+#include "trocar/control/world_model.hpp"
+#include "trocar/datasets/synthetic_scene.hpp"
+
+namespace trocar::cli {
+
+struct ClosedLoopOptions {
+  datasets::Scenario scenario;
+  std::filesystem::path arm_file, tool_file;  ///< dVRK PSM and tool kinematics
+  control::ClockMode clock = control::ClockMode::kSimulated;
+  int working_width = 320;      ///< Stereo matching width [px]
+  double start_delay_s = 0.5;   ///< The task starts once the map has seen this much
+  double latency_s = 0.02;      ///< Arm command latency
+  /// Fault injection (tests): perception frames stop after this time (< 0: never).
+  double perception_stops_at_s = -1.0;
+  /// Fault injection: from this time the named instrument's tip jumps to `jump_tip_W` (< 0: never).
+  double jump_at_s = -1.0;
+  std::string jump_instrument;
+  Vec3 jump_tip_W = Vec3::Zero();
+  /// Overrides of the task's goal (unreachable-goal tests).
+  std::optional<Vec3> goal_W;
+  /// Stops the run after this long (< 0: when the task ends, or its phases' time + 15 s).
+  double max_duration_s = -1.0;
+  /// Every this many frames a left frame with overlays is kept for the report (0: none).
+  int keep_frame_every = 40;
+};
+
+/// One perception frame of the run.
+struct FrameRecord {
+  double t_s = 0.0;
+  control::TaskState state = control::TaskState::kIdle;
+  Vec3 tip_W = Vec3::Zero();                 ///< Commanded tool, measured (rendered) tip
+  std::vector<Vec3> other_tips_W;            ///< The other instruments' true tips
+  double clearance_instruments_m = INFINITY; ///< True surface gap, commanded tool ↔ other instruments
+  double clearance_tissue_m = INFINITY;      ///< True surface gap, commanded tool ↔ tissue mesh
+  control::WorldModelReport perception;
+};
+
+struct ClosedLoopResult {
+  std::vector<FrameRecord> frames;
+  std::vector<control::TrajectorySample> planned, executed;
+  std::vector<control::Transition> transitions;
+  std::uint32_t states_visited = 0;
+  control::TaskState final_state = control::TaskState::kIdle;
+  bool completed = false;
+  std::vector<control::LoopStats> loops;
+  double goal_error_m = NAN;  ///< Largest phase goal error over the motion phases reached
+  std::vector<std::pair<std::string, double>> phase_errors;
+  double min_clearance_instruments_m = INFINITY;
+  double min_clearance_tissue_free_m = INFINITY;  ///< Outside the contact phases (Push, Hold, Release)
+  double min_clearance_tissue_contact_m = INFINITY;
+  std::shared_ptr<const mapping::DepthMap> last_depth_map;
+  std::vector<Vec3> cps, original_cps;
+  std::vector<std::pair<double, cv::Mat>> kept_frames;  ///< (t, left image with overlays)
+  std::string tissue_map_bt;                           ///< the final map, OctoMap binary
+  Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero(), goal_W = Vec3::Zero();
+  double wall_s = 0.0;
+};
+
+/// Runs the closed loop; `progress(t, duration)` is called after each perception frame.
+ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& options,
+                               const std::function<void(double, double)>& progress = {});
+
+/// The task controller's parameters for a scenario's task and commanded instrument.
+control::TaskControllerParams TaskParamsFor(const datasets::Scenario& sc, const datasets::InstrumentSpec& tool);
+
+}  // namespace trocar::cli

@@ -1,0 +1,66 @@
+// `trocar demo [SCENARIO] [--out DIR] [--clock sim|wall]`: the closed loop on the default
+// bladder-pushing scenario (or a scenario file), ending with the report.
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <iostream>
+#include <memory>
+
+#include "closed_loop.hpp"
+#include "commands.hpp"
+#include "run_outputs.hpp"
+#include "scenario_yaml.hpp"
+
+namespace trocar::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct DemoOptions {
+  std::string scenario, out = "demo", clock = "sim", arm, tool;
+  int working_width = 320;
+  double latency_s = 0.02;
+  double max_duration_s = -1.0;
+};
+
+}  // namespace
+
+Action AddDemoCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("demo", "The closed loop on the built-in bladder-pushing scenario, with its report");
+  auto o = std::make_shared<DemoOptions>();
+  o->arm = (fs::path(TROCAR_DATA_DIR) / "dvrk" / "kinematic_PSM.json").string();
+  o->tool = (fs::path(TROCAR_DATA_DIR) / "dvrk" / "tool_LARGE_NEEDLE_DRIVER_400006.json").string();
+  cmd->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
+  cmd->add_option("--out", o->out, "Output folder (metrics.json, report.html, trajectories, maps)")->capture_default_str();
+  cmd->add_option("--clock", o->clock, "sim: simulated clock (deterministic); wall: real time")
+      ->check(CLI::IsMember({"sim", "wall"}))->capture_default_str();
+  cmd->add_option("--arm", o->arm, "dVRK arm kinematics (JSON)")->capture_default_str();
+  cmd->add_option("--tool", o->tool, "dVRK tool kinematics (JSON)")->capture_default_str();
+  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
+  cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)");
+  return [o] {
+    ClosedLoopOptions c;
+    c.scenario = o->scenario.empty() ? datasets::DefaultScenario() : LoadScenario(o->scenario);
+    c.arm_file = o->arm;
+    c.tool_file = o->tool;
+    c.clock = o->clock == "wall" ? control::ClockMode::kWall : control::ClockMode::kSimulated;
+    c.working_width = o->working_width;
+    c.latency_s = o->latency_s;
+    c.max_duration_s = o->max_duration_s;
+    ProgressBar bar("s simulated");
+    const ClosedLoopResult r = RunClosedLoop(c, [&](double t, double total) { bar.Update(t, total); });
+    bar.Finish();
+    const nlohmann::json metrics = WriteClosedLoopOutputs(fs::path(o->out), c, r, o->clock);
+    std::cout << metrics.dump() << std::endl;
+    if (!r.completed) {
+      std::cerr << "trocar demo: the task did not complete: final state " << control::ToString(r.final_state)
+                << (r.transitions.empty() ? std::string() : std::string(" (") + r.transitions.back().reason.data() + ")")
+                << "\n";
+      return kExitFailure;
+    }
+    return kExitOk;
+  };
+}
+
+}  // namespace trocar::cli

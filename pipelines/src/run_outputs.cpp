@@ -1,0 +1,248 @@
+#include "run_outputs.hpp"
+
+#include <unistd.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/plot.hpp"
+
+namespace trocar::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Writer = std::function<void(const fs::path&)>;
+
+Writer Text(std::string content) {
+  return [content = std::move(content)](const fs::path& p) {
+    std::ofstream f(p, std::ios::binary);
+    f << content;
+    if (!f) throw Error(p.string() + ": cannot write");
+  };
+}
+
+std::string Num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.9g", v);
+  return buf;
+}
+
+std::string Xyz(const Vec3& v) { return Num(v.x()) + "," + Num(v.y()) + "," + Num(v.z()); }
+
+nlohmann::json Finite(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+std::string Html(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '<') o += "&lt;";
+    else if (c == '>') o += "&gt;";
+    else if (c == '&') o += "&amp;";
+    else o += c;
+  }
+  return o;
+}
+
+}  // namespace
+
+ProgressBar::ProgressBar(std::string unit) : unit_(std::move(unit)), tty_(::isatty(STDERR_FILENO) != 0), start_(Clock::now()) {}
+
+void ProgressBar::Update(double done, double total) {
+  done_ = done, total_ = total;
+  const double s = std::chrono::duration<double>(Clock::now() - start_).count();
+  const double frac = total > 0 ? std::clamp(done / total, 0.0, 1.0) : 1.0;
+  const int width = 30, filled = static_cast<int>(width * frac);
+  const int decile = static_cast<int>(10 * frac);
+  if (!tty_ && decile == last_decile_) return;
+  last_decile_ = decile;
+  std::fprintf(stderr, "%s[%s%s] %.1f/%.1f %s, %.1f s%s", tty_ ? "\r" : "", std::string(filled, '#').c_str(),
+               std::string(width - filled, ' ').c_str(), done, total, unit_.c_str(), s, tty_ ? "" : "\n");
+  std::fflush(stderr);
+}
+
+void ProgressBar::Finish() {
+  if (tty_) std::fprintf(stderr, "\n");
+}
+
+std::string PlannedCsv(const ClosedLoopResult& r) {
+  std::string s = "t,x,y,z,state,status\n";
+  for (const auto& p : r.planned) {
+    s += Num(p.t_s) + "," + Xyz(p.tip_W) + "," + std::string(control::ToString(p.state)) + "," +
+         std::string(ToString(p.status)) + "\n";
+  }
+  return s;
+}
+
+std::string ExecutedCsv(const ClosedLoopResult& r) {
+  std::string s = "t,x,y,z,state,command\n";
+  for (const auto& p : r.executed) {
+    s += Num(p.t_s) + "," + Xyz(p.tip_W) + "," + std::string(control::ToString(p.state)) + "," +
+         std::string(ToString(p.status)) + "\n";
+  }
+  return s;
+}
+
+nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptions& o, const ClosedLoopResult& r,
+                                      const std::string& clock) {
+  using nlohmann::json;
+  json m;
+  m["scenario"] = o.scenario.name;
+  m["clock"] = clock;
+  json visited = json::array({"Idle"});
+  for (const auto& t : r.transitions) visited.push_back(std::string(control::ToString(t.to)));
+  m["states_visited"] = visited;
+  m["final_state"] = std::string(control::ToString(r.final_state));
+  m["completed"] = r.completed;
+  m["min_clearance_m"] = {{"instruments", Finite(r.min_clearance_instruments_m)},
+                          {"tissue", Finite(r.min_clearance_tissue_free_m)},
+                          {"tissue_in_contact_phases", Finite(r.min_clearance_tissue_contact_m)}};
+  m["goal_error_m"] = Finite(r.goal_error_m);
+  json pe = json::object();
+  for (const auto& [name, e] : r.phase_errors) pe[name] = e;
+  m["phase_goal_error_m"] = pe;
+  json misses = json::object(), times = json::object(), runs = json::object();
+  for (const auto& l : r.loops) {
+    misses[l.name] = l.misses;
+    runs[l.name] = l.runs;
+    times[l.name] = {{"p50", l.Percentile(0.5)}, {"p90", l.Percentile(0.9)}, {"p99", l.Percentile(0.99)},
+                     {"max", l.Percentile(1.0)}, {"period_us", l.period_s * 1e6}};
+  }
+  m["deadline_misses"] = misses;
+  m["loop_runs"] = runs;
+  m["loop_time_us"] = times;
+  const auto perc = [&](auto get) {
+    std::vector<double> v;
+    for (const auto& f : r.frames) v.push_back(get(f.perception.timings));
+    std::sort(v.begin(), v.end());
+    const auto q = [&](double p) { return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)]; };
+    return json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
+  };
+  m["perception_ms"] = {{"depth", perc([](const auto& t) { return t.depth_ms; })},
+                        {"segment", perc([](const auto& t) { return t.segment_ms; })},
+                        {"integrate", perc([](const auto& t) { return t.integrate_ms; })},
+                        {"scene_update", perc([](const auto& t) { return t.scene_ms; })},
+                        {"total", perc([](const auto& t) { return t.total_ms; })}};
+  m["frames"] = r.frames.size();
+  json tr = json::array();
+  for (const auto& t : r.transitions) {
+    tr.push_back({{"t_s", t.t_s}, {"from", std::string(control::ToString(t.from))},
+                  {"to", std::string(control::ToString(t.to))}, {"reason", std::string(t.reason.data())}});
+  }
+  m["transitions"] = tr;
+  m["wall_time_s"] = r.wall_s;
+
+  // Per-frame records.
+  std::string frames = "t,state,tip_x,tip_y,tip_z,clearance_instruments_m,clearance_tissue_m,tissue_points,voxels_flipped,chunks_rebuilt,detected\n";
+  for (const auto& f : r.frames) {
+    frames += Num(f.t_s) + "," + std::string(control::ToString(f.state)) + "," + Xyz(f.tip_W) + "," +
+              Num(f.clearance_instruments_m) + "," + Num(f.clearance_tissue_m) + "," +
+              std::to_string(f.perception.tissue_points) + "," + std::to_string(f.perception.voxels_flipped) + "," +
+              std::to_string(f.perception.chunks_rebuilt) + "," + std::to_string(f.perception.instruments_detected) + "\n";
+  }
+  std::string fsm = "t,from,to,reason\n";
+  for (const auto& t : r.transitions) {
+    fsm += Num(t.t_s) + "," + std::string(control::ToString(t.from)) + "," + std::string(control::ToString(t.to)) +
+           ",\"" + std::string(t.reason.data()) + "\"\n";
+  }
+
+  // Plots: coordinates over time (paper Fig. 7), distances over time (Fig. 8), the path.
+  std::vector<std::pair<fs::path, Writer>> out;
+  const std::array<unsigned char, 3> blue{40, 90, 220}, red{220, 40, 40}, grey{150, 150, 150}, green{0, 150, 0};
+  const char* axes[3] = {"x", "y", "z"};
+  for (int a = 0; a < 3; ++a) {
+    datasets::PlotSeries tool{{}, blue, 2, false, true}, obst{{}, red, 2, false, true}, plan{{}, grey, 1, false, true};
+    for (const auto& f : r.frames) {
+      tool.xy.emplace_back(f.t_s, f.tip_W[a]);
+      if (!f.other_tips_W.empty()) obst.xy.emplace_back(f.t_s, f.other_tips_W[0][a]);
+    }
+    for (std::size_t i = 0; i < r.planned.size(); i += 10) plan.xy.emplace_back(r.planned[i].t_s, r.planned[i].tip_W[a]);
+    const std::string name = std::string("tip_") + axes[a] + ".png";
+    out.emplace_back(dir / name, [=](const fs::path& p) {
+      datasets::WritePlotPng(p, {plan, obst, tool}, std::string("tool tip (blue), planned (grey), surgeon's tip (red): ") + axes[a],
+                             "t [s]", std::string(axes[a]) + " [m]", 900, 400, false);
+    });
+  }
+  {
+    datasets::PlotSeries ci{{}, red, 2, false, true}, ct{{}, blue, 2, false, true};
+    for (const auto& f : r.frames) {
+      if (std::isfinite(f.clearance_instruments_m)) ci.xy.emplace_back(f.t_s, f.clearance_instruments_m);
+      if (std::isfinite(f.clearance_tissue_m)) ct.xy.emplace_back(f.t_s, f.clearance_tissue_m);
+    }
+    datasets::PlotSeries zero{{{r.frames.empty() ? 0.0 : r.frames.front().t_s, 0.0}, {r.frames.empty() ? 1.0 : r.frames.back().t_s, 0.0}}, grey, 1, false, true};
+    out.emplace_back(dir / "clearance.png", [=](const fs::path& p) {
+      datasets::WritePlotPng(p, {zero, ci, ct}, "surface gap to the surgeon's instrument (red) and to tissue (blue)",
+                             "t [s]", "gap [m]", 900, 400, false);
+    });
+  }
+  {
+    datasets::PlotSeries plan{{}, grey, 1, false, true}, exec{{}, blue, 2, false, true};
+    for (std::size_t i = 0; i < r.planned.size(); i += 4) plan.xy.emplace_back(r.planned[i].tip_W.x(), r.planned[i].tip_W.z());
+    for (const auto& e : r.executed) exec.xy.emplace_back(e.tip_W.x(), e.tip_W.z());
+    datasets::PlotSeries goals{{{r.approach_W.x(), r.approach_W.z()}, {r.push_W.x(), r.push_W.z()}, {r.safe_W.x(), r.safe_W.z()}}, green, 2, true, false};
+    out.emplace_back(dir / "path_xz.png", [=](const fs::path& p) {
+      datasets::WritePlotPng(p, {plan, exec, goals}, "planned (grey) and executed (blue) tip path, goals (green)", "x [m]", "z [m]");
+    });
+  }
+  if (r.last_depth_map) {
+    const mapping::DepthMap& dm = *r.last_depth_map;
+    out.emplace_back(dir / "depth_map.tiff", [&dm](const fs::path& p) { datasets::WriteFloatTiff(p, dm.rows(), dm.cols(), dm.data()); });
+    out.emplace_back(dir / "depth_map.png", [&dm](const fs::path& p) {
+      datasets::WriteColourPng(p, dm.rows(), dm.cols(), dm.data(), 0.0f, static_cast<float>(dm.spec().r_max_m));
+    });
+  }
+  out.emplace_back(dir / "tissue_map.bt", Text(r.tissue_map_bt));
+  std::string imgs;
+  for (std::size_t i = 0; i < r.kept_frames.size(); ++i) {
+    char name[64];
+    std::snprintf(name, sizeof name, "frames/overlay_%03zu.png", i);
+    const cv::Mat img = r.kept_frames[i].second;
+    out.emplace_back(dir / name, [img](const fs::path& p) {
+      if (!cv::imwrite(p.string() + ".png", img)) throw Error(p.string() + ": cannot write");
+      fs::rename(p.string() + ".png", p);
+    });
+    imgs += "<figure><img src=\"" + std::string(name) + "\" width=\"320\"><figcaption>t = " + Num(r.kept_frames[i].first) +
+            " s</figcaption></figure>\n";
+  }
+  out.emplace_back(dir / "trajectory_planned.csv", Text(PlannedCsv(r)));
+  out.emplace_back(dir / "trajectory_executed.csv", Text(ExecutedCsv(r)));
+  out.emplace_back(dir / "frames.csv", Text(frames));
+  out.emplace_back(dir / "fsm_transitions.csv", Text(fsm));
+  out.emplace_back(dir / "metrics.json", Text(m.dump(2) + "\n"));
+
+  std::ostringstream h;
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(o.scenario.name)
+    << "</title><style>body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse}"
+       "td,th{border:1px solid #ccc;padding:3px 8px}figure{display:inline-block;margin:4px}</style></head><body>\n";
+  h << "<h1>trocar closed loop: " << Html(o.scenario.name) << "</h1>\n<p>Clock: " << Html(clock)
+    << ". Final state: <b>" << Html(m["final_state"].get<std::string>()) << "</b>"
+    << (r.completed ? " (task completed)" : " (task not completed)") << ".</p>\n<table>\n";
+  h << "<tr><th>minimum clearance to the instruments</th><td>" << Num(r.min_clearance_instruments_m) << " m</td></tr>\n";
+  h << "<tr><th>minimum clearance to tissue (Appro, Depart)</th><td>" << Num(r.min_clearance_tissue_free_m) << " m</td></tr>\n";
+  h << "<tr><th>goal error (largest over the phases)</th><td>" << Num(r.goal_error_m) << " m</td></tr>\n";
+  for (const auto& l : r.loops) {
+    h << "<tr><th>loop " << Html(l.name) << " (" << Num(1.0 / l.period_s) << " Hz)</th><td>" << l.runs << " runs, "
+      << l.misses << " deadline misses, median " << Num(l.Percentile(0.5)) << " µs, p99 " << Num(l.Percentile(0.99))
+      << " µs</td></tr>\n";
+  }
+  h << "</table>\n<h2>State machine</h2>\n<table><tr><th>t [s]</th><th>from</th><th>to</th><th>reason</th></tr>\n";
+  for (const auto& t : r.transitions) {
+    h << "<tr><td>" << Num(t.t_s) << "</td><td>" << control::ToString(t.from) << "</td><td>" << control::ToString(t.to)
+      << "</td><td>" << Html(t.reason.data()) << "</td></tr>\n";
+  }
+  h << "</table>\n<h2>Tool tip and obstacle coordinates over time (cf. paper Fig. 7)</h2>\n"
+       "<img src=\"tip_x.png\"><img src=\"tip_y.png\"><img src=\"tip_z.png\">\n"
+       "<h2>Tool–obstacle distance over time (cf. paper Fig. 8)</h2>\n<img src=\"clearance.png\">\n"
+       "<h2>Path</h2>\n<img src=\"path_xz.png\">\n";
+  if (r.last_depth_map) h << "<h2>Last RCM depth map</h2>\n<img src=\"depth_map.png\" width=\"720\">\n";
+  h << "<h2>Frames with overlays (instruments tinted blue)</h2>\n" << imgs << "</body></html>\n";
+  out.emplace_back(dir / "report.html", Text(h.str()));
+
+  fs::create_directories(dir / "frames");
+  datasets::WriteAllOrNothing(out);
+  return m;
+}
+
+}  // namespace trocar::cli

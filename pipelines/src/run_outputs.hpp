@@ -1,0 +1,40 @@
+#pragma once
+// What the closed-loop jobs write: trajectories (CSV), per-frame records, the FSM's transitions,
+// metrics.json, the final tissue map and depth map, plots and an HTML report; and a progress bar.
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <filesystem>
+#include <string>
+
+#include "closed_loop.hpp"
+
+namespace trocar::cli {
+
+/// A progress bar on stderr: redrawn in place on a terminal, one line per 10 % otherwise.
+class ProgressBar {
+ public:
+  explicit ProgressBar(std::string unit);
+  void Update(double done, double total);
+  void Finish();
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  std::string unit_;
+  bool tty_;
+  Clock::time_point start_;
+  int last_decile_ = -1;
+  double done_ = 0.0, total_ = 0.0;
+};
+
+/// Writes every output of a closed-loop run into `dir` at once (nothing is left half-written) and
+/// returns metrics.json's content.
+nlohmann::json WriteClosedLoopOutputs(const std::filesystem::path& dir, const ClosedLoopOptions& options,
+                                      const ClosedLoopResult& result, const std::string& clock);
+
+/// The trajectory CSVs (deterministic in simulated time: no timings in them).
+std::string PlannedCsv(const ClosedLoopResult& r);
+std::string ExecutedCsv(const ClosedLoopResult& r);
+
+}  // namespace trocar::cli
