@@ -2,6 +2,8 @@
 
 #include <sys/resource.h>
 #include <sys/syscall.h>
+#include <pthread.h>
+#include <sched.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -102,6 +104,11 @@ void Scheduler::RunWall(double duration_s, const std::function<bool()>& stop) {
         (void)setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), loops_[i].options.nice);
       }
       LoopStats& s = stats_[i];
+      if (loops_[i].options.realtime_priority > 0) {
+        sched_param sp{};
+        sp.sched_priority = loops_[i].options.realtime_priority;
+        s.realtime = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
+      }
       const double period = s.period_s;
       long k = 0;
       try {

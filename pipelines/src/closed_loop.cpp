@@ -201,13 +201,15 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     ++frame_index;
     if (progress) progress(t, duration);
   }, {.nice = wall ? 10 : 0});
-  sched.AddLoop("maps", 0.05, [&](double t) { controller.StepMaps(t); });
+  // On the wall clock the planner threads run SCHED_FIFO where allowed (the 200 Hz one highest) and
+  // perception niced: a busy perception frame never delays the modulation.
+  sched.AddLoop("maps", 0.05, [&](double t) { controller.StepMaps(t); }, {.realtime_priority = wall ? 10 : 0});
   sched.AddLoop("dtr", 0.01, [&](double t) {
     if (t >= o.start_delay_s) controller.Start();
     controller.StepGlobal(t);
-  });
-  sched.AddLoop("ds", 0.005, [&](double t) { controller.StepLocal(t); });
-  sched.AddLoop("arm", 0.05, [&](double t) { controller.StepArm(t); });
+  }, {.realtime_priority = wall ? 20 : 0});
+  sched.AddLoop("ds", 0.005, [&](double t) { controller.StepLocal(t); }, {.realtime_priority = wall ? 30 : 0});
+  sched.AddLoop("arm", 0.05, [&](double t) { controller.StepArm(t); }, {.realtime_priority = wall ? 25 : 0});
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
 
   res.loops = sched.stats();

@@ -49,30 +49,39 @@ double InitialCubic::Length() const {
   return L;
 }
 
-std::vector<Vec3> InitialCubic::EquallySpaced(double spacing) const {
+std::size_t InitialCubic::EquallySpacedInto(double spacing, std::vector<double>* s, std::vector<Vec3>* out,
+                                            std::size_t max_points) const {
   TROCAR_THROW_UNLESS(spacing > 0.0, "cp spacing=", spacing);
-  std::vector<double> s(kArcSamples + 1, 0.0);
+  s->assign(kArcSamples + 1, 0.0);
   Vec3 prev = Position(0.0);
   for (int i = 1; i <= kArcSamples; ++i) {
     const Vec3 p = Position(static_cast<double>(i) / kArcSamples);
-    s[static_cast<std::size_t>(i)] = s[static_cast<std::size_t>(i - 1)] + (p - prev).norm();
+    (*s)[static_cast<std::size_t>(i)] = (*s)[static_cast<std::size_t>(i - 1)] + (p - prev).norm();
     prev = p;
   }
-  const double L = s.back();
+  const double L = s->back();
   const int n = std::max(2, static_cast<int>(std::ceil(L / spacing)));
-  std::vector<Vec3> out;
-  out.reserve(static_cast<std::size_t>(n) + 1);
+  const auto count = static_cast<std::size_t>(n) + 1;
+  if (count > max_points) return count;
+  out->clear();
   for (int k = 0; k <= n; ++k) {
     const double target = L * k / n;
-    const auto it = std::lower_bound(s.begin(), s.end(), target);
+    const auto it = std::lower_bound(s->begin(), s->end(), target);
     // lower_bound may return end() when rounding puts the target a hair past the total length.
     const auto i = static_cast<std::size_t>(
-        std::clamp<std::ptrdiff_t>(it - s.begin(), 1, static_cast<std::ptrdiff_t>(kArcSamples)));
-    const double f = (target - s[i - 1]) / std::max(s[i] - s[i - 1], 1e-300);
-    out.push_back(Position((static_cast<double>(i - 1) + std::clamp(f, 0.0, 1.0)) / kArcSamples));
+        std::clamp<std::ptrdiff_t>(it - s->begin(), 1, static_cast<std::ptrdiff_t>(kArcSamples)));
+    const double f = (target - (*s)[i - 1]) / std::max((*s)[i] - (*s)[i - 1], 1e-300);
+    out->push_back(Position((static_cast<double>(i - 1) + std::clamp(f, 0.0, 1.0)) / kArcSamples));
   }
-  out.front() = Position(0.0);
-  out.back() = Position(1.0);
+  out->front() = Position(0.0);
+  out->back() = Position(1.0);
+  return count;
+}
+
+std::vector<Vec3> InitialCubic::EquallySpaced(double spacing) const {
+  std::vector<double> s;
+  std::vector<Vec3> out;
+  (void)EquallySpacedInto(spacing, &s, &out, static_cast<std::size_t>(-1));
   return out;
 }
 
@@ -90,7 +99,8 @@ DtrPlanner::DtrPlanner(const DtrParams& p) : params_(p) {
                       p.max_cp_speed_mps, " max_force=", p.max_force);
   TROCAR_THROW_UNLESS(p.max_cps >= 3 && p.max_obstacles >= 1, "max_cps=", p.max_cps,
                       " max_obstacles=", p.max_obstacles);
-  for (auto* v : {&cps_, &original_, &velocity_, &repulsion_, &force_}) v->reserve(p.max_cps);
+  for (auto* v : {&cps_, &original_, &velocity_, &repulsion_, &force_, &scratch_}) v->reserve(p.max_cps);
+  arc_.reserve(kArcSamples + 1);
   risk_.reserve(p.max_cps * p.max_obstacles);
   window_.reserve(static_cast<std::size_t>((2 * p.window_half_rows + 1) * (2 * p.window_half_cols + 1)));
 }
@@ -98,15 +108,16 @@ DtrPlanner::DtrPlanner(const DtrParams& p) : params_(p) {
 Status DtrPlanner::Plan(const Vec3& rcm, const Vec3& tip, const Vec3& start_dir,
                         const TrajectoryGoal& goal) {
   if (!((goal.position_W - tip).norm() > 0.0)) return Status::kInvalidInput;
-  const std::vector<Vec3> cps = InitialCubic(tip, goal, start_dir).EquallySpaced(params_.cp_spacing_m);
-  if (cps.size() > params_.max_cps) return Status::kInvalidInput;
+  // Into the reserved buffers: planning a phase allocates nothing after construction.
+  const std::size_t n = InitialCubic(tip, goal, start_dir).EquallySpacedInto(params_.cp_spacing_m, &arc_, &scratch_, params_.max_cps);
+  if (n > params_.max_cps) return Status::kInvalidInput;
   rcm_ = rcm;
   goal_ = goal;
-  cps_ = cps;
-  original_ = cps;
-  velocity_.assign(cps.size(), Vec3::Zero());
-  repulsion_.assign(cps.size(), Vec3::Zero());
-  force_.assign(cps.size(), Vec3::Zero());
+  cps_.assign(scratch_.begin(), scratch_.end());
+  original_.assign(scratch_.begin(), scratch_.end());
+  velocity_.assign(n, Vec3::Zero());
+  repulsion_.assign(n, Vec3::Zero());
+  force_.assign(n, Vec3::Zero());
   risk_.clear();
   have_risk_ = false;
   return Status::kOk;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "segment_families.hpp"
 #include "segment_oracle.hpp"
@@ -201,6 +202,49 @@ TEST_P(SegmentProperty, MatchesFcl) {
 
 INSTANTIATE_TEST_SUITE_P(Families, SegmentProperty, ::testing::ValuesIn(test::kAllSegmentFamilies),
                          [](const auto& param_info) { return std::string(test::Name(param_info.param)); });
+
+}  // namespace
+}  // namespace trocar
+
+namespace trocar {
+namespace {
+
+// Segment–triangle distance against dense sampling: the sampled minimum (segment points × the
+// triangle's barycentric grid) is never below the exact one, and above it by at most the
+// sampling's reach (half the diagonal of a grid cell plus half a segment step).
+TEST(SegmentTriangleDistance, AgreesWithDenseSamplingOverRandomCases) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const auto rnd = [&] { return Vec3(u(rng), u(rng), u(rng)); };
+  int crossing = 0;
+  for (int k = 0; k < 300; ++k) {
+    const Vec3 a = rnd(), b = rnd(), c = rnd();
+    Segment s{rnd() * 1.5, rnd() * 1.5};
+    if (k % 5 == 0) {  // force crossings: a segment through an interior point of the triangle
+      const Vec3 p = (a + b + c) / 3.0, n = (b - a).cross(c - a).normalized();
+      s = {p + 0.3 * n + 0.2 * rnd(), p - 0.3 * n + 0.2 * rnd()};
+    }
+    const double exact = SegmentTriangleDistance(s, a, b, c);
+    constexpr int N = 120;
+    double sampled = INFINITY;
+    for (int i = 0; i <= N; ++i) {
+      const Vec3 x = s.At(static_cast<double>(i) / N);
+      const Vec3 q = ClosestPointOnTriangle(x, a, b, c);
+      sampled = std::min(sampled, (q - x).norm());
+      // The closest point is on the triangle and no grid point of it is nearer.
+      for (int gi = 0; gi <= 12 && i % 30 == 0; ++gi) {
+        for (int gj = 0; gi + gj <= 12; ++gj) {
+          const Vec3 g = a + (b - a) * (gi / 12.0) + (c - a) * (gj / 12.0);
+          ASSERT_LE((q - x).norm(), (g - x).norm() + 1e-12);
+        }
+      }
+    }
+    ASSERT_LE(exact, sampled + 1e-12) << k;
+    ASSERT_GE(exact, sampled - 0.5 * s.Length() / N - 1e-12) << k;
+    crossing += exact == 0.0;
+  }
+  EXPECT_GE(crossing, 50);  // the forced crossings are found (exactly 0)
+}
 
 }  // namespace
 }  // namespace trocar

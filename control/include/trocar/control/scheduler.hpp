@@ -25,6 +25,7 @@ struct LoopStats {
   long runs = 0;
   long misses = 0;
   double max_lateness_s = 0.0;     ///< Wall clock: latest start after a release.
+  bool realtime = false;           ///< Wall clock: the thread got its SCHED_FIFO priority.
   std::vector<float> duration_us;  ///< Compute time of each run (capacity reserved up front).
   /// The q-quantile (0–1) of duration_us; 0 when empty.
   [[nodiscard]] double Percentile(double q) const;
@@ -35,6 +36,10 @@ struct LoopOptions {
   /// Wall clock: niceness of the loop's thread (> 0 yields to the control loops on a loaded
   /// machine; perception runs niced so that it can never delay the 200 Hz loop).
   int nice = 0;
+  /// Wall clock: SCHED_FIFO priority of the loop's thread (1–99; 0: the default scheduler). Needs
+  /// CAP_SYS_NICE (root); where it is refused the loop runs at normal priority and
+  /// LoopStats::realtime says so.
+  int realtime_priority = 0;
 };
 
 /// Runs loops at fixed rates. Bodies get their nominal release time (s from the start) and must

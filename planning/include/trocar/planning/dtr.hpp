@@ -39,6 +39,11 @@ class InitialCubic {
   /// Points equally spaced in arc length (accurate to 1e-6 of the length): the first at the tip,
   /// the last at the goal; their number is ⌈length / spacing⌉ + 1, at least 3.
   [[nodiscard]] std::vector<Vec3> EquallySpaced(double spacing_m) const;
+  /// The same into caller-owned buffers (`arc` holds the arc-length table): returns the number of
+  /// points, and writes them to *out only when it is at most max_points (no allocation when the
+  /// buffers' capacities suffice).
+  std::size_t EquallySpacedInto(double spacing_m, std::vector<double>* arc, std::vector<Vec3>* out,
+                                std::size_t max_points) const;
   [[nodiscard]] double Length() const;
 
  private:
@@ -112,6 +117,7 @@ class DtrPlanner {
   explicit DtrPlanner(const DtrParams& params);
 
   /// Starts a trajectory: the initial cubic, its CPs (originals and current), zero CP velocities.
+  /// Allocation-free (a task plans each phase from its control thread).
   /// Returns kInvalidInput (and keeps the previous plan) if the tip equals the goal, or the cubic
   /// needs more CPs than max_cps.
   [[nodiscard]] Status Plan(const Vec3& rcm_W, const Vec3& tip_W, const Vec3& start_direction_W,
@@ -149,7 +155,8 @@ class DtrPlanner {
   DtrParams params_;
   Vec3 rcm_ = Vec3::Zero();
   TrajectoryGoal goal_;
-  std::vector<Vec3> cps_, original_, velocity_, repulsion_, force_;
+  std::vector<Vec3> cps_, original_, velocity_, repulsion_, force_, scratch_;
+  std::vector<double> arc_;
   std::vector<CollisionRisk> risk_;
   std::vector<float> window_;
   std::size_t num_obstacles_ = 0;

@@ -1,0 +1,129 @@
+// The simulated RCM arm on the real dVRK PSM kinematics: inverse kinematics against forward
+// kinematics over random joint values, the RCM property, limits, latency and speed limits.
+#include <gtest/gtest.h>
+
+#include <random>
+#include <string>
+
+#include "trocar/control/arm.hpp"
+#include "trocar/datasets/dvrk_io.hpp"
+
+namespace trocar::control {
+namespace {
+
+SimulatedRcmArmParams PsmParams() {
+  const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
+  SimulatedRcmArmParams p;
+  p.chain = datasets::ReadDvrkArmWithTool(dir + "kinematic_PSM.json", dir + "tool_LARGE_NEEDLE_DRIVER_400006.json");
+  p.T_W_base = Pose3::Identity();
+  p.T_W_base.translation() = Vec3(0.1, -0.05, 0.07);
+  p.T_W_base.linear() = Eigen::AngleAxisd(0.7, Vec3(1, 2, 3).normalized()).toRotationMatrix();
+  p.latency_s = 0.02;
+  p.max_revolute_speed = 1.0;
+  p.max_prismatic_speed = 0.1;
+  return p;
+}
+
+std::vector<double> Zero(const SimulatedRcmArmParams& p) {
+  std::vector<double> q(p.chain.size(), 0.0);
+  q[2] = 0.1;
+  return q;
+}
+
+JointState Js(const std::vector<double>& q) {
+  JointState j;
+  j.size = q.size();
+  for (std::size_t i = 0; i < q.size(); ++i) j.position[i] = q[i];
+  return j;
+}
+
+TEST(SimulatedRcmArm, InverseKinematicsInvertsForwardKinematicsOverRandomJoints) {
+  const SimulatedRcmArmParams p = PsmParams();
+  const SimulatedRcmArm arm(p, Zero(p), 0.0);
+  std::mt19937 rng(11);
+  const auto& j = p.chain.joints();
+  std::uniform_real_distribution<double> yaw(-1.2, 1.2), pitch(-0.7, 0.7), ins(0.05, j[2].q_max - 0.01);
+  std::uniform_real_distribution<double> jitter(-0.15, 0.15);
+  for (int k = 0; k < 500; ++k) {
+    std::vector<double> q = Zero(p);
+    q[0] = yaw(rng), q[1] = pitch(rng), q[2] = ins(rng);
+    const Vec3 tip = arm.ForwardTip(Js(q));
+    // The RCM: the tip lies on the line through the base origin at distance set by the insertion.
+    std::vector<double> hint_q = q;
+    hint_q[0] += jitter(rng), hint_q[1] += jitter(rng), hint_q[2] = std::clamp(q[2] + 0.3 * jitter(rng), 0.0, j[2].q_max);
+    JointState sol;
+    ASSERT_EQ(arm.InverseKinematics(tip, Js(hint_q), &sol), Status::kOk) << k;
+    EXPECT_LT((arm.ForwardTip(sol) - tip).norm(), 1e-7) << k;
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(sol.position[c], q[c], 1e-5) << k << " joint " << c;
+  }
+}
+
+TEST(SimulatedRcmArm, ShaftPassesThroughTheRcmAndUnreachableGoalsAreNamed) {
+  const SimulatedRcmArmParams p = PsmParams();
+  const SimulatedRcmArm arm(p, Zero(p), 0.0);
+  const Vec3 rcm = arm.rcm_W();
+  // Two insertions at the same angles: tips on one line through the RCM.
+  std::vector<double> a = Zero(p), b = Zero(p);
+  a[0] = b[0] = 0.4, a[1] = b[1] = -0.3, a[2] = 0.08, b[2] = 0.16;
+  const Vec3 ta = arm.ForwardTip(Js(a)), tb = arm.ForwardTip(Js(b));
+  EXPECT_LT((ta - rcm).cross(tb - rcm).norm() / ((ta - rcm).norm() * (tb - rcm).norm()), 1e-4);
+  // Past the insertion limit along the same direction.
+  const Vec3 far = rcm + (tb - rcm).normalized() * 0.35;
+  const Reachability r = arm.Reachable(far);
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(std::string(r.reason.data()).find("insertion"), std::string::npos) << r.reason.data();
+  // Behind the RCM (outside the cone of yaw and pitch).
+  const Reachability r2 = arm.Reachable(rcm - (tb - rcm).normalized() * 0.1);
+  EXPECT_FALSE(r2.ok);
+  EXPECT_TRUE(arm.Reachable(tb).ok);
+}
+
+TEST(SimulatedRcmArm, GoalsArriveAfterTheLatencyAndJointsRespectTheirSpeedLimits) {
+  const SimulatedRcmArmParams p = PsmParams();
+  SimulatedRcmArm arm(p, Zero(p), 0.0);
+  CartesianState start;
+  ASSERT_TRUE(arm.measured_cp(0.0, &start));
+  std::vector<double> q = Zero(p);
+  q[0] = 0.3, q[2] = 0.15;
+  Pose3 goal = Pose3::Identity();
+  goal.translation() = arm.ForwardTip(Js(q));
+  ASSERT_EQ(arm.servo_cp(0.0, goal), Status::kOk);
+  CartesianState m;
+  ASSERT_TRUE(arm.measured_cp(0.019, &m));  // before the latency: not moved
+  EXPECT_LT((m.T_W_tip.translation() - start.T_W_tip.translation()).norm(), 1e-12);
+  JointState prev, now;
+  ASSERT_TRUE(arm.measured_js(0.02, &prev));
+  double t = 0.02;
+  for (int k = 0; k < 100; ++k) {
+    t += 0.01;
+    ASSERT_TRUE(arm.measured_js(t, &now));
+    EXPECT_LE(std::abs(now.position[0] - prev.position[0]), 1.0 * 0.01 + 1e-12);
+    EXPECT_LE(std::abs(now.position[2] - prev.position[2]), 0.1 * 0.01 + 1e-12);
+    prev = now;
+  }
+  // 0.3 rad at 1 rad/s and 5 cm at 0.1 m/s: there after 0.5 s.
+  ASSERT_TRUE(arm.measured_cp(0.6, &m));
+  EXPECT_LT((m.T_W_tip.translation() - goal.translation()).norm(), 1e-7);
+  // An unreachable goal is refused and leaves the setpoint.
+  Pose3 bad = Pose3::Identity();
+  bad.translation() = arm.rcm_W() + (goal.translation() - arm.rcm_W()).normalized() * 0.4;
+  EXPECT_EQ(arm.servo_cp(0.6, bad), Status::kNoSolution);
+  ASSERT_TRUE(arm.measured_cp(1.0, &m));
+  EXPECT_LT((m.T_W_tip.translation() - goal.translation()).norm(), 1e-7);
+  arm.InjectFault();
+  EXPECT_EQ(arm.operating_state(), OperatingState::kFault);
+  EXPECT_NE(arm.servo_cp(1.0, goal), Status::kOk);
+}
+
+TEST(SimulatedRcmArm, BadConstructionIsAnInputError) {
+  SimulatedRcmArmParams p = PsmParams();
+  std::vector<double> q = Zero(p);
+  q[2] = 1.0;  // past the insertion limit
+  EXPECT_THROW(SimulatedRcmArm(p, q, 0.0), InputError);
+  EXPECT_THROW(SimulatedRcmArm(p, std::vector<double>(2, 0.0), 0.0), InputError);
+  p.max_revolute_speed = 0.0;
+  EXPECT_THROW(SimulatedRcmArm(p, Zero(p), 0.0), InputError);
+}
+
+}  // namespace
+}  // namespace trocar::control
