@@ -54,6 +54,12 @@ if(TROCAR_BUILD_TESTS)
       SOURCES pipelines/scenario_yaml_test.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/scenario_yaml.cpp
       LIBS trocar::datasets yaml-cpp)
     target_include_directories(pipelines_tests PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
+    # The closed loop of `trocar demo`, compiled from its sources.
+    trocar_add_unit_test(closed_loop_tests
+      SOURCES pipelines/closed_loop_test.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
+              ${CMAKE_SOURCE_DIR}/pipelines/src/run_outputs.cpp
+      LIBS trocar::control trocar::datasets nlohmann_json::nlohmann_json opencv_imgcodecs)
+    target_include_directories(closed_loop_tests PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
   endif()
 
   if(TROCAR_BUILD_PIPELINES)

@@ -134,4 +134,14 @@ printf 'name: x\nfsp: 20\n' >"$tmp/bad_scenario.yaml"
 check sim_bad_key 2 'bad_scenario.yaml: fsp: unknown key' stderr -- sim render "$tmp/bad_scenario.yaml" --frames 1 --out "$tmp/sim3"
 check sim_missing_file 2 'nope.yaml: cannot open' stderr -- sim render "$tmp/nope.yaml" --frames 1 --out "$tmp/sim4"
 check sim_needs_a_verb 2 'subcommand is required' stderr -- sim
+# trocar demo: one second of the closed loop writes every output (the task is not over: exit 1).
+check demo_short 1 'did not complete: final state Appro' stderr -- demo --max-duration 1 --out "$tmp/demo"
+for f in metrics.json report.html trajectory_planned.csv trajectory_executed.csv frames.csv fsm_transitions.csv \
+         tissue_map.bt depth_map.tiff depth_map.png tip_x.png clearance.png path_xz.png; do
+  [[ -s $tmp/demo/$f ]] || { echo "FAIL demo did not write $f"; fail=1; }
+done
+grep -q '"states_visited"' "$tmp/demo/metrics.json" && echo "ok   demo_metrics" || { echo "FAIL demo metrics"; fail=1; }
+check demo_bad_clock 2 'clock' stderr -- demo --clock sundial --out "$tmp/demo2"
+check demo_missing_arm 2 'nope.json' stderr -- demo --arm "$tmp/nope.json" --out "$tmp/demo3"
+[[ ! -e $tmp/demo3 ]] && echo "ok   demo_bad_input_writes_nothing" || { echo "FAIL demo left $tmp/demo3"; fail=1; }
 exit $fail

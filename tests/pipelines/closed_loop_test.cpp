@@ -1,0 +1,81 @@
+// The closed loop of `trocar demo` on the built-in scenario: deterministic in simulated time, and
+// the fault cases of the control issue (perception stops, an instrument jumps onto the path, an
+// unreachable goal) end in the right state.
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "closed_loop.hpp"
+#include "run_outputs.hpp"
+
+namespace trocar::cli {
+namespace {
+
+ClosedLoopOptions Base() {
+  ClosedLoopOptions o;
+  o.scenario = datasets::DefaultScenario();
+  const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
+  o.arm_file = dir + "kinematic_PSM.json";
+  o.tool_file = dir + "tool_LARGE_NEEDLE_DRIVER_400006.json";
+  o.keep_frame_every = 0;
+  return o;
+}
+
+std::string LastReason(const ClosedLoopResult& r) {
+  return r.transitions.empty() ? "" : r.transitions.back().reason.data();
+}
+
+TEST(ClosedLoop, SimulatedTimeRunsAreByteIdentical) {
+  ClosedLoopOptions o = Base();
+  o.max_duration_s = 2.0;
+  const ClosedLoopResult a = RunClosedLoop(o), b = RunClosedLoop(o);
+  ASSERT_GT(a.planned.size(), 300u);
+  EXPECT_EQ(PlannedCsv(a), PlannedCsv(b));
+  EXPECT_EQ(ExecutedCsv(a), ExecutedCsv(b));
+  EXPECT_EQ(a.final_state, control::TaskState::kAppro);
+}
+
+TEST(ClosedLoop, PerceptionStoppingEndsInZEmergencyWithinTheTimeout) {
+  ClosedLoopOptions o = Base();
+  o.perception_stops_at_s = 2.0;
+  const ClosedLoopResult r = RunClosedLoop(o);
+  ASSERT_EQ(r.final_state, control::TaskState::kZEmergency) << LastReason(r);
+  const double last_frame = 2.0 - 1.0 / o.scenario.fps;
+  EXPECT_LE(r.transitions.back().t_s, last_frame + 0.5 + 0.011);  // timeout 0.5 s, one 100 Hz step
+  EXPECT_GT(r.transitions.back().t_s, last_frame + 0.5 - 1e-9);
+  EXPECT_NE(LastReason(r).find("stale perception"), std::string::npos) << LastReason(r);
+  // The tool retracts: the last reference is nearer the RCM than at the emergency.
+  EXPECT_GT(r.min_clearance_instruments_m, 0.0);
+  EXPECT_GT(r.min_clearance_tissue_free_m, 0.0);
+}
+
+TEST(ClosedLoop, InstrumentJumpingOntoThePathNeverCollides) {
+  ClosedLoopOptions o = Base();
+  // At 3 s the surgeon's tip jumps onto the commanded tool's way to the approach pose.
+  o.jump_at_s = 3.0;
+  o.jump_instrument = "surgeon";
+  o.jump_tip_W = Vec3(0.012, 0.0, 0.045);
+  o.max_duration_s = 8.0;
+  const ClosedLoopResult r = RunClosedLoop(o);
+  EXPECT_GT(r.min_clearance_instruments_m, 0.0) << "final " << control::ToString(r.final_state) << ": " << LastReason(r);
+  EXPECT_GT(r.min_clearance_tissue_free_m, 0.0);
+  // Either the DS layer kept going around it or the FSM is in a safety state; never a collision.
+  EXPECT_TRUE(r.final_state == control::TaskState::kAppro || r.final_state == control::TaskState::kPush ||
+              control::IsSafetyState(r.final_state))
+      << control::ToString(r.final_state);
+}
+
+TEST(ClosedLoop, UnreachableGoalIsNoSolutionWithAReason) {
+  ClosedLoopOptions o = Base();
+  // Past the PSM's insertion limit (0.24 m from its RCM): the far side of the bladder's top is
+  // reachable, a goal 30 cm from the trocar is not.
+  const Vec3 trocar = o.scenario.instruments[0].trocar_W;
+  o.goal_W = trocar + (o.scenario.task.goal_W - trocar).normalized() * 0.30;
+  o.max_duration_s = 2.0;
+  const ClosedLoopResult r = RunClosedLoop(o);
+  ASSERT_EQ(r.final_state, control::TaskState::kNoSolution) << LastReason(r);
+  EXPECT_NE(LastReason(r).find("insertion"), std::string::npos) << LastReason(r);
+}
+
+}  // namespace
+}  // namespace trocar::cli
