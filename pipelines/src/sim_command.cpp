@@ -1,7 +1,5 @@
 // `trocar sim render [SCENARIO] --frames N --out DIR`: renders the synthetic scene into trocar's
 // recorded format; `trocar sim scenario` prints the built-in scenario as YAML.
-#include <unistd.h>
-
 #include <nlohmann/json.hpp>
 
 #include <chrono>
@@ -12,6 +10,7 @@
 #include <memory>
 
 #include "commands.hpp"
+#include "run_outputs.hpp"
 #include "scenario_yaml.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/image_io.hpp"
@@ -22,30 +21,6 @@ namespace trocar::cli {
 namespace {
 
 namespace fs = std::filesystem;
-
-/// A progress bar on stderr: redrawn in place on a terminal, one line per 10 % otherwise.
-class Progress {
- public:
-  explicit Progress(long total) : total_(total), tty_(::isatty(STDERR_FILENO) != 0), start_(Clock::now()) {}
-  void Update(long done) {
-    const double s = std::chrono::duration<double>(Clock::now() - start_).count();
-    const int width = 30, filled = static_cast<int>(width * done / std::max(1L, total_));
-    const int decile = static_cast<int>(10 * done / std::max(1L, total_));
-    if (!tty_ && decile == last_decile_ && done != total_) return;
-    last_decile_ = decile;
-    std::fprintf(stderr, "%s[%s%s] %ld/%ld frames, %.1f s, %.0f ms/frame%s", tty_ ? "\r" : "",
-                 std::string(filled, '#').c_str(), std::string(width - filled, ' ').c_str(), done, total_, s,
-                 done ? 1e3 * s / done : 0.0, tty_ && done != total_ ? "" : "\n");
-    std::fflush(stderr);
-  }
-
- private:
-  using Clock = std::chrono::steady_clock;
-  long total_;
-  bool tty_;
-  Clock::time_point start_;
-  int last_decile_ = -1;
-};
 
 struct SimOptions {
   std::string scenario, out;
@@ -79,7 +54,7 @@ Action AddSimCommand(CLI::App& app) {
                                     f << ScenarioYaml(sc);
                                     if (!f) throw Error(t.string() + ": write failed");
                                   }}});
-    Progress progress(o->frames);
+    ProgressBar progress("frames");
     const auto t0 = std::chrono::steady_clock::now();
     double render_ms = 0.0;
     for (long i = 0; i < o->frames; ++i) {
@@ -87,8 +62,9 @@ Action AddSimCommand(CLI::App& app) {
       const datasets::StereoFrame f = renderer.Render(i, o->start_s + i / sc.fps);
       render_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - r0).count();
       writer.Append(f);
-      progress.Update(i + 1);
+      progress.Update(static_cast<double>(i + 1), static_cast<double>(o->frames));
     }
+    progress.Finish();
     const double total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::cout << nlohmann::json{{"frames", o->frames}, {"scenario", sc.name}, {"out", o->out},
                                 {"render_ms_per_frame", render_ms / o->frames}, {"total_s", total_s}}
