@@ -55,7 +55,6 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
     local_tip_ = reference_.tip_W = measured_tip_ = m.T_W_tip.translation();
     measured_stamp_s_ = m.stamp_s;
   }
-  have_local_ = true;
 }
 
 TaskState TaskController::state() const noexcept {
@@ -87,14 +86,14 @@ double TaskController::phase_goal_error_m(TaskState s) const noexcept {
   return phase_error_[static_cast<std::size_t>(s)];
 }
 
-Vec3 TaskController::PhaseGoal(TaskState s) const noexcept {
+Vec3 TaskController::PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept {
   switch (s) {
     case TaskState::kAppro: return approach_W_;
     case TaskState::kPush:
     case TaskState::kHold: return push_W_;
     case TaskState::kRelease: return approach_W_;
     case TaskState::kDepart: return params_.safe_W;
-    default: return reference_.tip_W;
+    default: return tip_ref;  // Idle and the safety states hold where they are
   }
 }
 
@@ -193,13 +192,11 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
 }
 
 void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept {
-  const std::shared_ptr<const mapping::DepthMap> map = [&] {
-    std::lock_guard<std::mutex> lock(mu_);
-    return map_;
-  }();
+  std::shared_ptr<const mapping::DepthMap> map;
   std::size_t n_obs;
   {
     std::lock_guard<std::mutex> lock(mu_);
+    map = map_;
     n_obs = shared_obstacle_count_;
     std::copy_n(shared_obstacles_.begin(), n_obs, dtr_obstacles_.begin());
   }
@@ -246,7 +243,7 @@ void TaskController::StepGlobal(double t_s) noexcept {
       }
     }
   }
-  const Vec3 goal = PhaseGoal(s);
+  const Vec3 goal = PhaseGoal(s, ref.tip_W);
   in.motion_done = (measured - goal).norm() <= params_.goal_tolerance_m && speed <= params_.settle_speed_mps &&
                    (ref.tip_W - goal).norm() <= 0.5 * params_.goal_tolerance_m;
   in.dtr_status = dtr_active_ ? dtr_report_.status : Status::kOk;

@@ -67,23 +67,22 @@ void ProgressBar::Finish() {
   if (tty_) std::fprintf(stderr, "\n");
 }
 
-std::string PlannedCsv(const ClosedLoopResult& r) {
-  std::string s = "t,x,y,z,state,status\n";
-  for (const auto& p : r.planned) {
+namespace {
+
+// t, tip, FSM state and the sample's status (`status_column` names it) per sample.
+std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples, const char* status_column) {
+  std::string s = std::string("t,x,y,z,state,") + status_column + "\n";
+  for (const auto& p : samples) {
     s += Num(p.t_s) + "," + Xyz(p.tip_W) + "," + std::string(control::ToString(p.state)) + "," +
          std::string(ToString(p.status)) + "\n";
   }
   return s;
 }
 
-std::string ExecutedCsv(const ClosedLoopResult& r) {
-  std::string s = "t,x,y,z,state,command\n";
-  for (const auto& p : r.executed) {
-    s += Num(p.t_s) + "," + Xyz(p.tip_W) + "," + std::string(control::ToString(p.state)) + "," +
-         std::string(ToString(p.status)) + "\n";
-  }
-  return s;
-}
+}  // namespace
+
+std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.planned, "status"); }
+std::string ExecutedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.executed, "command"); }
 
 nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptions& o, const ClosedLoopResult& r,
                                       const std::string& clock) {

@@ -128,7 +128,8 @@ class TaskController {
   void EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) noexcept;
   void UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept;
   void GatherObstacles(const WorldSnapshot& w, double t_s) noexcept;
-  Vec3 PhaseGoal(TaskState s) const noexcept;
+  /// The goal of a state's motion (`tip_ref` for the states that hold still).
+  Vec3 PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept;
 
   TaskControllerParams params_;
   ArmPort* arm_;
@@ -153,8 +154,6 @@ class TaskController {
   std::vector<planning::DsObstacle> ds_obstacles_;
   std::uint64_t local_phase_ = 0;
   Vec3 local_tip_ = Vec3::Zero();
-  Vec3 straight_from_ = Vec3::Zero();
-  bool have_local_ = false;
   std::size_t shared_count_at_step_ = 0;
 
   // Shared, under mu_ (short copies only).
