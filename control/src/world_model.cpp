@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <sstream>
 
 #include <opencv2/imgproc.hpp>
 
@@ -25,10 +26,36 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
       map_(p.map), scene_(p.scene), tracks_(p.tracks) {
   if (!(p.commanded_distance_m > 0.0) || !(p.commanded_angle_rad > 0.0) || !(p.unseen_shaft_m >= 0.0) ||
       !(p.instrument_clearance_m >= 0.0) || p.instrument_dilation_px < 0 ||
-      !(p.max_depth_spread > 0.0)) {
+      !(p.max_depth_spread > 0.0) || !(p.commanded_trocar_distance_m > 0.0) ||
+      !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2)) {
     throw InputError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m and "
-                     "instrument_clearance_m >= 0");
+                     "instrument_clearance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2)");
   }
+}
+
+WorldModelState WorldModel::ExportState() const {
+  WorldModelState s;
+  std::ostringstream ot;
+  map_.WriteFull(ot);
+  s.map_ot = ot.str();
+  s.depth = depth_.state();
+  s.rcm_tracks = rcm_tracker_.tracks();
+  s.rcm_next_id = rcm_tracker_.next_id();
+  s.tracks = tracks_.tracks();
+  s.version = version_;
+  return s;
+}
+
+void WorldModel::ImportState(const WorldModelState& s) {
+  std::istringstream ot(s.map_ot);
+  map_ = mapping::TissueMap::ReadFull(ot, params_.map);
+  depth_.Restore(s.depth);
+  rcm_tracker_.Restore(s.rcm_tracks, s.rcm_next_id);
+  tracks_ = mapping::InstrumentTracks(params_.tracks);
+  for (const mapping::InstrumentTrack& t : s.tracks) tracks_.Update(t);
+  version_ = s.version;
+  scene_ = mapping::RaycastScene(params_.scene);
+  scene_built_ = false;
 }
 
 WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
@@ -53,7 +80,16 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     const double near = std::max(CapsuleGap({commanded_rod_W.axis, 0.0}, tip), CapsuleGap({commanded_rod_W.axis, 0.0}, base));
     const double angle = std::acos(std::clamp(std::abs(dir.dot(rod_dir)), 0.0, 1.0));
     ++rep.instruments_detected;
-    if (near <= params_.commanded_distance_m + commanded_rod_W.radius_m && angle <= params_.commanded_angle_rad) {
+    bool through_trocar = false;
+    if (params_.commanded_trocar_W) {
+      const Vec3 to_trocar = *params_.commanded_trocar_W - base;
+      const Vec3 u = dir.normalized();
+      const double along = -to_trocar.dot(u);  // behind the base
+      through_trocar = along > 0.0 && (to_trocar + along * u).norm() <=
+                                          params_.commanded_trocar_distance_m + along * std::tan(params_.commanded_trocar_angle_rad);
+    }
+    if (through_trocar ||
+        (near <= params_.commanded_distance_m + commanded_rod_W.radius_m && angle <= params_.commanded_angle_rad)) {
       ++rep.commanded_detected;
       continue;
     }

@@ -721,6 +721,8 @@ SyntheticRenderer::SyntheticRenderer(const Scenario& scenario) : impl_(std::make
 SyntheticRenderer::~SyntheticRenderer() = default;
 
 const StereoCalibration& SyntheticRenderer::calibration() const { return impl_->calib; }
+Pose3 EndoscopePose(const EndoscopeSpec& endoscope) { return LookAt(endoscope); }
+
 const Pose3& SyntheticRenderer::T_W_C() const { return impl_->T_W_C; }
 const Scenario& SyntheticRenderer::scenario() const { return impl_->sc; }
 

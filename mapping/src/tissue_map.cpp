@@ -342,6 +342,24 @@ TissueMap TissueMap::ReadFull(std::istream& in) {
   return TissueMap(std::move(impl));
 }
 
+TissueMap TissueMap::ReadFull(std::istream& in, const TissueMapParams& params) {
+  TissueMap map(params);
+  std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(in));
+  auto* tree = dynamic_cast<octomap::OcTree*>(abstract.get());
+  TROCAR_THROW_UNLESS(tree != nullptr, "not a readable OcTree (.ot) stream");
+  abstract.release();
+  map.impl_->tree.reset(tree);
+  TROCAR_THROW_UNLESS(std::abs(tree->getResolution() - params.resolution_m) <= 1e-12, "the .ot stream's resolution ",
+                      tree->getResolution(), " m is not resolution_m=", params.resolution_m);
+  tree->setProbHit(params.prob_hit);
+  tree->setProbMiss(params.prob_miss);
+  tree->setClampingThresMin(params.clamp_min);
+  tree->setClampingThresMax(params.clamp_max);
+  tree->setOccupancyThres(params.occupancy_threshold);
+  map.impl_->MirrorLeaves();
+  return map;
+}
+
 void TissueMap::WriteBinary(std::ostream& out) const {
   if (impl_->inner_dirty) impl_->tree->updateInnerOccupancy(), impl_->inner_dirty = false;
   TROCAR_THROW_UNLESS(impl_->tree->writeBinaryConst(out) && out.good(), "writing .bt failed");

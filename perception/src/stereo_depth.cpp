@@ -78,12 +78,20 @@ SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Ma
       rep.residual_after_px = after.median_abs_dy_px / s;
       *left_rect = l2;
       *right_rect = r2;
+      corrections_.push_back(before.fit);
     } else {
       rectifier_ = saved;  // the correction did not help: keep the calibration's rectification
     }
   }
   rep.total = rectifier_.correction();
   return rep;
+}
+
+void StereoDepth::Restore(const StereoDepthState& s) {
+  rectifier_.ResetCorrection();
+  for (const VerticalCorrection& c : s.corrections) rectifier_.ApplyCorrection(c);
+  corrections_ = s.corrections;
+  frame_index_ = s.frames;
 }
 
 DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {

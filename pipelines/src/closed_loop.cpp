@@ -15,23 +15,6 @@ namespace {
 
 using control::TaskState;
 
-// The first `cannula_m` of a shaft from its trocar lies in the port through the abdominal wall:
-// the wall around the trocar is not an obstacle of that instrument.
-constexpr double kCannulaM = 0.015;
-
-// The part of a capsule farther than `clip` from the RCM along its axis (nullopt: none of it).
-std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip) {
-  Capsule out = c;
-  const Vec3 u = c.axis.b - c.axis.a;
-  const double len = u.norm();
-  if (len <= 0.0) return (c.axis.a - rcm).norm() > clip ? std::optional<Capsule>(c) : std::nullopt;
-  const Vec3 d = u / len;
-  const double sa = (c.axis.a - rcm).dot(d), sb = (c.axis.b - rcm).dot(d);
-  if (sb <= clip) return std::nullopt;
-  if (sa < clip) out.axis.a = c.axis.a + (clip - sa) * d;
-  return out;
-}
-
 // True surface gap between the commanded tool's capsules and the tissue triangles (exact
 // segment–triangle distances; a triangle whose first vertex is farther than the best gap plus
 // its longest edge cannot be nearer).
@@ -49,7 +32,9 @@ double TissueGap(const std::vector<Capsule>& tool, const std::vector<datasets::S
   return best;
 }
 
-cv::Mat Overlay(const cv::Mat& left, const cv::Mat& labels_w, TaskState s, double t) {
+}  // namespace
+
+cv::Mat OverlayFrame(const cv::Mat& left, const cv::Mat& labels_w, TaskState s, double t) {
   cv::Mat out = left.clone();
   cv::Mat labels;
   cv::resize(labels_w, labels, left.size(), 0, 0, cv::INTER_NEAREST);
@@ -69,11 +54,91 @@ cv::Mat Overlay(const cv::Mat& left, const cv::Mat& labels_w, TaskState s, doubl
   return out;
 }
 
-}  // namespace
+std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip) {
+  Capsule out = c;
+  const Vec3 u = c.axis.b - c.axis.a;
+  const double len = u.norm();
+  if (len <= 0.0) return (c.axis.a - rcm).norm() > clip ? std::optional<Capsule>(c) : std::nullopt;
+  const Vec3 d = u / len;
+  const double sa = (c.axis.a - rcm).dot(d), sb = (c.axis.b - rcm).dot(d);
+  if (sb <= clip) return std::nullopt;
+  if (sa < clip) out.axis.a = c.axis.a + (clip - sa) * d;
+  return out;
+}
 
-control::TaskControllerParams TaskParamsFor(const datasets::Scenario& sc, const datasets::InstrumentSpec& tool) {
+std::unique_ptr<control::SimulatedRcmArm> MakeSimulatedPsm(const std::filesystem::path& arm_file,
+                                                           const std::filesystem::path& tool_file,
+                                                           const Vec3& trocar, const Vec3& goal_W,
+                                                           const Vec3& tip0, double latency_s,
+                                                           const std::string& who) {
+  const DhChain chain = datasets::ReadDvrkArmWithTool(arm_file, tool_file);
+  std::vector<double> qz(chain.size(), 0.0);
+  qz[2] = std::clamp(0.1, chain.joints()[2].q_min, chain.joints()[2].q_max);
+  control::SimulatedRcmArmParams ap;
+  ap.chain = chain;
+  ap.T_W_base.setIdentity();
+  ap.T_W_base.translation() = trocar;
+  ap.T_W_base.linear() = Eigen::Quaterniond::FromTwoVectors(chain.T_base_tip(qz).translation().normalized(),
+                                                            (goal_W - trocar).normalized())
+                             .toRotationMatrix();
+  ap.latency_s = latency_s;
+  control::JointState hint, q0js;
+  hint.size = chain.size();
+  for (std::size_t i = 0; i < chain.size(); ++i) hint.position[i] = qz[i];
+  control::Reachability why;
+  if (control::SimulatedRcmArm(ap, qz, 0.0).InverseKinematics(tip0, hint, &q0js, &why) != Status::kOk) {
+    throw InputError(who + ": its first tip is outside the PSM's workspace: " + why.reason.data());
+  }
+  std::vector<double> q0(q0js.position.begin(), q0js.position.begin() + static_cast<long>(chain.size()));
+  return std::make_unique<control::SimulatedRcmArm>(ap, q0, 0.0);
+}
+
+void AddPlannerLoops(control::Scheduler* sched, control::TaskController* controller, double start_delay_s,
+                     bool wall) {
+  // On the wall clock the planner threads run SCHED_FIFO where allowed (the 200 Hz one highest) and
+  // perception niced: a busy perception frame never delays the modulation.
+  sched->AddLoop("maps", 0.05, [controller](double t) { controller->StepMaps(t); },
+                 {.realtime_priority = wall ? 10 : 0});
+  sched->AddLoop("dtr", 0.01, [controller, start_delay_s](double t) {
+    if (t >= start_delay_s) controller->Start();
+    controller->StepGlobal(t);
+  }, {.realtime_priority = wall ? 20 : 0});
+  sched->AddLoop("ds", 0.005, [controller](double t) { controller->StepLocal(t); },
+                 {.realtime_priority = wall ? 30 : 0});
+  sched->AddLoop("arm", 0.05, [controller](double t) { controller->StepArm(t); },
+                 {.realtime_priority = wall ? 25 : 0});
+}
+
+void CollectPlannerResult(const control::Scheduler& sched, const control::TaskController& controller,
+                          ClosedLoopResult* res) {
+  res->loops = sched.stats();
+  res->planned = controller.planned();
+  res->executed = controller.executed();
+  const control::TaskFsm& fsm = controller.fsm();
+  for (std::size_t i = 0; i < fsm.num_logged(); ++i) res->transitions.push_back(fsm.transition(i));
+  res->states_visited = fsm.visited();
+  res->final_state = fsm.state();
+  res->completed = fsm.completed();
+  res->goal_error_m = -INFINITY;
+  for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kRelease, TaskState::kDepart}) {
+    const double e = controller.phase_goal_error_m(s);
+    if (std::isnan(e)) continue;
+    res->phase_errors.emplace_back(std::string(control::ToString(s)), e);
+    res->goal_error_m = std::max(res->goal_error_m, e);
+  }
+  if (res->phase_errors.empty()) res->goal_error_m = NAN;
+  for (const FrameRecord& f : res->frames) {
+    res->min_clearance_instruments_m = std::min(res->min_clearance_instruments_m, f.clearance_instruments_m);
+    const bool contact = f.state == TaskState::kPush || f.state == TaskState::kHold || f.state == TaskState::kRelease;
+    double& c = contact ? res->min_clearance_tissue_contact_m : res->min_clearance_tissue_free_m;
+    c = std::min(c, f.clearance_tissue_m);
+  }
+  res->last_depth_map = controller.depth_map();
+  controller.ControlPoints(&res->cps, &res->original_cps);
+}
+
+control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double shaft_radius_m) {
   control::TaskControllerParams p;
-  const datasets::TaskSpec& t = sc.task;
   p.goal_W = t.goal_W;
   p.goal_normal_W = t.goal_normal_W;
   p.push_depth_m = t.push_depth_m;
@@ -83,9 +148,9 @@ control::TaskControllerParams TaskParamsFor(const datasets::Scenario& sc, const 
   p.release_s = t.release_s;
   p.depart_s = t.depart_s;
   p.fsm.hold_s = t.hold_s;
-  p.local.ds.tool_radius_m = tool.shaft_radius_m;
-  p.dtr.tool_radius_m = tool.shaft_radius_m;
-  p.approach_standoff_m = tool.shaft_radius_m + p.local.ds.safety_margin_m + 0.006;
+  p.local.ds.tool_radius_m = shaft_radius_m;
+  p.dtr.tool_radius_m = shaft_radius_m;
+  p.approach_standoff_m = shaft_radius_m + p.local.ds.safety_margin_m + 0.006;
   // The 20 Hz map of the tool's RCM: 60° about the direction to the goal at 2° × 3° (3,600 rays
   // with the swept cylinder of the shaft radius: well inside the 50 ms of its thread).
   p.map.theta_max_rad = 60.0 * M_PI / 180.0;
@@ -114,30 +179,10 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   const Vec3 trocar = tool.trocar_W;
   datasets::SyntheticRenderer renderer(sc);
 
-  // The simulated PSM: base at the trocar, turned so that the shaft at zero yaw and pitch points at
-  // the goal (the set-up joints place it so in the operating room).
-  const DhChain chain = datasets::ReadDvrkArmWithTool(o.arm_file, o.tool_file);
-  std::vector<double> qz(chain.size(), 0.0);
-  qz[2] = std::clamp(0.1, chain.joints()[2].q_min, chain.joints()[2].q_max);
-  control::SimulatedRcmArmParams ap;
-  ap.chain = chain;
-  ap.T_W_base.setIdentity();
-  ap.T_W_base.translation() = trocar;
-  ap.T_W_base.linear() = Eigen::Quaterniond::FromTwoVectors(chain.T_base_tip(qz).translation().normalized(),
-                                                            (sc.task.goal_W - trocar).normalized())
-                             .toRotationMatrix();
-  ap.latency_s = o.latency_s;
-  const Vec3 tip0 = renderer.ScriptedStates(0.0)[ci].tip_W;
-  control::JointState hint, q0js;
-  hint.size = chain.size();
-  for (std::size_t i = 0; i < chain.size(); ++i) hint.position[i] = qz[i];
-  control::Reachability why;
-  if (control::SimulatedRcmArm(ap, qz, 0.0).InverseKinematics(tip0, hint, &q0js, &why) != Status::kOk) {
-    throw InputError("scenario: instrument '" + tool.name + "': its first tip is outside the PSM's workspace: " +
-                     why.reason.data());
-  }
-  std::vector<double> q0(q0js.position.begin(), q0js.position.begin() + static_cast<long>(chain.size()));
-  control::SimulatedRcmArm arm(ap, q0, 0.0);
+  const std::unique_ptr<control::SimulatedRcmArm> psm =
+      MakeSimulatedPsm(o.arm_file, o.tool_file, trocar, sc.task.goal_W, renderer.ScriptedStates(0.0)[ci].tip_W,
+                       o.latency_s, "scenario: instrument '" + tool.name + "'");
+  control::SimulatedRcmArm& arm = *psm;
 
   control::WorldModelParams wp;
   wp.depth.rectifier.working_width_px = o.working_width;
@@ -145,7 +190,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
   control::WorldMailbox mailbox;
   control::WorldModel world(renderer.calibration(), renderer.T_W_C(), wp);
-  control::TaskControllerParams tp = TaskParamsFor(sc, tool);
+  control::TaskControllerParams tp = TaskParamsFor(sc.task, tool.shaft_radius_m);
   control::TaskController controller(tp, &arm, &mailbox);
 
   ClosedLoopResult res;
@@ -195,47 +240,16 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     }
     rec.clearance_tissue_m = TissueGap(inside, renderer.Triangles());
     if (o.keep_frame_every > 0 && frame_index % o.keep_frame_every == 0) {
-      res.kept_frames.emplace_back(t, Overlay(frame.left, world.last_segmentation().labels, rec.state, t));
+      res.kept_frames.emplace_back(t, OverlayFrame(frame.left, world.last_segmentation().labels, rec.state, t));
     }
     res.frames.push_back(std::move(rec));
     ++frame_index;
     if (progress) progress(t, duration);
   }, {.nice = wall ? 10 : 0});
-  // On the wall clock the planner threads run SCHED_FIFO where allowed (the 200 Hz one highest) and
-  // perception niced: a busy perception frame never delays the modulation.
-  sched.AddLoop("maps", 0.05, [&](double t) { controller.StepMaps(t); }, {.realtime_priority = wall ? 10 : 0});
-  sched.AddLoop("dtr", 0.01, [&](double t) {
-    if (t >= o.start_delay_s) controller.Start();
-    controller.StepGlobal(t);
-  }, {.realtime_priority = wall ? 20 : 0});
-  sched.AddLoop("ds", 0.005, [&](double t) { controller.StepLocal(t); }, {.realtime_priority = wall ? 30 : 0});
-  sched.AddLoop("arm", 0.05, [&](double t) { controller.StepArm(t); }, {.realtime_priority = wall ? 25 : 0});
+  AddPlannerLoops(&sched, &controller, o.start_delay_s, wall);
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
 
-  res.loops = sched.stats();
-  res.planned = controller.planned();
-  res.executed = controller.executed();
-  const control::TaskFsm& fsm = controller.fsm();
-  for (std::size_t i = 0; i < fsm.num_logged(); ++i) res.transitions.push_back(fsm.transition(i));
-  res.states_visited = fsm.visited();
-  res.final_state = fsm.state();
-  res.completed = fsm.completed();
-  res.goal_error_m = -INFINITY;
-  for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kRelease, TaskState::kDepart}) {
-    const double e = controller.phase_goal_error_m(s);
-    if (std::isnan(e)) continue;
-    res.phase_errors.emplace_back(std::string(control::ToString(s)), e);
-    res.goal_error_m = std::max(res.goal_error_m, e);
-  }
-  if (res.phase_errors.empty()) res.goal_error_m = NAN;
-  for (const FrameRecord& f : res.frames) {
-    res.min_clearance_instruments_m = std::min(res.min_clearance_instruments_m, f.clearance_instruments_m);
-    const bool contact = f.state == TaskState::kPush || f.state == TaskState::kHold || f.state == TaskState::kRelease;
-    double& c = contact ? res.min_clearance_tissue_contact_m : res.min_clearance_tissue_free_m;
-    c = std::min(c, f.clearance_tissue_m);
-  }
-  res.last_depth_map = controller.depth_map();
-  controller.ControlPoints(&res.cps, &res.original_cps);
+  CollectPlannerResult(sched, controller, &res);
   std::ostringstream bt;
   world.tissue_map().WriteBinary(bt);
   res.tissue_map_bt = bt.str();

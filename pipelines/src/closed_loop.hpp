@@ -5,6 +5,8 @@
 
 #include <filesystem>
 #include <functional>
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,6 +49,7 @@ struct FrameRecord {
   double clearance_instruments_m = INFINITY; ///< True surface gap, commanded tool ↔ other instruments
   double clearance_tissue_m = INFINITY;      ///< True surface gap, commanded tool ↔ tissue mesh
   control::WorldModelReport perception;
+  bool perceived = true;  ///< False: no frame arrived (an offline run holding its last frame)
 };
 
 struct ClosedLoopResult {
@@ -74,7 +77,38 @@ struct ClosedLoopResult {
 ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& options,
                                const std::function<void(double, double)>& progress = {});
 
-/// The task controller's parameters for a scenario's task and commanded instrument.
-control::TaskControllerParams TaskParamsFor(const datasets::Scenario& sc, const datasets::InstrumentSpec& tool);
+/// The task controller's parameters for a task of a commanded instrument of this shaft radius.
+control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& task, double shaft_radius_m);
+
+/// The left image with the segmented instruments (labels at any resolution) tinted and the time
+/// and FSM state written on it.
+cv::Mat OverlayFrame(const cv::Mat& left, const cv::Mat& labels, control::TaskState state, double t_s);
+
+/// The first `kCannulaM` of a shaft from its trocar lies in the port through the abdominal wall:
+/// the wall around the trocar is not an obstacle of that instrument.
+inline constexpr double kCannulaM = 0.015;
+
+/// The part of a capsule farther than `clip` from the RCM along its axis (nullopt: none of it).
+std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip);
+
+/// The simulated dVRK PSM of the commanded tool: its base at the trocar, turned so that the shaft
+/// at zero yaw and pitch points at the goal (the set-up joints place it so in the operating room),
+/// its tip first at `tip0_W`. Throws InputError naming `who` when that tip is outside the
+/// workspace.
+std::unique_ptr<control::SimulatedRcmArm> MakeSimulatedPsm(const std::filesystem::path& arm_file,
+                                                           const std::filesystem::path& tool_file,
+                                                           const Vec3& trocar_W, const Vec3& goal_W,
+                                                           const Vec3& tip0_W, double latency_s,
+                                                           const std::string& who);
+
+/// The paper's planner threads of `controller` on `sched`: maps 20 Hz, DTR 100 Hz (the task starts
+/// at start_delay_s), DS 200 Hz, arm 20 Hz; SCHED_FIFO on the wall clock where allowed.
+void AddPlannerLoops(control::Scheduler* sched, control::TaskController* controller, double start_delay_s,
+                     bool wall);
+
+/// What the planners did, into *res: loop statistics, trajectories, transitions, goal errors, the
+/// last depth map and control points, and the minimum clearances over res->frames.
+void CollectPlannerResult(const control::Scheduler& sched, const control::TaskController& controller,
+                          ClosedLoopResult* res);
 
 }  // namespace trocar::cli

@@ -85,7 +85,8 @@ std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.plann
 std::string ExecutedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.executed, "command"); }
 
 nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptions& o, const ClosedLoopResult& r,
-                                      const std::string& clock) {
+                                      const std::string& clock, const nlohmann::json& extra_metrics,
+                                      const std::string& extra_html) {
   using nlohmann::json;
   json m;
   m["scenario"] = o.scenario.name;
@@ -114,7 +115,9 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   m["loop_time_us"] = times;
   const auto perc = [&](auto get) {
     std::vector<double> v;
-    for (const auto& f : r.frames) v.push_back(get(f.perception.timings));
+    for (const auto& f : r.frames) {
+      if (f.perceived) v.push_back(get(f.perception.timings));
+    }
     std::sort(v.begin(), v.end());
     const auto q = [&](double p) { return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)]; };
     return json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
@@ -124,7 +127,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
                         {"integrate", perc([](const auto& t) { return t.integrate_ms; })},
                         {"scene_update", perc([](const auto& t) { return t.scene_ms; })},
                         {"total", perc([](const auto& t) { return t.total_ms; })}};
-  m["frames"] = r.frames.size();
+  m["frames"] = std::count_if(r.frames.begin(), r.frames.end(), [](const FrameRecord& f) { return f.perceived; });
   json tr = json::array();
   for (const auto& t : r.transitions) {
     tr.push_back({{"t_s", t.t_s}, {"from", std::string(control::ToString(t.from))},
@@ -132,6 +135,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   }
   m["transitions"] = tr;
   m["wall_time_s"] = r.wall_s;
+  for (const auto& [key, value] : extra_metrics.items()) m[key] = value;
 
   // Per-frame records.
   std::string frames = "t,state,tip_x,tip_y,tip_z,clearance_instruments_m,clearance_tissue_m,tissue_points,voxels_flipped,chunks_rebuilt,detected\n";
@@ -226,7 +230,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
       << l.misses << " deadline misses, median " << Num(l.Percentile(0.5)) << " µs, p99 " << Num(l.Percentile(0.99))
       << " µs</td></tr>\n";
   }
-  h << "</table>\n<h2>State machine</h2>\n<table><tr><th>t [s]</th><th>from</th><th>to</th><th>reason</th></tr>\n";
+  h << "</table>\n" << extra_html << "<h2>State machine</h2>\n<table><tr><th>t [s]</th><th>from</th><th>to</th><th>reason</th></tr>\n";
   for (const auto& t : r.transitions) {
     h << "<tr><td>" << Num(t.t_s) << "</td><td>" << control::ToString(t.from) << "</td><td>" << control::ToString(t.to)
       << "</td><td>" << Html(t.reason.data()) << "</td></tr>\n";

@@ -29,9 +29,12 @@ class ProgressBar {
 };
 
 /// Writes every output of a closed-loop run into `dir` at once (nothing is left half-written) and
-/// returns metrics.json's content.
+/// returns metrics.json's content; `extra_metrics`' members are added to metrics.json and
+/// `extra_html` to the report.
 nlohmann::json WriteClosedLoopOutputs(const std::filesystem::path& dir, const ClosedLoopOptions& options,
-                                      const ClosedLoopResult& result, const std::string& clock);
+                                      const ClosedLoopResult& result, const std::string& clock,
+                                      const nlohmann::json& extra_metrics = nlohmann::json::object(),
+                                      const std::string& extra_html = "");
 
 /// The trajectory CSVs (deterministic in simulated time: no timings in them).
 std::string PlannedCsv(const ClosedLoopResult& r);

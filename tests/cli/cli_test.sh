@@ -144,4 +144,33 @@ grep -q '"states_visited"' "$tmp/demo/metrics.json" && echo "ok   demo_metrics" 
 check demo_bad_clock 2 'clock' stderr -- demo --clock sundial --out "$tmp/demo2"
 check demo_missing_arm 2 'nope.json' stderr -- demo --arm "$tmp/nope.json" --out "$tmp/demo3"
 [[ ! -e $tmp/demo3 ]] && echo "ok   demo_bad_input_writes_nothing" || { echo "FAIL demo left $tmp/demo3"; fail=1; }
+# trocar offline: the SCARED keyframe (one frame, a task derived from it) and a rendered recording;
+# an interrupted run resumes from its checkpoint and ends with the same trajectories.
+frame_files="depth.tiff labels.png frame.json tissue_map.bt rcm_depth_map.tiff rcm_depth_map.png"
+run_files="metrics.json report.html trajectory_planned.csv trajectory_executed.csv frames.csv fsm_transitions.csv
+           tissue_map.bt depth_map.tiff tip_x.png clearance.png path_xz.png run.json state/checkpoint.json"
+if [[ -f $scared/Left_Image.png ]]; then
+  check offline_scared 0 '"frames_processed":1,' stdout -- offline "$scared" --calib "$scared/calib_ds1_kf1_test_calib.json" --out "$tmp/off_scared"
+  for f in $run_files frames/000000/overlay.png; do [[ -s $tmp/off_scared/$f ]] || { echo "FAIL offline_scared did not write $f"; fail=1; }; done
+  for f in $frame_files; do [[ -s $tmp/off_scared/frames/000000/$f ]] || { echo "FAIL offline_scared did not write frames/000000/$f"; fail=1; }; done
+fi
+check offline_recording 0 '"frames":12' stdout -- sim render --frames 12 --out "$tmp/rec"
+check offline_full 0 '"frames_processed":12,"frames_read":12,"frames_resumed":0' stdout -- offline "$tmp/rec" --working-width 320 --out "$tmp/off_a"
+for f in $run_files; do [[ -s $tmp/off_a/$f ]] || { echo "FAIL offline_full did not write $f"; fail=1; }; done
+for i in 000000 000005 000011; do
+  for f in $frame_files; do [[ -s $tmp/off_a/frames/$i/$f ]] || { echo "FAIL offline_full did not write frames/$i/$f"; fail=1; }; done
+done
+check offline_rerun_redoes_nothing 0 '"frames_processed":0,"frames_read":12,"frames_resumed":12' stdout -- offline "$tmp/rec" --working-width 320 --out "$tmp/off_a"
+"$trocar" offline "$tmp/rec" --working-width 320 --out "$tmp/off_b" >/dev/null 2>&1 &
+pid=$!
+for _ in $(seq 1 600); do [[ -d $tmp/off_b/frames/000004 ]] && break; sleep 0.05; done
+kill -9 $pid 2>/dev/null; wait $pid 2>/dev/null
+check offline_resumed 0 '"frames_resumed":([4-9]|1[0-2]),' stdout -- offline "$tmp/rec" --working-width 320 --out "$tmp/off_b"
+for f in trajectory_planned.csv trajectory_executed.csv fsm_transitions.csv tissue_map.bt frames/000011/rcm_depth_map.tiff; do
+  cmp -s "$tmp/off_a/$f" "$tmp/off_b/$f" && echo "ok   offline_resumed_same_$f" || { echo "FAIL offline resumed run differs in $f"; fail=1; }
+done
+check offline_other_options 2 'working_width = 320, not 256.*--restart' stderr -- offline "$tmp/rec" --working-width 256 --out "$tmp/off_b"
+check offline_missing 2 'nope' stderr -- offline "$tmp/nope" --out "$tmp/off_c"
+check offline_bad_arm 2 'nope.json' stderr -- offline "$tmp/rec" --arm "$tmp/nope.json" --out "$tmp/off_d"
+[[ ! -e $tmp/off_c && ! -e $tmp/off_d ]] && echo "ok   offline_bad_input_writes_nothing" || { echo "FAIL offline left output for bad input"; fail=1; }
 exit $fail

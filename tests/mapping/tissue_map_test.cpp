@@ -107,6 +107,34 @@ TEST(TissueMap, RoundTripsBothFormats) {
   EXPECT_THROW(TissueMap::ReadFull(garbage2), Error);
 }
 
+// A full .ot read with the sensor model continues exactly as the map it was written from: the
+// same voxels flip on the same next frames (two-hit threshold, clamping), whatever the file lacks.
+TEST(TissueMap, FullReadWithParamsContinuesAsTheOriginal) {
+  TissueMapParams p;
+  p.occupancy_threshold = 0.75;
+  p.clamp_max = 0.9;
+  TissueMap map(p);
+  map.Integrate(PlaneCloud(0.0705), {}, Vec3::Zero());
+  EXPECT_EQ(map.NumOccupiedVoxels(), 0u);  // one hit is not enough at 0.75
+  std::stringstream ot;
+  map.WriteFull(ot);
+  TissueMap copy = TissueMap::ReadFull(ot, p);
+  for (double z : {0.0705, 0.0805, 0.0805, 0.0805, 0.0805, 0.0705}) {
+    std::vector<VoxelChange> a, b;
+    map.Integrate(PlaneCloud(z), {}, Vec3::Zero(), &a);
+    copy.Integrate(PlaneCloud(z), {}, Vec3::Zero(), &b);
+    ASSERT_EQ(a.size(), b.size()) << z;
+    EXPECT_EQ(map.NumOccupiedVoxels(), copy.NumOccupiedVoxels()) << z;
+  }
+  std::stringstream x, y;
+  map.WriteFull(x);
+  copy.WriteFull(y);
+  EXPECT_EQ(x.str(), y.str());
+  std::stringstream ot2;
+  TissueMap(TissueMapParams{.resolution_m = 0.002}).WriteFull(ot2);
+  EXPECT_THROW((void)TissueMap::ReadFull(ot2, p), Error);  // another resolution
+}
+
 // Real data: OctoMap's geb079.bt (a laser scan of a building, 0.08 m; ../shared/data/octomap,
 // BSD licence). Every cell of a 90 × 360 map agrees with the exact traversal within 1e-4 m.
 TEST(TissueMap, Geb079DepthMapMatchesExactTraversal) {

@@ -2,6 +2,7 @@
 
 #include <memory>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -44,6 +45,28 @@ struct WorldModelParams {
   /// the two surfaces) and does not enter the map. A surface 80° from facing the camera spans
   /// ~4.4 % at 320 px across, so 5 % keeps every real slope short of grazing. > 0.
   double max_depth_spread = 0.05;
+  /// The commanded tool's trocar, when known: a detected shaft whose axis line passes within
+  /// commanded_trocar_distance_m + L·tan(commanded_trocar_angle_rad) of it (L: the trocar's
+  /// distance along the axis behind the visible base; the axis of a short visible segment is off by
+  /// up to ~0.12 rad in the bladder scenario), is the commanded tool: what identifies it in a
+  /// recorded sequence, where the arm that held it is not the arm being planned for. Two trocars
+  /// must then be more than ~0.15 rad apart seen from the instruments (ports are 5–8 cm apart, the
+  /// instruments 10–15 cm inside). Unset: only the rod test above.
+  std::optional<Vec3> commanded_trocar_W;
+  double commanded_trocar_distance_m = 0.01;
+  double commanded_trocar_angle_rad = 0.15;
+};
+
+/// What the world model carries from frame to frame, for a run that stops and resumes: the map
+/// (OctoMap full `.ot` bytes, log-odds included), the stereo self-check's state, the trocar
+/// estimator's axes and the instrument tracks.
+struct WorldModelState {
+  std::string map_ot;
+  perception::StereoDepthState depth;
+  std::vector<perception::RcmTracker::Track> rcm_tracks;
+  int rcm_next_id = 0;
+  std::vector<mapping::InstrumentTrack> tracks;
+  std::uint64_t version = 0;
 };
 
 /// Timings of one perceived frame, ms.
@@ -77,6 +100,13 @@ class WorldModel {
   /// tip, from the arm's kinematics) and its radius; publishes a snapshot into `out`.
   WorldModelReport Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
                            const Capsule& commanded_rod_W, WorldMailbox* out);
+
+  /// The state after the last frame, and its restoration into a model built with the same
+  /// calibration, pose and params: the next Process() then gives what the original model would
+  /// have (the Embree scene is rebuilt from the map on that frame). ImportState throws
+  /// trocar::Error for an unreadable map.
+  [[nodiscard]] WorldModelState ExportState() const;
+  void ImportState(const WorldModelState& state);
 
   [[nodiscard]] const mapping::TissueMap& tissue_map() const { return map_; }
   [[nodiscard]] const perception::DepthFrame& last_depth() const { return depth_frame_; }

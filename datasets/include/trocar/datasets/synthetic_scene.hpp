@@ -117,6 +117,10 @@ struct Scenario {
 /// datasets/scenarios/bladder_pushing.yaml.
 [[nodiscard]] Scenario DefaultScenario();
 
+/// T_W_C of the endoscope's left camera (looking from position_W at look_at_W, image up along
+/// up_W). Throws trocar::InputError when up_W is parallel to the viewing direction.
+[[nodiscard]] Pose3 EndoscopePose(const EndoscopeSpec& endoscope);
+
 /// The pose of every instrument at time t from its scripted keys (frame W). A straight
 /// instrument needs only its tip (the wrist and jaws lie on the line from the trocar); a
 /// PSM-driven one also gives its wrist (the end of the shaft), the base of its jaws and the axis

@@ -110,6 +110,10 @@ class TissueMap {
   /// Read throws trocar::Error when the stream does not hold a readable OcTree.
   static TissueMap ReadBinary(std::istream& in);
   static TissueMap ReadFull(std::istream& in);
+  /// Reads a full `.ot` into a map with `params` (the file holds the log-odds and the resolution,
+  /// not the sensor model): how a resumed run gets back the map it saved. Throws trocar::Error
+  /// when the stream is unreadable or its resolution is not params.resolution_m.
+  static TissueMap ReadFull(std::istream& in, const TissueMapParams& params);
   void WriteBinary(std::ostream& out) const;
   void WriteFull(std::ostream& out) const;
 

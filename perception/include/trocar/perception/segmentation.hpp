@@ -129,6 +129,12 @@ class RcmTracker {
   /// Adds one frame's detections; returns, per detection, the id of the track it joined.
   std::vector<int> Add(const std::vector<InstrumentDetection>& detections);
   [[nodiscard]] const std::vector<Track>& tracks() const { return tracks_; }
+  [[nodiscard]] int next_id() const { return next_id_; }
+  /// Replaces the tracks (a resumed run restores what it saved).
+  void Restore(std::vector<Track> tracks, int next_id) {
+    tracks_ = std::move(tracks);
+    next_id_ = next_id;
+  }
 
  private:
   RcmTrackerParams params_;

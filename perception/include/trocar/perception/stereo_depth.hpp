@@ -1,5 +1,7 @@
 #pragma once
 
+#include <vector>
+
 #include <opencv2/core.hpp>
 
 #include "trocar/common/camera.hpp"
@@ -56,6 +58,13 @@ struct DepthFrame {
   DepthTimings timings;
 };
 
+/// What StereoDepth carries from frame to frame: the frames seen (the self-check's schedule) and
+/// the corrections applied, in order (each resamples the tables, so they are replayed, not summed).
+struct StereoDepthState {
+  long frames = 0;
+  std::vector<VerticalCorrection> corrections;
+};
+
 /// The stereo depth pipeline of one calibrated endoscope: resize to the working resolution,
 /// rectify (tables built once), self-check the rectification every N frames and correct it,
 /// match, and triangulate back into the unrectified left camera frame C.
@@ -73,6 +82,10 @@ class StereoDepth {
   [[nodiscard]] const StereoMatcher& matcher() const { return matcher_; }
   [[nodiscard]] double min_disparity_px() const { return d_min_; }
   [[nodiscard]] double max_disparity_px() const { return d_max_; }
+  /// The state carried between frames, and its restoration (a resumed offline run continues as if
+  /// it had never stopped: the same corrections in the same order, the same self-check schedule).
+  [[nodiscard]] StereoDepthState state() const { return {frame_index_, corrections_}; }
+  void Restore(const StereoDepthState& s);
   /// Runs the self-check now on a working-resolution pair (used by Process; exposed for tests).
   SelfCheckReport CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
                                   cv::Mat* right_rect);
@@ -85,6 +98,7 @@ class StereoDepth {
   cv::Mat rays_C_;        // CV_32FC3: per output pixel, R_C_rect·((ur−cx)/f, (vr−cy)/f, 1)
   cv::Mat rect_index_;    // CV_32SC1: the nearest rectified pixel (row·cols + col), −1 outside
   long frame_index_ = 0;
+  std::vector<VerticalCorrection> corrections_;
   SelfCheckReport last_check_;
 };
 

@@ -1,0 +1,65 @@
+// `trocar offline SEQUENCE --out DIR`: a recorded stereo sequence through perception and mapping,
+// frame by frame (depth, labels, instrument capsules, map snapshots, RCM depth maps), with the
+// commanded tool's task planned against it; a rerun resumes without redoing finished frames.
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <iostream>
+#include <memory>
+
+#include "commands.hpp"
+#include "offline.hpp"
+#include "run_outputs.hpp"
+
+namespace trocar::cli {
+
+Action AddOfflineCommand(CLI::App& app) {
+  namespace fs = std::filesystem;
+  auto* cmd = app.add_subcommand("offline", "A recorded stereo sequence: per-frame depth, labels, instruments, maps; the "
+                                            "task planned against it; the report (resumable)");
+  auto o = std::make_shared<OfflineOptions>();
+  auto seq = std::make_shared<std::string>(), out = std::make_shared<std::string>(),
+       calib = std::make_shared<std::string>(), task = std::make_shared<std::string>(),
+       arm = std::make_shared<std::string>((fs::path(TROCAR_DATA_DIR) / "dvrk" / "kinematic_PSM.json").string()),
+       tool = std::make_shared<std::string>(
+           (fs::path(TROCAR_DATA_DIR) / "dvrk" / "tool_LARGE_NEEDLE_DRIVER_400006.json").string());
+  cmd->add_option("sequence", *seq,
+                  "Sequence: a recording (sequence.json), a SCARED keyframe folder, left/ and right/ folders, or a "
+                  "stereo video")
+      ->required();
+  cmd->add_option("--out", *out, "Output folder (frames/NNNNNN/, metrics.json, report.html, ...)")->required();
+  cmd->add_option("--calib", *calib, "Stereo calibration (default: the sequence's own)");
+  cmd->add_option("--task", *task,
+                  "Scenario YAML giving the endoscope pose, commanded instrument and task (default: the recording's "
+                  "scenario.yaml, else derived from the first frame)");
+  cmd->add_option("--arm", *arm, "dVRK arm kinematics (JSON)")->capture_default_str();
+  cmd->add_option("--tool", *tool, "dVRK tool kinematics (JSON)")->capture_default_str();
+  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
+  cmd->add_option("--overlay-every", o->overlay_every, "Keep a frame with overlays every N frames (0: none)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  cmd->add_option("--checkpoint-every", o->checkpoint_every,
+                  "Save the front end's state every N frames (a resumed run redoes at most N - 1)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--max-frames", o->max_frames, "Read at most N frames (default: all)");
+  cmd->add_flag("--restart", o->restart, "Discard an earlier run in --out instead of resuming it");
+  return [o, seq, out, calib, task, arm, tool] {
+    o->sequence = *seq;
+    o->out = *out;
+    o->calibration = *calib;
+    o->task_file = *task;
+    o->arm_file = *arm;
+    o->tool_file = *tool;
+    ProgressBar bar("frames");
+    const OfflineResult r = RunOffline(*o, [&](long done, std::optional<long> total) {
+      bar.Update(static_cast<double>(done), static_cast<double>(total.value_or(done)));
+    });
+    bar.Finish();
+    const nlohmann::json metrics = WriteOfflineOutputs(*o, r);
+    std::cout << metrics.dump() << std::endl;
+    return kExitOk;
+  };
+}
+
+}  // namespace trocar::cli
