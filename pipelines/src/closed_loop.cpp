@@ -3,6 +3,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <chrono>
+#include <mutex>
 #include <cmath>
 #include <sstream>
 
@@ -137,7 +138,8 @@ void CollectPlannerResult(const control::Scheduler& sched, const control::TaskCo
   controller.ControlPoints(&res->cps, &res->original_cps);
 }
 
-control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double shaft_radius_m) {
+control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double shaft_radius_m,
+                                            double map_resolution_m) {
   control::TaskControllerParams p;
   p.goal_W = t.goal_W;
   p.goal_normal_W = t.goal_normal_W;
@@ -150,7 +152,9 @@ control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double 
   p.fsm.hold_s = t.hold_s;
   p.local.ds.tool_radius_m = shaft_radius_m;
   p.dtr.tool_radius_m = shaft_radius_m;
-  p.approach_standoff_m = shaft_radius_m + p.local.ds.safety_margin_m + 0.006;
+  // The map's cubes enclose the measured surface, so its faces lie up to one voxel in front of it:
+  // the approach pose keeps the safety margin, 6 mm of slack (breathing, stereo noise) and a voxel.
+  p.approach_standoff_m = shaft_radius_m + p.local.ds.safety_margin_m + 0.006 + map_resolution_m;
   // The 20 Hz map of the tool's RCM: 60° about the direction to the goal at 2° × 3° (3,600 rays
   // with the swept cylinder of the shaft radius: well inside the 50 ms of its thread).
   p.map.theta_max_rad = 60.0 * M_PI / 180.0;
@@ -165,6 +169,10 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   const auto wall0 = std::chrono::steady_clock::now();
   datasets::Scenario sc = o.scenario;
   if (o.goal_W) sc.task.goal_W = *o.goal_W;
+  if (const int w = o.render_width > 0 ? o.render_width : o.working_width; w != sc.endoscope.width) {
+    sc.endoscope.height = static_cast<int>(std::lround(double(sc.endoscope.height) * w / sc.endoscope.width));
+    sc.endoscope.width = w;
+  }
   sc.Validate();
   std::size_t ci = sc.instruments.size();
   for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
@@ -188,9 +196,10 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   wp.depth.rectifier.working_width_px = o.working_width;
   wp.scene.view_origin_W = trocar;
   wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
+  wp.map.resolution_m = o.map_resolution_m;
   control::WorldMailbox mailbox;
   control::WorldModel world(renderer.calibration(), renderer.T_W_C(), wp);
-  control::TaskControllerParams tp = TaskParamsFor(sc.task, tool.shaft_radius_m);
+  control::TaskControllerParams tp = TaskParamsFor(sc.task, tool.shaft_radius_m, o.map_resolution_m);
   control::TaskController controller(tp, &arm, &mailbox);
 
   ClosedLoopResult res;
@@ -205,7 +214,18 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   long frame_index = 0;
   control::Scheduler sched;
   const bool wall = o.clock == control::ClockMode::kWall;
-  sched.AddLoop("perception", 1.0 / sc.fps, [&](double t) {
+  // The camera (the simulator: render the scene with the arm's measured tool, and take the true
+  // clearances at that instant) and perception are separate loops: on the wall clock the camera is
+  // its own thread, as an endoscope is its own device, and perception takes its newest frame.
+  struct Captured {
+    long index = 0;
+    datasets::StereoFrame frame;
+    FrameRecord rec;
+  };
+  std::mutex camera_mu;
+  std::shared_ptr<const Captured> captured;
+  long perceived_index = -1;
+  sched.AddLoop("camera", 1.0 / sc.fps, [&](double t) {
     if (o.perception_stops_at_s >= 0.0 && t >= o.perception_stops_at_s) return;  // the camera went dark
     control::CartesianState m;
     arm.measured_cp(t, &m);
@@ -217,16 +237,17 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
       states[ji].tip_W = o.jump_tip_W;
       states[ji].wrist.reset();
     }
-    const datasets::StereoFrame frame = renderer.Render(frame_index, t, &states);
-    FrameRecord rec;
+    auto c = std::make_shared<Captured>();
+    c->index = frame_index++;
+    c->frame = renderer.Render(c->index, t, &states);
+    FrameRecord& rec = c->rec;
     rec.t_s = t;
     rec.state = controller.state();
     rec.tip_W = tip;
-    rec.perception = world.Process(frame.left, frame.right, t, Capsule{{trocar, tip}, tool.shaft_radius_m}, &mailbox);
     std::vector<Capsule> mine;
     std::vector<Capsule> others;
-    for (const auto& c : renderer.Capsules()) {
-      (c.label == kLabelFirstInstrument + ci ? mine : others).push_back(c.capsule);
+    for (const auto& cap : renderer.Capsules()) {
+      (cap.label == kLabelFirstInstrument + ci ? mine : others).push_back(cap.capsule);
     }
     for (std::size_t i = 0; i < states.size(); ++i) {
       if (i != ci) rec.other_tips_W.push_back(states[i].tip_W);
@@ -239,13 +260,27 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
       if (const auto clipped = ClipFromRcm(a, trocar, kCannulaM)) inside.push_back(*clipped);
     }
     rec.clearance_tissue_m = TissueGap(inside, renderer.Triangles());
-    if (o.keep_frame_every > 0 && frame_index % o.keep_frame_every == 0) {
-      res.kept_frames.emplace_back(t, OverlayFrame(frame.left, world.last_segmentation().labels, rec.state, t));
+    std::lock_guard<std::mutex> lock(camera_mu);
+    captured = std::move(c);
+  }, {.nice = wall ? 15 : 0});
+  sched.AddLoop("perception", 1.0 / sc.fps, [&](double t) {
+    std::shared_ptr<const Captured> c;
+    {
+      std::lock_guard<std::mutex> lock(camera_mu);
+      c = captured;
+    }
+    if (!c || c->index == perceived_index) return;  // no new frame
+    perceived_index = c->index;
+    FrameRecord rec = c->rec;
+    const double stamp = rec.t_s;  // the frame's capture time
+    rec.perception = world.Process(c->frame.left, c->frame.right, stamp,
+                                   Capsule{{trocar, rec.tip_W}, tool.shaft_radius_m}, &mailbox);
+    if (o.keep_frame_every > 0 && c->index % o.keep_frame_every == 0) {
+      res.kept_frames.emplace_back(stamp, OverlayFrame(c->frame.left, world.last_segmentation().labels, rec.state, stamp));
     }
     res.frames.push_back(std::move(rec));
-    ++frame_index;
     if (progress) progress(t, duration);
-  }, {.nice = wall ? 10 : 0});
+  }, {.nice = wall ? 5 : 0});
   AddPlannerLoops(&sched, &controller, o.start_delay_s, wall);
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
 

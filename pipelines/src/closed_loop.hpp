@@ -24,6 +24,13 @@ struct ClosedLoopOptions {
   std::filesystem::path arm_file, tool_file;  ///< dVRK PSM and tool kinematics
   control::ClockMode clock = control::ClockMode::kSimulated;
   int working_width = 320;      ///< Stereo matching width [px]
+  /// Width the endoscope is rendered at [px] (0: the working width). The simulator shares the
+  /// machine with the loop it feeds: rendering at the working width gives the matcher the same
+  /// pixels for a quarter of a 640-px render (docs/control.md).
+  int render_width = 0;
+  /// Tissue map voxel edge: matched to the stereo depth error at 320 px (~2.6 mm median on the
+  /// scenario), a quarter of the 1 mm map's integration and scene cost (docs/control.md).
+  double map_resolution_m = 0.002;
   double start_delay_s = 0.5;   ///< The task starts once the map has seen this much
   double latency_s = 0.02;      ///< Arm command latency
   /// Fault injection (tests): perception frames stop after this time (< 0: never).
@@ -77,8 +84,10 @@ struct ClosedLoopResult {
 ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& options,
                                const std::function<void(double, double)>& progress = {});
 
-/// The task controller's parameters for a task of a commanded instrument of this shaft radius.
-control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& task, double shaft_radius_m);
+/// The task controller's parameters for a task of a commanded instrument of this shaft radius, on
+/// a tissue map of this resolution.
+control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& task, double shaft_radius_m,
+                                            double map_resolution_m);
 
 /// The left image with the segmented instruments (labels at any resolution) tinted and the time
 /// and FSM state written on it.

@@ -19,6 +19,8 @@ namespace fs = std::filesystem;
 struct DemoOptions {
   std::string scenario, out = "demo", clock = "sim", arm, tool;
   int working_width = 320;
+  int render_width = 0;
+  double map_resolution_m = 0.002;
   double latency_s = 0.02;
   double max_duration_s = -1.0;
 };
@@ -37,6 +39,11 @@ Action AddDemoCommand(CLI::App& app) {
   cmd->add_option("--arm", o->arm, "dVRK arm kinematics (JSON)")->capture_default_str();
   cmd->add_option("--tool", o->tool, "dVRK tool kinematics (JSON)")->capture_default_str();
   cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--render-width", o->render_width,
+                  "Width the endoscope is rendered at [px] (default: the working width)")
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--map-resolution", o->map_resolution_m, "Tissue map voxel edge [m]")->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
   cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)");
   return [o] {
@@ -46,6 +53,8 @@ Action AddDemoCommand(CLI::App& app) {
     c.tool_file = o->tool;
     c.clock = o->clock == "wall" ? control::ClockMode::kWall : control::ClockMode::kSimulated;
     c.working_width = o->working_width;
+    c.render_width = o->render_width;
+    c.map_resolution_m = o->map_resolution_m;
     c.latency_s = o->latency_s;
     c.max_duration_s = o->max_duration_s;
     ProgressBar bar("s simulated");

@@ -464,7 +464,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
       MakeSimulatedPsm(o.arm_file, o.tool_file, task.trocar_W, task.task.goal_W, task.tip0_W, o.latency_s,
                        "offline task '" + task.name + "' (" + task.source + ")");
   control::SimulatedRcmArm& arm = *psm;
-  const control::TaskControllerParams tp = TaskParamsFor(task.task, task.shaft_radius_m);
+  const control::TaskControllerParams tp = TaskParamsFor(task.task, task.shaft_radius_m, wp.map.resolution_m);
   control::TaskController controller(tp, &arm, &mailbox);
   // Inputs are all read and valid: only now is anything written.
   if (!fs::exists(run_file)) {

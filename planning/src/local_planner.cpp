@@ -45,8 +45,21 @@ Status LocalPlanner::Step(const Vec3& rcm, std::span<const DsObstacle> obstacles
   const Vec3 nominal_next = segment_.Velocity(t_ + dt_s);
   t_ += dt_s;
   tip_ = out->next_tip;
+  if (depth_limit_) {
+    const double depth = (limit_point_ - tip_).dot(limit_normal_);
+    if (depth > limit_depth_m_) tip_ += (depth - limit_depth_m_) * limit_normal_;
+  }
   Rebuild(nominal_next);
   return status;
+}
+
+void LocalPlanner::SetDepthLimit(const Vec3& surface_point, const Vec3& outward_normal, double max_depth_m) noexcept {
+  const double n = outward_normal.norm();
+  if (!(n > 0.0) || !std::isfinite(max_depth_m)) return;  // no limit from a degenerate plane
+  depth_limit_ = true;
+  limit_point_ = surface_point;
+  limit_normal_ = outward_normal / n;
+  limit_depth_m_ = max_depth_m;
 }
 
 }  // namespace trocar::planning

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <numbers>
+#include <random>
 
 #include "ds_scenes.hpp"
 #include "test_config.hpp"
@@ -103,6 +104,46 @@ namespace {
 // Tissue enters the DS layer as its closest point to the tool (what the mapping distance query
 // returns): here an analytic breathing surface z = z0 + A sin(2π f t) below a goal that lies 5 mm
 // beyond its mean. The tool must hold off at the margin (Γ > 1 at every step) and rest on it.
+// The contact depth limit: a plane between the start and the control point (normal within 0.5 rad
+// of start − goal), max depth 0. Over seeded random scenes with moving obstacles the tip never
+// goes beyond the plane (1e-12 m) with the limit, and does without it (the test can fail).
+TEST(LocalPlannerClosedLoop, DepthLimitHoldsWhateverTheModulation) {
+  LocalPlannerParams params;
+  test::DsSceneGenerator gen(test::Seed() + 7, params.ds);
+  std::mt19937 rng(test::Seed() + 8);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  LocalPlanner limited(params), free(params);
+  DsOutput out = limited.MakeOutput();
+  std::vector<DsObstacle> obstacles;
+  int crossed_without = 0;
+  constexpr int kScenes = 200;
+  for (int scene_i = 0; scene_i < kScenes; ++scene_i) {
+    const test::DsScene s = gen.Next();
+    const Vec3 axis = (s.start - s.goal).normalized();
+    Vec3 n = axis;
+    for (;;) {
+      n = (axis + 0.5 * Vec3(u(rng), u(rng), u(rng))).normalized();
+      if (n.dot(axis) > std::cos(0.5)) break;
+    }
+    const Vec3 point = s.start + 0.5 * (s.goal - s.start);
+    limited.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
+    free.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
+    limited.SetDepthLimit(point, n, 0.0);
+    double worst = -INFINITY, worst_free = -INFINITY;
+    for (int step = 0; step < kSteps; ++step) {
+      obstacles.clear();
+      for (const auto& o : s.obstacles) obstacles.push_back(o.At(step * kDt));
+      (void)limited.Step(s.rcm, obstacles, kDt, &out);
+      (void)free.Step(s.rcm, obstacles, kDt, &out);
+      worst = std::max(worst, (point - limited.tip()).dot(n));
+      worst_free = std::max(worst_free, (point - free.tip()).dot(n));
+    }
+    EXPECT_LE(worst, 1e-12) << "scene " << scene_i;
+    crossed_without += worst_free > 1e-4;
+  }
+  EXPECT_GT(crossed_without, kScenes / 4);
+}
+
 TEST(LocalPlannerClosedLoop, HoldsOffBreathingTissue) {
   LocalPlannerParams params;
   LocalPlanner planner(params);

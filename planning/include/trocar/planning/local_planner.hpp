@@ -49,6 +49,13 @@ class LocalPlanner {
   [[nodiscard]] Status Step(const Vec3& rcm, std::span<const DsObstacle> obstacles, double dt_s,
                             DsOutput* out) noexcept;
 
+  /// In contact (pushing tissue, where the tissue is no obstacle) the tip may not go deeper than
+  /// `max_depth_m` below the surface point along the outward normal, whatever the modulation asks
+  /// (an evasion from an instrument must not push the tissue further): after each step the tip is
+  /// projected back onto that plane. The push depth is a limit, not only a goal.
+  void SetDepthLimit(const Vec3& surface_point, const Vec3& outward_normal, double max_depth_m) noexcept;
+  void ClearDepthLimit() noexcept { depth_limit_ = false; }
+
   [[nodiscard]] DsOutput MakeOutput() const { return ds_.MakeOutput(); }
   [[nodiscard]] double time_s() const { return t_; }
   [[nodiscard]] const Vec3& tip() const { return tip_; }
@@ -64,6 +71,9 @@ class LocalPlanner {
   Vec3 tip_ = Vec3::Zero();
   ControlPointTarget target_;
   HermiteSegment segment_;
+  bool depth_limit_ = false;
+  Vec3 limit_point_ = Vec3::Zero(), limit_normal_ = Vec3::UnitZ();
+  double limit_depth_m_ = 0.0;
 };
 
 }  // namespace trocar::planning
