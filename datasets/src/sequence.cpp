@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -155,6 +156,17 @@ class PairFolder final : public StereoSequence {
 };
 
 /// A stereo video: each frame holds both views, stacked or side by side.
+// The two views of a packed stereo frame.
+void SplitStereo(const cv::Mat& both, StereoLayout layout, StereoFrame* f) {
+  if (layout == StereoLayout::kStacked) {
+    f->left = both.rowRange(0, both.rows / 2).clone();
+    f->right = both.rowRange(both.rows / 2, both.rows / 2 * 2).clone();
+  } else {
+    f->left = both.colRange(0, both.cols / 2).clone();
+    f->right = both.colRange(both.cols / 2, both.cols / 2 * 2).clone();
+  }
+}
+
 class StereoVideo final : public StereoSequence {
  public:
   StereoVideo(const fs::path& path, const OpenOptions& o) : path_(path), layout_(o.layout) {
@@ -194,13 +206,7 @@ class StereoVideo final : public StereoSequence {
     f->index = i;
     f->stamp_s = static_cast<double>(i) / fps_;
     f->source = path_.string() + "#" + std::to_string(i);
-    if (layout_ == StereoLayout::kStacked) {
-      f->left = both.rowRange(0, both.rows / 2).clone();
-      f->right = both.rowRange(both.rows / 2, both.rows / 2 * 2).clone();
-    } else {
-      f->left = both.colRange(0, both.cols / 2).clone();
-      f->right = both.colRange(both.cols / 2, both.cols / 2 * 2).clone();
-    }
+    SplitStereo(both, layout_, f);
     return ReadResult::kFrame;
   }
 
@@ -212,6 +218,53 @@ class StereoVideo final : public StereoSequence {
   std::optional<long> count_;
   long next_ = 0;
   int failures_ = 0;
+  StereoCalibration calib_;
+};
+
+/// A live stereo camera (or stream) through cv::VideoCapture: frames as they come, stamped on the
+/// steady clock from the first.
+class StereoCamera final : public StereoSequence {
+ public:
+  StereoCamera(const std::string& device, const OpenOptions& o) : device_(device), layout_(o.layout) {
+    if (o.calibration.empty()) throw InputError("camera " + device + ": a live camera needs its calibration");
+    const bool index = !device.empty() && std::all_of(device.begin(), device.end(), ::isdigit);
+    const bool opened = index ? cap_.open(std::stoi(device)) : cap_.open(device);
+    if (!opened || !cap_.isOpened()) throw InputError("camera " + device + ": cannot open it");
+    const int w = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), h = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT));
+    if (w <= 0 || h <= 0) throw InputError("camera " + device + ": no frame size");
+    const cv::Size view = layout_ == StereoLayout::kStacked ? cv::Size(w, h / 2) : cv::Size(w / 2, h);
+    calib_ = LoadCalibration(o.calibration, view);
+  }
+  const StereoCalibration& calibration() const override { return calib_; }
+  std::optional<long> size() const override { return std::nullopt; }
+  std::string description() const override { return "stereo camera " + device_; }
+  ReadResult Next(StereoFrame* f, std::string* problem) override {
+    cv::Mat both;
+    if (!cap_.read(both) || both.empty()) {
+      if (++failures_ <= 16) {
+        *problem = "camera " + device_ + ": no frame (" + std::to_string(failures_) + " in a row)";
+        return ReadResult::kSkipped;
+      }
+      return ReadResult::kEnd;
+    }
+    failures_ = 0;
+    const auto now = std::chrono::steady_clock::now();
+    if (next_ == 0) start_ = now;
+    *f = StereoFrame{};
+    f->index = next_++;
+    f->stamp_s = std::chrono::duration<double>(now - start_).count();
+    f->source = "camera " + device_ + "#" + std::to_string(f->index);
+    SplitStereo(both, layout_, f);
+    return ReadResult::kFrame;
+  }
+
+ private:
+  std::string device_;
+  StereoLayout layout_;
+  cv::VideoCapture cap_;
+  long next_ = 0;
+  int failures_ = 0;
+  std::chrono::steady_clock::time_point start_;
   StereoCalibration calib_;
 };
 
@@ -319,6 +372,10 @@ std::unique_ptr<StereoSequence> OpenSequence(const fs::path& path, const OpenOpt
   if (ext == ".mp4" || ext == ".avi" || ext == ".mkv" || ext == ".mov") return std::make_unique<StereoVideo>(path, options);
   if (!fs::exists(path)) throw InputError(path.string() + ": sequence not found");
   throw InputError(path.string() + ": not a sequence (expected a directory or a video file)");
+}
+
+std::unique_ptr<StereoSequence> OpenStereoCamera(const std::string& device, const OpenOptions& options) {
+  return std::make_unique<StereoCamera>(device, options);
 }
 
 RecordingWriter::RecordingWriter(const fs::path& dir, const StereoCalibration& calib) : dir_(dir) {

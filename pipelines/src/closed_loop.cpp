@@ -110,8 +110,9 @@ void AddPlannerLoops(control::Scheduler* sched, control::TaskController* control
                  {.realtime_priority = wall ? 25 : 0});
 }
 
-void CollectPlannerResult(const control::Scheduler& sched, const control::TaskController& controller,
-                          ClosedLoopResult* res) {
+void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
+                      const control::WorldModel& world, std::chrono::steady_clock::time_point wall0,
+                      ClosedLoopResult* res) {
   res->loops = sched.stats();
   res->planned = controller.planned();
   res->executed = controller.executed();
@@ -136,6 +137,10 @@ void CollectPlannerResult(const control::Scheduler& sched, const control::TaskCo
   }
   res->last_depth_map = controller.depth_map();
   controller.ControlPoints(&res->cps, &res->original_cps);
+  std::ostringstream bt;
+  world.tissue_map().WriteBinary(bt);
+  res->tissue_map_bt = bt.str();
+  res->wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
 }
 
 control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double shaft_radius_m,
@@ -280,15 +285,10 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     }
     res.frames.push_back(std::move(rec));
     if (progress) progress(t, duration);
-  }, {.nice = wall ? 5 : 0});
+  }, {.realtime_priority = wall ? 5 : 0});
   AddPlannerLoops(&sched, &controller, o.start_delay_s, wall);
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
-
-  CollectPlannerResult(sched, controller, &res);
-  std::ostringstream bt;
-  world.tissue_map().WriteBinary(bt);
-  res.tissue_map_bt = bt.str();
-  res.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  CollectRunResult(sched, controller, world, wall0, &res);
   return res;
 }
 

@@ -3,6 +3,7 @@
 // mapped and planned for, and the simulated PSM moves the commanded instrument, which appears in the
 // next rendered frame.
 
+#include <chrono>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -115,9 +116,11 @@ std::unique_ptr<control::SimulatedRcmArm> MakeSimulatedPsm(const std::filesystem
 void AddPlannerLoops(control::Scheduler* sched, control::TaskController* controller, double start_delay_s,
                      bool wall);
 
-/// What the planners did, into *res: loop statistics, trajectories, transitions, goal errors, the
-/// last depth map and control points, and the minimum clearances over res->frames.
-void CollectPlannerResult(const control::Scheduler& sched, const control::TaskController& controller,
-                          ClosedLoopResult* res);
+/// What the run did, into *res: loop statistics, trajectories, transitions, goal errors, the last
+/// depth map and control points, the minimum clearances over res->frames, the final tissue map,
+/// and the wall time since `wall0`.
+void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
+                      const control::WorldModel& world, std::chrono::steady_clock::time_point wall0,
+                      ClosedLoopResult* res);
 
 }  // namespace trocar::cli

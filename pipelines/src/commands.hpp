@@ -21,6 +21,7 @@ Action AddCalibrateCommand(CLI::App& app);
 Action AddSimCommand(CLI::App& app);
 Action AddDemoCommand(CLI::App& app);
 Action AddOfflineCommand(CLI::App& app);
+Action AddOnlineCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

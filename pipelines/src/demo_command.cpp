@@ -62,13 +62,7 @@ Action AddDemoCommand(CLI::App& app) {
     bar.Finish();
     const nlohmann::json metrics = WriteClosedLoopOutputs(fs::path(o->out), c, r, o->clock);
     std::cout << metrics.dump() << std::endl;
-    if (!r.completed) {
-      std::cerr << "trocar demo: the task did not complete: final state " << control::ToString(r.final_state)
-                << (r.transitions.empty() ? std::string() : std::string(" (") + r.transitions.back().reason.data() + ")")
-                << "\n";
-      return kExitFailure;
-    }
-    return kExitOk;
+    return TaskExitCode("demo", r);
   };
 }
 

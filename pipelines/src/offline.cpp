@@ -138,17 +138,6 @@ json Fingerprint(const OfflineOptions& o) {
           {"max_frames", o.max_frames}, {"overlay_every", o.overlay_every}};
 }
 
-control::WorldModelParams FrontEndParams(const OfflineOptions& o, const OfflineTask& t, bool single_frame) {
-  control::WorldModelParams wp;
-  wp.depth.rectifier.working_width_px = o.working_width;
-  wp.scene.view_origin_W = t.trocar_W;
-  // Two hits make a voxel occupied (single stereo outliers are not obstacles); a sequence of one
-  // frame (a SCARED keyframe) has no second view to confirm anything, so there one hit does.
-  wp.map.occupancy_threshold = single_frame ? 0.5 : 0.75;
-  wp.commanded_trocar_W = t.trocar_W;  // the recorded commanded instrument is not an obstacle of its replan
-  return wp;
-}
-
 // Reads the next frame (skipped ones are reported and passed over); false at the end.
 bool NextFrame(datasets::StereoSequence* seq, long max_frames, OfflineResult* res, datasets::StereoFrame* f) {
   while (max_frames < 0 || res->frames_read < max_frames) {
@@ -166,9 +155,10 @@ bool NextFrame(datasets::StereoSequence* seq, long max_frames, OfflineResult* re
   return false;
 }
 
-OfflineTask DeriveTask(const OfflineOptions& o, const StereoCalibration& calib, const datasets::StereoFrame& f0) {
+OfflineTask DeriveTask(const fs::path& sequence, int working_width, const StereoCalibration& calib,
+                       const datasets::StereoFrame& f0) {
   perception::StereoDepthParams dp;
-  dp.rectifier.working_width_px = o.working_width;
+  dp.rectifier.working_width_px = working_width;
   perception::StereoDepth depth(calib, dp);
   const perception::DepthFrame d = depth.Process(f0.left, f0.right);
   std::vector<Vec3> pts;
@@ -200,7 +190,7 @@ OfflineTask DeriveTask(const OfflineOptions& o, const StereoCalibration& calib, 
   Vec3 n = eig.eigenvectors().col(0);
   if (n.dot(-goal) < 0.0) n = -n;  // outward: towards the camera
   OfflineTask t;
-  t.name = "derived task on " + o.sequence.filename().string();
+  t.name = "derived task on " + sequence.filename().string();
   t.source = "derived from frame " + std::to_string(f0.index) + " (docs/control.md)";
   t.T_W_C = Pose3::Identity();  // W is the left camera's frame
   t.trocar_W = kDerivedTrocarC;
@@ -235,12 +225,6 @@ OfflineTask ScenarioTask(const datasets::Scenario& sc, const std::string& source
   return t;
 }
 
-OfflineTask DetermineTask(const OfflineOptions& o, const StereoCalibration& calib, const datasets::StereoFrame& f0) {
-  fs::path file = o.task_file;
-  if (file.empty() && fs::is_regular_file(o.sequence / "scenario.yaml")) file = o.sequence / "scenario.yaml";
-  if (file.empty()) return DeriveTask(o, calib, f0);
-  return ScenarioTask(LoadScenario(file), file.string(), f0);
-}
 
 // ---- The front end's checkpoint: state/checkpoint.json (the commit point) and state/map_N.ot.
 
@@ -415,6 +399,25 @@ double Finite(const json& j) { return j.is_number() ? j.get<double>() : NAN; }
 
 }  // namespace
 
+control::WorldModelParams SequenceFrontEndParams(int working_width, const OfflineTask& t, bool single_frame) {
+  control::WorldModelParams wp;
+  wp.depth.rectifier.working_width_px = working_width;
+  wp.scene.view_origin_W = t.trocar_W;
+  // Two hits make a voxel occupied (single stereo outliers are not obstacles); a sequence of one
+  // frame (a SCARED keyframe) has no second view to confirm anything, so there one hit does.
+  wp.map.occupancy_threshold = single_frame ? 0.5 : 0.75;
+  wp.commanded_trocar_W = t.trocar_W;  // a recorded commanded instrument is not an obstacle of its replan
+  return wp;
+}
+
+OfflineTask TaskForSequence(const fs::path& task_file, const fs::path& sequence, int working_width,
+                            const StereoCalibration& calib, const datasets::StereoFrame& f0) {
+  fs::path file = task_file;
+  if (file.empty() && fs::is_regular_file(sequence / "scenario.yaml")) file = sequence / "scenario.yaml";
+  if (file.empty()) return DeriveTask(sequence, working_width, calib, f0);
+  return ScenarioTask(LoadScenario(file), file.string(), f0);
+}
+
 OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long, std::optional<long>)>& progress) {
   const auto wall0 = std::chrono::steady_clock::now();
   if (o.working_width <= 0 || o.overlay_every < 0 || o.checkpoint_every <= 0) {
@@ -452,12 +455,12 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     }
     res.task = TaskFromJson(r.At(run, "task"), r);
   } else {
-    res.task = DetermineTask(o, calib, pending.front());
+    res.task = TaskForSequence(o.task_file, o.sequence, o.working_width, calib, pending.front());
   }
   const OfflineTask& task = res.task;
   const std::optional<long> total = seq->size() ? std::optional<long>(o.max_frames >= 0 ? std::min(*seq->size(), o.max_frames) : *seq->size())
                                                 : std::nullopt;
-  const control::WorldModelParams wp = FrontEndParams(o, task, total && *total == 1);
+  const control::WorldModelParams wp = SequenceFrontEndParams(o.working_width, task, total && *total == 1);
   control::WorldModel world(calib, task.T_W_C, wp);
   control::WorldMailbox mailbox;
   const std::unique_ptr<control::SimulatedRcmArm> psm =
@@ -668,11 +671,8 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   if (since_checkpoint > 0) WriteCheckpoint(state_dir, last_processed, world.ExportState());
   // A rerun that found every frame done has the final map in the checkpoint.
   if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
-  CollectPlannerResult(sched, controller, &loop);
+  CollectRunResult(sched, controller, world, wall0, &loop);
   res.clearance_reference = truth.tissue ? "ground truth" : "perceived map and tracks";
-  std::ostringstream bt;
-  world.tissue_map().WriteBinary(bt);
-  loop.tissue_map_bt = bt.str();
   // Accuracy over the frames that have ground truth.
   std::vector<double> p50, iou, cov;
   for (const json& a : accuracy) {
@@ -688,7 +688,6 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   };
   res.accuracy = {{"frames_with_ground_truth", p50.size()}, {"depth_abs_error_m_median_of_p50", median(p50)},
                   {"depth_coverage_median", median(cov)}, {"instrument_iou_median", median(iou)}};
-  loop.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return res;
 }
 

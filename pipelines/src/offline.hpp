@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "closed_loop.hpp"
+#include "trocar/datasets/sequence.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
 namespace trocar::cli {
@@ -55,6 +56,16 @@ struct OfflineResult {
   std::string clearance_reference;    ///< "ground truth" or "perceived map and tracks"
   nlohmann::json accuracy;            ///< Depth and segmentation against ground truth, when given
 };
+
+/// The commanded tool's task for a sequence: `task_file` (a scenario YAML) if given, else the
+/// sequence's own scenario.yaml (a `trocar sim render` recording), else derived from its first
+/// frame `f0` (docs/control.md). Throws InputError naming the file or the frame.
+OfflineTask TaskForSequence(const std::filesystem::path& task_file, const std::filesystem::path& sequence,
+                            int working_width, const StereoCalibration& calib, const datasets::StereoFrame& f0);
+
+/// The front end's parameters for a sequence and its task (the commanded tool recognised by its
+/// trocar; one hit makes a voxel when the sequence is a single frame, two otherwise).
+control::WorldModelParams SequenceFrontEndParams(int working_width, const OfflineTask& task, bool single_frame);
 
 /// Runs (or resumes) the offline job; `progress(frames_read, frames_total)` after each frame.
 OfflineResult RunOffline(const OfflineOptions& options,

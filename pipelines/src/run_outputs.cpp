@@ -6,8 +6,10 @@
 
 #include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
+#include "commands.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/plot.hpp"
 
@@ -80,6 +82,14 @@ std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples,
 }
 
 }  // namespace
+
+int TaskExitCode(const char* command, const ClosedLoopResult& r) {
+  if (r.completed) return kExitOk;
+  std::cerr << "trocar " << command << ": the task did not complete: final state " << control::ToString(r.final_state)
+            << (r.transitions.empty() ? std::string() : std::string(" (") + r.transitions.back().reason.data() + ")")
+            << "\n";
+  return kExitFailure;
+}
 
 std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.planned, "status"); }
 std::string ExecutedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.executed, "command"); }

@@ -36,6 +36,10 @@ nlohmann::json WriteClosedLoopOutputs(const std::filesystem::path& dir, const Cl
                                       const nlohmann::json& extra_metrics = nlohmann::json::object(),
                                       const std::string& extra_html = "");
 
+/// The exit code of a closed-loop job: kExitOk when the task completed, else kExitFailure with
+/// the final state and its reason on stderr ("trocar demo: the task did not complete: ...").
+int TaskExitCode(const char* command, const ClosedLoopResult& result);
+
 /// The trajectory CSVs (deterministic in simulated time: no timings in them).
 std::string PlannedCsv(const ClosedLoopResult& r);
 std::string ExecutedCsv(const ClosedLoopResult& r);

@@ -173,4 +173,26 @@ check offline_other_options 2 'working_width = 320, not 256.*--restart' stderr -
 check offline_missing 2 'nope' stderr -- offline "$tmp/nope" --out "$tmp/off_c"
 check offline_bad_arm 2 'nope.json' stderr -- offline "$tmp/rec" --arm "$tmp/nope.json" --out "$tmp/off_d"
 [[ ! -e $tmp/off_c && ! -e $tmp/off_d ]] && echo "ok   offline_bad_input_writes_nothing" || { echo "FAIL offline left output for bad input"; fail=1; }
+# trocar online: the simulated source for 2 s of wall clock (the task is not over: exit 1, outputs
+# written); a replayed recording that ends goes dark: stale perception -> Z-emergency; bad configs.
+mkdir -p "$tmp/online"
+printf 'source: {kind: simulated}\nduration_s: 2\nout: sim_out\n' > "$tmp/online/sim.yaml"
+check online_simulated 1 'did not complete: final state Appro' stderr -- online --config "$tmp/online/sim.yaml"
+for f in metrics.json report.html trajectory_executed.csv; do
+  [[ -s $tmp/online/sim_out/$f ]] || { echo "FAIL online_simulated did not write $f"; fail=1; }
+done
+grep -q '"clock":"wall"' <(tr -d ' \n' < "$tmp/online/sim_out/metrics.json") && echo "ok   online_wall_clock" || { echo "FAIL online metrics clock"; fail=1; }
+printf 'source: {kind: replay, sequence: %s}\nduration_s: 4\n' "$tmp/rec" > "$tmp/online/replay.yaml"
+check online_replay_goes_dark 1 'Z-emergency \(.*perception' stderr -- online --config "$tmp/online/replay.yaml" --out "$tmp/online/replay_out"
+[[ -s $tmp/online/replay_out/fsm_transitions.csv ]] && echo "ok   online_replay_outputs" || { echo "FAIL online replay outputs"; fail=1; }
+printf 'source: {kind: replay}\n' > "$tmp/online/bad1.yaml"
+check online_replay_needs_sequence 2 'source.sequence: missing' stderr -- online --config "$tmp/online/bad1.yaml"
+printf 'source: {kind: webcam}\n' > "$tmp/online/bad2.yaml"
+check online_bad_kind 2 "source.kind: 'webcam' is not" stderr -- online --config "$tmp/online/bad2.yaml"
+printf 'source: {kind: simulated}\nspeeed: 2\n' > "$tmp/online/bad3.yaml"
+check online_unknown_key 2 'speeed: unknown key' stderr -- online --config "$tmp/online/bad3.yaml"
+printf 'source: {kind: live, device: "97", calibration: %s}\nout: %s\n' "$tmp/rec/calibration.yaml" "$tmp/online/live_out" > "$tmp/online/live.yaml"
+check online_live_no_camera 2 'camera 97: cannot open' stderr -- online --config "$tmp/online/live.yaml"
+[[ ! -e $tmp/online/live_out ]] && echo "ok   online_bad_input_writes_nothing" || { echo "FAIL online left output for bad input"; fail=1; }
+check online_missing_config 2 'nope.yaml: cannot open' stderr -- online --config "$tmp/online/nope.yaml"
 exit $fail

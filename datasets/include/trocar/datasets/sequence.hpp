@@ -77,6 +77,12 @@ struct OpenOptions {
 /// path that is none of these.
 std::unique_ptr<StereoSequence> OpenSequence(const std::filesystem::path& path, const OpenOptions& options = {});
 
+/// A live stereo camera: `device` is a camera index ("0") or anything cv::VideoCapture opens (a
+/// stream URL, a GStreamer pipeline), its frames packed as options.layout says; options.calibration
+/// is required. Frames are stamped on the steady clock from the first; size() is nullopt. Throws
+/// trocar::InputError naming the device when it cannot be opened.
+std::unique_ptr<StereoSequence> OpenStereoCamera(const std::string& device, const OpenOptions& options);
+
 /// Writes trocar's recorded format: frames under `dir/frames/`, the calibration, and
 /// `sequence.json`, rewritten atomically after every frame (an interrupted recording is a valid,
 /// shorter sequence).
