@@ -413,7 +413,7 @@ control::WorldModelParams SequenceFrontEndParams(int working_width, const Offlin
 OfflineTask TaskForSequence(const fs::path& task_file, const fs::path& sequence, int working_width,
                             const StereoCalibration& calib, const datasets::StereoFrame& f0) {
   fs::path file = task_file;
-  if (file.empty() && fs::is_regular_file(sequence / "scenario.yaml")) file = sequence / "scenario.yaml";
+  if (file.empty() && !sequence.empty() && fs::is_regular_file(sequence / "scenario.yaml")) file = sequence / "scenario.yaml";
   if (file.empty()) return DeriveTask(sequence, working_width, calib, f0);
   return ScenarioTask(LoadScenario(file), file.string(), f0);
 }

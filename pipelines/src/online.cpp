@@ -95,7 +95,8 @@ ClosedLoopResult RunSequenceLoop(const OnlineConfig& cfg, const std::function<vo
     if (r == datasets::ReadResult::kEnd || tries > 16) throw InputError(what + ": no readable frame");
   }
   const StereoCalibration calib = seq->calibration();
-  const OfflineTask task = TaskForSequence(cfg.task, cfg.sequence, cfg.working_width, calib, first);
+  const OfflineTask task = TaskForSequence(cfg.task, cfg.source == SourceKind::kLive ? fs::path() : cfg.sequence,
+                                           cfg.working_width, calib, first);
   control::WorldModelParams wp = SequenceFrontEndParams(cfg.working_width, task, false);
   wp.map.resolution_m = cfg.map_resolution_m;
   control::WorldModel world(calib, task.T_W_C, wp);
