@@ -59,7 +59,8 @@ void WorldModel::ImportState(const WorldModelState& s) {
 }
 
 WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
-                                     const Capsule& commanded_rod_W, WorldMailbox* out) {
+                                     const Capsule& commanded_rod_W, WorldMailbox* out,
+                                     std::span<const Capsule> known_W) {
   WorldModelReport rep;
   const auto t0 = Clock::now();
   depth_frame_ = depth_.Process(left, right);
@@ -74,6 +75,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
   const Vec3 rod_dir = (commanded_rod_W.axis.b - commanded_rod_W.axis.a).normalized();
   std::vector<perception::InstrumentDetection> others;
   std::vector<Capsule> exclusion{{commanded_rod_W.axis, commanded_rod_W.radius_m}};
+  exclusion.insert(exclusion.end(), known_W.begin(), known_W.end());
   for (const perception::InstrumentDetection& d : seg_.instruments) {
     const Vec3 tip = T_W_C_ * d.tip_C, base = T_W_C_ * d.base_C;
     const Vec3 dir = T_W_C_.linear() * d.axis_dir_C;
@@ -88,7 +90,13 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
       through_trocar = along > 0.0 && (to_trocar + along * u).norm() <=
                                           params_.commanded_trocar_distance_m + along * std::tan(params_.commanded_trocar_angle_rad);
     }
-    if (through_trocar ||
+    bool known = false;
+    for (const Capsule& k : known_W) {
+      const double gap = std::max(CapsuleGap({k.axis, 0.0}, tip), CapsuleGap({k.axis, 0.0}, base));
+      const double a = std::acos(std::clamp(std::abs(dir.normalized().dot((k.axis.b - k.axis.a).normalized())), 0.0, 1.0));
+      known = known || (gap <= params_.commanded_distance_m + k.radius_m && a <= params_.commanded_angle_rad);
+    }
+    if (through_trocar || known ||
         (near <= params_.commanded_distance_m + commanded_rod_W.radius_m && angle <= params_.commanded_angle_rad)) {
       ++rep.commanded_detected;
       continue;

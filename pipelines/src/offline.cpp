@@ -551,7 +551,14 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
     imported = true;
     const Capsule rod{{task.trocar_W, rec->tip_W}, task.shaft_radius_m};
-    rec->perception = world.Process(f.left, f.right, stamp, rod, &mailbox);
+    // The recorded commanded instrument, where the recording has its pose (its arm's kinematics;
+    // a rendered recording's ground truth stands for them), is kept out of the map: it is the
+    // tool being replanned, not tissue in the replan's way.
+    std::vector<Capsule> known;
+    for (const datasets::InstrumentPose& p : f.instruments) {
+      if (p.label == task.commanded_label) known.push_back({{task.T_W_C * p.rcm_C, task.T_W_C * p.tip_C}, p.radius_m});
+    }
+    rec->perception = world.Process(f.left, f.right, stamp, rod, &mailbox, known);
     last = mailbox.Latest();
     const json acc = Accuracy(f, world.last_depth(), world.last_segmentation().labels);
     accuracy.push_back(acc);

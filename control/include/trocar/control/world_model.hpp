@@ -2,6 +2,7 @@
 
 #include <memory>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -98,8 +99,12 @@ class WorldModel {
 
   /// Processes one pair taken at `stamp_s`, `commanded_rod_W` the commanded tool's rod (RCM →
   /// tip, from the arm's kinematics) and its radius; publishes a snapshot into `out`.
+  /// `known_W`: instruments whose poses come from their own arms' kinematics (a recording's
+  /// measured poses of the arm that held the commanded tool then): kept out of the map like the
+  /// commanded rod, whether the segmentation finds them or not, and not tracked.
   WorldModelReport Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
-                           const Capsule& commanded_rod_W, WorldMailbox* out);
+                           const Capsule& commanded_rod_W, WorldMailbox* out,
+                           std::span<const Capsule> known_W = {});
 
   /// The state after the last frame, and its restoration into a model built with the same
   /// calibration, pose and params: the next Process() then gives what the original model would
