@@ -33,6 +33,22 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
   }
 }
 
+void WorldModel::RunSelfCheck() {
+  std::optional<perception::SelfCheckJob> job;
+  {
+    std::lock_guard<std::mutex> lock(check_mu_);
+    if (!check_job_) {
+      want_check_job_ = true;
+      return;
+    }
+    job = std::move(check_job_);
+    check_job_.reset();
+  }
+  perception::SelfCheckResult r = perception::StereoDepth::RunSelfCheck(*job);
+  std::lock_guard<std::mutex> lock(check_mu_);
+  check_result_ = std::move(r);
+}
+
 WorldModelState WorldModel::ExportState() const {
   WorldModelState s;
   std::ostringstream ot;
@@ -63,7 +79,21 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
                                      std::span<const Capsule> known_W) {
   WorldModelReport rep;
   const auto t0 = Clock::now();
+  {
+    std::lock_guard<std::mutex> lock(check_mu_);
+    if (check_result_) {
+      depth_.ApplySelfCheck(*check_result_);
+      check_result_.reset();
+    }
+  }
   depth_frame_ = depth_.Process(left, right);
+  {
+    std::lock_guard<std::mutex> lock(check_mu_);
+    if (want_check_job_) {
+      check_job_.emplace(depth_.MakeSelfCheckJob());
+      want_check_job_ = false;
+    }
+  }
   const auto t1 = Clock::now();
   seg_ = segmenter_.Segment(depth_frame_.points_C, depth_frame_.colour);
   const auto t2 = Clock::now();

@@ -55,36 +55,78 @@ StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams
   }
 }
 
-SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
-                                             cv::Mat* right_rect) {
+namespace {
+
+// The self-check on `r` (the rectification `left_rect`/`right_rect` were made with): measure the
+// vertical residual; above the threshold, try the fitted correction and keep it (in *r, the pair
+// re-rectified, *kept set) only if it lowers the residual.
+SelfCheckReport CheckOn(StereoRectifier* r, const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
+                        cv::Mat* right_rect, double d_min, double d_max, const RectificationCheckParams& check,
+                        double threshold_px, std::optional<VerticalCorrection>* kept) {
   SelfCheckReport rep;
   rep.ran = true;
-  const double s = rectifier_.scale();
-  const auto before = MeasureVerticalResidual(*left_rect, *right_rect, rectifier_.cx_px(), rectifier_.cy_px(),
-                                              d_min_, d_max_, params_.check);
+  const double s = r->scale();
+  const auto before = MeasureVerticalResidual(*left_rect, *right_rect, r->cx_px(), r->cy_px(), d_min, d_max, check);
   rep.valid = before.valid;
   rep.matches = before.matches;
   rep.residual_before_px = before.median_abs_dy_px / s;
   rep.residual_after_px = rep.residual_before_px;
-  if (before.valid && rep.residual_before_px > params_.correction_threshold_px) {
-    const StereoRectifier saved = rectifier_;
-    rectifier_.ApplyCorrection(before.fit);
+  if (before.valid && rep.residual_before_px > threshold_px) {
+    const StereoRectifier saved = *r;
+    r->ApplyCorrection(before.fit);
     cv::Mat l2, r2;
-    rectifier_.RectifyWorking(left_w, right_w, &l2, &r2);
-    const auto after = MeasureVerticalResidual(l2, r2, rectifier_.cx_px(), rectifier_.cy_px(), d_min_, d_max_,
-                                               params_.check);
+    r->RectifyWorking(left_w, right_w, &l2, &r2);
+    const auto after = MeasureVerticalResidual(l2, r2, r->cx_px(), r->cy_px(), d_min, d_max, check);
     if (after.valid && after.median_abs_dy_px < before.median_abs_dy_px) {
       rep.corrected = true;
       rep.residual_after_px = after.median_abs_dy_px / s;
       *left_rect = l2;
       *right_rect = r2;
-      corrections_.push_back(before.fit);
+      *kept = before.fit;
     } else {
-      rectifier_ = saved;  // the correction did not help: keep the calibration's rectification
+      *r = saved;  // the correction did not help: keep the calibration's rectification
     }
   }
-  rep.total = rectifier_.correction();
+  rep.total = r->correction();
   return rep;
+}
+
+}  // namespace
+
+SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
+                                             cv::Mat* right_rect) {
+  std::optional<VerticalCorrection> kept;
+  const SelfCheckReport rep = CheckOn(&rectifier_, left_w, right_w, left_rect, right_rect, d_min_, d_max_,
+                                      params_.check, params_.correction_threshold_px, &kept);
+  if (kept) corrections_.push_back(*kept);
+  return rep;
+}
+
+SelfCheckJob StereoDepth::MakeSelfCheckJob() const {
+  return SelfCheckJob{rectifier_, last_left_w_, last_right_w_, d_min_, d_max_, params_.check,
+                      params_.correction_threshold_px};
+}
+
+SelfCheckResult StereoDepth::RunSelfCheck(const SelfCheckJob& job) {
+  SelfCheckResult out;
+  if (job.left_w.empty() || job.right_w.empty()) return out;  // no frame yet
+  StereoRectifier r = job.rectifier;
+  cv::Mat left_rect, right_rect;
+  r.RectifyWorking(job.left_w, job.right_w, &left_rect, &right_rect);
+  out.report = CheckOn(&r, job.left_w, job.right_w, &left_rect, &right_rect, job.d_min_px, job.d_max_px, job.check,
+                       job.correction_threshold_px, &out.correction);
+  return out;
+}
+
+void StereoDepth::ApplySelfCheck(const SelfCheckResult& result) {
+  if (result.correction) {
+    rectifier_.ApplyCorrection(*result.correction);
+    corrections_.push_back(*result.correction);
+  }
+  if (result.report.ran) {
+    last_check_ = result.report;
+    last_check_.total = rectifier_.correction();
+  }
 }
 
 void StereoDepth::Restore(const StereoDepthState& s) {
@@ -114,6 +156,8 @@ DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
     out.check.corrected = false;
   }
   ++frame_index_;
+  last_left_w_ = out.colour;
+  last_right_w_ = right_w;
   const auto t2 = Clock::now();
 
   out.disparity_px = matcher_.Compute(out.left_rect, right_rect);

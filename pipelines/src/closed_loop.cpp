@@ -202,6 +202,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   wp.scene.view_origin_W = trocar;
   wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
   wp.map.resolution_m = o.map_resolution_m;
+  wp.depth.check_every_n_frames = 0;  // the self-check runs in its own loop, off the frame path
   control::WorldMailbox mailbox;
   control::WorldModel world(renderer.calibration(), renderer.T_W_C(), wp);
   control::TaskControllerParams tp = TaskParamsFor(sc.task, tool.shaft_radius_m, o.map_resolution_m);
@@ -286,6 +287,8 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     res.frames.push_back(std::move(rec));
     if (progress) progress(t, duration);
   }, {.realtime_priority = wall ? 5 : 0});
+  // The stereo self-check every 1.5 s (every other run checks a frame the previous one asked for).
+  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = wall ? 10 : 0});
   AddPlannerLoops(&sched, &controller, o.start_delay_s, wall);
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
   CollectRunResult(sched, controller, world, wall0, &res);

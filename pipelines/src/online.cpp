@@ -99,6 +99,7 @@ ClosedLoopResult RunSequenceLoop(const OnlineConfig& cfg, const std::function<vo
                                            cfg.working_width, calib, first);
   control::WorldModelParams wp = SequenceFrontEndParams(cfg.working_width, task, false);
   wp.map.resolution_m = cfg.map_resolution_m;
+  wp.depth.check_every_n_frames = 0;  // the self-check runs in its own loop, off the frame path
   control::WorldModel world(calib, task.T_W_C, wp);
   control::WorldMailbox mailbox;
   const std::unique_ptr<control::SimulatedRcmArm> psm = MakeSimulatedPsm(
@@ -186,6 +187,7 @@ ClosedLoopResult RunSequenceLoop(const OnlineConfig& cfg, const std::function<vo
     res.frames.push_back(std::move(rec));
     if (progress) progress(t, duration);
   }, {.realtime_priority = 5});  // below the planner threads, above the source
+  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = 10});
   AddPlannerLoops(&sched, &controller, 0.5, true);
   sched.Run(control::ClockMode::kWall, duration, [&] { return controller.finished(); });
   CollectRunResult(sched, controller, world, wall0, &res);

@@ -109,6 +109,31 @@ TEST(StereoDepthScared, SelfCheckRepairsARotationCorruptedByHalfADegree) {
   }
 }
 
+// The self-check off the frame path (job → check on any thread → apply) makes the same correction
+// as the synchronous check on the same frame: the next frames' depth is identical, bit for bit.
+TEST(StereoDepthScared, SelfCheckOffTheFramePathEqualsTheSynchronousOne) {
+  const ScaredPair& s = Scared();
+  const StereoCalibration bad = Corrupted(s.calib, Vec3(1, 0, 1), 0.5);
+  StereoDepthParams sync_p, async_p;
+  sync_p.check_every_n_frames = 1000;  // frame 0 only
+  async_p.check_every_n_frames = 0;
+  StereoDepth sync(bad, sync_p), async(bad, async_p);
+  (void)sync.Process(s.left, s.right);
+  (void)async.Process(s.left, s.right);
+  const SelfCheckResult r = StereoDepth::RunSelfCheck(async.MakeSelfCheckJob());
+  ASSERT_TRUE(r.report.ran);
+  ASSERT_TRUE(r.correction.has_value());
+  async.ApplySelfCheck(r);
+  ASSERT_EQ(sync.state().corrections.size(), 1u);
+  ASSERT_EQ(async.state().corrections.size(), 1u);
+  EXPECT_EQ(sync.state().corrections[0].shift_px, async.state().corrections[0].shift_px);
+  EXPECT_EQ(sync.state().corrections[0].slope_x, async.state().corrections[0].slope_x);
+  EXPECT_EQ(sync.state().corrections[0].slope_y, async.state().corrections[0].slope_y);
+  const DepthFrame a = sync.Process(s.left, s.right), b = async.Process(s.left, s.right);
+  EXPECT_EQ(cv::norm(a.disparity_px != b.disparity_px, cv::NORM_L1), 0.0);
+  EXPECT_LT(b.check.residual_after_px, 1.0);  // the applied check's report
+}
+
 TEST(StereoDepthSynthetic, RecoversTheDepthOfAFrontoParallelPlane) {
   // Ideal rig: identical pinhole cameras, no distortion, 4 mm baseline, f = 500 px at 640×480.
   // The right image of a plane at depth z is the left one shifted by exactly f·B/z pixels.

@@ -1,6 +1,7 @@
 #pragma once
 
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <span>
 #include <string>
@@ -110,6 +111,12 @@ class WorldModel {
   /// calibration, pose and params: the next Process() then gives what the original model would
   /// have (the Embree scene is rebuilt from the map on that frame). ImportState throws
   /// trocar::Error for an unreadable map.
+  /// The stereo self-check off the frame path, for a real-time loop (params.depth.
+  /// check_every_n_frames = 0): called by a thread of its own, every other call runs the check on
+  /// the pair of a frame Process() handed over (the first asks for it), and Process() applies the
+  /// result before its next frame. Thread-safe against Process().
+  void RunSelfCheck();
+
   [[nodiscard]] WorldModelState ExportState() const;
   void ImportState(const WorldModelState& state);
 
@@ -134,6 +141,10 @@ class WorldModel {
   std::vector<Vec3> points_W_;
   std::vector<mapping::PointLabel> labels_;
   std::vector<mapping::VoxelChange> changes_;
+  std::mutex check_mu_;  // the self-check hand-over
+  bool want_check_job_ = false;
+  std::optional<perception::SelfCheckJob> check_job_;
+  std::optional<perception::SelfCheckResult> check_result_;
 };
 
 }  // namespace trocar::control

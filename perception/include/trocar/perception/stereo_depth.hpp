@@ -1,5 +1,6 @@
 #pragma once
 
+#include <optional>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -65,6 +66,22 @@ struct StereoDepthState {
   std::vector<VerticalCorrection> corrections;
 };
 
+/// The self-check off the frame path: one frame's working-resolution pair with the rectification
+/// it was taken with, checked on any thread (StereoDepth::RunSelfCheck) and its result applied by
+/// the thread that calls Process (StereoDepth::ApplySelfCheck).
+struct SelfCheckJob {
+  StereoRectifier rectifier;
+  cv::Mat left_w, right_w;
+  double d_min_px = 0.0, d_max_px = 0.0;
+  RectificationCheckParams check;
+  double correction_threshold_px = 0.5;
+};
+
+struct SelfCheckResult {
+  SelfCheckReport report;
+  std::optional<VerticalCorrection> correction;  ///< To apply (it lowered the residual)
+};
+
 /// The stereo depth pipeline of one calibrated endoscope: resize to the working resolution,
 /// rectify (tables built once), self-check the rectification every N frames and correct it,
 /// match, and triangulate back into the unrectified left camera frame C.
@@ -86,6 +103,13 @@ class StereoDepth {
   /// it had never stopped: the same corrections in the same order, the same self-check schedule).
   [[nodiscard]] StereoDepthState state() const { return {frame_index_, corrections_}; }
   void Restore(const StereoDepthState& s);
+  /// The self-check of a real-time loop, off its frame path (set check_every_n_frames = 0): the
+  /// last processed frame's job; the check itself (any thread; what Process would have done with
+  /// that frame, on a copy); applying its result before the next frame. The same corrections
+  /// result as from the synchronous check on the same frame (tested).
+  [[nodiscard]] SelfCheckJob MakeSelfCheckJob() const;
+  [[nodiscard]] static SelfCheckResult RunSelfCheck(const SelfCheckJob& job);
+  void ApplySelfCheck(const SelfCheckResult& result);
   /// Runs the self-check now on a working-resolution pair (used by Process; exposed for tests).
   SelfCheckReport CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
                                   cv::Mat* right_rect);
@@ -99,6 +123,7 @@ class StereoDepth {
   cv::Mat rect_index_;    // CV_32SC1: the nearest rectified pixel (row·cols + col), −1 outside
   long frame_index_ = 0;
   std::vector<VerticalCorrection> corrections_;
+  cv::Mat last_left_w_, last_right_w_;  // the last frame's working pair (shared, never written)
   SelfCheckReport last_check_;
 };
 
