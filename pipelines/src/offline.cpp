@@ -83,14 +83,31 @@ struct Reader {
     if (!v.is_number()) Fail(key, "expected a number");
     return v.get<double>();
   }
-  Vec3 Vec(const json& j, const std::string& key) const {
+  std::string Str(const json& j, const std::string& key) const {
     const json& v = At(j, key);
-    if (!v.is_array() || v.size() != 3) Fail(key, "expected [x, y, z]");
+    if (!v.is_string()) Fail(key, "expected a string");
+    return v.get<std::string>();
+  }
+  bool Bool(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_boolean()) Fail(key, "expected true or false");
+    return v.get<bool>();
+  }
+  std::uint64_t U64(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_number_unsigned()) Fail(key, "expected a non-negative integer");
+    return v.get<std::uint64_t>();
+  }
+  Vec3 Vec(const json& j, const std::string& key) const { return VecOf(At(j, key), key); }
+  Vec3 VecOf(const json& v, const std::string& key) const {
+    if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() || !v[2].is_number())
+      Fail(key, "expected [x, y, z]");
     return {v[0].get<double>(), v[1].get<double>(), v[2].get<double>()};
   }
   Pose3 Pose(const json& j, const std::string& key) const {
     const json& v = At(j, key);
-    if (!v.is_array() || v.size() != 16) Fail(key, "expected 16 numbers");
+    if (!v.is_array() || v.size() != 16 || !std::all_of(v.begin(), v.end(), [](const json& x) { return x.is_number(); }))
+      Fail(key, "expected 16 numbers");
     Pose3 T;
     for (int r = 0; r < 4; ++r) {
       for (int c = 0; c < 4; ++c) T.matrix()(r, c) = v[static_cast<std::size_t>(4 * r + c)].get<double>();
@@ -110,8 +127,8 @@ json TaskJson(const OfflineTask& t) {
 
 OfflineTask TaskFromJson(const json& j, const Reader& r) {
   OfflineTask t;
-  t.name = r.At(j, "name").get<std::string>();
-  t.source = r.At(j, "source").get<std::string>();
+  t.name = r.Str(j, "name");
+  t.source = r.Str(j, "source");
   t.T_W_C = r.Pose(j, "T_W_C");
   t.trocar_W = r.Vec(j, "trocar_W");
   t.tip0_W = r.Vec(j, "tip0_W");
@@ -294,7 +311,7 @@ Checkpoint ReadCheckpoint(const fs::path& state_dir) {
 control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const json& j) {
   const Reader r{state_dir / "checkpoint.json"};
   control::WorldModelState s;
-  const fs::path map = state_dir / r.At(j, "map").get<std::string>();
+  const fs::path map = state_dir / r.Str(j, "map");
   std::ifstream f(map, std::ios::binary);
   if (!f) throw InputError(map.string() + ": missing (named by " + r.file.string() + "); rerun with --restart");
   std::stringstream ss;
@@ -302,18 +319,18 @@ control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const js
   s.map_ot = ss.str();
   s.depth.frames = static_cast<long>(r.Num(j, "depth_frames"));
   for (const json& c : r.At(j, "corrections")) {
-    if (!c.is_array() || c.size() != 3) r.Fail("corrections", "expected [shift, slope_x, slope_y]");
-    s.depth.corrections.push_back({c[0].get<double>(), c[1].get<double>(), c[2].get<double>()});
+    const Vec3 v = r.VecOf(c, "corrections");  // [shift, slope_x, slope_y]
+    s.depth.corrections.push_back({v[0], v[1], v[2]});
   }
   s.rcm_next_id = static_cast<int>(r.Num(j, "rcm_next_id"));
   for (const json& t : r.At(j, "rcm_tracks")) {
     perception::RcmTracker::Track tr;
     tr.id = static_cast<int>(r.Num(t, "id"));
     tr.missed = static_cast<int>(r.Num(t, "missed"));
-    for (const json& p : r.At(t, "points")) tr.points.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
-    for (const json& d : r.At(t, "dirs")) tr.dirs.emplace_back(d[0].get<double>(), d[1].get<double>(), d[2].get<double>());
+    for (const json& p : r.At(t, "points")) tr.points.push_back(r.VecOf(p, "rcm_tracks[].points"));
+    for (const json& d : r.At(t, "dirs")) tr.dirs.push_back(r.VecOf(d, "rcm_tracks[].dirs"));
     const json& e = r.At(t, "rcm");
-    tr.rcm.valid = r.At(e, "valid").get<bool>();
+    tr.rcm.valid = r.Bool(e, "valid");
     tr.rcm.point = r.Vec(e, "point");
     tr.rcm.rms_distance_m = r.Num(e, "rms_distance_m");
     tr.rcm.min_eigenvalue = r.Num(e, "min_eigenvalue");
@@ -321,7 +338,7 @@ control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const js
     s.rcm_tracks.push_back(std::move(tr));
   }
   for (const json& t : r.At(j, "tracks")) s.tracks.push_back(TrackFromJson(t, r));
-  s.version = r.At(j, "version").get<std::uint64_t>();
+  s.version = r.U64(j, "version");
   return s;
 }
 
@@ -533,7 +550,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
       loader.Commit();
       w->scene = loader.Snapshot();
       w->stamp_s = stamp;
-      w->version = r.At(fj, "version").get<std::uint64_t>();
+      w->version = r.U64(fj, "version");
       mailbox.Publish(w);
       const json& tm = r.At(fj, "timings_ms");
       rec->perception.timings = {r.Num(tm, "depth"), r.Num(tm, "segment"), r.Num(tm, "integrate"), r.Num(tm, "scene"),

@@ -118,7 +118,8 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
     misses[l.name] = l.misses;
     runs[l.name] = l.runs;
     times[l.name] = {{"p50", l.Percentile(0.5)}, {"p90", l.Percentile(0.9)}, {"p99", l.Percentile(0.99)},
-                     {"max", l.Percentile(1.0)}, {"period_us", l.period_s * 1e6}};
+                     {"max", l.Percentile(1.0)}, {"period_us", l.period_s * 1e6},
+                     {"max_lateness_us", l.max_lateness_s * 1e6}};
   }
   m["deadline_misses"] = misses;
   m["loop_runs"] = runs;

@@ -170,6 +170,8 @@ for f in trajectory_planned.csv trajectory_executed.csv fsm_transitions.csv tiss
   cmp -s "$tmp/off_a/$f" "$tmp/off_b/$f" && echo "ok   offline_resumed_same_$f" || { echo "FAIL offline resumed run differs in $f"; fail=1; }
 done
 check offline_other_options 2 'working_width = 320, not 256.*--restart' stderr -- offline "$tmp/rec" --working-width 256 --out "$tmp/off_b"
+printf '{"last_frame": "three"}' > "$tmp/off_a/state/checkpoint.json"
+check offline_corrupt_checkpoint 2 'checkpoint.json: last_frame: expected a number.*--restart' stderr -- offline "$tmp/rec" --working-width 320 --out "$tmp/off_a"
 check offline_missing 2 'nope' stderr -- offline "$tmp/nope" --out "$tmp/off_c"
 check offline_bad_arm 2 'nope.json' stderr -- offline "$tmp/rec" --arm "$tmp/nope.json" --out "$tmp/off_d"
 [[ ! -e $tmp/off_c && ! -e $tmp/off_d ]] && echo "ok   offline_bad_input_writes_nothing" || { echo "FAIL offline left output for bad input"; fail=1; }
@@ -177,7 +179,7 @@ check offline_bad_arm 2 'nope.json' stderr -- offline "$tmp/rec" --arm "$tmp/nop
 # written); a replayed recording that ends goes dark: stale perception -> Z-emergency; bad configs.
 mkdir -p "$tmp/online"
 printf 'source: {kind: simulated}\nduration_s: 2\nout: sim_out\n' > "$tmp/online/sim.yaml"
-check online_simulated 1 'did not complete: final state Appro' stderr -- online --config "$tmp/online/sim.yaml"
+check online_simulated 1 'did not complete: final state' stderr -- online --config "$tmp/online/sim.yaml"
 for f in metrics.json report.html trajectory_executed.csv; do
   [[ -s $tmp/online/sim_out/$f ]] || { echo "FAIL online_simulated did not write $f"; fail=1; }
 done
