@@ -41,7 +41,8 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs pcl_common)
   trocar_add_unit_test(control_tests
     SOURCES control/task_fsm_test.cpp control/simulated_arm_test.cpp control/scheduler_test.cpp
-            control/task_controller_test.cpp control/world_model_test.cpp lib/alloc_counter.cpp
+            control/task_controller_test.cpp control/world_model_test.cpp control/pi_mutex_test.cpp
+            lib/alloc_counter.cpp
     LIBS trocar::control trocar::datasets trocar_test_support)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp

@@ -106,7 +106,7 @@ Status SimulatedRcmArm::InverseKinematics(const Vec3& tip_W, const JointState& q
 Reachability SimulatedRcmArm::Reachable(const Vec3& tip_W) const noexcept {
   JointState hint;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     hint = setpoint_;
   }
   JointState q;
@@ -148,29 +148,29 @@ void SimulatedRcmArm::AdvanceLocked(double now_s) noexcept {
 }
 
 void SimulatedRcmArm::Advance(double now_s) noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   AdvanceLocked(now_s);
 }
 
 void SimulatedRcmArm::InjectFault() noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   state_ = OperatingState::kFault;
 }
 
 OperatingState SimulatedRcmArm::operating_state() const noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   return state_;
 }
 
 bool SimulatedRcmArm::measured_js(double now_s, JointState* out) noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   AdvanceLocked(now_s);
   *out = q_;
   return true;
 }
 
 bool SimulatedRcmArm::measured_cp(double now_s, CartesianState* out) noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   AdvanceLocked(now_s);
   out->T_W_tip = Fk(q_);
   out->stamp_s = q_.stamp_s;
@@ -178,14 +178,14 @@ bool SimulatedRcmArm::measured_cp(double now_s, CartesianState* out) noexcept {
 }
 
 bool SimulatedRcmArm::setpoint_js(double now_s, JointState* out) noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   AdvanceLocked(now_s);
   *out = setpoint_;
   return true;
 }
 
 bool SimulatedRcmArm::setpoint_cp(double now_s, CartesianState* out) noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   AdvanceLocked(now_s);
   out->T_W_tip = Fk(setpoint_);
   out->stamp_s = setpoint_.stamp_s;
@@ -195,7 +195,7 @@ bool SimulatedRcmArm::setpoint_cp(double now_s, CartesianState* out) noexcept {
 Status SimulatedRcmArm::servo_cp(double now_s, const Pose3& T_W_tip_goal) noexcept {
   JointState hint;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     AdvanceLocked(now_s);
     if (state_ != OperatingState::kEnabled) return Status::kInvalidInput;
     // The newest goal in flight (or the setpoint) seeds the solution: consecutive goals are close.
@@ -204,7 +204,7 @@ Status SimulatedRcmArm::servo_cp(double now_s, const Pose3& T_W_tip_goal) noexce
   JointState goal;
   const Status s = InverseKinematics(T_W_tip_goal.translation(), hint, &goal);
   if (s != Status::kOk) return s;
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   if (count_ == pending_.size()) {  // more goals in flight than the ring holds: drop the oldest
     head_ = (head_ + 1) % pending_.size();
     --count_;

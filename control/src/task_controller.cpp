@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <utility>
 
 namespace trocar::control {
 namespace {
@@ -58,22 +59,22 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
 }
 
 TaskState TaskController::state() const noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   return command_.state;
 }
 
 bool TaskController::completed() const noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   return completed_flag_;
 }
 
 bool TaskController::finished() const noexcept {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   return completed_flag_ || IsSafetyState(command_.state);
 }
 
 std::shared_ptr<const mapping::DepthMap> TaskController::depth_map() const {
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   return map_;
 }
 
@@ -102,7 +103,7 @@ void TaskController::StepMaps(double t_s) noexcept {
   const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
   if (!w || !w->scene) return;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     if (w->version == maps_version_) return;
   }
   // The depth map of the commanded tool's RCM (DESIGN.md), r_tool = the tool radius: the DTR's
@@ -113,8 +114,14 @@ void TaskController::StepMaps(double t_s) noexcept {
   } catch (...) {
     map = nullptr;  // an allocation failure: the planners keep the previous map (and its age)
   }
-  std::lock_guard<std::mutex> lock(mu_);
-  if (map) map_ = std::move(map);
+  // The replaced map stays alive until the next replacement: a planner thread holding a copy for
+  // its step never drops the last reference (never frees inside the 100 / 200 Hz loops).
+  std::shared_ptr<const mapping::DepthMap> dropped;  // destroyed here, after the lock is released
+  std::lock_guard<PiMutex> lock(mu_);
+  if (map) {
+    dropped = std::exchange(previous_map_, std::move(map_));
+    map_ = std::move(map);
+  }
   maps_version_ = w->version;
   world_stamp_s_ = w->stamp_s;
   const std::size_t n = std::min({w->instruments.size(), shared_obstacles_.size(), shared_ds_.size()});
@@ -133,7 +140,7 @@ void TaskController::StepMaps(double t_s) noexcept {
 void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) noexcept {
   Command c;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     c = command_;
   }
   ++c.phase;
@@ -187,7 +194,7 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   if (dtr_active_) {
     c.target = {t_s + plan_duration_s_, dtr_.cps().back(), Vec3::Zero()};
   }
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   command_ = c;
 }
 
@@ -195,7 +202,7 @@ void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept 
   std::shared_ptr<const mapping::DepthMap> map;
   std::size_t n_obs;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     map = map_;
     n_obs = shared_obstacle_count_;
     std::copy_n(shared_obstacles_.begin(), n_obs, dtr_obstacles_.begin());
@@ -210,7 +217,7 @@ void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept 
   const std::size_t k = std::min(n - 1, static_cast<std::size_t>(std::max(0.0, std::floor(tau))) + 1);
   const double t_k = plan_t0_s_ + static_cast<double>(k) * knot;
   const Vec3 v_k = k + 1 < n ? segments_[k - 1].Velocity(t_k) : Vec3::Zero();
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   command_.target = {t_k, dtr_.cps()[k], v_k};
 }
 
@@ -220,7 +227,7 @@ void TaskController::StepGlobal(double t_s) noexcept {
   double speed, world_stamp;
   bool fault;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     ref = reference_;
     measured = measured_tip_;
     speed = measured_speed_;
@@ -259,12 +266,12 @@ void TaskController::StepGlobal(double t_s) noexcept {
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
     EnterPhase(fsm_.state(), t_s, ref.tip_W);
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     command_phase_seen_ = command_.phase;
   } else if (!was_completed && fsm_.completed()) {
     phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
     dtr_active_ = false;
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     completed_flag_ = true;
     command_.mode = Mode::kStill;
     ++command_.phase;
@@ -277,7 +284,7 @@ void TaskController::StepLocal(double t_s) noexcept {
   Command c;
   std::size_t n_obs;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     c = command_;
     n_obs = shared_ds_count_;
     std::copy_n(shared_ds_.begin(), n_obs, ds_obstacles_.begin());
@@ -340,7 +347,7 @@ void TaskController::StepLocal(double t_s) noexcept {
     }
   }
   if (planned_.size() < planned_.capacity()) planned_.push_back({t_s, local_tip_, c.state, status});
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   reference_ = {local_tip_, status, c.phase, critical_is_tissue, critical_gap};
 }
 
@@ -348,7 +355,7 @@ void TaskController::StepArm(double t_s) noexcept {
   Vec3 tip;
   TaskState s;
   {
-    std::lock_guard<std::mutex> lock(mu_);
+    std::lock_guard<PiMutex> lock(mu_);
     tip = reference_.tip_W;
     s = command_.state;
   }
@@ -361,7 +368,7 @@ void TaskController::StepArm(double t_s) noexcept {
   if (executed_.size() < executed_.capacity()) {
     executed_.push_back({t_s, ok ? Vec3(m.T_W_tip.translation()) : Vec3::Constant(NAN), s, cmd});
   }
-  std::lock_guard<std::mutex> lock(mu_);
+  std::lock_guard<PiMutex> lock(mu_);
   if (ok) {
     const Vec3 p = m.T_W_tip.translation();
     const double dt = m.stamp_s - measured_stamp_s_;

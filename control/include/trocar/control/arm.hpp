@@ -8,6 +8,7 @@
 #include "trocar/common/dh_chain.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/common/types.hpp"
+#include "trocar/control/pi_mutex.hpp"
 #include "trocar/control/task_fsm.hpp"
 
 /// The arm interface: a port with CRTK-style verbs (Collaborative Robotics Toolkit naming, as the
@@ -110,7 +111,7 @@ class SimulatedRcmArm final : public ArmPort {
   Pose3 Fk(const JointState& q) const noexcept;
 
   SimulatedRcmArmParams params_;
-  mutable std::mutex mu_;
+  mutable PiMutex mu_;
   JointState q_, setpoint_;
   std::array<Pending, 64> pending_{};  // ring of goals in flight
   std::size_t head_ = 0, count_ = 0;

@@ -157,10 +157,11 @@ class TaskController {
   std::size_t shared_count_at_step_ = 0;
 
   // Shared, under mu_ (short copies only).
-  mutable std::mutex mu_;
+  mutable PiMutex mu_;
   Command command_;
   Reference reference_;
   std::shared_ptr<const mapping::DepthMap> map_;
+  std::shared_ptr<const mapping::DepthMap> previous_map_;  // kept alive one more map period
   Vec3 measured_tip_ = Vec3::Zero();
   double measured_speed_ = 0.0;
   double measured_stamp_s_ = -1.0;
