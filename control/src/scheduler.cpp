@@ -1,5 +1,7 @@
 #include "trocar/control/scheduler.hpp"
 
+#include <malloc.h>
+#include <sys/mman.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <pthread.h>
@@ -31,6 +33,17 @@ void Record(LoopStats* s, double compute_s) {
 
 }  // namespace
 
+RealtimeMemory PrepareRealtimeMemory() noexcept {
+  RealtimeMemory r;
+#if defined(__SANITIZE_ADDRESS__)
+  return r;
+#else
+  r.malloc_keeps_memory = mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1;
+  r.locked = mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0;
+  return r;
+#endif
+}
+
 double LoopStats::Percentile(double q) const {
   if (duration_us.empty()) return 0.0;
   std::vector<float> v = duration_us;
@@ -46,6 +59,7 @@ int Scheduler::AddLoop(std::string name, double period_s, Body body, const LoopO
   LoopStats s;
   s.name = std::move(name);
   s.period_s = period_s;
+  s.best_effort = options.best_effort;
   stats_.push_back(std::move(s));
   loops_.push_back({std::move(body), options});
   return static_cast<int>(loops_.size()) - 1;
@@ -85,7 +99,7 @@ void Scheduler::RunSimulated(double duration_s, const std::function<bool()>& sto
     loops_[next].body(t);
     const double compute = Seconds(Clock::now() - c0);
     Record(&stats_[next], compute);
-    if (compute > stats_[next].period_s) ++stats_[next].misses;
+    if (compute > stats_[next].period_s) ++(loops_[next].options.source_driven ? stats_[next].late_releases : stats_[next].misses);
     ++k[next];
     if (stop && stop()) return;
   }
@@ -129,7 +143,7 @@ void Scheduler::RunWall(double duration_s, const std::function<bool()>& stop) {
           const double next_t = loops_[i].options.phase_s + static_cast<double>(next) * period;
           if (finished > next_t) {
             const long skip = static_cast<long>(std::floor((finished - loops_[i].options.phase_s) / period)) + 1;
-            s.misses += skip - next;
+            (loops_[i].options.source_driven ? s.late_releases : s.misses) += skip - next;
             next = skip;
           }
           k = next;

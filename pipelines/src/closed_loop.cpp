@@ -220,6 +220,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   long frame_index = 0;
   control::Scheduler sched;
   const bool wall = o.clock == control::ClockMode::kWall;
+  if (wall) res.realtime_memory = control::PrepareRealtimeMemory();
   // The camera (the simulator: render the scene with the arm's measured tool, and take the true
   // clearances at that instant) and perception are separate loops: on the wall clock the camera is
   // its own thread, as an endoscope is its own device, and perception takes its newest frame.
@@ -268,14 +269,17 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     rec.clearance_tissue_m = TissueGap(inside, renderer.Triangles());
     std::lock_guard<std::mutex> lock(camera_mu);
     captured = std::move(c);
-  }, {.nice = wall ? 15 : 0});
-  sched.AddLoop("perception", 1.0 / sc.fps, [&](double t) {
+  }, {.nice = wall ? 15 : 0, .best_effort = true});
+  int perception_loop = -1;
+  perception_loop = sched.AddLoop("perception", 1.0 / sc.fps, [&](double t) {
     std::shared_ptr<const Captured> c;
     {
       std::lock_guard<std::mutex> lock(camera_mu);
       c = captured;
     }
     if (!c || c->index == perceived_index) return;  // no new frame
+    // Its deadline is the next frame: frames the camera delivered and perception never took.
+    if (c->index > perceived_index + 1) sched.AddMisses(perception_loop, c->index - perceived_index - 1);
     perceived_index = c->index;
     FrameRecord rec = c->rec;
     const double stamp = rec.t_s;  // the frame's capture time
@@ -286,9 +290,9 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     }
     res.frames.push_back(std::move(rec));
     if (progress) progress(t, duration);
-  }, {.realtime_priority = wall ? 5 : 0});
+  }, {.realtime_priority = wall ? 5 : 0, .source_driven = true});
   // The stereo self-check every 1.5 s (every other run checks a frame the previous one asked for).
-  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = wall ? 10 : 0});
+  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = wall ? 10 : 0, .best_effort = true});
   AddPlannerLoops(&sched, &controller, o.start_delay_s, wall);
   sched.Run(o.clock, duration, [&] { return controller.finished(); });
   CollectRunResult(sched, controller, world, wall0, &res);

@@ -79,6 +79,7 @@ struct ClosedLoopResult {
   std::string tissue_map_bt;                           ///< the final map, OctoMap binary
   Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero(), goal_W = Vec3::Zero();
   double wall_s = 0.0;
+  control::RealtimeMemory realtime_memory;  ///< wall clock: what PrepareRealtimeMemory did
 };
 
 /// Runs the closed loop; `progress(t, duration)` is called after each perception frame.

@@ -688,7 +688,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
         }
       }
     }
-  });
+  }, {.source_driven = true});  // every recorded frame is processed: it never loses one
   AddPlannerLoops(&sched, &controller, o.start_delay_s, false);
   sched.Run(control::ClockMode::kSimulated, duration, [&] { return controller.finished(); });
   // The frames processed since the last checkpoint (checkpoint_every > 1) are checkpointed too.

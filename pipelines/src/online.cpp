@@ -158,14 +158,17 @@ ClosedLoopResult RunSequenceLoop(const OnlineConfig& cfg, const std::function<vo
     c->frame = std::move(*newest);
     std::lock_guard<std::mutex> lock(mu);
     captured = std::move(c);
-  }, {.nice = 5});
-  sched.AddLoop("perception", period, [&](double t) {
+  }, {.nice = 5, .best_effort = true});
+  int perception_loop = -1;
+  perception_loop = sched.AddLoop("perception", period, [&](double t) {
     std::shared_ptr<const Captured> c;
     {
       std::lock_guard<std::mutex> lock(mu);
       c = captured;
     }
     if (!c || c->n == perceived) return;
+    // Its deadline is the next frame: frames the source released and perception never took.
+    if (c->n > perceived + 1) sched.AddMisses(perception_loop, c->n - perceived - 1);
     perceived = c->n;
     control::CartesianState m;
     arm.measured_cp(t, &m);
@@ -186,9 +189,10 @@ ClosedLoopResult RunSequenceLoop(const OnlineConfig& cfg, const std::function<vo
     if (c->n % 40 == 0) res.kept_frames.emplace_back(c->t_s, OverlayFrame(c->frame.left, world.last_segmentation().labels, rec.state, c->t_s));
     res.frames.push_back(std::move(rec));
     if (progress) progress(t, duration);
-  }, {.realtime_priority = 5});  // below the planner threads, above the source
-  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = 10});
+  }, {.realtime_priority = 5, .source_driven = true});  // below the planner threads, above the source
+  sched.AddLoop("self-check", 0.75, [&](double) { world.RunSelfCheck(); }, {.nice = 10, .best_effort = true});
   AddPlannerLoops(&sched, &controller, 0.5, true);
+  res.realtime_memory = control::PrepareRealtimeMemory();
   sched.Run(control::ClockMode::kWall, duration, [&] { return controller.finished(); });
   CollectRunResult(sched, controller, world, wall0, &res);
   return res;

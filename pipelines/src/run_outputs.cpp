@@ -113,17 +113,21 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   json pe = json::object();
   for (const auto& [name, e] : r.phase_errors) pe[name] = e;
   m["phase_goal_error_m"] = pe;
-  json misses = json::object(), times = json::object(), runs = json::object();
+  json misses = json::object(), skipped = json::object(), times = json::object(), runs = json::object();
   for (const auto& l : r.loops) {
-    misses[l.name] = l.misses;
+    (l.best_effort ? skipped : misses)[l.name] = l.misses;
     runs[l.name] = l.runs;
     times[l.name] = {{"p50", l.Percentile(0.5)}, {"p90", l.Percentile(0.9)}, {"p99", l.Percentile(0.99)},
                      {"max", l.Percentile(1.0)}, {"period_us", l.period_s * 1e6},
-                     {"max_lateness_us", l.max_lateness_s * 1e6}};
+                     {"max_lateness_us", l.max_lateness_s * 1e6}, {"sched_fifo", l.realtime},
+                     {"late_releases", l.late_releases}};
   }
   m["deadline_misses"] = misses;
+  m["best_effort_skipped_releases"] = skipped;  // the simulator's camera, the background self-check
   m["loop_runs"] = runs;
   m["loop_time_us"] = times;
+  m["realtime_memory"] = {{"malloc_keeps_memory", r.realtime_memory.malloc_keeps_memory},
+                          {"locked", r.realtime_memory.locked}};
   const auto perc = [&](auto get) {
     std::vector<double> v;
     for (const auto& f : r.frames) {
@@ -238,7 +242,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   h << "<tr><th>goal error (largest over the phases)</th><td>" << Num(r.goal_error_m) << " m</td></tr>\n";
   for (const auto& l : r.loops) {
     h << "<tr><th>loop " << Html(l.name) << " (" << Num(1.0 / l.period_s) << " Hz)</th><td>" << l.runs << " runs, "
-      << l.misses << " deadline misses, median " << Num(l.Percentile(0.5)) << " µs, p99 " << Num(l.Percentile(0.99))
+      << l.misses << (l.best_effort ? " skipped releases (best effort)" : " deadline misses") << ", median " << Num(l.Percentile(0.5)) << " µs, p99 " << Num(l.Percentile(0.99))
       << " µs</td></tr>\n";
   }
   h << "</table>\n" << extra_html << "<h2>State machine</h2>\n<table><tr><th>t [s]</th><th>from</th><th>to</th><th>reason</th></tr>\n";

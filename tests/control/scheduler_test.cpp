@@ -53,6 +53,31 @@ TEST(Scheduler, StopsWhenAskedAndCountsOverruns) {
   EXPECT_THROW(s.AddLoop("bad", 0.0, [](double) {}), InputError);
 }
 
+TEST(Scheduler, SourceDrivenLoopMissesOnlyTheInputsItLoses) {
+  // A camera loop numbers frames; a source-driven consumer that overruns its period (3 ms at 1 kHz)
+  // but takes every frame before the next one (camera at 100 Hz) misses nothing; one that skips
+  // frames counts exactly the skipped ones. Simulated clock: deterministic.
+  for (const int skip : {0, 2}) {
+    Scheduler s;
+    long frame = -1, taken = -1, consumed = 0;
+    s.AddLoop("camera", 0.01, [&](double) { frame += 1 + (frame >= 0 ? skip : 0); }, {.best_effort = true});
+    int consumer = -1;
+    consumer = s.AddLoop("perception", 0.001, [&](double) {
+      if (frame == taken) return;
+      if (frame > taken + 1) s.AddMisses(consumer, frame - taken - 1);
+      taken = frame;
+      ++consumed;
+      std::this_thread::sleep_for(std::chrono::milliseconds(3));
+    }, {.source_driven = true});
+    s.Run(ClockMode::kSimulated, 0.095);
+    const LoopStats& p = s.stats()[1];
+    EXPECT_EQ(consumed, 10) << skip;
+    EXPECT_EQ(p.misses, skip * 9) << skip;
+    EXPECT_EQ(p.late_releases, 10) << skip;  // each 3 ms body overran its 1 ms period
+    EXPECT_TRUE(s.stats()[0].best_effort);
+  }
+}
+
 TEST(Scheduler, WallClockOverrunDoesNotBlockTheFastLoop) {
   // Not a timing test: only that the fast loop kept running (≥ half its releases) while the slow
   // one overran ten of its periods at a time.

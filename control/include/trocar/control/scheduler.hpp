@@ -18,14 +18,18 @@ enum class ClockMode {
 
 /// Per-loop statistics. `misses`: in wall-clock mode, releases whose body had not finished by the
 /// next release (each skipped release counts); in simulated mode, bodies whose compute time
-/// exceeded the period (they would have missed on the wall clock).
+/// exceeded the period (they would have missed on the wall clock). A source-driven loop's
+/// deadline is its next input, not its next release: those timing counts go to `late_releases`
+/// and `misses` holds what its body reported (Scheduler::AddMisses: inputs it never processed).
 struct LoopStats {
   std::string name;
   double period_s = 0.0;
   long runs = 0;
   long misses = 0;
+  long late_releases = 0;          ///< Source-driven loops: the timing count above.
   double max_lateness_s = 0.0;     ///< Wall clock: latest start after a release.
   bool realtime = false;           ///< Wall clock: the thread got its SCHED_FIFO priority.
+  bool best_effort = false;        ///< LoopOptions::best_effort: its misses are not deadline misses.
   std::vector<float> duration_us;  ///< Compute time of each run (capacity reserved up front).
   /// The q-quantile (0–1) of duration_us; 0 when empty.
   [[nodiscard]] double Percentile(double q) const;
@@ -40,7 +44,30 @@ struct LoopOptions {
   /// CAP_SYS_NICE (root); where it is refused the loop runs at normal priority and
   /// LoopStats::realtime says so.
   int realtime_priority = 0;
+  /// A loop without a deadline (a simulator's camera, a background self-check): released at its
+  /// period like the others, its skipped releases are counted, but reported apart from the
+  /// deadline misses of the pipeline's own loops.
+  bool best_effort = false;
+  /// A loop that polls for its input (perception on a camera): its deadline is the next input, so
+  /// a body that runs past its release without losing an input has not missed; the body reports
+  /// the inputs it lost with Scheduler::AddMisses.
+  bool source_driven = false;
 };
+
+/// What PrepareRealtimeMemory did.
+struct RealtimeMemory {
+  bool malloc_keeps_memory = false;  ///< mallopt took the thresholds.
+  bool locked = false;               ///< mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) succeeded.
+};
+
+/// Process-wide memory policy for a wall-clock run with SCHED_FIFO loops, called once before it
+/// by the online jobs: glibc keeps freed memory in the process (M_MMAP_THRESHOLD 32 MiB, the
+/// largest it accepts, and no trimming below 1 GiB), so a frame's large buffers are reused instead
+/// of unmapped and faulted in afresh, and the pages the process touched stay resident (mlockall,
+/// on fault). Measured on the 2-core VMs this runs on (docs/control.md): another thread's fresh
+/// page faults delayed a SCHED_FIFO 200 Hz thread by up to 100 ms; reused memory, under 1 ms.
+/// Skipped under AddressSanitizer (its shadow memory is not to be locked). Never throws.
+RealtimeMemory PrepareRealtimeMemory() noexcept;
 
 /// Runs loops at fixed rates. Bodies get their nominal release time (s from the start) and must
 /// not throw (a body that throws ends the run with that exception rethrown by Run, after every
@@ -56,6 +83,10 @@ class Scheduler {
   /// Runs until `duration_s` or until stop() returns true (checked after every release in
   /// simulated mode, every millisecond on the wall clock).
   void Run(ClockMode mode, double duration_s, const std::function<bool()>& stop = {});
+
+  /// Counts `n` misses of loop `loop`; only from that loop's own body (its thread), for a
+  /// source-driven loop's lost inputs.
+  void AddMisses(int loop, long n) noexcept { stats_[static_cast<std::size_t>(loop)].misses += n; }
 
   [[nodiscard]] const std::vector<LoopStats>& stats() const { return stats_; }
   /// Simulated mode: the time of the last release run.
