@@ -220,7 +220,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   long frame_index = 0;
   control::Scheduler sched;
   const bool wall = o.clock == control::ClockMode::kWall;
-  if (wall) res.realtime_memory = control::PrepareRealtimeMemory();
+  if (wall && o.realtime_memory) res.realtime_memory = control::PrepareRealtimeMemory();
   // The camera (the simulator: render the scene with the arm's measured tool, and take the true
   // clearances at that instant) and perception are separate loops: on the wall clock the camera is
   // its own thread, as an endoscope is its own device, and perception takes its newest frame.

@@ -24,6 +24,8 @@ struct ClosedLoopOptions {
   datasets::Scenario scenario;
   std::filesystem::path arm_file, tool_file;  ///< dVRK PSM and tool kinematics
   control::ClockMode clock = control::ClockMode::kSimulated;
+  /// Wall clock: call control::PrepareRealtimeMemory before the run (off only to measure it).
+  bool realtime_memory = true;
   int working_width = 320;      ///< Stereo matching width [px]
   /// Width the endoscope is rendered at [px] (0: the working width). The simulator shares the
   /// machine with the loop it feeds: rendering at the working width gives the matcher the same

@@ -23,6 +23,7 @@ struct DemoOptions {
   double map_resolution_m = 0.002;
   double latency_s = 0.02;
   double max_duration_s = -1.0;
+  bool no_realtime_memory = false;
 };
 
 }  // namespace
@@ -46,6 +47,8 @@ Action AddDemoCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
   cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)");
+  cmd->add_flag("--no-realtime-memory", o->no_realtime_memory,
+                "Wall clock: leave glibc's memory policy as it is (to measure what PrepareRealtimeMemory buys)");
   return [o] {
     ClosedLoopOptions c;
     c.scenario = o->scenario.empty() ? datasets::DefaultScenario() : LoadScenario(o->scenario);
@@ -57,6 +60,7 @@ Action AddDemoCommand(CLI::App& app) {
     c.map_resolution_m = o->map_resolution_m;
     c.latency_s = o->latency_s;
     c.max_duration_s = o->max_duration_s;
+    c.realtime_memory = !o->no_realtime_memory;
     ProgressBar bar("s simulated");
     const ClosedLoopResult r = RunClosedLoop(c, [&](double t, double total) { bar.Update(t, total); });
     bar.Finish();

@@ -28,3 +28,9 @@ target_compile_definitions(bench_perception PRIVATE TROCAR_SHARED_DATA="${TROCAR
 add_executable(bench_datasets datasets_bench.cpp)
 trocar_target_defaults(bench_datasets)
 target_link_libraries(bench_datasets PRIVATE trocar::datasets opencv_core benchmark::benchmark)
+
+# Not a Google Benchmark: the wake-up latency of a SCHED_FIFO 200 Hz thread under load (the wall
+# clock's floor on this machine, and what control::PrepareRealtimeMemory changes).
+add_executable(wakeup_probe wakeup_probe.cpp)
+trocar_target_defaults(wakeup_probe)
+target_link_libraries(wakeup_probe PRIVATE trocar::control)
