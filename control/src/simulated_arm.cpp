@@ -51,22 +51,15 @@ Pose3 SimulatedRcmArm::Fk(const JointState& q) const noexcept {
 
 Vec3 SimulatedRcmArm::ForwardTip(const JointState& q) const noexcept { return Fk(q).translation(); }
 
-Status SimulatedRcmArm::InverseKinematics(const Vec3& tip_W, const JointState& q_hint, JointState* q,
-                                          Reachability* why) const noexcept {
-  if (why != nullptr) *why = Reachability{};
-  if (!tip_W.allFinite()) {
-    SetReason(why, "tip goal is not finite");
-    return Status::kInvalidInput;
-  }
-  JointState x = q_hint;
-  x.size = params_.chain.size();
+// Newton from `x` to the tip (the three positioning joints); returns the residual [m].
+double SimulatedRcmArm::Solve(const Vec3& tip_W, JointState* x) const noexcept {
   constexpr int kIterations = 40;
   constexpr double kTolerance = 1e-7;  // m
-  Vec3 f = ForwardTip(x) - tip_W;
+  Vec3 f = ForwardTip(*x) - tip_W;
   for (int it = 0; it < kIterations && f.norm() > kTolerance * 1e-2; ++it) {
     Mat3 J;
     for (int c = 0; c < 3; ++c) {  // central differences: FK is smooth, 1e-6 steps give ~1e-12
-      JointState a = x, b = x;
+      JointState a = *x, b = *x;
       a.position[c] += 1e-6;
       b.position[c] -= 1e-6;
       J.col(c) = (ForwardTip(a) - ForwardTip(b)) / 2e-6;
@@ -76,28 +69,87 @@ Status SimulatedRcmArm::InverseKinematics(const Vec3& tip_W, const JointState& q
     Vec3 dx = A.ldlt().solve(-J.transpose() * f);
     const double len = dx.norm();
     if (len > 0.5) dx *= 0.5 / len;  // a trust region: no jump across the workspace
-    for (int c = 0; c < 3; ++c) x.position[c] += dx[c];
-    f = ForwardTip(x) - tip_W;
+    for (int c = 0; c < 3; ++c) x->position[c] += dx[c];
+    f = ForwardTip(*x) - tip_W;
   }
-  if (!(f.norm() <= kTolerance)) {
-    SetReason(why, "no joint solution places the tip at (%.4f, %.4f, %.4f) (residual %.2e m)", tip_W.x(),
-              tip_W.y(), tip_W.z(), f.norm());
-    return Status::kNoSolution;
-  }
+  return f.norm();
+}
+
+// The first positioning joint of `x` outside its limits, or -1.
+int SimulatedRcmArm::Violated(const JointState& x) const noexcept {
   const auto& joints = params_.chain.joints();
   for (std::size_t i = 0; i < params_.positioning_joints; ++i) {
-    const DhJoint& j = joints[i];
-    if (!(x.position[i] >= j.q_min && x.position[i] <= j.q_max)) {
-      if (j.prismatic) {
-        SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.4f m, past its limits [%.4f, %.4f] m", tip_W.x(),
-                  tip_W.y(), tip_W.z(), j.name.c_str(), x.position[i], j.q_min, j.q_max);
-      } else {
-        SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.1f deg, outside the RCM cone [%.1f, %.1f] deg",
-                  tip_W.x(), tip_W.y(), tip_W.z(), j.name.c_str(), x.position[i] * 180.0 / M_PI,
-                  j.q_min * 180.0 / M_PI, j.q_max * 180.0 / M_PI);
-      }
-      return Status::kNoSolution;
+    if (!(x.position[i] >= joints[i].q_min && x.position[i] <= joints[i].q_max)) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+Status SimulatedRcmArm::InverseKinematics(const Vec3& tip_W, const JointState& q_hint, JointState* q,
+                                          Reachability* why) const noexcept {
+  if (why != nullptr) *why = Reachability{};
+  if (!tip_W.allFinite()) {
+    SetReason(why, "tip goal is not finite");
+    return Status::kInvalidInput;
+  }
+  constexpr double kTolerance = 1e-7;  // m
+  const auto& joints = params_.chain.joints();
+  // 0: within the limits; 1: on the tool's own branch (every insertion at or past its minimum,
+  // the tip beyond the RCM) but a joint outside its limits (a direction outside the RCM cone, or
+  // too deep); 2: on the mirrored branch (the shaft pointing back out, a negative insertion);
+  // 3: not converged.
+  const auto rank = [&](double r, const JointState& y, int v) {
+    if (!(r <= kTolerance)) return 3;
+    if (v < 0) return 0;
+    for (std::size_t i = 0; i < params_.positioning_joints; ++i) {
+      if (joints[i].prismatic && y.position[i] < joints[i].q_min) return 2;
     }
+    return 1;
+  };
+  JointState x = q_hint;
+  x.size = params_.chain.size();
+  double residual = Solve(tip_W, &x);
+  int bad = Violated(x);
+  int best = rank(residual, x, bad);
+  // An RCM arm reaches a point on two branches (the shaft through the RCM one way with a positive
+  // insertion, or the other way with a negative one) and Newton keeps to the hint's. Where the
+  // hint's fails, retry from a 3 × 3 grid of yaw and pitch over their range, insertion mid-range:
+  // the first solution within the limits is taken, else the best-ranked one names the reason.
+  for (int h = 0; h < 9 && best != 0; ++h) {
+    JointState y = q_hint;
+    y.size = params_.chain.size();
+    int revolute = 0;
+    for (std::size_t i = 0; i < params_.positioning_joints; ++i) {
+      const DhJoint& j = joints[i];
+      const int level = j.prismatic ? 1 : (revolute++ == 0 ? h % 3 : h / 3);
+      const double u = j.prismatic ? 0.5 : 0.05 + 0.45 * level;  // 5 %, 50 %, 95 % of the range
+      y.position[i] = j.q_min + u * (j.q_max - j.q_min);
+    }
+    const double r = Solve(tip_W, &y);
+    const int v = Violated(y);
+    if (const int k = rank(r, y, v); k < best) {
+      x = y;
+      residual = r;
+      bad = v;
+      best = k;
+    }
+  }
+  if (!(residual <= kTolerance)) {
+    SetReason(why, "no joint solution places the tip at (%.4f, %.4f, %.4f) (residual %.2e m)", tip_W.x(),
+              tip_W.y(), tip_W.z(), residual);
+    return Status::kNoSolution;
+  }
+  if (best != 0) {
+    const DhJoint& j = joints[static_cast<std::size_t>(bad)];
+    const double v = x.position[static_cast<std::size_t>(bad)];
+    if (j.prismatic) {
+      SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.4f m, past its limits [%.4f, %.4f] m", tip_W.x(),
+                tip_W.y(), tip_W.z(), j.name.c_str(), v, j.q_min, j.q_max);
+    } else {
+      SetReason(why, "tip (%.4f, %.4f, %.4f) needs %s = %.1f deg, outside the RCM cone [%.1f, %.1f] deg",
+                tip_W.x(), tip_W.y(), tip_W.z(), j.name.c_str(), v * 180.0 / M_PI, j.q_min * 180.0 / M_PI,
+                j.q_max * 180.0 / M_PI);
+    }
+    return Status::kNoSolution;
   }
   *q = x;
   return Status::kOk;

@@ -78,6 +78,41 @@ TEST(SimulatedRcmArm, ShaftPassesThroughTheRcmAndUnreachableGoalsAreNamed) {
   EXPECT_TRUE(arm.Reachable(tb).ok);
 }
 
+TEST(SimulatedRcmArm, ReachabilityDoesNotDependOnTheHintAndNamesTheCone) {
+  // Over random tips: one made from joints within the limits is reachable from any current pose
+  // (the IK is not trapped on the mirrored, negative-insertion branch by a far hint); one made
+  // with yaw or pitch past its limit (insertion within range) is not, and its reason names the
+  // RCM cone, not the insertion.
+  const SimulatedRcmArmParams p = PsmParams();
+  const auto& j = p.chain.joints();
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> yaw(j[0].q_min + 0.02, j[0].q_max - 0.02), pitch(j[1].q_min + 0.02, j[1].q_max - 0.02);
+  std::uniform_real_distribution<double> ins(0.03, j[2].q_max - 0.01), u(0.0, 1.0);
+  int cone_cases = 0;
+  for (int k = 0; k < 300; ++k) {
+    std::vector<double> start = Zero(p);
+    start[0] = yaw(rng), start[1] = pitch(rng), start[2] = ins(rng);
+    const SimulatedRcmArm arm(p, start, 0.0);
+    std::vector<double> q = Zero(p);
+    q[0] = yaw(rng), q[1] = pitch(rng), q[2] = ins(rng);
+    const Reachability in = arm.Reachable(arm.ForwardTip(Js(q)));
+    EXPECT_TRUE(in.ok) << k << ": " << in.reason.data();
+    // Past yaw's limit by 10–60° (mirrored through 180° this stays past it) or pitch's by 10–35°.
+    const bool on_yaw = u(rng) < 0.5;
+    const double over = (on_yaw ? 0.17 + 0.70 * u(rng) : 0.17 + 0.44 * u(rng)) * (u(rng) < 0.5 ? -1.0 : 1.0);
+    const int c = on_yaw ? 0 : 1;
+    q[static_cast<std::size_t>(c)] = (over > 0 ? j[static_cast<std::size_t>(c)].q_max : j[static_cast<std::size_t>(c)].q_min) + over;
+    const Reachability out = arm.Reachable(arm.ForwardTip(Js(q)));
+    EXPECT_FALSE(out.ok) << k;
+    const std::string why = out.reason.data();
+    if (!out.ok) {
+      EXPECT_NE(why.find("RCM cone"), std::string::npos) << k << ": " << why;
+      ++cone_cases;
+    }
+  }
+  EXPECT_EQ(cone_cases, 300);
+}
+
 TEST(SimulatedRcmArm, GoalsArriveAfterTheLatencyAndJointsRespectTheirSpeedLimits) {
   const SimulatedRcmArmParams p = PsmParams();
   SimulatedRcmArm arm(p, Zero(p), 0.0);

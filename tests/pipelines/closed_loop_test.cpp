@@ -3,6 +3,7 @@
 // unreachable goal) end in the right state.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 
 #include "closed_loop.hpp"
@@ -75,6 +76,25 @@ TEST(ClosedLoop, UnreachableGoalIsNoSolutionWithAReason) {
   const ClosedLoopResult r = RunClosedLoop(o);
   ASSERT_EQ(r.final_state, control::TaskState::kNoSolution) << LastReason(r);
   EXPECT_NE(LastReason(r).find("insertion"), std::string::npos) << LastReason(r);
+}
+
+TEST(ClosedLoop, GoalOutsideTheRcmConeIsNoSolutionWithAReason) {
+  ClosedLoopOptions o = Base();
+  // The safe pose 10 cm from the trocar, 120° from the tool's zero-angle axis (the PSM's base is
+  // turned to point that axis at the goal): inside the insertion range (0–0.24 m), outside the
+  // cone that yaw (±91°) and pitch (±53°) sweep, whose widest half-angle is
+  // acos(cos 91° · cos 53°) ≈ 90.6°.
+  const Vec3 trocar = o.scenario.instruments[0].trocar_W;
+  const Vec3 axis = (o.scenario.task.goal_W - trocar).normalized();
+  const Vec3 side = axis.cross(Vec3::UnitY()).normalized();
+  const double a = 120.0 * M_PI / 180.0;
+  o.scenario.task.safe_W = trocar + 0.10 * (std::cos(a) * axis + std::sin(a) * side);
+  o.max_duration_s = 2.0;
+  const ClosedLoopResult r = RunClosedLoop(o);
+  ASSERT_EQ(r.final_state, control::TaskState::kNoSolution) << LastReason(r);
+  EXPECT_NE(LastReason(r).find("safe pose"), std::string::npos) << LastReason(r);
+  EXPECT_TRUE(LastReason(r).find("yaw") != std::string::npos || LastReason(r).find("pitch") != std::string::npos)
+      << LastReason(r);
 }
 
 }  // namespace

@@ -108,6 +108,8 @@ class SimulatedRcmArm final : public ArmPort {
     JointState goal;
   };
   void AdvanceLocked(double now_s) noexcept;
+  double Solve(const Vec3& tip_W, JointState* x) const noexcept;
+  int Violated(const JointState& x) const noexcept;
   Pose3 Fk(const JointState& q) const noexcept;
 
   SimulatedRcmArmParams params_;
