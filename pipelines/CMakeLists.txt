@@ -4,10 +4,47 @@ add_executable(trocar src/main.cpp src/info_command.cpp src/modulate_command.cpp
                       src/dtr_command.cpp src/perception_commands.cpp
                       src/sim_command.cpp src/scenario_yaml.cpp
                       src/closed_loop.cpp src/run_outputs.cpp src/demo_command.cpp
-                      src/offline.cpp src/offline_command.cpp src/online.cpp src/online_command.cpp)
+                      src/offline.cpp src/offline_command.cpp src/sequences.cpp src/bag_command.cpp src/online.cpp src/online_command.cpp)
 trocar_target_defaults(trocar)
 target_compile_definitions(trocar PRIVATE TROCAR_DATA_DIR="${CMAKE_SOURCE_DIR}/datasets")
 target_link_libraries(trocar PRIVATE trocar::common trocar::control trocar::perception trocar::datasets
                                      opencv_imgproc opencv_calib3d CLI11::CLI11 yaml-cpp
                                      nlohmann_json::nlohmann_json)
 install(TARGETS trocar EXPORT trocarTargets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# ---- the optional ROS 1 component (pipelines/ros) ----
+set(TROCAR_HAVE_ROS OFF)
+if(NOT TROCAR_WITH_ROS STREQUAL "OFF")
+  # Debian's rosbag_storage CMake package pulls pluginlib's ament extras, which run Python with
+  # ament_package: the system interpreter has it, a pyenv one first on PATH does not.
+  find_program(TROCAR_ROS_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+  if(TROCAR_ROS_PYTHON)
+    set(Python3_EXECUTABLE ${TROCAR_ROS_PYTHON})
+  endif()
+  find_program(TROCAR_GENCPP gen_cpp.py PATHS /usr/lib/gencpp NO_DEFAULT_PATH)
+  find_path(TROCAR_GENCPP_TEMPLATES msg.h.template PATHS /usr/share/gencpp NO_DEFAULT_PATH)
+  set(_ros_ok TRUE)
+  foreach(pkg roscpp rosbag_storage sensor_msgs geometry_msgs visualization_msgs std_msgs)
+    find_package(${pkg} QUIET)
+    if(NOT ${pkg}_FOUND)
+      set(_ros_ok FALSE)
+      list(APPEND _ros_missing ${pkg})
+    endif()
+  endforeach()
+  if(NOT TROCAR_ROS_PYTHON OR NOT TROCAR_GENCPP OR NOT TROCAR_GENCPP_TEMPLATES)
+    set(_ros_ok FALSE)
+    list(APPEND _ros_missing "python3-gencpp")
+  endif()
+  if(_ros_ok)
+    set(TROCAR_HAVE_ROS ON)
+    add_subdirectory(ros)
+    target_link_libraries(trocar PRIVATE trocar_ros)
+    target_compile_definitions(trocar PRIVATE TROCAR_HAVE_ROS=1)
+    message(STATUS "trocar: ROS component on (pipelines/ros)")
+  elseif(TROCAR_WITH_ROS STREQUAL "ON")
+    message(FATAL_ERROR "TROCAR_WITH_ROS=ON but not found: ${_ros_missing} (scripts/setup installs them)")
+  else()
+    message(STATUS "trocar: ROS component off (not found: ${_ros_missing})")
+  endif()
+endif()
+set(TROCAR_HAVE_ROS ${TROCAR_HAVE_ROS} PARENT_SCOPE)

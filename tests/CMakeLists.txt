@@ -90,3 +90,12 @@ endif()
 if(TROCAR_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
 endif()
+
+# trocar's ROS 1 component (pipelines/ros), where it is built: conversions and bags (no roscore).
+if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
+  trocar_add_unit_test(ros_tests
+    SOURCES ros/convert_test.cpp
+    LIBS trocar_ros trocar::datasets opencv_imgproc)
+  # ROS 1 headers need C++17 (see pipelines/ros/CMakeLists.txt).
+  set_source_files_properties(ros/convert_test.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+endif()

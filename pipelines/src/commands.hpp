@@ -22,6 +22,7 @@ Action AddSimCommand(CLI::App& app);
 Action AddDemoCommand(CLI::App& app);
 Action AddOfflineCommand(CLI::App& app);
 Action AddOnlineCommand(CLI::App& app);
+Action AddToBagCommand(CLI::App& app);
 
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;

@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "sequences.hpp"
 #include "trocar/common/version.hpp"
 
 namespace trocar::cli {
@@ -18,7 +19,7 @@ Action AddInfoCommand(CLI::App& app) {
 #else
               << "true"
 #endif
-              << "}\n";
+              << ",\"ros\":" << (HaveRos() ? "true" : "false") << "}\n";
     return kExitOk;
   };
 }

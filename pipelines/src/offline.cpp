@@ -1,4 +1,5 @@
 #include "offline.hpp"
+#include "sequences.hpp"
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -442,7 +443,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   }
   datasets::OpenOptions oo;
   oo.calibration = o.calibration;
-  std::unique_ptr<datasets::StereoSequence> seq = datasets::OpenSequence(o.sequence, oo);
+  std::unique_ptr<datasets::StereoSequence> seq = OpenAnySequence(o.sequence, oo, {o.left_topic, o.right_topic});
   const StereoCalibration& calib = seq->calibration();
   const fs::path out = o.out, frames_dir = out / "frames", state_dir = out / "state", run_file = out / "run.json";
   if (o.restart) {

@@ -19,7 +19,7 @@
 namespace trocar::cli {
 
 struct OfflineOptions {
-  std::filesystem::path sequence;     ///< What datasets::OpenSequence opens
+  std::filesystem::path sequence;     ///< What OpenAnySequence opens (sequences.hpp)
   std::filesystem::path calibration;  ///< Empty: the sequence's own
   std::filesystem::path out;
   /// A scenario YAML whose endoscope pose, commanded instrument and task set up the run; empty:
@@ -34,6 +34,7 @@ struct OfflineOptions {
   int checkpoint_every = 1;    ///< The front end's state is saved every this many frames
   long max_frames = -1;        ///< Read at most this many frames (< 0: all)
   bool restart = false;        ///< Discard what an earlier run left in `out`
+  std::string left_topic, right_topic;  ///< ROS bags: the image topics (empty: detected)
 };
 
 /// The commanded tool's set-up and task, in W.

@@ -44,6 +44,8 @@ Action AddOfflineCommand(CLI::App& app) {
       ->check(CLI::PositiveNumber)->capture_default_str();
   cmd->add_option("--max-frames", o->max_frames, "Read at most N frames (default: all)");
   cmd->add_flag("--restart", o->restart, "Discard an earlier run in --out instead of resuming it");
+  cmd->add_option("--left-topic", o->left_topic, "ROS bag: the left image topic (default: detected)");
+  cmd->add_option("--right-topic", o->right_topic, "ROS bag: the right image topic (default: detected)");
   return [o, seq, out, calib, task, arm, tool] {
     o->sequence = *seq;
     o->out = *out;

@@ -175,6 +175,20 @@ check offline_corrupt_checkpoint 2 'checkpoint.json: last_frame: expected a numb
 check offline_missing 2 'nope' stderr -- offline "$tmp/nope" --out "$tmp/off_c"
 check offline_bad_arm 2 'nope.json' stderr -- offline "$tmp/rec" --arm "$tmp/nope.json" --out "$tmp/off_d"
 [[ ! -e $tmp/off_c && ! -e $tmp/off_d ]] && echo "ok   offline_bad_input_writes_nothing" || { echo "FAIL offline left output for bad input"; fail=1; }
+# ROS bags (issue 9): the recording as a bag of raw and of compressed stereo images with their
+# CameraInfo, read back by `trocar offline`; without the ROS component both say so.
+if "$trocar" info | grep -q '"ros":true'; then
+  check to_bag_raw 0 '"frames": 12' stdout -- to-bag "$tmp/rec" "$tmp/rec.bag"
+  check to_bag_compressed 0 '"frames": 12' stdout -- to-bag "$tmp/rec" "$tmp/rec_c.bag" --compressed
+  check offline_bag 0 '"completed":true.*"frames_processed":12,"frames_read":12' stdout -- offline "$tmp/rec.bag" --working-width 320 --out "$tmp/off_bag"
+  check offline_bag_compressed 0 '"frames_processed":12,"frames_read":12' stdout -- offline "$tmp/rec_c.bag" --working-width 320 --max-frames 12 --out "$tmp/off_bag_c"
+  for f in $run_files; do [[ -s $tmp/off_bag/$f ]] || { echo "FAIL offline_bag did not write $f"; fail=1; }; done
+  check offline_bag_topic 2 '/nope.*is not in the bag' stderr -- offline "$tmp/rec.bag" --left-topic /nope --out "$tmp/off_bag_x"
+  check to_bag_bad_sequence 2 'nope' stderr -- to-bag "$tmp/nope" "$tmp/nope.bag"
+  [[ ! -e $tmp/off_bag_x && ! -e $tmp/nope.bag ]] && echo "ok   bag_bad_input_writes_nothing" || { echo "FAIL bag bad input left output"; fail=1; }
+else
+  check to_bag_without_ros 2 'without its ROS component' stderr -- to-bag "$tmp/rec" "$tmp/rec.bag"
+fi
 # trocar online: the simulated source for 2 s of wall clock (the task is not over: exit 1, outputs
 # written); a replayed recording that ends goes dark: stale perception -> Z-emergency; bad configs.
 mkdir -p "$tmp/online"

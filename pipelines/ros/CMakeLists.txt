@@ -1,0 +1,34 @@
+# trocar's optional ROS 1 component (Debian 12's ROS packages): conversions, the rosbag sequence
+# reader and output writer, the CRTK arm bridge, and the nodes. Nothing here is linked into an
+# algorithm library; the trocar command links trocar_ros only to read and write bags.
+
+# crtk_msgs/operating_state (the dVRK's <arm>/operating_state) is not packaged by Debian: its C++
+# header is generated from msg/crtk_msgs/operating_state.msg by gencpp, which checks it against
+# std_msgs/Header (msg/std_msgs/Header.msg, the canonical text: MD5 2176decaecbce78abc3b96ef049fabed,
+# the same as Debian's std_msgs/Header.h). The generated MD5 b1bd4021639d9d9c5fbfff78d6ff3158 is
+# the dVRK's.
+set(_gen ${CMAKE_CURRENT_BINARY_DIR}/gen)
+add_custom_command(
+  OUTPUT ${_gen}/crtk_msgs/operating_state.h
+  COMMAND ${TROCAR_ROS_PYTHON} ${TROCAR_GENCPP} -p crtk_msgs -o ${_gen}/crtk_msgs
+          -I crtk_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/crtk_msgs -I std_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/std_msgs
+          -e ${TROCAR_GENCPP_TEMPLATES} ${CMAKE_CURRENT_SOURCE_DIR}/msg/crtk_msgs/operating_state.msg
+  DEPENDS msg/crtk_msgs/operating_state.msg msg/std_msgs/Header.msg
+  COMMENT "gencpp: crtk_msgs/operating_state")
+add_custom_target(trocar_ros_msgs DEPENDS ${_gen}/crtk_msgs/operating_state.h)
+
+add_library(trocar_ros STATIC src/convert.cpp src/rosbag_sequence.cpp)
+add_dependencies(trocar_ros trocar_ros_msgs)
+trocar_target_defaults(trocar_ros)
+# ROS 1's generated messages use std::allocator<void>::rebind, which C++20 removed: the sources
+# that include ROS headers are C++17 (the flag after CMake's -std=c++20 wins). Their headers that
+# C++20 code includes (rosbag_sequence.hpp) include no ROS header.
+set_source_files_properties(src/convert.cpp src/rosbag_sequence.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+target_include_directories(trocar_ros PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src ${_gen})
+# ROS headers are third-party: as system includes, their warnings are not ours.
+target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${rosbag_storage_INCLUDE_DIRS}
+                           ${sensor_msgs_INCLUDE_DIRS} ${geometry_msgs_INCLUDE_DIRS}
+                           ${visualization_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS})
+target_link_libraries(trocar_ros PUBLIC trocar::control trocar::datasets opencv_imgcodecs opencv_calib3d
+                                        ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES})
+

@@ -1,0 +1,282 @@
+#include "convert.hpp"
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <cstring>
+
+#include "trocar/common/status.hpp"
+
+namespace trocar::roslink {
+namespace {
+
+ros::Time Stamp(double s) { return s > 0.0 ? ros::Time(s) : ros::Time(); }
+
+template <typename Array>
+void PutMatrix(const cv::Mat& m, Array* out) {
+  for (int r = 0; r < m.rows; ++r) {
+    for (int c = 0; c < m.cols; ++c) (*out)[static_cast<std::size_t>(r * m.cols + c)] = m.at<double>(r, c);
+  }
+}
+
+template <typename Array>
+cv::Mat GetMatrix(const Array& a, int rows, int cols) {
+  cv::Mat m(rows, cols, CV_64F);
+  for (int r = 0; r < rows; ++r) {
+    for (int c = 0; c < cols; ++c) m.at<double>(r, c) = a[static_cast<std::size_t>(r * cols + c)];
+  }
+  return m;
+}
+
+cv::Mat Eigen3ToCv(const Mat3& M) {
+  cv::Mat m(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) m.at<double>(r, c) = M(r, c);
+  }
+  return m;
+}
+
+Mat3 CvToEigen3(const cv::Mat& m) {
+  Mat3 M;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) M(r, c) = m.at<double>(r, c);
+  }
+  return M;
+}
+
+std::string DistortionModel(std::size_t n) {
+  return n == 8 ? "rational_polynomial" : "plumb_bob";
+}
+
+}  // namespace
+
+geometry_msgs::Pose ToPose(const Pose3& T) {
+  geometry_msgs::Pose p;
+  p.position.x = T.translation().x();
+  p.position.y = T.translation().y();
+  p.position.z = T.translation().z();
+  const Eigen::Quaterniond q(T.linear());
+  p.orientation.w = q.w();
+  p.orientation.x = q.x();
+  p.orientation.y = q.y();
+  p.orientation.z = q.z();
+  return p;
+}
+
+Pose3 FromPose(const geometry_msgs::Pose& p) {
+  Pose3 T = Pose3::Identity();
+  T.translation() = Vec3(p.position.x, p.position.y, p.position.z);
+  Eigen::Quaterniond q(p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z);
+  T.linear() = q.norm() > 0.0 ? q.normalized().toRotationMatrix() : Mat3::Identity();
+  return T;
+}
+
+sensor_msgs::JointState ToJointState(const control::JointState& q, const std::vector<std::string>& names) {
+  sensor_msgs::JointState m;
+  m.header.stamp = Stamp(q.stamp_s);
+  for (std::size_t i = 0; i < q.size; ++i) {
+    m.name.push_back(i < names.size() ? names[i] : "joint_" + std::to_string(i + 1));
+    m.position.push_back(q.position[i]);
+    m.velocity.push_back(q.velocity[i]);
+  }
+  return m;
+}
+
+bool FromJointState(const sensor_msgs::JointState& m, control::JointState* q, std::string* problem) {
+  if (m.position.size() > q->position.size()) {
+    *problem = "measured_js has " + std::to_string(m.position.size()) + " joints, more than " +
+               std::to_string(q->position.size());
+    return false;
+  }
+  control::JointState out;
+  out.size = m.position.size();
+  out.stamp_s = m.header.stamp.toSec();
+  for (std::size_t i = 0; i < out.size; ++i) {
+    if (!std::isfinite(m.position[i])) {
+      *problem = "measured_js position " + std::to_string(i) + " is not finite";
+      return false;
+    }
+    out.position[i] = m.position[i];
+    out.velocity[i] = i < m.velocity.size() && std::isfinite(m.velocity[i]) ? m.velocity[i] : 0.0;
+  }
+  *q = out;
+  return true;
+}
+
+sensor_msgs::Image ToImage(const cv::Mat& m, const std::string& frame_id, double stamp_s) {
+  sensor_msgs::Image im;
+  im.header.frame_id = frame_id;
+  im.header.stamp = Stamp(stamp_s);
+  switch (m.type()) {
+    case CV_8UC3: im.encoding = "bgr8"; break;
+    case CV_8UC1: im.encoding = "mono8"; break;
+    case CV_16UC1: im.encoding = "mono16"; break;
+    case CV_32FC1: im.encoding = "32FC1"; break;
+    default: throw InputError("ToImage: unsupported OpenCV type " + std::to_string(m.type()));
+  }
+  im.height = static_cast<std::uint32_t>(m.rows);
+  im.width = static_cast<std::uint32_t>(m.cols);
+  im.is_bigendian = 0;
+  im.step = static_cast<std::uint32_t>(m.cols * m.elemSize());
+  im.data.resize(static_cast<std::size_t>(im.step) * im.height);
+  for (int r = 0; r < m.rows; ++r) std::memcpy(&im.data[static_cast<std::size_t>(r) * im.step], m.ptr(r), im.step);
+  return im;
+}
+
+namespace {
+
+// A view of the message's pixels as a cv::Mat of `type` (no copy), or empty on a size mismatch.
+cv::Mat View(const sensor_msgs::Image& m, int type, std::string* problem) {
+  const std::size_t row = static_cast<std::size_t>(m.width) * CV_ELEM_SIZE(type);
+  if (m.height == 0 || m.width == 0 || m.step < row || m.data.size() < static_cast<std::size_t>(m.step) * m.height) {
+    *problem = "image " + std::to_string(m.width) + "x" + std::to_string(m.height) + " (" + m.encoding + ", step " +
+               std::to_string(m.step) + ") holds " + std::to_string(m.data.size()) + " bytes";
+    return {};
+  }
+  return cv::Mat(static_cast<int>(m.height), static_cast<int>(m.width), type, const_cast<std::uint8_t*>(m.data.data()),
+                 m.step);
+}
+
+}  // namespace
+
+cv::Mat ImageToBgr(const sensor_msgs::Image& m, std::string* problem) {
+  cv::Mat out;
+  if (m.encoding == "bgr8") {
+    const cv::Mat v = View(m, CV_8UC3, problem);
+    if (!v.empty()) out = v.clone();
+  } else if (m.encoding == "rgb8") {
+    const cv::Mat v = View(m, CV_8UC3, problem);
+    if (!v.empty()) cv::cvtColor(v, out, cv::COLOR_RGB2BGR);
+  } else if (m.encoding == "bgra8" || m.encoding == "rgba8") {
+    const cv::Mat v = View(m, CV_8UC4, problem);
+    if (!v.empty()) cv::cvtColor(v, out, m.encoding == "bgra8" ? cv::COLOR_BGRA2BGR : cv::COLOR_RGBA2BGR);
+  } else if (m.encoding == "mono8") {
+    const cv::Mat v = View(m, CV_8UC1, problem);
+    if (!v.empty()) cv::cvtColor(v, out, cv::COLOR_GRAY2BGR);
+  } else {
+    *problem = "image encoding '" + m.encoding + "' is not one of bgr8, rgb8, bgra8, rgba8, mono8";
+  }
+  return out;
+}
+
+cv::Mat ImageToDepth(const sensor_msgs::Image& m, std::string* problem) {
+  cv::Mat out;
+  if (m.encoding == "32FC1") {
+    const cv::Mat v = View(m, CV_32FC1, problem);
+    if (!v.empty()) out = v.clone();
+  } else if (m.encoding == "16UC1" || m.encoding == "mono16") {
+    const cv::Mat v = View(m, CV_16UC1, problem);
+    if (!v.empty()) {
+      v.convertTo(out, CV_32F, 1e-3);
+      out.setTo(NAN, v == 0);  // 0 mm: unknown
+    }
+  } else {
+    *problem = "depth encoding '" + m.encoding + "' is not 32FC1 or 16UC1";
+  }
+  return out;
+}
+
+cv::Mat CompressedToBgr(const sensor_msgs::CompressedImage& m, std::string* problem) {
+  if (m.data.empty()) {
+    *problem = "compressed image is empty";
+    return {};
+  }
+  cv::Mat out = cv::imdecode(cv::Mat(1, static_cast<int>(m.data.size()), CV_8UC1, const_cast<std::uint8_t*>(m.data.data())),
+                             cv::IMREAD_COLOR);
+  if (out.empty()) *problem = "compressed image (format '" + m.format + "') does not decode";
+  return out;
+}
+
+void ToCameraInfo(const StereoCalibration& c, const std::string& left_frame, const std::string& right_frame,
+                  sensor_msgs::CameraInfo* left, sensor_msgs::CameraInfo* right) {
+  const cv::Size size(c.width, c.height);
+  const cv::Mat K1 = Eigen3ToCv(c.left.K), K2 = Eigen3ToCv(c.right.K), R = Eigen3ToCv(c.R_right_left);
+  const cv::Mat D1(c.left.distortion, true), D2(c.right.distortion, true);
+  const cv::Mat T = (cv::Mat_<double>(3, 1) << c.t_right_left_m.x(), c.t_right_left_m.y(), c.t_right_left_m.z());
+  cv::Mat R1, R2, P1, P2, Q;
+  cv::stereoRectify(K1, D1.reshape(1, 1), K2, D2.reshape(1, 1), size, R, T, R1, R2, P1, P2, Q, cv::CALIB_ZERO_DISPARITY, 0.0);
+  const auto fill = [&](sensor_msgs::CameraInfo* m, const std::string& frame, const CameraIntrinsics& in,
+                        const cv::Mat& Rr, const cv::Mat& P) {
+    m->header.frame_id = frame;
+    m->width = static_cast<std::uint32_t>(c.width);
+    m->height = static_cast<std::uint32_t>(c.height);
+    m->distortion_model = DistortionModel(in.distortion.size());
+    m->D = in.distortion;
+    PutMatrix(Eigen3ToCv(in.K), &m->K);
+    PutMatrix(Rr, &m->R);
+    PutMatrix(P, &m->P);
+  };
+  fill(left, left_frame, c.left, R1, P1);
+  fill(right, right_frame, c.right, R2, P2);
+}
+
+StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sensor_msgs::CameraInfo& right) {
+  const auto fail = [](const std::string& what) { throw InputError("camera_info: " + what); };
+  if (left.width == 0 || left.height == 0) fail("left width/height are 0 (an uncalibrated camera)");
+  if (left.width != right.width || left.height != right.height) {
+    fail("left is " + std::to_string(left.width) + "x" + std::to_string(left.height) + ", right " +
+         std::to_string(right.width) + "x" + std::to_string(right.height));
+  }
+  for (const auto* m : {&left, &right}) {
+    const std::size_t n = m->D.size();
+    if (n != 0 && n != 4 && n != 5 && n != 8 && n != 12 && n != 14) fail("D has " + std::to_string(n) + " coefficients");
+    if (!(m->K[0] > 0.0) || !(m->K[4] > 0.0)) fail("K has no focal length");
+  }
+  StereoCalibration c;
+  c.width = static_cast<int>(left.width);
+  c.height = static_cast<int>(left.height);
+  c.left.K = CvToEigen3(GetMatrix(left.K, 3, 3));
+  c.right.K = CvToEigen3(GetMatrix(right.K, 3, 3));
+  c.left.distortion = left.D;
+  c.right.distortion = right.D;
+  const Mat3 R1 = CvToEigen3(GetMatrix(left.R, 3, 3)), R2 = CvToEigen3(GetMatrix(right.R, 3, 3));
+  if (!(right.P[0] > 0.0) || !(right.P[5] > 0.0)) fail("right P has no focal length");
+  const Vec3 t_rect(right.P[3] / right.P[0], right.P[7] / right.P[5], 0.0);
+  if (!(t_rect.norm() > 0.0)) fail("right P has no baseline (Tx = 0): not a stereo pair");
+  c.R_right_left = R2.transpose() * R1;
+  c.t_right_left_m = R2.transpose() * t_rect;
+  return c;
+}
+
+visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsules, const std::string& frame_id,
+                                               double stamp_s, const std::string& ns) {
+  visualization_msgs::MarkerArray out;
+  visualization_msgs::Marker clear;
+  clear.header.frame_id = frame_id;
+  clear.action = visualization_msgs::Marker::DELETEALL;
+  out.markers.push_back(clear);
+  int id = 0;
+  for (const Capsule& c : capsules) {
+    const Vec3 d = c.axis.b - c.axis.a;
+    const double len = d.norm();
+    visualization_msgs::Marker m;
+    m.header.frame_id = frame_id;
+    m.header.stamp = Stamp(stamp_s);
+    m.ns = ns;
+    m.action = visualization_msgs::Marker::ADD;
+    m.color.r = 0.2f, m.color.g = 0.6f, m.color.b = 1.0f, m.color.a = 0.8f;
+    m.id = id++;
+    m.type = visualization_msgs::Marker::CYLINDER;
+    Pose3 T = Pose3::Identity();
+    T.translation() = 0.5 * (c.axis.a + c.axis.b);
+    if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
+    m.pose = ToPose(T);
+    m.scale.x = m.scale.y = 2.0 * c.radius_m;
+    m.scale.z = len;
+    out.markers.push_back(m);
+    for (const Vec3& e : {c.axis.a, c.axis.b}) {
+      m.id = id++;
+      m.type = visualization_msgs::Marker::SPHERE;
+      Pose3 S = Pose3::Identity();
+      S.translation() = e;
+      m.pose = ToPose(S);
+      m.scale.x = m.scale.y = m.scale.z = 2.0 * c.radius_m;
+      out.markers.push_back(m);
+    }
+  }
+  return out;
+}
+
+}  // namespace trocar::roslink

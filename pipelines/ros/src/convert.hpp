@@ -1,0 +1,59 @@
+#pragma once
+
+#include <geometry_msgs/Pose.h>
+#include <sensor_msgs/CameraInfo.h>
+#include <sensor_msgs/CompressedImage.h>
+#include <sensor_msgs/Image.h>
+#include <sensor_msgs/JointState.h>
+#include <visualization_msgs/MarkerArray.h>
+
+#include <opencv2/core.hpp>
+
+#include <string>
+#include <vector>
+
+#include "trocar/common/camera.hpp"
+#include "trocar/common/segment.hpp"
+#include "trocar/common/types.hpp"
+#include "trocar/control/arm.hpp"
+
+/// Conversions between trocar's vocabulary (SI units, T_A_B poses, OpenCV images) and ROS 1
+/// messages. No node, no I/O: used by the bag reader and writer, the arm bridge and the nodes.
+namespace trocar::roslink {
+
+geometry_msgs::Pose ToPose(const Pose3& T);
+Pose3 FromPose(const geometry_msgs::Pose& p);  ///< The quaternion is normalised.
+
+/// Joint positions (and velocities) with their names.
+sensor_msgs::JointState ToJointState(const control::JointState& q, const std::vector<std::string>& names);
+/// False, with `problem` set, for more joints than control::JointState holds or non-finite values.
+bool FromJointState(const sensor_msgs::JointState& m, control::JointState* q, std::string* problem);
+
+/// An image message of a CV_8UC3 (bgr8), CV_8UC1 (mono8), CV_16UC1 (mono16) or CV_32FC1 (32FC1)
+/// matrix. Throws trocar::InputError for another type.
+sensor_msgs::Image ToImage(const cv::Mat& m, const std::string& frame_id, double stamp_s);
+/// The image as 8-bit BGR (bgr8, rgb8, bgra8, rgba8, mono8; bayer is not decoded), or empty with
+/// `problem` naming the encoding or the size mismatch.
+cv::Mat ImageToBgr(const sensor_msgs::Image& m, std::string* problem);
+/// A 32FC1 or 16UC1 (millimetres, the ROS depth convention) image as CV_32F metres.
+cv::Mat ImageToDepth(const sensor_msgs::Image& m, std::string* problem);
+/// A CompressedImage (JPEG, PNG) decoded to 8-bit BGR, or empty with `problem` set.
+cv::Mat CompressedToBgr(const sensor_msgs::CompressedImage& m, std::string* problem);
+
+/// The two CameraInfo messages of a calibrated stereo pair, as ROS' stereo_image_proc expects
+/// them: K and D as calibrated (plumb_bob for 5 coefficients, rational_polynomial for 8), R the
+/// rectifying rotation and P the rectified projection (cv::stereoRectify, alpha 0), the right P
+/// carrying Tx = −fx'·B.
+void ToCameraInfo(const StereoCalibration& c, const std::string& left_frame, const std::string& right_frame,
+                  sensor_msgs::CameraInfo* left, sensor_msgs::CameraInfo* right);
+/// The stereo calibration back from a CameraInfo pair: intrinsics from K and D, extrinsics from
+/// the rectification (x_right = R_r^T R_l x_left + R_r^T T', T' = (P_r[0,3] / P_r[0,0],
+/// P_r[1,3] / P_r[1,1], 0)). Throws trocar::InputError naming the field for an empty or
+/// inconsistent pair (sizes differ, no baseline, a distortion count OpenCV does not take).
+StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sensor_msgs::CameraInfo& right);
+
+/// Instrument capsules as RViz markers (a cylinder and two spheres each), in `frame_id`.
+visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsules, const std::string& frame_id,
+                                               double stamp_s, const std::string& ns);
+
+}  // namespace trocar::roslink

@@ -1,0 +1,243 @@
+// trocar's ROS 1 component: message conversions against their inverses over seeded random
+// cases, the CameraInfo pair against the calibration it came from, and bags of stereo sequences
+// written and read back (images pixel for pixel, stamps, pairing, errors naming the topic).
+#include <gtest/gtest.h>
+#include <rosbag/bag.h>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <filesystem>
+#include <random>
+#include <string>
+
+#include "convert.hpp"
+#include "rosbag_sequence.hpp"
+#include "trocar/common/status.hpp"
+#include "trocar/datasets/synthetic_scene.hpp"
+
+namespace trocar::roslink {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path TempDir(const std::string& name) {
+  const fs::path d = fs::temp_directory_path() / ("trocar_ros_test_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+StereoCalibration RandomCalibration(std::mt19937* rng) {
+  std::uniform_real_distribution<double> f(400.0, 1200.0), c(-20.0, 20.0), d(-0.2, 0.2), a(-0.03, 0.03), b(0.003, 0.012);
+  StereoCalibration s;
+  s.width = 640;
+  s.height = 512;
+  for (CameraIntrinsics* in : {&s.left, &s.right}) {
+    const double fx = f(*rng);
+    in->K << fx, 0.0, 320.0 + c(*rng), 0.0, fx * (1.0 + 0.01 * d(*rng)), 256.0 + c(*rng), 0.0, 0.0, 1.0;
+    in->distortion = {d(*rng), 0.1 * d(*rng), 0.01 * d(*rng), 0.01 * d(*rng), 0.1 * d(*rng)};
+  }
+  s.R_right_left = (Eigen::AngleAxisd(a(*rng), Vec3::UnitX()) * Eigen::AngleAxisd(a(*rng), Vec3::UnitY()) *
+                    Eigen::AngleAxisd(a(*rng), Vec3::UnitZ())).toRotationMatrix();
+  s.t_right_left_m = Vec3(-b(*rng), 0.0005 * d(*rng), 0.0005 * d(*rng));
+  return s;
+}
+
+TEST(RosConvert, PoseAndJointStateRoundTrip) {
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int k = 0; k < 200; ++k) {
+    Pose3 T = Pose3::Identity();
+    T.linear() = Eigen::Quaterniond(u(rng), u(rng), u(rng), u(rng)).normalized().toRotationMatrix();
+    T.translation() = Vec3(u(rng), u(rng), u(rng));
+    const Pose3 back = FromPose(ToPose(T));
+    EXPECT_LT((back.matrix() - T.matrix()).norm(), 1e-12) << k;
+    control::JointState q;
+    q.size = 1 + static_cast<std::size_t>(k % 7);
+    q.stamp_s = 10.0 + k;
+    for (std::size_t i = 0; i < q.size; ++i) q.position[i] = u(rng), q.velocity[i] = u(rng);
+    control::JointState r;
+    std::string problem;
+    ASSERT_TRUE(FromJointState(ToJointState(q, {"yaw", "pitch"}), &r, &problem)) << problem;
+    EXPECT_EQ(r.size, q.size);
+    EXPECT_NEAR(r.stamp_s, q.stamp_s, 1e-9);
+    for (std::size_t i = 0; i < q.size; ++i) EXPECT_EQ(r.position[i], q.position[i]);
+  }
+  sensor_msgs::JointState bad;
+  bad.position = {0.0, NAN};
+  control::JointState r;
+  std::string problem;
+  EXPECT_FALSE(FromJointState(bad, &r, &problem));
+  EXPECT_NE(problem.find("position 1"), std::string::npos) << problem;
+}
+
+TEST(RosConvert, ImagesRoundTripPixelForPixel) {
+  std::mt19937 rng(22);
+  cv::Mat bgr(37, 53, CV_8UC3), depth(37, 53, CV_32FC1), labels(37, 53, CV_16UC1);
+  cv::randu(bgr, 0, 255);
+  cv::randu(depth, 0.01f, 0.3f);
+  cv::randu(labels, 0, 5);
+  std::string problem;
+  EXPECT_EQ(cv::norm(ImageToBgr(ToImage(bgr, "c", 1.0), &problem), bgr, cv::NORM_INF), 0.0) << problem;
+  EXPECT_EQ(cv::norm(ImageToDepth(ToImage(depth, "c", 1.0), &problem), depth, cv::NORM_INF), 0.0) << problem;
+  // rgb8 is converted to BGR; 16UC1 depth is millimetres, 0 unknown.
+  sensor_msgs::Image rgb = ToImage(bgr, "c", 1.0);
+  rgb.encoding = "rgb8";
+  cv::Mat swapped;
+  cv::cvtColor(bgr, swapped, cv::COLOR_RGB2BGR);
+  EXPECT_EQ(cv::norm(ImageToBgr(rgb, &problem), swapped, cv::NORM_INF), 0.0);
+  cv::Mat mm(2, 2, CV_16UC1, cv::Scalar(0));
+  mm.at<std::uint16_t>(0, 1) = 123;
+  sensor_msgs::Image mm_msg = ToImage(mm, "c", 1.0);
+  mm_msg.encoding = "16UC1";
+  const cv::Mat m = ImageToDepth(mm_msg, &problem);
+  EXPECT_FLOAT_EQ(m.at<float>(0, 1), 0.123f);
+  EXPECT_TRUE(std::isnan(m.at<float>(0, 0)));
+  // A truncated message and an unknown encoding are named, not read.
+  sensor_msgs::Image cut = ToImage(bgr, "c", 1.0);
+  cut.data.resize(cut.data.size() / 2);
+  EXPECT_TRUE(ImageToBgr(cut, &problem).empty());
+  EXPECT_NE(problem.find("holds"), std::string::npos) << problem;
+  cut.encoding = "bayer_rggb8";
+  EXPECT_TRUE(ImageToBgr(cut, &problem).empty());
+  EXPECT_NE(problem.find("bayer_rggb8"), std::string::npos) << problem;
+}
+
+TEST(RosConvert, CameraInfoPairGivesBackTheCalibration) {
+  std::mt19937 rng(23);
+  for (int k = 0; k < 50; ++k) {
+    const StereoCalibration c = RandomCalibration(&rng);
+    sensor_msgs::CameraInfo l, r;
+    ToCameraInfo(c, "left", "right", &l, &r);
+    EXPECT_EQ(l.distortion_model, "plumb_bob");
+    EXPECT_LT(r.P[3], 0.0);  // Tx = -fx' B for a right camera on the +x side
+    const StereoCalibration b = FromCameraInfo(l, r);
+    EXPECT_EQ(b.width, c.width);
+    EXPECT_LT((b.left.K - c.left.K).norm(), 1e-12) << k;
+    EXPECT_LT((b.right.K - c.right.K).norm(), 1e-12) << k;
+    EXPECT_EQ(b.left.distortion, c.left.distortion);
+    EXPECT_LT((b.R_right_left - c.R_right_left).norm(), 1e-9) << k;
+    EXPECT_LT((b.t_right_left_m - c.t_right_left_m).norm(), 1e-9) << k;
+  }
+  sensor_msgs::CameraInfo l, r;
+  ToCameraInfo(RandomCalibration(&rng), "left", "right", &l, &r);
+  r.width = 320;
+  EXPECT_THROW(FromCameraInfo(l, r), InputError);
+  r.width = l.width;
+  r.P[3] = 0.0;
+  try {
+    (void)FromCameraInfo(l, r);
+    ADD_FAILURE() << "no baseline accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("baseline"), std::string::npos) << e.what();
+  }
+}
+
+datasets::Scenario SmallScenario() {
+  datasets::Scenario s = datasets::DefaultScenario();
+  s.endoscope.width = 160;
+  s.endoscope.height = 128;
+  return s;
+}
+
+TEST(RosBag, AStereoSequenceReadsBackPixelForPixelRawAndCompressed) {
+  const fs::path dir = TempDir("roundtrip");
+  datasets::SyntheticRenderer renderer(SmallScenario());
+  const fs::path rec = dir / "rec";
+  {
+    datasets::RecordingWriter w(rec, renderer.calibration());
+    for (long i = 0; i < 5; ++i) w.Append(renderer.Render(i, 0.05 * static_cast<double>(i)));
+  }
+  for (const bool compressed : {false, true}) {
+    const fs::path bag = dir / (compressed ? "c.bag" : "r.bag");
+    auto src = datasets::OpenSequence(rec);
+    ASSERT_EQ(WriteStereoBag(src.get(), bag, compressed), 5);
+    EXPECT_FALSE(fs::exists(bag.string() + ".partial"));
+    auto a = datasets::OpenSequence(rec);
+    auto b = OpenRosbagSequence(bag);
+    EXPECT_EQ(b->size(), 5);
+    EXPECT_LT((b->calibration().R_right_left - a->calibration().R_right_left).norm(), 1e-9);
+    EXPECT_LT((b->calibration().t_right_left_m - a->calibration().t_right_left_m).norm(), 1e-9);
+    datasets::StereoFrame fa, fb;
+    std::string problem;
+    for (long i = 0; i < 5; ++i) {
+      ASSERT_EQ(a->Next(&fa, &problem), datasets::ReadResult::kFrame);
+      ASSERT_EQ(b->Next(&fb, &problem), datasets::ReadResult::kFrame) << problem;
+      EXPECT_EQ(fb.index, i);
+      EXPECT_NEAR(fb.stamp_s, fa.stamp_s - 0.0, 1e-6);
+      EXPECT_EQ(cv::norm(fa.left, fb.left, cv::NORM_INF), 0.0) << i;
+      EXPECT_EQ(cv::norm(fa.right, fb.right, cv::NORM_INF), 0.0) << i;
+    }
+    EXPECT_EQ(b->Next(&fb, &problem), datasets::ReadResult::kEnd);
+  }
+  fs::remove_all(dir);
+}
+
+TEST(RosBag, PairsByStampAndNamesWhatItCannotRead) {
+  const fs::path dir = TempDir("pairing");
+  datasets::SyntheticRenderer renderer(SmallScenario());
+  const datasets::StereoFrame f = renderer.Render(0, 0.0);
+  sensor_msgs::CameraInfo li, ri;
+  ToCameraInfo(renderer.calibration(), "l", "r", &li, &ri);
+  const fs::path bag = dir / "cam.bag";
+  {
+    rosbag::Bag out(bag.string(), rosbag::bagmode::Write);
+    out.write("/endo/left/camera_info", ros::Time(1.0), li);
+    out.write("/endo/right/camera_info", ros::Time(1.0), ri);
+    // Five left images at 20 Hz; rights 1 ms late except the third, which is missing.
+    for (int i = 0; i < 5; ++i) {
+      const double t = 1.0 + 0.05 * i;
+      out.write("/endo/left/image_raw", ros::Time(t), ToImage(f.left, "l", t));
+      if (i != 2) out.write("/endo/right/image_raw", ros::Time(t + 0.001), ToImage(f.right, "r", t + 0.001));
+    }
+  }
+  auto s = OpenRosbagSequence(bag);
+  datasets::StereoFrame g;
+  std::string problem;
+  std::vector<datasets::ReadResult> got;
+  for (datasets::ReadResult r; (r = s->Next(&g, &problem)) != datasets::ReadResult::kEnd;) {
+    got.push_back(r);
+    if (r == datasets::ReadResult::kFrame) {
+      EXPECT_NEAR(g.stamp_s, 0.05 * static_cast<double>(g.index), 1e-6);
+    }
+    if (r == datasets::ReadResult::kSkipped) {  // the third left image, its right missing
+      EXPECT_NE(problem.find("#2"), std::string::npos) << problem;
+      EXPECT_NE(problem.find("/endo/right/image_raw"), std::string::npos) << problem;
+    }
+  }
+  using R = datasets::ReadResult;
+  EXPECT_EQ(got, (std::vector<R>{R::kFrame, R::kFrame, R::kSkipped, R::kFrame, R::kFrame}));
+  // A tolerance below the 1 ms offset pairs nothing.
+  RosbagOptions tight;
+  tight.pair_tolerance_s = 0.0005;
+  auto t = OpenRosbagSequence(bag, tight);
+  EXPECT_EQ(t->Next(&g, &problem), datasets::ReadResult::kSkipped);
+  // Errors name the bag and the topic.
+  RosbagOptions wrong;
+  wrong.topics.left_image = "/nope";
+  try {
+    (void)OpenRosbagSequence(bag, wrong);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("/nope"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("cam.bag"), std::string::npos) << e.what();
+  }
+  const fs::path no_info = dir / "no_info.bag";
+  {
+    rosbag::Bag out(no_info.string(), rosbag::bagmode::Write);
+    out.write("/endo/left/image_raw", ros::Time(1.0), ToImage(f.left, "l", 1.0));
+    out.write("/endo/right/image_raw", ros::Time(1.0), ToImage(f.right, "r", 1.0));
+  }
+  try {
+    (void)OpenRosbagSequence(no_info);
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("CameraInfo"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW((void)OpenRosbagSequence(dir / "missing.bag"), InputError);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace trocar::roslink
