@@ -97,5 +97,14 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
     SOURCES ros/convert_test.cpp
     LIBS trocar_ros trocar::datasets opencv_imgproc)
   # ROS 1 headers need C++17 (see pipelines/ros/CMakeLists.txt).
-  set_source_files_properties(ros/convert_test.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  set_source_files_properties(ros/convert_test.cpp ros/arm_bridge_test.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  # The arm bridge against the simulated PSM node, through a real roscore on loopback.
+  add_executable(ros_roscore_tests ros/arm_bridge_test.cpp)
+  trocar_target_defaults(ros_roscore_tests)
+  target_link_libraries(ros_roscore_tests PRIVATE trocar_ros trocar_ros_psm GTest::gtest_main)
+  target_compile_definitions(ros_roscore_tests PRIVATE TROCAR_SIM_PSM_NODE="$<TARGET_FILE:trocar_sim_psm_node>")
+  add_dependencies(ros_roscore_tests trocar_sim_psm_node)
+  add_test(NAME ros.arm_bridge_with_roscore
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
+  set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
 endif()

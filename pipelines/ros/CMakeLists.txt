@@ -32,3 +32,22 @@ target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${ros
 target_link_libraries(trocar_ros PUBLIC trocar::control trocar::datasets opencv_imgcodecs opencv_calib3d
                                         ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES})
 
+set_source_files_properties(src/arm_bridge.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+target_sources(trocar_ros PRIVATE src/arm_bridge.cpp)
+
+# The closed loop's PSM for the nodes (a C++20 TU: it includes the closed loop's headers).
+add_library(trocar_ros_psm STATIC src/psm_model.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
+                                  ${CMAKE_SOURCE_DIR}/pipelines/src/run_outputs.cpp)
+trocar_target_defaults(trocar_ros_psm)
+target_include_directories(trocar_ros_psm PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
+target_include_directories(trocar_ros_psm PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_compile_definitions(trocar_ros_psm PRIVATE TROCAR_DATA_DIR="${CMAKE_SOURCE_DIR}/datasets")
+target_link_libraries(trocar_ros_psm PUBLIC trocar::control PRIVATE trocar::datasets nlohmann_json::nlohmann_json
+                      opencv_imgcodecs)
+
+# The simulated PSM behind the dVRK's CRTK topics (the closed loop's arm, as a node).
+add_executable(trocar_sim_psm_node src/sim_psm_node.cpp)
+set_source_files_properties(src/sim_psm_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+trocar_target_defaults(trocar_sim_psm_node)
+target_link_libraries(trocar_sim_psm_node PRIVATE trocar_ros trocar_ros_psm)
+install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
