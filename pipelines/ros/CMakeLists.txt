@@ -32,8 +32,9 @@ target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${ros
 target_link_libraries(trocar_ros PUBLIC trocar::control trocar::datasets opencv_imgcodecs opencv_calib3d
                                         ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES})
 
-set_source_files_properties(src/arm_bridge.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
-target_sources(trocar_ros PRIVATE src/arm_bridge.cpp)
+set_source_files_properties(src/arm_bridge.cpp src/output_bag.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+target_sources(trocar_ros PRIVATE src/arm_bridge.cpp src/output_bag.cpp)
+target_link_libraries(trocar_ros PRIVATE nlohmann_json::nlohmann_json)
 
 # The closed loop's PSM for the nodes (a C++20 TU: it includes the closed loop's headers).
 add_library(trocar_ros_psm STATIC src/psm_model.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp

@@ -10,6 +10,12 @@
 #include "commands.hpp"
 #include "offline.hpp"
 #include "run_outputs.hpp"
+#include "sequences.hpp"
+#include "trocar/common/status.hpp"
+
+#if defined(TROCAR_HAVE_ROS)
+#include "output_bag.hpp"
+#endif
 
 namespace trocar::cli {
 
@@ -46,7 +52,14 @@ Action AddOfflineCommand(CLI::App& app) {
   cmd->add_flag("--restart", o->restart, "Discard an earlier run in --out instead of resuming it");
   cmd->add_option("--left-topic", o->left_topic, "ROS bag: the left image topic (default: detected)");
   cmd->add_option("--right-topic", o->right_topic, "ROS bag: the right image topic (default: detected)");
-  return [o, seq, out, calib, task, arm, tool] {
+  auto bag = std::make_shared<bool>(false);
+  cmd->add_flag("--bag", *bag,
+                "Also write the outputs as a ROS bag, DIR/outputs.bag (depth, instruments, trajectories, FSM state; "
+                "needs trocar's ROS component)");
+  return [o, seq, out, calib, task, arm, tool, bag] {
+    if (*bag && !HaveRos()) {
+      throw InputError("offline --bag: this trocar was built without its ROS component (TROCAR_WITH_ROS)");
+    }
     o->sequence = *seq;
     o->out = *out;
     o->calibration = *calib;
@@ -58,7 +71,14 @@ Action AddOfflineCommand(CLI::App& app) {
       bar.Update(static_cast<double>(done), static_cast<double>(total.value_or(done)));
     });
     bar.Finish();
-    const nlohmann::json metrics = WriteOfflineOutputs(*o, r);
+    nlohmann::json metrics = WriteOfflineOutputs(*o, r);
+#if defined(TROCAR_HAVE_ROS)
+    if (*bag) {
+      const roslink::OutputBagCounts n = roslink::WriteOutputBag(o->out, o->out / "outputs.bag");
+      metrics["bag"] = {{"file", (o->out / "outputs.bag").string()}, {"frames", n.frames}, {"planned", n.planned},
+                        {"executed", n.executed}, {"transitions", n.transitions}};
+    }
+#endif
     std::cout << metrics.dump() << std::endl;
     return kExitOk;
   };

@@ -8,10 +8,20 @@
 #include <opencv2/imgproc.hpp>
 
 #include <filesystem>
+#include <map>
 #include <random>
 #include <string>
 
+#include <geometry_msgs/PoseStamped.h>
+#include <rosbag/view.h>
+#include <std_msgs/String.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <fstream>
+
 #include "convert.hpp"
+#include "output_bag.hpp"
 #include "rosbag_sequence.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
@@ -236,6 +246,76 @@ TEST(RosBag, PairsByStampAndNamesWhatItCannotRead) {
     EXPECT_NE(std::string(e.what()).find("CameraInfo"), std::string::npos) << e.what();
   }
   EXPECT_THROW((void)OpenRosbagSequence(dir / "missing.bag"), InputError);
+  fs::remove_all(dir);
+}
+
+TEST(RosBag, RunOutputsReadBackFromTheOutputBag) {
+  // A run folder as trocar offline writes it (two frames, one tracked instrument, trajectories,
+  // transitions), written as a bag and read back message by message.
+  const fs::path dir = TempDir("outputs");
+  cv::Mat depth(4, 5, CV_32FC1);
+  cv::randu(depth, 0.05f, 0.2f);
+  depth.at<float>(1, 2) = NAN;
+  for (int i = 0; i < 2; ++i) {
+    const fs::path f = dir / "frames" / ("00000" + std::to_string(i));
+    fs::create_directories(f);
+    ASSERT_TRUE(cv::imwrite((f / "depth.tiff").string(), depth));
+    std::ofstream(f / "frame.json") << "{\"stamp_s\": " << 0.05 * i
+                                    << ", \"tracks\": [{\"id\": 1, \"rcm_W\": [0, 0, 0.1], \"tip_W\": [0.01, 0.02, 0.03],"
+                                       " \"radius_m\": 0.004, \"tip_velocity_W\": [0, 0, 0], \"stamp_s\": 0}]}";
+  }
+  std::ofstream(dir / "trajectory_planned.csv") << "t,x,y,z,state,status\n0,0.1,0.2,0.3,Idle,ok\n0.005,0.1,0.2,0.31,Appro,ok\n";
+  std::ofstream(dir / "trajectory_executed.csv") << "t,x,y,z,state,command\n0,0.1,0.2,0.3,Idle,ok\n0.05,nan,nan,nan,Appro,ok\n";
+  std::ofstream(dir / "fsm_transitions.csv") << "t,from,to,reason\n0.5,Idle,Appro,\"start: goals reachable, all three\"\n";
+  const OutputBagCounts n = WriteOutputBag(dir, dir / "out.bag");
+  EXPECT_EQ(n.frames, 2);
+  EXPECT_EQ(n.depth, 2);
+  EXPECT_EQ(n.planned, 2);
+  EXPECT_EQ(n.executed, 1);  // the sample without a measurement is left out
+  EXPECT_EQ(n.transitions, 1);
+  rosbag::Bag bag((dir / "out.bag").string(), rosbag::bagmode::Read);
+  std::map<std::string, int> count;
+  for (const rosbag::MessageInstance& m : rosbag::View(bag)) {
+    ++count[m.getTopic()];
+    if (m.getTopic() == "/trocar/depth") {
+      std::string problem;
+      const cv::Mat back = ImageToDepth(*m.instantiate<sensor_msgs::Image>(), &problem);
+      EXPECT_EQ(cv::norm(back == back, depth == depth, cv::NORM_INF), 0.0);  // NaN where it was
+      cv::Mat a = back.clone(), b = depth.clone();
+      a.setTo(0, back != back);
+      b.setTo(0, depth != depth);
+      EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0.0);
+    } else if (m.getTopic() == "/trocar/instruments") {
+      const auto arr = m.instantiate<visualization_msgs::MarkerArray>();
+      ASSERT_EQ(arr->markers.size(), 4u);  // DELETEALL, the cylinder, two end spheres
+      EXPECT_NEAR(arr->markers[1].pose.position.z, 0.5 * (0.1 + 0.03), 1e-12);
+      EXPECT_NEAR(arr->markers[1].scale.x, 0.008, 1e-12);
+      EXPECT_NEAR(arr->markers[3].pose.position.y, 0.02, 1e-12);
+    } else if (m.getTopic() == "/trocar/planned_tip") {
+      EXPECT_NEAR(m.instantiate<geometry_msgs::PoseStamped>()->pose.position.x, 0.1, 1e-12);
+    } else if (m.getTopic() == "/trocar/fsm_state") {
+      EXPECT_EQ(m.instantiate<std_msgs::String>()->data, "Idle -> Appro: start: goals reachable, all three");
+      EXPECT_NEAR(m.getTime().toSec(), 1.5, 1e-9);
+    } else if (m.getTopic() == "/trocar/paths") {
+      EXPECT_EQ(m.instantiate<visualization_msgs::MarkerArray>()->markers.size(), 2u);
+    }
+  }
+  EXPECT_EQ(count["/trocar/depth"], 2);
+  EXPECT_EQ(count["/trocar/instruments"], 2);
+  EXPECT_EQ(count["/trocar/planned_tip"], 2);
+  EXPECT_EQ(count["/trocar/executed_tip"], 1);
+  EXPECT_EQ(count["/trocar/fsm_state"], 1);
+  EXPECT_EQ(count["/trocar/paths"], 1);
+  // A malformed file is named.
+  std::ofstream(dir / "fsm_transitions.csv") << "t,from,to,reason\nsoon,Idle,Appro,x\n";
+  try {
+    (void)WriteOutputBag(dir, dir / "bad.bag");
+    ADD_FAILURE();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("fsm_transitions.csv"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(dir / "bad.bag"));
+  EXPECT_FALSE(fs::exists(dir / "bad.bag.partial"));
   fs::remove_all(dir);
 }
 

@@ -223,6 +223,14 @@ std::unique_ptr<datasets::StereoSequence> OpenRosbagSequence(const fs::path& bag
 
 long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool compressed, double t0_s) {
   const fs::path tmp = bag.string() + ".partial";
+  // Nothing half-written is left behind: the temporary file goes unless it was renamed.
+  struct Cleanup {
+    fs::path p;
+    ~Cleanup() {
+      std::error_code e;
+      fs::remove(p, e);
+    }
+  } cleanup{tmp};
   long written = 0;
   {
     rosbag::Bag out;
@@ -263,10 +271,7 @@ long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool com
   }
   std::error_code ec;
   fs::rename(tmp, bag, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw InputError(bag.string() + ": cannot write (" + ec.message() + ")");
-  }
+  if (ec) throw InputError(bag.string() + ": cannot write (" + ec.message() + ")");
   return written;
 }
 
