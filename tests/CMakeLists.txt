@@ -107,4 +107,15 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   add_test(NAME ros.arm_bridge_with_roscore
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
   set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
+  # The closed loop through ROS on the wall clock: alone on the machine (RUN_SERIAL), as its
+  # timing is real. Not registered yet: trocar_planner_node crashed (SIGSEGV in
+  # Segmenter::Segment on its perception thread) in 2 of about 8 runs; docs/ros.md. Run by hand:
+  #   tests/ros/with_roscore.sh tests/ros/closed_loop_ros.sh SIM_NODE PLANNER_NODE WORKDIR
+  if(TROCAR_ROS_CLOSED_LOOP_TEST)
+  add_test(NAME ros.closed_loop_with_roscore
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
+                   $<TARGET_FILE:trocar_sim_psm_node> $<TARGET_FILE:trocar_planner_node>
+                   ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop)
+  set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 400 RUN_SERIAL TRUE)
+  endif()
 endif()

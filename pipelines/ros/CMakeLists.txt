@@ -52,3 +52,10 @@ set_source_files_properties(src/sim_psm_node.cpp PROPERTIES COMPILE_OPTIONS -std
 trocar_target_defaults(trocar_sim_psm_node)
 target_link_libraries(trocar_sim_psm_node PRIVATE trocar_ros trocar_ros_psm)
 install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The planner node: the task's planner threads driving the arm through the CRTK bridge.
+add_executable(trocar_planner_node src/planner_node.cpp)
+set_source_files_properties(src/planner_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+trocar_target_defaults(trocar_planner_node)
+target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm)
+install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -195,7 +195,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   const std::unique_ptr<control::SimulatedRcmArm> psm =
       MakeSimulatedPsm(o.arm_file, o.tool_file, trocar, sc.task.goal_W, renderer.ScriptedStates(0.0)[ci].tip_W,
                        o.latency_s, "scenario: instrument '" + tool.name + "'");
-  control::SimulatedRcmArm& arm = *psm;
+  control::ArmPort& arm = o.external_arm != nullptr ? *o.external_arm : static_cast<control::ArmPort&>(*psm);
 
   control::WorldModelParams wp;
   wp.depth.rectifier.working_width_px = o.working_width;
@@ -214,7 +214,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
   res.push_W = controller.push_W();
   res.safe_W = sc.task.safe_W;
   const double full = o.start_delay_s + sc.task.appro_s + sc.task.push_s + sc.task.hold_s + sc.task.release_s +
-                          sc.task.depart_s + 15.0;
+                          sc.task.depart_s + o.slack_s;
   const double duration = o.max_duration_s >= 0.0 ? std::min(o.max_duration_s, full) : full;
   res.frames.reserve(static_cast<std::size_t>(duration * sc.fps) + 2);
   long frame_index = 0;
@@ -229,14 +229,15 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     datasets::StereoFrame frame;
     FrameRecord rec;
   };
+  Vec3 camera_tip = renderer.ScriptedStates(0.0)[ci].tip_W;
   std::mutex camera_mu;
   std::shared_ptr<const Captured> captured;
   long perceived_index = -1;
   sched.AddLoop("camera", 1.0 / sc.fps, [&](double t) {
     if (o.perception_stops_at_s >= 0.0 && t >= o.perception_stops_at_s) return;  // the camera went dark
     control::CartesianState m;
-    arm.measured_cp(t, &m);
-    const Vec3 tip = m.T_W_tip.translation();
+    if (arm.measured_cp(t, &m)) camera_tip = m.T_W_tip.translation();  // a dead arm stays where it was seen
+    const Vec3 tip = camera_tip;
     std::vector<datasets::InstrumentState> states = renderer.ScriptedStates(t);
     states[ci].tip_W = tip;
     states[ci].wrist.reset();  // the arm keeps the wrist straight

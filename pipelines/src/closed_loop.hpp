@@ -24,6 +24,12 @@ struct ClosedLoopOptions {
   datasets::Scenario scenario;
   std::filesystem::path arm_file, tool_file;  ///< dVRK PSM and tool kinematics
   control::ClockMode clock = control::ClockMode::kSimulated;
+  /// The commanded instrument's arm: null, the closed loop's own simulated PSM; else this port (a
+  /// dVRK over ROS: roslink::RosArmPort), whose measured tip the camera renders.
+  control::ArmPort* external_arm = nullptr;
+  /// The run lasts the task's phase durations plus this [s] at most (evasions and waits behind
+  /// the surgeon's instrument take longer than the nominal phases).
+  double slack_s = 15.0;
   /// Wall clock: call control::PrepareRealtimeMemory before the run (off only to measure it).
   bool realtime_memory = true;
   int working_width = 320;      ///< Stereo matching width [px]

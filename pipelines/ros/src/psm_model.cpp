@@ -1,6 +1,7 @@
 #include "psm_model.hpp"
 
 #include "closed_loop.hpp"
+#include "run_outputs.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
 namespace trocar::roslink {
@@ -16,6 +17,31 @@ std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, c
   if (!goal_W.allFinite()) goal_W = sc.task.goal_W;
   if (!tip0_W.allFinite()) tip0_W = datasets::SyntheticRenderer(sc).ScriptedStates(0.0)[0].tip_W;
   return cli::MakeSimulatedPsm(arm_file, tool_file, trocar_W, goal_W, tip0_W, latency_s, who);
+}
+
+PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s) {
+  cli::ClosedLoopOptions o;
+  o.scenario = datasets::DefaultScenario();
+  o.arm_file = DefaultArmFile();
+  o.tool_file = DefaultToolFile();
+  o.clock = control::ClockMode::kWall;
+  o.external_arm = arm;
+  o.max_duration_s = max_duration_s;
+  o.slack_s = 60.0;  // a real arm on a shared machine: waits behind the surgeon's tool are longer
+  const cli::ClosedLoopResult r = cli::RunClosedLoop(o);
+  const nlohmann::json m = cli::WriteClosedLoopOutputs(out_dir, o, r, "wall");
+  PlannerRunSummary s;
+  s.final_state = control::ToString(r.final_state);
+  s.completed = r.completed;
+  for (const auto& t : r.transitions) s.states_visited.emplace_back(control::ToString(t.to));
+  if (!r.transitions.empty()) s.last_reason = r.transitions.back().reason.data();
+  s.clearance_instruments_m = r.min_clearance_instruments_m;
+  s.clearance_tissue_m = r.min_clearance_tissue_free_m;
+  s.goal_error_m = r.goal_error_m;
+  for (const auto& l : r.loops) {
+    if (!l.best_effort) s.deadline_misses += l.misses;
+  }
+  return s;
 }
 
 }  // namespace trocar::roslink

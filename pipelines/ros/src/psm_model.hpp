@@ -2,6 +2,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "trocar/control/arm.hpp"
 
@@ -15,6 +16,21 @@ namespace trocar::roslink {
 std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, const std::string& tool_file,
                                                   Vec3 trocar_W, Vec3 goal_W, Vec3 tip0_W, double latency_s,
                                                   const std::string& who);
+
+/// What a planner run ended in (C++17-safe: the nodes read it).
+struct PlannerRunSummary {
+  std::string final_state;
+  bool completed = false;
+  std::vector<std::string> states_visited;
+  std::string last_reason;        ///< of the last FSM transition
+  double clearance_instruments_m = 0.0, clearance_tissue_m = 0.0, goal_error_m = 0.0;
+  long deadline_misses = 0;       ///< over trocar's own loops
+};
+
+/// The closed loop of `trocar demo` on the built-in scenario on the wall clock, its commanded
+/// instrument driven through `arm` (the planner node: a RosArmPort); writes the demo's outputs to
+/// `out_dir`. `max_duration_s` < 0: until the task ends.
+PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s);
 
 /// trocar's shipped dVRK PSM and tool files.
 std::string DefaultArmFile();
