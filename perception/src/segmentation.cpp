@@ -125,7 +125,10 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
     ne.setKSearch(p.normal_neighbours);
     ne.compute(*all_normals);
   }
-  for (int k = 0; k < p.max_instruments; ++k) {
+  // Fewer candidates than an instrument needs: no normals were computed, and no instrument is
+  // looked for (the loop below reads a normal per candidate).
+  const int rounds = all_normals->size() == cloud->size() && !cloud->empty() ? p.max_instruments : 0;
+  for (int k = 0; k < rounds; ++k) {
     auto sub = pcl::make_shared<pcl::PointCloud<pcl::PointXYZ>>();
     auto normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
     std::vector<int> sub_to_all;

@@ -74,6 +74,27 @@ TEST(Segmentation, NoInstrumentOnTissueOnly) {
   EXPECT_TRUE(r.instruments.empty());
 }
 
+TEST(Segmentation, FewerCandidatesThanAnInstrumentNeedsIsNoInstrument) {
+  // Depth only on a few of the tool's pixels (its mask is still there, from colour): fewer
+  // candidate points than min_instrument_points, so no normals are computed and none may be read
+  // (it read past an empty normal cloud: SIGSEGV in a live loop whose tool left the view).
+  for (const int keep : {20, 40, 59}) {
+    std::mt19937 rng(test::Seed() + 7);
+    test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+    int kept = 0;
+    for (int v = 0; v < f.truth.rows; ++v)
+      for (int u = 0; u < f.truth.cols; ++u) {
+        const bool tool = f.truth.at<unsigned char>(v, u) == 2;
+        if (!tool || kept >= keep) f.points_C.at<cv::Vec3f>(v, u) = cv::Vec3f::all(NAN);
+        if (tool && kept < keep) ++kept;
+      }
+    ASSERT_EQ(kept, keep);
+    ASSERT_LT(keep, SegmentationParams{}.min_instrument_points);
+    const SegmentationResult r = Segmenter().Segment(f.points_C, f.colour);
+    EXPECT_TRUE(r.instruments.empty()) << keep;
+  }
+}
+
 TEST(RcmEstimate, RecoversTheTrocarFromNoisyAxesAndRejectsParallelLines) {
   std::mt19937 rng(test::Seed());
   std::normal_distribution<double> n(0.0, 1.0);
