@@ -108,9 +108,10 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
   set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
   # The closed loop through ROS on the wall clock: alone on the machine (RUN_SERIAL), as its
-  # timing is real. Not registered yet: trocar_planner_node crashed (SIGSEGV in
-  # Segmenter::Segment on its perception thread) in 2 of about 8 runs; docs/ros.md. Run by hand:
+  # timing is real. Registered only with TROCAR_ROS_CLOSED_LOOP_TEST=ON until it has run in CI
+  # (docs/ros.md). By hand:
   #   tests/ros/with_roscore.sh tests/ros/closed_loop_ros.sh SIM_NODE PLANNER_NODE WORKDIR
+  option(TROCAR_ROS_CLOSED_LOOP_TEST "Register the wall-clock ROS closed-loop test" OFF)
   if(TROCAR_ROS_CLOSED_LOOP_TEST)
   add_test(NAME ros.closed_loop_with_roscore
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
