@@ -184,7 +184,7 @@ if "$trocar" info | grep -q '"ros":true'; then
   check offline_bag_compressed 0 '"frames_processed":12,"frames_read":12' stdout -- offline "$tmp/rec_c.bag" --working-width 320 --max-frames 12 --out "$tmp/off_bag_c"
   for f in $run_files; do [[ -s $tmp/off_bag/$f ]] || { echo "FAIL offline_bag did not write $f"; fail=1; }; done
   check offline_output_bag 0 '"bag":\{"executed":[1-9][0-9]*,"file":"[^"]*outputs.bag","frames":12,"planned":[1-9]' stdout -- offline "$tmp/rec.bag" --working-width 320 --out "$tmp/off_bag" --bag
-  [[ -s $tmp/off_bag/outputs.bag && ! -e $tmp/off_bag/outputs.bag.partial ]] && echo "ok   offline_output_bag_written" || { echo "FAIL offline --bag wrote no outputs.bag"; fail=1; }
+  [[ -s $tmp/off_bag/outputs.bag && ! -e $tmp/off_bag/.outputs.tmp.bag ]] && echo "ok   offline_output_bag_written" || { echo "FAIL offline --bag wrote no outputs.bag"; fail=1; }
   check offline_bag_topic 2 '/nope.*is not in the bag' stderr -- offline "$tmp/rec.bag" --left-topic /nope --out "$tmp/off_bag_x"
   check to_bag_bad_sequence 2 'nope' stderr -- to-bag "$tmp/nope" "$tmp/nope.bag"
   [[ ! -e $tmp/off_bag_x && ! -e $tmp/nope.bag ]] && echo "ok   bag_bad_input_writes_nothing" || { echo "FAIL bag bad input left output"; fail=1; }

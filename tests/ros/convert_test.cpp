@@ -163,7 +163,7 @@ TEST(RosBag, AStereoSequenceReadsBackPixelForPixelRawAndCompressed) {
     const fs::path bag = dir / (compressed ? "c.bag" : "r.bag");
     auto src = datasets::OpenSequence(rec);
     ASSERT_EQ(WriteStereoBag(src.get(), bag, compressed), 5);
-    EXPECT_FALSE(fs::exists(bag.string() + ".partial"));
+    EXPECT_FALSE(fs::exists(dir / ("." + bag.stem().string() + ".tmp.bag")));  // WriteAllOrNothing's temporary
     auto a = datasets::OpenSequence(rec);
     auto b = OpenRosbagSequence(bag);
     EXPECT_EQ(b->size(), 5);
@@ -315,7 +315,7 @@ TEST(RosBag, RunOutputsReadBackFromTheOutputBag) {
     EXPECT_NE(std::string(e.what()).find("fsm_transitions.csv"), std::string::npos) << e.what();
   }
   EXPECT_FALSE(fs::exists(dir / "bad.bag"));
-  EXPECT_FALSE(fs::exists(dir / "bad.bag.partial"));
+  EXPECT_FALSE(fs::exists(dir / ".bad.tmp.bag"));
   fs::remove_all(dir);
 }
 

@@ -15,6 +15,7 @@
 
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 
 namespace trocar::roslink {
 namespace {
@@ -77,16 +78,8 @@ Vec3 V(const nlohmann::json& j, const char* key, const fs::path& p) {
 
 OutputBagCounts WriteOutputBag(const fs::path& run_dir, const fs::path& bag, double t0_s) {
   OutputBagCounts n;
-  const fs::path tmp = bag.string() + ".partial";
-  // Nothing half-written is left behind: the temporary file goes unless it was renamed.
-  struct Cleanup {
-    fs::path p;
-    ~Cleanup() {
-      std::error_code e;
-      fs::remove(p, e);
-    }
-  } cleanup{tmp};
-  {
+  // Written whole: datasets::WriteAllOrNothing removes the temporary file on any failure.
+  datasets::WriteAllOrNothing({{bag, [&](const fs::path& tmp) {
     rosbag::Bag out;
     try {
       out.open(tmp.string(), rosbag::bagmode::Write);
@@ -179,10 +172,7 @@ OutputBagCounts WriteOutputBag(const fs::path& run_dir, const fs::path& bag, dou
     for (const auto& m : paths.markers) end = std::max(end, m.header.stamp.toSec());
     if (!paths.markers.empty()) out.write("/trocar/paths", ros::Time(end), paths);
     out.close();
-  }
-  std::error_code ec;
-  fs::rename(tmp, bag, ec);
-  if (ec) throw InputError(bag.string() + ": cannot write (" + ec.message() + ")");
+  }}});
   return n;
 }
 

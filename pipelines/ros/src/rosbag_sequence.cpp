@@ -13,6 +13,7 @@
 
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/calibration_io.hpp"
 
 namespace trocar::roslink {
@@ -222,17 +223,9 @@ std::unique_ptr<datasets::StereoSequence> OpenRosbagSequence(const fs::path& bag
 }
 
 long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool compressed, double t0_s) {
-  const fs::path tmp = bag.string() + ".partial";
-  // Nothing half-written is left behind: the temporary file goes unless it was renamed.
-  struct Cleanup {
-    fs::path p;
-    ~Cleanup() {
-      std::error_code e;
-      fs::remove(p, e);
-    }
-  } cleanup{tmp};
   long written = 0;
-  {
+  // Written whole: datasets::WriteAllOrNothing removes the temporary file on any failure.
+  datasets::WriteAllOrNothing({{bag, [&](const fs::path& tmp) {
     rosbag::Bag out;
     try {
       out.open(tmp.string(), rosbag::bagmode::Write);
@@ -268,10 +261,7 @@ long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool com
       ++written;
     }
     out.close();
-  }
-  std::error_code ec;
-  fs::rename(tmp, bag, ec);
-  if (ec) throw InputError(bag.string() + ": cannot write (" + ec.message() + ")");
+  }}});
   return written;
 }
 

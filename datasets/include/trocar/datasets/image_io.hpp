@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "trocar/datasets/all_or_nothing.hpp"  // WriteAllOrNothing, declared here before
+
 namespace trocar::datasets {
 
 /// A single-channel float image, row-major.
@@ -26,13 +28,5 @@ FloatImage ReadFloatTiff(const std::filesystem::path& path);
 /// to blue; non-finite cells are black.
 void WriteColourPng(const std::filesystem::path& path, int rows, int cols, std::span<const float> data,
                     float near_value, float far_value);
-
-/// Writes a set of files all-or-nothing: each writer is given a temporary path beside its target
-/// (same directory, so the final rename is atomic); only when every writer has succeeded are they
-/// renamed into place. On any failure the temporary files are removed and the error rethrown, so
-/// no output is left behind half-written.
-void WriteAllOrNothing(
-    const std::vector<std::pair<std::filesystem::path,
-                                std::function<void(const std::filesystem::path&)>>>& outputs);
 
 }  // namespace trocar::datasets

@@ -1,0 +1,19 @@
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <utility>
+#include <vector>
+
+// Kept apart from image_io.hpp (C++20: std::span) so that C++17 code (the ROS component) can use it.
+namespace trocar::datasets {
+
+/// Writes a set of files all-or-nothing: each writer is given a temporary path beside its target
+/// (same directory, so the final rename is atomic); only when every writer has succeeded are they
+/// renamed into place. On any failure the temporary files are removed and the error rethrown, so
+/// no output is left behind half-written.
+void WriteAllOrNothing(
+    const std::vector<std::pair<std::filesystem::path,
+                                std::function<void(const std::filesystem::path&)>>>& outputs);
+
+}  // namespace trocar::datasets
