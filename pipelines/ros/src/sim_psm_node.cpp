@@ -12,7 +12,6 @@
 #include <sensor_msgs/JointState.h>
 
 #include <iostream>
-#include <mutex>
 
 #include <cmath>
 
@@ -53,14 +52,14 @@ int main(int argc, char** argv) {
     for (const auto& j : arm->params().chain.joints()) names.push_back(j.name);
     const ros::WallTime start = ros::WallTime::now();
     const auto now_s = [&] { return (ros::WallTime::now() - start).toSec(); };
-    std::mutex mu;  // servo callbacks and the publishing timer run on the same spinner; kept for clarity
+    // The servo callback and the publishing timer run on ros::spin()'s one thread (and the arm is
+    // thread-safe itself): no lock of the node's own.
     auto cp_pub = nh.advertise<geometry_msgs::PoseStamped>(ns + "/measured_cp", 1);
     auto js_pub = nh.advertise<sensor_msgs::JointState>(ns + "/measured_js", 1);
     auto st_pub = nh.advertise<crtk_msgs::operating_state>(ns + "/operating_state", 1, true);
     auto servo = nh.subscribe<geometry_msgs::PoseStamped>(
         ns + "/servo_cp", 1,
         [&](const geometry_msgs::PoseStamped::ConstPtr& msg) {
-          std::lock_guard<std::mutex> lock(mu);
           (void)arm->servo_cp(now_s(), arm->params().T_W_base * trocar::roslink::FromPose(msg->pose));
         },
         ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
@@ -68,7 +67,6 @@ int main(int argc, char** argv) {
     st.state = "ENABLED";
     st.is_homed = true;
     auto timer = nh.createWallTimer(ros::WallDuration(1.0 / rate), [&](const ros::WallTimerEvent&) {
-      std::lock_guard<std::mutex> lock(mu);
       const double t = now_s();
       trocar::control::CartesianState m;
       trocar::control::JointState q;
