@@ -23,7 +23,14 @@ class WorkerPool {
   /// jobs itself, so concurrent maps degrade to serial work instead of blocking each other.
   void Run(int n, const std::function<void(int)>& job) {
     std::unique_lock busy(run_mutex_, std::try_to_lock);
-    const int helpers = busy.owns_lock() ? std::min(n - 1, static_cast<int>(workers_.size())) : 0;
+    if (!busy.owns_lock()) {
+      // Another caller's run owns the workers and the shared job state (job_, next_, pending_):
+      // this one must not touch them (overwriting them mid-run lost the owner's pending count and
+      // deadlocked both callers: a map thread's depth map beside a scene update).
+      for (int t = 0; t < n; ++t) job(t);
+      return;
+    }
+    const int helpers = std::min(n - 1, static_cast<int>(workers_.size()));
     {
       std::lock_guard lock(mutex_);
       job_ = &job;
