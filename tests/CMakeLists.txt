@@ -107,16 +107,14 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   add_test(NAME ros.arm_bridge_with_roscore
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
   set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
-  # The closed loop through ROS on the wall clock: alone on the machine (RUN_SERIAL), as its
-  # timing is real. Registered only with TROCAR_ROS_CLOSED_LOOP_TEST=ON until it has run in CI
-  # (docs/ros.md). By hand:
-  #   tests/ros/with_roscore.sh tests/ros/closed_loop_ros.sh SIM_NODE PLANNER_NODE WORKDIR
-  option(TROCAR_ROS_CLOSED_LOOP_TEST "Register the wall-clock ROS closed-loop test" OFF)
+  # The closed loop through ROS in the paper's node layout, on the wall clock: alone on the machine
+  # (RUN_SERIAL), as its timing is real. By hand:
+  #   tests/ros/with_roscore.sh bash tests/ros/closed_loop_ros.sh build/pipelines/ros build/pipelines/trocar WORKDIR
+  option(TROCAR_ROS_CLOSED_LOOP_TEST "Register the wall-clock ROS closed-loop test" ON)
   if(TROCAR_ROS_CLOSED_LOOP_TEST)
-  add_test(NAME ros.closed_loop_with_roscore
-           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
-                   $<TARGET_FILE:trocar_sim_psm_node> $<TARGET_FILE:trocar_planner_node>
-                   ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop)
-  set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 400 RUN_SERIAL TRUE)
+    add_test(NAME ros.closed_loop_with_roscore
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
+                     $<TARGET_FILE_DIR:trocar_planner_node> $<TARGET_FILE:trocar> ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop)
+    set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 600 RUN_SERIAL TRUE)
   endif()
 endif()

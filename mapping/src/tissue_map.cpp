@@ -365,6 +365,21 @@ void TissueMap::WriteBinary(std::ostream& out) const {
   TROCAR_THROW_UNLESS(impl_->tree->writeBinaryConst(out) && out.good(), "writing .bt failed");
 }
 
+void TissueMap::WriteBinaryData(std::ostream& out) const {
+  if (impl_->inner_dirty) impl_->tree->updateInnerOccupancy(), impl_->inner_dirty = false;
+  TROCAR_THROW_UNLESS(impl_->tree->writeBinaryData(out).good(), "writing the binary OctoMap data failed");
+}
+
+TissueMap TissueMap::ReadBinaryData(std::istream& in, double resolution_m) {
+  TROCAR_THROW_UNLESS(resolution_m > 0.0 && std::isfinite(resolution_m), "resolution ", resolution_m, " m must be > 0");
+  auto impl = std::make_unique<Impl>();
+  impl->tree = std::make_unique<octomap::OcTree>(resolution_m);
+  TROCAR_THROW_UNLESS(in.good() && impl->tree->readBinaryData(in), "not a readable binary OctoMap data stream");
+  impl->params.resolution_m = resolution_m;
+  impl->MirrorLeaves();
+  return TissueMap(std::move(impl));
+}
+
 void TissueMap::WriteFull(std::ostream& out) const {
   if (impl_->inner_dirty) impl_->tree->updateInnerOccupancy(), impl_->inner_dirty = false;
   TROCAR_THROW_UNLESS(impl_->tree->write(out) && out.good(), "writing .ot failed");

@@ -7,15 +7,24 @@
 # std_msgs/Header (msg/std_msgs/Header.msg, the canonical text: MD5 2176decaecbce78abc3b96ef049fabed,
 # the same as Debian's std_msgs/Header.h). The generated MD5 b1bd4021639d9d9c5fbfff78d6ff3158 is
 # the dVRK's.
+#
+# octomap_msgs/Octomap (octomap_server's map message, which RViz's OctoMap plugin displays) is not
+# packaged by Debian either: msg/octomap_msgs/Octomap.msg is its definition, its generated MD5
+# 9a45536b45c5e409cd49f04bb2d9999f the upstream one.
 set(_gen ${CMAKE_CURRENT_BINARY_DIR}/gen)
-add_custom_command(
-  OUTPUT ${_gen}/crtk_msgs/operating_state.h
-  COMMAND ${TROCAR_ROS_PYTHON} ${TROCAR_GENCPP} -p crtk_msgs -o ${_gen}/crtk_msgs
-          -I crtk_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/crtk_msgs -I std_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/std_msgs
-          -e ${TROCAR_GENCPP_TEMPLATES} ${CMAKE_CURRENT_SOURCE_DIR}/msg/crtk_msgs/operating_state.msg
-  DEPENDS msg/crtk_msgs/operating_state.msg msg/std_msgs/Header.msg
-  COMMENT "gencpp: crtk_msgs/operating_state")
-add_custom_target(trocar_ros_msgs DEPENDS ${_gen}/crtk_msgs/operating_state.h)
+set(_gen_headers)
+foreach(_m crtk_msgs/operating_state octomap_msgs/Octomap)
+  get_filename_component(_pkg ${_m} DIRECTORY)
+  add_custom_command(
+    OUTPUT ${_gen}/${_m}.h
+    COMMAND ${TROCAR_ROS_PYTHON} ${TROCAR_GENCPP} -p ${_pkg} -o ${_gen}/${_pkg}
+            -I ${_pkg}:${CMAKE_CURRENT_SOURCE_DIR}/msg/${_pkg} -I std_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/std_msgs
+            -e ${TROCAR_GENCPP_TEMPLATES} ${CMAKE_CURRENT_SOURCE_DIR}/msg/${_m}.msg
+    DEPENDS msg/${_m}.msg msg/std_msgs/Header.msg
+    COMMENT "gencpp: ${_m}")
+  list(APPEND _gen_headers ${_gen}/${_m}.h)
+endforeach()
+add_custom_target(trocar_ros_msgs DEPENDS ${_gen_headers})
 
 add_library(trocar_ros STATIC src/convert.cpp src/rosbag_sequence.cpp)
 add_dependencies(trocar_ros trocar_ros_msgs)
@@ -30,20 +39,20 @@ target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${ros
                            ${sensor_msgs_INCLUDE_DIRS} ${geometry_msgs_INCLUDE_DIRS}
                            ${visualization_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS})
 target_link_libraries(trocar_ros PUBLIC trocar::control trocar::datasets opencv_imgcodecs opencv_calib3d
-                                        ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES})
+                                        ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES} PRIVATE octomap)
 
 set_source_files_properties(src/arm_bridge.cpp src/output_bag.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 target_sources(trocar_ros PRIVATE src/arm_bridge.cpp src/output_bag.cpp)
 target_link_libraries(trocar_ros PRIVATE nlohmann_json::nlohmann_json)
 
 # The closed loop's PSM for the nodes (a C++20 TU: it includes the closed loop's headers).
-add_library(trocar_ros_psm STATIC src/psm_model.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
+add_library(trocar_ros_psm STATIC src/psm_model.cpp src/node_parts.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
                                   ${CMAKE_SOURCE_DIR}/pipelines/src/run_outputs.cpp)
 trocar_target_defaults(trocar_ros_psm)
 target_include_directories(trocar_ros_psm PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
 target_include_directories(trocar_ros_psm PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_definitions(trocar_ros_psm PRIVATE TROCAR_DATA_DIR="${CMAKE_SOURCE_DIR}/datasets")
-target_link_libraries(trocar_ros_psm PUBLIC trocar::control PRIVATE trocar::datasets nlohmann_json::nlohmann_json
+target_link_libraries(trocar_ros_psm PUBLIC trocar::control opencv_core PRIVATE trocar::datasets nlohmann_json::nlohmann_json
                       opencv_imgcodecs)
 
 # The simulated PSM behind the dVRK's CRTK topics (the closed loop's arm, as a node).
@@ -59,3 +68,12 @@ set_source_files_properties(src/planner_node.cpp PROPERTIES COMPILE_OPTIONS -std
 trocar_target_defaults(trocar_planner_node)
 target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm)
 install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The perception-and-mapping node, and the scenario's simulated endoscope as a node.
+foreach(_node perception sim_endoscope)
+  add_executable(trocar_${_node}_node src/${_node}_node.cpp)
+  set_source_files_properties(src/${_node}_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  trocar_target_defaults(trocar_${_node}_node)
+  target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm)
+  install(TARGETS trocar_${_node}_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endforeach()

@@ -113,6 +113,14 @@ void AddPlannerLoops(control::Scheduler* sched, control::TaskController* control
 void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
                       const control::WorldModel& world, std::chrono::steady_clock::time_point wall0,
                       ClosedLoopResult* res) {
+  std::ostringstream bt;
+  world.tissue_map().WriteBinary(bt);
+  CollectRunResult(sched, controller, bt.str(), wall0, res);
+}
+
+void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
+                      std::string tissue_map_bt, std::chrono::steady_clock::time_point wall0,
+                      ClosedLoopResult* res) {
   res->loops = sched.stats();
   res->planned = controller.planned();
   res->executed = controller.executed();
@@ -137,9 +145,7 @@ void CollectRunResult(const control::Scheduler& sched, const control::TaskContro
   }
   res->last_depth_map = controller.depth_map();
   controller.ControlPoints(&res->cps, &res->original_cps);
-  std::ostringstream bt;
-  world.tissue_map().WriteBinary(bt);
-  res->tissue_map_bt = bt.str();
+  res->tissue_map_bt = std::move(tissue_map_bt);
   res->wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
 }
 
@@ -170,52 +176,106 @@ control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double 
   return p;
 }
 
-ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<void(double, double)>& progress) {
-  const auto wall0 = std::chrono::steady_clock::now();
-  datasets::Scenario sc = o.scenario;
-  if (o.goal_W) sc.task.goal_W = *o.goal_W;
-  if (const int w = o.render_width > 0 ? o.render_width : o.working_width; w != sc.endoscope.width) {
+SimulatedEndoscope::SimulatedEndoscope(const datasets::Scenario& sc) : sc_(sc), ci_(sc.instruments.size()), renderer_(sc) {
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
+    if (sc.instruments[i].name == sc.task.commanded_instrument) ci_ = i;
+  }
+  if (ci_ == sc.instruments.size()) throw InputError("scenario: task.commanded_instrument names no instrument");
+}
+
+Vec3 SimulatedEndoscope::first_tip_W() const { return renderer_.ScriptedStates(0.0)[ci_].tip_W; }
+
+SimulatedEndoscope::Shot SimulatedEndoscope::Capture(long index, double t, const Vec3& tip, std::size_t ji,
+                                                     const std::optional<Vec3>& jump_tip_W) {
+  std::vector<datasets::InstrumentState> states = renderer_.ScriptedStates(t);
+  states[ci_].tip_W = tip;
+  states[ci_].wrist.reset();  // the arm keeps the wrist straight
+  if (jump_tip_W && ji < states.size()) {
+    states[ji].tip_W = *jump_tip_W;
+    states[ji].wrist.reset();
+  }
+  Shot shot;
+  shot.frame = renderer_.Render(index, t, &states);
+  FrameRecord& rec = shot.rec;
+  rec.t_s = t;
+  rec.tip_W = tip;
+  std::vector<Capsule> mine, others;
+  for (const auto& cap : renderer_.Capsules()) {
+    (cap.label == kLabelFirstInstrument + ci_ ? mine : others).push_back(cap.capsule);
+  }
+  for (std::size_t i = 0; i < states.size(); ++i) {
+    if (i != ci_) rec.other_tips_W.push_back(states[i].tip_W);
+  }
+  for (const Capsule& a : mine) {
+    for (const Capsule& b : others) rec.clearance_instruments_m = std::min(rec.clearance_instruments_m, Distance(a, b).distance_m);
+  }
+  std::vector<Capsule> inside;
+  for (const Capsule& a : mine) {
+    if (const auto clipped = ClipFromRcm(a, tool().trocar_W, kCannulaM)) inside.push_back(*clipped);
+  }
+  rec.clearance_tissue_m = TissueGap(inside, renderer_.Triangles());
+  return shot;
+}
+
+datasets::Scenario RenderedScenario(datasets::Scenario sc, int w, const std::optional<Vec3>& goal_W) {
+  if (goal_W) sc.task.goal_W = *goal_W;
+  if (w != sc.endoscope.width) {
     sc.endoscope.height = static_cast<int>(std::lround(double(sc.endoscope.height) * w / sc.endoscope.width));
     sc.endoscope.width = w;
   }
   sc.Validate();
-  std::size_t ci = sc.instruments.size();
-  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
-    if (sc.instruments[i].name == sc.task.commanded_instrument) ci = i;
-  }
-  if (ci == sc.instruments.size()) throw InputError("scenario: task.commanded_instrument names no instrument");
+  return sc;
+}
+
+control::WorldModelParams ClosedLoopWorldParams(int working_width, double map_resolution_m, const Vec3& trocar_W) {
+  control::WorldModelParams wp;
+  wp.depth.rectifier.working_width_px = working_width;
+  wp.scene.view_origin_W = trocar_W;
+  wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
+  wp.map.resolution_m = map_resolution_m;
+  wp.depth.check_every_n_frames = 0;  // the self-check runs in its own loop, off the frame path
+  return wp;
+}
+
+double RunDuration(const ClosedLoopOptions& o, const datasets::TaskSpec& t) {
+  const double full = o.start_delay_s + t.appro_s + t.push_s + t.hold_s + t.release_s + t.depart_s + o.slack_s;
+  return o.max_duration_s >= 0.0 ? std::min(o.max_duration_s, full) : full;
+}
+
+ClosedLoopResult StartResult(const control::TaskController& controller, const datasets::TaskSpec& task) {
+  ClosedLoopResult res;
+  res.goal_W = task.goal_W;
+  res.approach_W = controller.approach_W();
+  res.push_W = controller.push_W();
+  res.safe_W = task.safe_W;
+  return res;
+}
+
+ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<void(double, double)>& progress) {
+  const auto wall0 = std::chrono::steady_clock::now();
+  const datasets::Scenario sc = RenderedScenario(o.scenario, o.render_width > 0 ? o.render_width : o.working_width, o.goal_W);
+  SimulatedEndoscope camera(sc);
+  const std::size_t ci = camera.commanded();
   std::size_t ji = sc.instruments.size();
   for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
     if (sc.instruments[i].name == o.jump_instrument) ji = i;
   }
   const datasets::InstrumentSpec& tool = sc.instruments[ci];
   const Vec3 trocar = tool.trocar_W;
-  datasets::SyntheticRenderer renderer(sc);
+  const datasets::SyntheticRenderer& renderer = camera.renderer();
 
   const std::unique_ptr<control::SimulatedRcmArm> psm =
-      MakeSimulatedPsm(o.arm_file, o.tool_file, trocar, sc.task.goal_W, renderer.ScriptedStates(0.0)[ci].tip_W,
+      MakeSimulatedPsm(o.arm_file, o.tool_file, trocar, sc.task.goal_W, camera.first_tip_W(),
                        o.latency_s, "scenario: instrument '" + tool.name + "'");
   control::ArmPort& arm = o.external_arm != nullptr ? *o.external_arm : static_cast<control::ArmPort&>(*psm);
 
-  control::WorldModelParams wp;
-  wp.depth.rectifier.working_width_px = o.working_width;
-  wp.scene.view_origin_W = trocar;
-  wp.map.occupancy_threshold = 0.75;  // two hits: single stereo outliers are not obstacles
-  wp.map.resolution_m = o.map_resolution_m;
-  wp.depth.check_every_n_frames = 0;  // the self-check runs in its own loop, off the frame path
   control::WorldMailbox mailbox;
-  control::WorldModel world(renderer.calibration(), renderer.T_W_C(), wp);
+  control::WorldModel world(renderer.calibration(), renderer.T_W_C(),
+                            ClosedLoopWorldParams(o.working_width, o.map_resolution_m, trocar));
   control::TaskControllerParams tp = TaskParamsFor(sc.task, tool.shaft_radius_m, o.map_resolution_m);
   control::TaskController controller(tp, &arm, &mailbox);
-
-  ClosedLoopResult res;
-  res.goal_W = sc.task.goal_W;
-  res.approach_W = controller.approach_W();
-  res.push_W = controller.push_W();
-  res.safe_W = sc.task.safe_W;
-  const double full = o.start_delay_s + sc.task.appro_s + sc.task.push_s + sc.task.hold_s + sc.task.release_s +
-                          sc.task.depart_s + o.slack_s;
-  const double duration = o.max_duration_s >= 0.0 ? std::min(o.max_duration_s, full) : full;
+  ClosedLoopResult res = StartResult(controller, sc.task);
+  const double duration = RunDuration(o, sc.task);
   res.frames.reserve(static_cast<std::size_t>(duration * sc.fps) + 2);
   long frame_index = 0;
   control::Scheduler sched;
@@ -229,7 +289,7 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     datasets::StereoFrame frame;
     FrameRecord rec;
   };
-  Vec3 camera_tip = renderer.ScriptedStates(0.0)[ci].tip_W;
+  Vec3 camera_tip = camera.first_tip_W();
   std::mutex camera_mu;
   std::shared_ptr<const Captured> captured;
   long perceived_index = -1;
@@ -237,37 +297,14 @@ ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& o, const std::function<v
     if (o.perception_stops_at_s >= 0.0 && t >= o.perception_stops_at_s) return;  // the camera went dark
     control::CartesianState m;
     if (arm.measured_cp(t, &m)) camera_tip = m.T_W_tip.translation();  // a dead arm stays where it was seen
-    const Vec3 tip = camera_tip;
-    std::vector<datasets::InstrumentState> states = renderer.ScriptedStates(t);
-    states[ci].tip_W = tip;
-    states[ci].wrist.reset();  // the arm keeps the wrist straight
-    if (o.jump_at_s >= 0.0 && t >= o.jump_at_s && ji < states.size()) {
-      states[ji].tip_W = o.jump_tip_W;
-      states[ji].wrist.reset();
-    }
+    const TaskState state = controller.state();
     auto c = std::make_shared<Captured>();
     c->index = frame_index++;
-    c->frame = renderer.Render(c->index, t, &states);
-    FrameRecord& rec = c->rec;
-    rec.t_s = t;
-    rec.state = controller.state();
-    rec.tip_W = tip;
-    std::vector<Capsule> mine;
-    std::vector<Capsule> others;
-    for (const auto& cap : renderer.Capsules()) {
-      (cap.label == kLabelFirstInstrument + ci ? mine : others).push_back(cap.capsule);
-    }
-    for (std::size_t i = 0; i < states.size(); ++i) {
-      if (i != ci) rec.other_tips_W.push_back(states[i].tip_W);
-    }
-    for (const Capsule& a : mine) {
-      for (const Capsule& b : others) rec.clearance_instruments_m = std::min(rec.clearance_instruments_m, Distance(a, b).distance_m);
-    }
-    std::vector<Capsule> inside;
-    for (const Capsule& a : mine) {
-      if (const auto clipped = ClipFromRcm(a, trocar, kCannulaM)) inside.push_back(*clipped);
-    }
-    rec.clearance_tissue_m = TissueGap(inside, renderer.Triangles());
+    const bool jumped = o.jump_at_s >= 0.0 && t >= o.jump_at_s;
+    SimulatedEndoscope::Shot shot = camera.Capture(c->index, t, camera_tip, ji, jumped ? std::optional<Vec3>(o.jump_tip_W) : std::nullopt);
+    c->frame = std::move(shot.frame);
+    c->rec = std::move(shot.rec);
+    c->rec.state = state;
     std::lock_guard<std::mutex> lock(camera_mu);
     captured = std::move(c);
   }, {.nice = wall ? 15 : 0, .best_effort = true});

@@ -90,6 +90,49 @@ struct ClosedLoopResult {
   control::RealtimeMemory realtime_memory;  ///< wall clock: what PrepareRealtimeMemory did
 };
 
+/// The scenario's endoscope as the closed loop's camera: renders the scene with the commanded
+/// instrument at the arm's measured tip (its wrist straight) and takes the true clearances of
+/// that instant (the FrameRecord's). `sc` as rendered (its endoscope size set). Used by
+/// RunClosedLoop's camera loop and by trocar_sim_endoscope_node.
+class SimulatedEndoscope {
+ public:
+  /// Throws InputError when the scenario's commanded instrument names no instrument.
+  explicit SimulatedEndoscope(const datasets::Scenario& sc);
+  struct Shot {
+    datasets::StereoFrame frame;
+    FrameRecord rec;  ///< t, the commanded tip, the others' true tips, the true clearances
+  };
+  /// Frame `index` at time `t_s` (the scenario's scripted motion) with the commanded tip at
+  /// `commanded_tip_W`; `jump_tip_W` (if given) overrides instrument `jump_index`'s tip.
+  Shot Capture(long index, double t_s, const Vec3& commanded_tip_W, std::size_t jump_index = SIZE_MAX,
+               const std::optional<Vec3>& jump_tip_W = std::nullopt);
+  [[nodiscard]] const datasets::SyntheticRenderer& renderer() const { return renderer_; }
+  [[nodiscard]] std::size_t commanded() const { return ci_; }
+  [[nodiscard]] const datasets::InstrumentSpec& tool() const { return sc_.instruments[ci_]; }
+  /// The commanded instrument's first tip (its scripted tip at t = 0).
+  [[nodiscard]] Vec3 first_tip_W() const;
+
+ private:
+  datasets::Scenario sc_;
+  std::size_t ci_ = 0;
+  datasets::SyntheticRenderer renderer_;
+};
+
+/// The scenario as the closed loop renders it: the endoscope at `width` px (its height scaled),
+/// the task's goal overridden by `goal_W` if given; validated.
+datasets::Scenario RenderedScenario(datasets::Scenario sc, int width, const std::optional<Vec3>& goal_W = std::nullopt);
+
+/// The world model's parameters of the closed loop (stereo at `working_width`, the map at
+/// `map_resolution_m`, culled towards the commanded `trocar_W`, the self-check off the frame path).
+control::WorldModelParams ClosedLoopWorldParams(int working_width, double map_resolution_m, const Vec3& trocar_W);
+
+/// How long a closed-loop run lasts: the task's phases, the start delay and the slack, or
+/// options.max_duration_s when that is shorter (and ≥ 0).
+double RunDuration(const ClosedLoopOptions& options, const datasets::TaskSpec& task);
+
+/// A result with the task's goals filled in (the phase goals from the controller).
+ClosedLoopResult StartResult(const control::TaskController& controller, const datasets::TaskSpec& task);
+
 /// Runs the closed loop; `progress(t, duration)` is called after each perception frame.
 ClosedLoopResult RunClosedLoop(const ClosedLoopOptions& options,
                                const std::function<void(double, double)>& progress = {});
@@ -130,6 +173,11 @@ void AddPlannerLoops(control::Scheduler* sched, control::TaskController* control
 /// and the wall time since `wall0`.
 void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
                       const control::WorldModel& world, std::chrono::steady_clock::time_point wall0,
+                      ClosedLoopResult* res);
+/// The same with the final tissue map given as OctoMap binary bytes (a planner whose map came
+/// from elsewhere).
+void CollectRunResult(const control::Scheduler& sched, const control::TaskController& controller,
+                      std::string tissue_map_bt, std::chrono::steady_clock::time_point wall0,
                       ClosedLoopResult* res);
 
 }  // namespace trocar::cli

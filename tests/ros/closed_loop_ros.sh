@@ -1,34 +1,67 @@
 #!/usr/bin/env bash
-# The closed loop through ROS (run under with_roscore.sh): trocar_sim_psm_node behind the dVRK's
-# CRTK topics, trocar_planner_node driving it on the wall clock through the bladder-pushing task.
-#  1. The task ends in Depart with clearance > 0 to the instrument and the tissue, goal error < 2 mm.
-#  2. The arm node is killed mid-task: the planner ends in Z-emergency ("arm fault"), within the
+# The closed loop through ROS, in the paper's node layout (run under with_roscore.sh):
+#   trocar_sim_psm_node        the simulated dVRK PSM behind the CRTK topics (/PSM2/...)
+#   trocar_sim_endoscope_node  the scenario's stereo endoscope (renders the arm's measured tool),
+#                              and the ground truth: the true clearances of every frame
+#   trocar_perception_node     stereo → segmentation → tissue map → tracked instruments, published
+#   trocar_planner_node        DTR / DS / map / arm threads and the task FSM, its world from the
+#                              perception node's topics, driving the PSM through the bridge
+#  1. The task ends in Depart, the true clearances (instruments; tissue outside the contact phases)
+#     > 0, goal error < 2 mm.
+#  2. The bag the perception node recorded of what it saw reads back through the rosbag sequence
+#     reader into `trocar offline` (its first 40 frames).
+#  3. The arm node is killed mid-task: the planner ends in Z-emergency ("arm fault") within the
 #     bridge's timeout (0.25 s) plus one FSM step of the last measured sample it had.
-# Usage: closed_loop_ros.sh SIM_PSM_NODE PLANNER_NODE WORKDIR
+#  4. The perception node is killed mid-task: the planner ends in Z-emergency (stale perception).
+# Usage: closed_loop_ros.sh NODE_DIR TROCAR WORKDIR
 set -uo pipefail
-sim_node=$1 planner=$2 work=$3
+bin=$1 trocar=$2 work=$3
 rm -rf "$work"; mkdir -p "$work"
 fail=0
+# SIGTERM (a non-interactive shell's background jobs ignore SIGINT); SIGKILL after 10 s.
+stop() {
+  kill -TERM "$@" 2>/dev/null
+  for _ in $(seq 1 100); do kill -0 "$@" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$@" 2>/dev/null
+  for p in "$@"; do wait "$p" 2>/dev/null; done
+}
 
-"$sim_node" >"$work/sim1.log" 2>&1 & sim=$!
-timeout 180 "$planner" _out:="$work/run1" >"$work/planner1.json" 2>"$work/planner1.err"; code=$?
-kill "$sim" 2>/dev/null; wait "$sim" 2>/dev/null
-echo "run 1: exit $code: $(cat "$work/planner1.json")"
-python3 - "$work/planner1.json" "$code" <<'PY' || fail=1
+# 1 and 2: the whole task through four nodes.
+"$bin/trocar_sim_psm_node" >"$work/psm1.log" 2>&1 & psm=$!
+"$bin/trocar_sim_endoscope_node" _out:="$work/truth1.json" >"$work/endoscope1.log" 2>&1 & endo=$!
+"$bin/trocar_perception_node" _record:="$work/seen.bag" >"$work/perception1.log" 2>&1 & perc=$!
+# Private parameters stay on the parameter server between runs: every run gives its own.
+timeout 200 "$bin/trocar_planner_node" _world:=topics _out:="$work/run1" >"$work/planner1.json" 2>"$work/planner1.err"; code=$?
+stop "$endo" "$perc" "$psm"
+echo "run 1: exit $code: $(cat "$work/planner1.json") truth: $(cat "$work/truth1.json" 2>/dev/null)"
+python3 - "$work/planner1.json" "$code" "$work/truth1.json" <<'PY' || fail=1
 import json, sys
-s = json.load(open(sys.argv[1])); code = int(sys.argv[2])
-ok = (code == 0 and s["final_state"] == "Depart" and s["states_visited"] == ["Appro", "Push", "Hold", "Release", "Depart"]
-      and s["min_clearance_instruments_m"] > 0 and s["min_clearance_tissue_m"] > 0 and s["goal_error_m"] < 0.002)
-print(("ok   " if ok else "FAIL ") + "ros_closed_loop_reaches_depart")
+s = json.load(open(sys.argv[1])); code = int(sys.argv[2]); t = json.load(open(sys.argv[3]))
+ok = (code == 0 and s["final_state"] == "Depart" and s["world"] == "topics"
+      and s["states_visited"] == ["Appro", "Push", "Hold", "Release", "Depart"] and s["goal_error_m"] < 0.002
+      and t["min_clearance_instruments_m"] > 0 and t["min_clearance_tissue_free_m"] > 0 and "Depart" in t["states_heard"])
+print(("ok   " if ok else "FAIL ") + "ros_nodes_reach_depart: clearance instruments %.2f mm, tissue %.2f mm, goal error %.2f mm, %d deadline misses"
+      % (1e3 * t["min_clearance_instruments_m"], 1e3 * t["min_clearance_tissue_free_m"], 1e3 * s["goal_error_m"], s["deadline_misses"]))
 sys.exit(0 if ok else 1)
 PY
+if [[ -s $work/seen.bag && ! -e $work/.seen.tmp.bag ]]; then
+  "$trocar" offline "$work/seen.bag" --working-width 320 --max-frames 40 --out "$work/offline" >"$work/offline.json" 2>"$work/offline.err"; ocode=$?
+  if [[ $ocode -le 1 ]] && grep -q '"frames_processed":40,"frames_read":40' "$work/offline.json"; then
+    echo "ok   ros_recorded_bag_reads_back_into_offline (exit $ocode)"
+  else
+    echo "FAIL ros_recorded_bag_reads_back_into_offline: exit $ocode: $(tail -c 300 "$work/offline.err")"; fail=1
+  fi
+else
+  echo "FAIL ros_recorded_bag_reads_back_into_offline: the perception node wrote no $work/seen.bag"; fail=1
+fi
 
-"$sim_node" >"$work/sim2.log" 2>&1 & sim=$!
-timeout 180 "$planner" _out:="$work/run2" >"$work/planner2.json" 2>"$work/planner2.err" & planner_pid=$!
+# 3: the arm dies 6 s in (the planner's in-process world: the bridge alone is under test).
+"$bin/trocar_sim_psm_node" >"$work/psm2.log" 2>&1 & psm=$!
+timeout 200 "$bin/trocar_planner_node" _world:=in_process _out:="$work/run2" >"$work/planner2.json" 2>"$work/planner2.err" & planner_pid=$!
 sleep 6
-kill -KILL "$sim"; wait "$sim" 2>/dev/null
+kill -KILL "$psm"; wait "$psm" 2>/dev/null
 wait "$planner_pid"; code=$?
-echo "run 2: exit $code: $(cat "$work/planner2.json") $(cat "$work/planner2.err" | tail -1)"
+echo "run 2: exit $code: $(cat "$work/planner2.json") $(tail -1 "$work/planner2.err")"
 python3 - "$work/run2" "$code" <<'PY' || fail=1
 import csv, math, sys
 run, code = sys.argv[1], int(sys.argv[2])
@@ -39,6 +72,26 @@ lag = float(last["t"]) - float(ex[-1]["t"])
 ok = code == 1 and last["to"] == "Z-emergency" and last["reason"].startswith("arm fault") and 0 <= lag <= 0.25 + 0.05 + 0.01 + 0.1
 print(("ok   " if ok else "FAIL ") + "ros_arm_killed_is_z_emergency: %s at %.2f s (%s), %.3f s after the last measured sample"
       % (last["to"], float(last["t"]), last["reason"], lag))
+sys.exit(0 if ok else 1)
+PY
+
+# 4: perception dies 8 s in: the planner's world goes stale.
+"$bin/trocar_sim_psm_node" >"$work/psm3.log" 2>&1 & psm=$!
+"$bin/trocar_sim_endoscope_node" >"$work/endoscope3.log" 2>&1 & endo=$!
+"$bin/trocar_perception_node" >"$work/perception3.log" 2>&1 & perc=$!
+timeout 200 "$bin/trocar_planner_node" _world:=topics _out:="$work/run3" >"$work/planner3.json" 2>"$work/planner3.err" & planner_pid=$!
+sleep 8
+kill -KILL "$perc"; wait "$perc" 2>/dev/null
+wait "$planner_pid"; code=$?
+stop "$endo" "$psm"
+echo "run 3: exit $code: $(cat "$work/planner3.json") $(tail -1 "$work/planner3.err")"
+python3 - "$work/run3" "$code" "$work/planner3.json" <<'PY' || fail=1
+import csv, json, sys
+run, code = sys.argv[1], int(sys.argv[2])
+last = list(csv.DictReader(open(run + "/fsm_transitions.csv")))[-1]
+world = json.load(open(sys.argv[3]))["world"]
+ok = code == 1 and world == "topics" and last["to"] == "Z-emergency" and "perception" in last["reason"] and last["from"] in ("Appro", "Push", "Release", "Depart") and float(last["t"]) > 1
+print(("ok   " if ok else "FAIL ") + "ros_perception_killed_is_z_emergency: %s at %.2f s (%s)" % (last["to"], float(last["t"]), last["reason"]))
 sys.exit(0 if ok else 1)
 PY
 exit $fail

@@ -50,7 +50,7 @@ RosArmPort::RosArmPort(const ArmBridgeParams& params) : params_(params), impl_(s
   }
   m.model = std::make_unique<control::SimulatedRcmArm>(params.model, q0, 0.0);
   const std::string ns = params.ns;
-  m.servo = m.nh.advertise<geometry_msgs::PoseStamped>(ns + "/servo_cp", 1);
+  if (params.command) m.servo = m.nh.advertise<geometry_msgs::PoseStamped>(ns + "/servo_cp", 1);
   m.cp_sub = m.nh.subscribe<geometry_msgs::PoseStamped>(
       ns + "/measured_cp", 1, [this](const geometry_msgs::PoseStamped::ConstPtr& msg) {
         const Pose3 T_W_tip = params_.model.T_W_base * FromPose(msg->pose);
@@ -126,7 +126,7 @@ bool RosArmPort::setpoint_js(double, control::JointState*) noexcept {
 }
 
 Status RosArmPort::servo_cp(double now_s, const Pose3& T_W_tip_goal) noexcept {
-  if (!T_W_tip_goal.matrix().allFinite()) return Status::kInvalidInput;
+  if (!params_.command || !T_W_tip_goal.matrix().allFinite()) return Status::kInvalidInput;
   if (!impl_->model->Reachable(T_W_tip_goal.translation()).ok) return Status::kNoSolution;
   try {
     geometry_msgs::PoseStamped msg;

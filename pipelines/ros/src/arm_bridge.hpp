@@ -22,6 +22,9 @@ struct ArmBridgeParams {
   /// A measurement (measured_cp, measured_js) or operating state older than this is stale: the
   /// port then reports no measurement and kFault, which the task FSM turns into Z-emergency.
   double timeout_s = 0.25;
+  /// False: a listener only (the perception node and the simulated endoscope read where the arm
+  /// is); servo_cp is not advertised and returns kInvalidInput.
+  bool command = true;
 };
 
 /// `ArmPort` over the dVRK's CRTK topics. Subscriptions run on their own spinner thread; the verbs

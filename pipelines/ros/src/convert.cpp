@@ -4,8 +4,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <octomap/OcTree.h>
+
 #include <cmath>
 #include <cstring>
+#include <map>
+#include <sstream>
 
 #include "trocar/common/status.hpp"
 
@@ -242,14 +246,31 @@ StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sens
 
 visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsules, const std::string& frame_id,
                                                double stamp_s, const std::string& ns) {
+  std::vector<mapping::InstrumentTrack> tracks;
+  for (const Capsule& c : capsules) {
+    mapping::InstrumentTrack t;
+    t.id = static_cast<int>(tracks.size());
+    t.rcm_W = c.axis.a;
+    t.tip_W = c.axis.b;
+    t.radius_m = c.radius_m;
+    t.tip_velocity_W = Vec3::Constant(NAN);  // no arrow
+    tracks.push_back(t);
+  }
+  return TrackMarkers(tracks, frame_id, stamp_s, ns);
+}
+
+visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::InstrumentTrack>& tracks,
+                                             const std::string& frame_id, double stamp_s, const std::string& ns) {
   visualization_msgs::MarkerArray out;
   visualization_msgs::Marker clear;
   clear.header.frame_id = frame_id;
+  clear.header.stamp = Stamp(stamp_s);
+  clear.ns = ns;
   clear.action = visualization_msgs::Marker::DELETEALL;
   out.markers.push_back(clear);
-  int id = 0;
-  for (const Capsule& c : capsules) {
-    const Vec3 d = c.axis.b - c.axis.a;
+  for (const mapping::InstrumentTrack& t : tracks) {
+    if (t.id < 0) throw InputError("instrument markers: track id " + std::to_string(t.id) + " is negative");
+    const Vec3 d = t.tip_W - t.rcm_W;
     const double len = d.norm();
     visualization_msgs::Marker m;
     m.header.frame_id = frame_id;
@@ -257,26 +278,121 @@ visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsu
     m.ns = ns;
     m.action = visualization_msgs::Marker::ADD;
     m.color.r = 0.2f, m.color.g = 0.6f, m.color.b = 1.0f, m.color.a = 0.8f;
-    m.id = id++;
+    m.id = 4 * t.id;
     m.type = visualization_msgs::Marker::CYLINDER;
     Pose3 T = Pose3::Identity();
-    T.translation() = 0.5 * (c.axis.a + c.axis.b);
+    T.translation() = 0.5 * (t.rcm_W + t.tip_W);
     if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
     m.pose = ToPose(T);
-    m.scale.x = m.scale.y = 2.0 * c.radius_m;
+    m.scale.x = m.scale.y = 2.0 * t.radius_m;
     m.scale.z = len;
     out.markers.push_back(m);
-    for (const Vec3& e : {c.axis.a, c.axis.b}) {
-      m.id = id++;
+    for (int k = 1; k <= 2; ++k) {
+      m.id = 4 * t.id + k;
       m.type = visualization_msgs::Marker::SPHERE;
       Pose3 S = Pose3::Identity();
-      S.translation() = e;
+      S.translation() = k == 1 ? t.rcm_W : t.tip_W;
       m.pose = ToPose(S);
-      m.scale.x = m.scale.y = m.scale.z = 2.0 * c.radius_m;
+      m.scale.x = m.scale.y = m.scale.z = 2.0 * t.radius_m;
+      out.markers.push_back(m);
+    }
+    if (t.tip_velocity_W.allFinite()) {
+      m.id = 4 * t.id + 3;
+      m.type = visualization_msgs::Marker::ARROW;
+      m.pose = ToPose(Pose3::Identity());
+      m.color.r = 1.0f, m.color.g = 0.5f, m.color.b = 0.0f;
+      m.scale.x = 0.001, m.scale.y = 0.002, m.scale.z = 0.0;  // shaft and head diameters, m
+      geometry_msgs::Point a, b;
+      a.x = t.tip_W.x(), a.y = t.tip_W.y(), a.z = t.tip_W.z();
+      const Vec3 e = t.tip_W + t.tip_velocity_W * 1.0;
+      b.x = e.x(), b.y = e.y(), b.z = e.z();
+      m.points = {a, b};
       out.markers.push_back(m);
     }
   }
   return out;
+}
+
+bool FromTrackMarkers(const visualization_msgs::MarkerArray& arr, const std::string& ns,
+                      std::vector<mapping::InstrumentTrack>* tracks, std::string* problem) {
+  struct Parts {
+    const visualization_msgs::Marker* part[4] = {nullptr, nullptr, nullptr, nullptr};
+  };
+  std::map<int, Parts> by_id;
+  for (const visualization_msgs::Marker& m : arr.markers) {
+    if (m.ns != ns || m.action != visualization_msgs::Marker::ADD) continue;
+    if (m.id < 0) {
+      *problem = "marker " + ns + "/" + std::to_string(m.id) + ": negative id";
+      return false;
+    }
+    by_id[m.id / 4].part[m.id % 4] = &m;
+  }
+  tracks->clear();
+  const auto point = [](const geometry_msgs::Point& p) { return Vec3(p.x, p.y, p.z); };
+  for (const auto& [id, parts] : by_id) {
+    const std::string name = ns + "/" + std::to_string(4 * id);
+    if (!parts.part[0] || !parts.part[1] || !parts.part[2] || !parts.part[3]) {
+      *problem = "instrument " + name + ": needs its cylinder, two spheres and velocity arrow (ids 4·id … 4·id + 3)";
+      return false;
+    }
+    mapping::InstrumentTrack t;
+    t.id = id;
+    t.rcm_W = point(parts.part[1]->pose.position);
+    t.tip_W = point(parts.part[2]->pose.position);
+    t.radius_m = 0.5 * parts.part[2]->scale.x;
+    t.stamp_s = parts.part[2]->header.stamp.toSec();
+    const auto& pts = parts.part[3]->points;
+    if (pts.size() != 2) {
+      *problem = "instrument " + name + ": its velocity arrow needs 2 points, has " + std::to_string(pts.size());
+      return false;
+    }
+    t.tip_velocity_W = point(pts[1]) - point(pts[0]);  // the distance covered in 1 s
+    if (!t.rcm_W.allFinite() || !t.tip_W.allFinite() || !t.tip_velocity_W.allFinite() || !(t.radius_m >= 0.0)) {
+      *problem = "instrument " + name + ": non-finite position or velocity, or a negative radius";
+      return false;
+    }
+    tracks->push_back(t);
+  }
+  return true;
+}
+
+octomap_msgs::Octomap ToOctomapMsg(const std::string& data, double resolution_m, const std::string& frame_id,
+                                   double stamp_s) {
+  octomap_msgs::Octomap m;
+  m.header.frame_id = frame_id;
+  m.header.stamp = Stamp(stamp_s);
+  m.binary = true;
+  m.id = "OcTree";
+  m.resolution = resolution_m;
+  m.data.resize(data.size());
+  std::memcpy(m.data.data(), data.data(), data.size());
+  return m;
+}
+
+bool FromOctomapMsg(const octomap_msgs::Octomap& m, std::string* data, double* resolution_m, std::string* problem) {
+  if (m.id != "OcTree") {
+    *problem = "octomap id '" + m.id + "': only OcTree maps are read";
+    return false;
+  }
+  if (!(m.resolution > 0.0) || !std::isfinite(m.resolution)) {
+    *problem = "octomap resolution " + std::to_string(m.resolution) + " must be > 0";
+    return false;
+  }
+  *resolution_m = m.resolution;
+  data->assign(reinterpret_cast<const char*>(m.data.data()), m.data.size());
+  octomap::OcTree tree(m.resolution);
+  std::istringstream in(*data);
+  if (m.binary ? !tree.readBinaryData(in) : !tree.readData(in)) {
+    *problem = std::string("octomap data: OctoMap cannot read ") + std::to_string(m.data.size()) + " bytes as a " +
+               (m.binary ? "binary" : "full") + " OcTree";
+    return false;
+  }
+  if (!m.binary) {  // the full tree's occupancy as the binary stream
+    std::ostringstream out;
+    tree.writeBinaryData(out);
+    *data = out.str();
+  }
+  return true;
 }
 
 }  // namespace trocar::roslink

@@ -1,6 +1,7 @@
 #pragma once
 
 #include <geometry_msgs/Pose.h>
+#include <octomap_msgs/Octomap.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/CompressedImage.h>
 #include <sensor_msgs/Image.h>
@@ -16,6 +17,7 @@
 #include "trocar/common/segment.hpp"
 #include "trocar/common/types.hpp"
 #include "trocar/control/arm.hpp"
+#include "trocar/mapping/instrument_tracks.hpp"
 
 /// Conversions between trocar's vocabulary (SI units, T_A_B poses, OpenCV images) and ROS 1
 /// messages. No node, no I/O: used by the bag reader and writer, the arm bridge and the nodes.
@@ -55,5 +57,30 @@ StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sens
 /// Instrument capsules as RViz markers (a cylinder and two spheres each), in `frame_id`.
 visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsules, const std::string& frame_id,
                                                double stamp_s, const std::string& ns);
+
+/// Tracked instruments as RViz markers, which are also what the planner node reads back (the
+/// perception node's `/trocar/instruments`): a DELETEALL first (expired tracks vanish), then per
+/// track `id`, in namespace `ns`: marker 4·id a cylinder (trocar to tip), 4·id + 1 a sphere at the
+/// trocar (RCM), 4·id + 2 a sphere at the tip (diameter 2·radius), 4·id + 3 an arrow from the tip
+/// along the tip velocity (its length: the distance covered in 1 s). Track ids must be ≥ 0.
+visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::InstrumentTrack>& tracks,
+                                             const std::string& frame_id, double stamp_s, const std::string& ns);
+/// The tracks back from TrackMarkers' markers of namespace `ns` (others ignored), stamped with the
+/// markers' header stamp, in id order. False, with `problem` naming the marker, when one of a
+/// track's four markers is missing or malformed (a non-finite point, a negative radius).
+bool FromTrackMarkers(const visualization_msgs::MarkerArray& m, const std::string& ns,
+                      std::vector<mapping::InstrumentTrack>* tracks, std::string* problem);
+
+/// A tissue map as octomap_msgs/Octomap (the message of octomap_server and RViz's OctoMap plugin):
+/// binary = true, id "OcTree", its resolution, and OctoMap's binary stream as data
+/// (TissueMap::WriteBinaryData: the `.bt` body without its header).
+octomap_msgs::Octomap ToOctomapMsg(const std::string& binary_data, double resolution_m, const std::string& frame_id,
+                                   double stamp_s);
+/// The map's binary stream and resolution back (TissueMap::ReadBinaryData reads them), from a
+/// binary or a full (`binary` = false: log-odds, thresholded to occupancy here) OcTree message.
+/// False, with `problem` naming the field, for another tree type, a non-positive resolution or
+/// data OctoMap cannot read.
+bool FromOctomapMsg(const octomap_msgs::Octomap& m, std::string* binary_data, double* resolution_m,
+                    std::string* problem);
 
 }  // namespace trocar::roslink

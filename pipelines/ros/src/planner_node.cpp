@@ -1,50 +1,115 @@
 // trocar_planner_node: the planner of the paper as a ROS node. Its DTR (100 Hz) and DS (200 Hz)
 // threads, the 20 Hz map and arm threads and the task FSM run on the wall clock and command the
-// dVRK arm through the CRTK bridge (<ns>/servo_cp, measured_cp, measured_js, operating_state);
-// the perception–mapping front end runs in-process on the built-in bladder-pushing scenario's
-// endoscope (its simulated camera renders the arm's measured tool). Ends with the demo's outputs
-// in ~out and exit 0 when the task completed, 1 in any other final state (a stale or dead arm:
-// Z-emergency), 2 for bad input. Private parameters: ~ns (/PSM2), ~out (planner_out),
-// ~timeout (s, 0.25), ~wait (s to wait for the arm, 20), ~max_duration (s, until the task ends).
+// dVRK arm through the CRTK bridge (<ns>/servo_cp, measured_cp, measured_js, operating_state).
+// Its world (~world):
+//   topics      (default) the perception node's: /trocar/tissue_map (octomap_msgs/Octomap: the
+//               Embree scene's voxels; only the chunks of flipped voxels are rebuilt) and
+//               /trocar/instruments (MarkerArray of tracks: each one a world snapshot);
+//   in_process  the perception–mapping front end in this process, on the built-in scenario's
+//               simulated endoscope (which renders the arm's measured tool).
+// Publishes the task state on /trocar/fsm_state (std_msgs/String, latched) when it changes.
+// Ends with the run's outputs in ~out and exit 0 when the task completed, 1 in any other final
+// state (a stale or dead arm, stale perception: Z-emergency), 2 for bad input. Private
+// parameters: ~ns (/PSM2), ~out (planner_out), ~world (topics), ~timeout (s, 0.25), ~wait (s to
+// wait for the arm and the world, 20), ~max_duration (s, until the task ends).
+#include <octomap_msgs/Octomap.h>
+#include <ros/callback_queue.h>
 #include <ros/ros.h>
+#include <std_msgs/String.h>
+#include <visualization_msgs/MarkerArray.h>
 
 #include <cmath>
 #include <iostream>
 
 #include "arm_bridge.hpp"
+#include "convert.hpp"
+#include "node_parts.hpp"
 #include "psm_model.hpp"
 #include "trocar/common/status.hpp"
 
+namespace rl = trocar::roslink;
+
 int main(int argc, char** argv) {
   ros::init(argc, argv, "trocar_planner", ros::init_options::NoSigintHandler);
-  ros::NodeHandle pn("~");
+  ros::NodeHandle nh, pn("~");
   try {
-    trocar::roslink::ArmBridgeParams p;
-    std::string out = "planner_out";
+    rl::ArmBridgeParams p;
+    std::string out = "planner_out", world_mode = "topics";
     double wait = 20.0, max_duration = -1.0;
     pn.param<std::string>("ns", p.ns, p.ns);
     pn.param<std::string>("out", out, out);
+    pn.param<std::string>("world", world_mode, world_mode);
     pn.param("timeout", p.timeout_s, p.timeout_s);
     pn.param("wait", wait, wait);
     pn.param("max_duration", max_duration, max_duration);
     if (!(p.timeout_s > 0.0)) throw trocar::InputError("~timeout must be > 0");
+    if (world_mode != "topics" && world_mode != "in_process") {
+      throw trocar::InputError("~world: '" + world_mode + "' is neither topics nor in_process");
+    }
     // The arm's model (limits, base frame): the built-in scenario's PSM, as trocar_sim_psm_node
     // and a dVRK console set up for it use.
     const trocar::Vec3 none = trocar::Vec3::Constant(NAN);
-    p.model = trocar::roslink::MakePsm(trocar::roslink::DefaultArmFile(), trocar::roslink::DefaultToolFile(), none,
-                                       none, none, 0.02, "trocar_planner")
-                  ->params();
-    trocar::roslink::RosArmPort arm(p);
+    p.model = rl::MakePsm(rl::DefaultArmFile(), rl::DefaultToolFile(), none, none, none, 0.02, "trocar_planner")->params();
+    rl::RosArmPort arm(p);
     if (!arm.WaitForArm(wait)) {
       std::cerr << "trocar_planner: no " << p.ns << "/measured_cp and operating_state within " << wait << " s\n";
       return 1;
     }
-    const trocar::roslink::PlannerRunSummary s = trocar::roslink::RunPlannerLoop(&arm, out, max_duration);
+    auto state_pub = nh.advertise<std_msgs::String>("/trocar/fsm_state", 10, true);
+    const auto on_state = [&](const std::string& s) {
+      std_msgs::String m;
+      m.data = s;
+      state_pub.publish(m);
+    };
+    rl::PlannerRunSummary s;
+    if (world_mode == "in_process") {
+      s = rl::RunPlannerLoop(&arm, out, max_duration);
+    } else {
+      // The world's subscriptions on a spinner thread of their own (scene updates never run on
+      // a planner thread).
+      rl::TopicWorld world(0.005, arm.rcm_W());
+      ros::NodeHandle wh;
+      ros::CallbackQueue queue;
+      wh.setCallbackQueue(&queue);
+      auto map_sub = wh.subscribe<octomap_msgs::Octomap>("/trocar/tissue_map", 2, [&](const octomap_msgs::Octomap::ConstPtr& m) {
+        std::string problem, data;
+        double res = 0.0;
+        if (!rl::FromOctomapMsg(*m, &data, &res, &problem)) {
+          ROS_ERROR_THROTTLE(5.0, "trocar_planner: /trocar/tissue_map: %s", problem.c_str());
+          return;
+        }
+        try {
+          world.SetTissueMap(data, res);
+        } catch (const trocar::Error& e) {
+          ROS_ERROR_THROTTLE(5.0, "trocar_planner: /trocar/tissue_map: %s", e.what());
+        }
+      });
+      auto inst_sub = wh.subscribe<visualization_msgs::MarkerArray>(
+          "/trocar/instruments", 2, [&](const visualization_msgs::MarkerArray::ConstPtr& m) {
+            std::vector<trocar::mapping::InstrumentTrack> tracks;
+            std::string problem;
+            if (!rl::FromTrackMarkers(*m, "instruments", &tracks, &problem)) {
+              ROS_ERROR_THROTTLE(5.0, "trocar_planner: /trocar/instruments: %s", problem.c_str());
+              return;
+            }
+            const double age = m->markers.empty() ? 0.0 : (ros::Time::now() - m->markers.front().header.stamp).toSec();
+            world.SetInstruments(std::move(tracks), age);
+          }, ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
+      ros::AsyncSpinner spinner(1, &queue);
+      spinner.start();
+      if (!world.WaitForWorld(wait)) {
+        std::cerr << "trocar_planner: no /trocar/tissue_map and /trocar/instruments within " << wait << " s\n";
+        return 1;
+      }
+      s = rl::RunPlannerOnTopics(&arm, &world, out, max_duration, on_state);
+      spinner.stop();
+    }
     std::cout << "{\"final_state\":\"" << s.final_state << "\",\"completed\":" << (s.completed ? "true" : "false")
-              << ",\"states_visited\":[";
+              << ",\"world\":\"" << world_mode << "\",\"states_visited\":[";
     for (std::size_t i = 0; i < s.states_visited.size(); ++i) std::cout << (i ? "," : "") << '"' << s.states_visited[i] << '"';
-    std::cout << "],\"min_clearance_instruments_m\":" << s.clearance_instruments_m
-              << ",\"min_clearance_tissue_m\":" << s.clearance_tissue_m << ",\"goal_error_m\":" << s.goal_error_m
+    const auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
+    std::cout << "],\"min_clearance_instruments_m\":" << num(s.clearance_instruments_m)
+              << ",\"min_clearance_tissue_m\":" << num(s.clearance_tissue_m) << ",\"goal_error_m\":" << num(s.goal_error_m)
               << ",\"deadline_misses\":" << s.deadline_misses << "}" << std::endl;
     if (!s.completed) std::cerr << "trocar_planner: final state " << s.final_state << ": " << s.last_reason << "\n";
     ros::shutdown();

@@ -32,6 +32,11 @@ struct PlannerRunSummary {
 /// `out_dir`. `max_duration_s` < 0: until the task ends.
 PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s);
 
+/// The built-in scenario's commanded trocar, task goal and left-camera pose (W).
+Vec3 ScenarioTrocar();
+Vec3 ScenarioGoal();
+Pose3 ScenarioCameraPose();
+
 /// trocar's shipped dVRK PSM and tool files.
 std::string DefaultArmFile();
 std::string DefaultToolFile();

@@ -16,19 +16,14 @@
 #include <cmath>
 
 #include "convert.hpp"
+#include "node_params.hpp"
 #include "psm_model.hpp"
 #include "trocar/common/status.hpp"
 
 namespace {
 
 using trocar::Vec3;
-
-Vec3 VecParam(ros::NodeHandle& pn, const std::string& key, const Vec3& fallback) {
-  std::vector<double> v;
-  if (!pn.getParam(key, v)) return fallback;
-  if (v.size() != 3) throw trocar::InputError("~" + key + ": expected [x, y, z], got " + std::to_string(v.size()) + " numbers");
-  return {v[0], v[1], v[2]};
-}
+using trocar::roslink::VecParam;
 
 }  // namespace
 

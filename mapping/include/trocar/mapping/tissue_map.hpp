@@ -116,6 +116,12 @@ class TissueMap {
   static TissueMap ReadFull(std::istream& in, const TissueMapParams& params);
   void WriteBinary(std::ostream& out) const;
   void WriteFull(std::ostream& out) const;
+  /// The body of a `.bt` without its text header (OctoMap's writeBinaryData: what an
+  /// octomap_msgs/Octomap message with binary = true carries), and the map back from such a body
+  /// and its resolution (> 0). OctoMap's readBinary logs to stderr on every call; these do not,
+  /// for maps streamed at frame rate. ReadBinaryData throws trocar::Error for an unreadable body.
+  void WriteBinaryData(std::ostream& out) const;
+  static TissueMap ReadBinaryData(std::istream& in, double resolution_m);
 
   /// The wrapped tree (an octomap::OcTree*), for tests and tools that need OctoMap itself.
   [[nodiscard]] const void* octree() const;

@@ -1,0 +1,35 @@
+#pragma once
+// The nodes' private parameters that are vectors and poses (C++17: the nodes include ROS).
+
+#include <ros/node_handle.h>
+
+#include <string>
+#include <vector>
+
+#include "trocar/common/status.hpp"
+#include "trocar/common/types.hpp"
+
+namespace trocar::roslink {
+
+/// `~key` as [x, y, z] (m), or `fallback` when it is not set. Throws InputError naming the key.
+inline Vec3 VecParam(const ros::NodeHandle& pn, const std::string& key, const Vec3& fallback) {
+  std::vector<double> v;
+  if (!pn.getParam(key, v)) return fallback;
+  if (v.size() != 3) throw InputError("~" + key + ": expected [x, y, z], got " + std::to_string(v.size()) + " numbers");
+  return {v[0], v[1], v[2]};
+}
+
+/// `~key` as [x, y, z, qx, qy, qz, qw] (m; the quaternion is normalised), or `fallback`.
+inline Pose3 PoseParam(const ros::NodeHandle& pn, const std::string& key, const Pose3& fallback) {
+  std::vector<double> v;
+  if (!pn.getParam(key, v)) return fallback;
+  if (v.size() != 7) throw InputError("~" + key + ": expected [x, y, z, qx, qy, qz, qw], got " + std::to_string(v.size()) + " numbers");
+  const Eigen::Quaterniond q(v[6], v[3], v[4], v[5]);
+  if (!(q.norm() > 0.0)) throw InputError("~" + key + ": the quaternion is zero");
+  Pose3 T = Pose3::Identity();
+  T.linear() = q.normalized().toRotationMatrix();
+  T.translation() = Vec3(v[0], v[1], v[2]);
+  return T;
+}
+
+}  // namespace trocar::roslink
