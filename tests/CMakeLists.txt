@@ -95,7 +95,11 @@ endif()
 if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   trocar_add_unit_test(ros_tests
     SOURCES ros/convert_test.cpp
-    LIBS trocar_ros trocar::datasets opencv_imgproc opencv_imgcodecs)
+    LIBS trocar_ros trocar::datasets opencv_imgproc opencv_imgcodecs octomap)
+  # The planner node's world from topics (C++20: the scene and snapshots), against full rebuilds.
+  trocar_add_unit_test(ros_world_tests
+    SOURCES ros/topic_world_test.cpp
+    LIBS trocar_ros_psm trocar::mapping)
   # ROS 1 headers need C++17 (see pipelines/ros/CMakeLists.txt).
   set_source_files_properties(ros/convert_test.cpp ros/arm_bridge_test.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   # The arm bridge against the simulated PSM node, through a real roscore on loopback.

@@ -19,6 +19,10 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <fstream>
+#include <set>
+#include <sstream>
+
+#include <octomap/OcTree.h>
 
 #include "convert.hpp"
 #include "output_bag.hpp"
@@ -317,6 +321,116 @@ TEST(RosBag, RunOutputsReadBackFromTheOutputBag) {
   EXPECT_FALSE(fs::exists(dir / "bad.bag"));
   EXPECT_FALSE(fs::exists(dir / ".bad.tmp.bag"));
   fs::remove_all(dir);
+}
+
+// Tracks → MarkerArray → tracks over 200 seeded random sets (0–5 tracks, ids 0–40): what the planner
+// node reads is what the perception node had, to double precision (the velocity is the arrow's
+// end minus its start: 1e-12 m/s), and markers of another namespace are ignored.
+TEST(RosConvert, TrackMarkersRoundTrip) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> x(-0.2, 0.2), r(0.001, 0.006), v(-0.05, 0.05);
+  std::uniform_int_distribution<int> count(0, 5), id(0, 40);
+  for (int k = 0; k < 200; ++k) {
+    std::vector<mapping::InstrumentTrack> tracks;
+    std::set<int> used;
+    for (int n = count(rng); n > 0; --n) {
+      mapping::InstrumentTrack t;
+      do t.id = id(rng); while (!used.insert(t.id).second);
+      t.rcm_W = Vec3(x(rng), x(rng), x(rng));
+      t.tip_W = Vec3(x(rng), x(rng), x(rng));
+      t.radius_m = r(rng);
+      t.tip_velocity_W = Vec3(v(rng), v(rng), v(rng));
+      tracks.push_back(t);
+    }
+    visualization_msgs::MarkerArray m = TrackMarkers(tracks, "world", 12.5, "instruments");
+    visualization_msgs::Marker other = m.markers.back();
+    other.ns = "elsewhere";
+    other.id = 999;
+    m.markers.push_back(other);
+    std::vector<mapping::InstrumentTrack> back;
+    std::string problem;
+    ASSERT_TRUE(FromTrackMarkers(m, "instruments", &back, &problem)) << problem;
+    ASSERT_EQ(back.size(), tracks.size());
+    std::sort(tracks.begin(), tracks.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
+    for (std::size_t i = 0; i < tracks.size(); ++i) {
+      EXPECT_EQ(back[i].id, tracks[i].id);
+      EXPECT_LE((back[i].rcm_W - tracks[i].rcm_W).norm(), 1e-15);
+      EXPECT_LE((back[i].tip_W - tracks[i].tip_W).norm(), 1e-15);
+      EXPECT_DOUBLE_EQ(back[i].radius_m, tracks[i].radius_m);
+      EXPECT_LE((back[i].tip_velocity_W - tracks[i].tip_velocity_W).norm(), 1e-12);
+      EXPECT_DOUBLE_EQ(back[i].stamp_s, 12.5);
+    }
+  }
+}
+
+TEST(RosConvert, TrackMarkersWithAPartMissingAreNamed) {
+  mapping::InstrumentTrack t;
+  t.id = 3;
+  t.tip_W = Vec3(0.0, 0.0, 0.1);
+  visualization_msgs::MarkerArray m = TrackMarkers({t}, "world", 1.0, "instruments");
+  m.markers.pop_back();  // the velocity arrow
+  std::vector<mapping::InstrumentTrack> back;
+  std::string problem;
+  EXPECT_FALSE(FromTrackMarkers(m, "instruments", &back, &problem));
+  EXPECT_NE(problem.find("instruments/12"), std::string::npos) << problem;
+  EXPECT_THROW(TrackMarkers({mapping::InstrumentTrack{.id = -1}}, "world", 1.0, "instruments"), InputError);
+}
+
+// The tissue map's message against OctoMap itself: a tree of 2,000 seeded random hits and misses
+// goes through octomap_msgs/Octomap, binary (the stream of writeBinaryData, what octomap_msgs'
+// binaryMapToMsg carries) and full (writeData, fullMapToMsg); the tree read back has exactly the
+// original's occupied leaves (binary: its maximum-likelihood occupancy).
+TEST(RosConvert, OctomapMessageKeepsEveryOccupiedLeaf) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> x(-0.05, 0.05);
+  octomap::OcTree tree(0.002);
+  for (int i = 0; i < 2000; ++i) tree.updateNode(octomap::point3d(x(rng), x(rng), x(rng)), i % 3 != 0);
+  tree.updateInnerOccupancy();
+  const auto occupied = [](const octomap::OcTree& t) {
+    std::set<std::tuple<double, double, double, double>> s;
+    for (auto it = t.begin_leafs(); it != t.end_leafs(); ++it) {
+      if (t.isNodeOccupied(*it)) s.insert({it.getX(), it.getY(), it.getZ(), it.getSize()});
+    }
+    return s;
+  };
+  const auto expected = occupied(tree);
+  ASSERT_GT(expected.size(), 500u);
+  std::ostringstream bin;
+  tree.writeBinaryData(bin);
+  const octomap_msgs::Octomap m = ToOctomapMsg(bin.str(), tree.getResolution(), "world", 2.0);
+  EXPECT_TRUE(m.binary);
+  EXPECT_EQ(m.id, "OcTree");
+  EXPECT_EQ(m.resolution, 0.002);
+  std::ostringstream full;
+  tree.writeData(full);
+  octomap_msgs::Octomap mf = m;
+  mf.binary = false;
+  const std::string fs_ = full.str();
+  mf.data.assign(fs_.begin(), fs_.end());
+  for (const octomap_msgs::Octomap* msg : {&m, const_cast<const octomap_msgs::Octomap*>(&mf)}) {
+    std::string data, problem;
+    double res = 0.0;
+    ASSERT_TRUE(FromOctomapMsg(*msg, &data, &res, &problem)) << problem;
+    EXPECT_EQ(res, 0.002);
+    octomap::OcTree back(res);
+    std::istringstream in(data);
+    ASSERT_TRUE(back.readBinaryData(in));
+    EXPECT_EQ(occupied(back), expected) << (msg->binary ? "binary" : "full");
+  }
+  std::string data, problem;
+  double res = 0.0;
+  octomap_msgs::Octomap bad = m;
+  bad.id = "ColorOcTree";
+  EXPECT_FALSE(FromOctomapMsg(bad, &data, &res, &problem));
+  EXPECT_NE(problem.find("ColorOcTree"), std::string::npos) << problem;
+  bad = m;
+  bad.resolution = 0.0;
+  EXPECT_FALSE(FromOctomapMsg(bad, &data, &res, &problem));
+  EXPECT_NE(problem.find("resolution"), std::string::npos) << problem;
+  bad = m;
+  bad.data.resize(bad.data.size() / 3);
+  EXPECT_FALSE(FromOctomapMsg(bad, &data, &res, &problem));
+  EXPECT_NE(problem.find("cannot read"), std::string::npos) << problem;
 }
 
 }  // namespace
