@@ -105,6 +105,14 @@ void Scheduler::RunSimulated(double duration_s, const std::function<bool()>& sto
   }
 }
 
+bool SetThreadScheduling(int realtime_priority, int nice) noexcept {
+  if (nice != 0) (void)setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), nice);
+  if (realtime_priority <= 0) return false;
+  sched_param sp{};
+  sp.sched_priority = realtime_priority;
+  return pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
+}
+
 void Scheduler::RunWall(double duration_s, const std::function<bool()>& stop) {
   std::atomic<bool> done{false};
   std::mutex error_mu;
@@ -114,15 +122,8 @@ void Scheduler::RunWall(double duration_s, const std::function<bool()>& stop) {
   threads.reserve(loops_.size());
   for (std::size_t i = 0; i < loops_.size(); ++i) {
     threads.emplace_back([&, i] {
-      if (loops_[i].options.nice != 0) {
-        (void)setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), loops_[i].options.nice);
-      }
       LoopStats& s = stats_[i];
-      if (loops_[i].options.realtime_priority > 0) {
-        sched_param sp{};
-        sp.sched_priority = loops_[i].options.realtime_priority;
-        s.realtime = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp) == 0;
-      }
+      s.realtime = SetThreadScheduling(loops_[i].options.realtime_priority, loops_[i].options.nice);
       const double period = s.period_s;
       long k = 0;
       try {

@@ -60,14 +60,14 @@ add_executable(trocar_sim_psm_node src/sim_psm_node.cpp)
 set_source_files_properties(src/sim_psm_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 trocar_target_defaults(trocar_sim_psm_node)
 target_link_libraries(trocar_sim_psm_node PRIVATE trocar_ros trocar_ros_psm)
-install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 
 # The planner node: the task's planner threads driving the arm through the CRTK bridge.
 add_executable(trocar_planner_node src/planner_node.cpp)
 set_source_files_properties(src/planner_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 trocar_target_defaults(trocar_planner_node)
 target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm)
-install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 
 # The perception-and-mapping node, and the scenario's simulated endoscope as a node.
 foreach(_node perception sim_endoscope)
@@ -75,5 +75,15 @@ foreach(_node perception sim_endoscope)
   set_source_files_properties(src/${_node}_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   trocar_target_defaults(trocar_${_node}_node)
   target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm)
-  install(TARGETS trocar_${_node}_node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  install(TARGETS trocar_${_node}_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 endforeach()
+
+# trocar as a ROS package (package.xml, launch/, rviz/): the build tree, where the node binaries
+# are, is one (ROS_PACKAGE_PATH=<build>/pipelines/ros roslaunch trocar trocar.launch), and so is
+# the install (share/trocar, the nodes in lib/trocar where roslaunch and rosrun look for a
+# package's executables).
+configure_file(package.xml.in ${CMAKE_CURRENT_BINARY_DIR}/package.xml @ONLY)
+configure_file(launch/trocar.launch ${CMAKE_CURRENT_BINARY_DIR}/launch/trocar.launch COPYONLY)
+configure_file(rviz/trocar.rviz ${CMAKE_CURRENT_BINARY_DIR}/rviz/trocar.rviz COPYONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/package.xml DESTINATION ${CMAKE_INSTALL_DATADIR}/trocar)
+install(DIRECTORY launch rviz DESTINATION ${CMAKE_INSTALL_DATADIR}/trocar)

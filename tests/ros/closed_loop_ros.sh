@@ -6,7 +6,7 @@
 #   trocar_perception_node     stereo → segmentation → tissue map → tracked instruments, published
 #   trocar_planner_node        DTR / DS / map / arm threads and the task FSM, its world from the
 #                              perception node's topics, driving the PSM through the bridge
-#  1. The task ends in Depart, the true clearances (instruments; tissue outside the contact phases)
+#  1. Started by launch/trocar.launch, the task ends in Depart, the true clearances (instruments; tissue outside the contact phases)
 #     > 0, goal error < 2 mm.
 #  2. The bag the perception node recorded of what it saw reads back through the rosbag sequence
 #     reader into `trocar offline` (its first 40 frames).
@@ -26,22 +26,22 @@ stop() {
   for p in "$@"; do wait "$p" 2>/dev/null; done
 }
 
-# 1 and 2: the whole task through four nodes.
-"$bin/trocar_sim_psm_node" >"$work/psm1.log" 2>&1 & psm=$!
-"$bin/trocar_sim_endoscope_node" _out:="$work/truth1.json" >"$work/endoscope1.log" 2>&1 & endo=$!
-"$bin/trocar_perception_node" _record:="$work/seen.bag" >"$work/perception1.log" 2>&1 & perc=$!
-# Private parameters stay on the parameter server between runs: every run gives its own.
-timeout 200 "$bin/trocar_planner_node" _world:=topics _out:="$work/run1" >"$work/planner1.json" 2>"$work/planner1.err"; code=$?
-stop "$endo" "$perc" "$psm"
-echo "run 1: exit $code: $(cat "$work/planner1.json") truth: $(cat "$work/truth1.json" 2>/dev/null)"
-python3 - "$work/planner1.json" "$code" "$work/truth1.json" <<'PY' || fail=1
+# 1 and 2: the whole task through four nodes, started by the launch file (NODE_DIR is the build
+# tree's ROS package: package.xml, launch/, rviz/ beside the node binaries).
+ROS_PACKAGE_PATH=$bin timeout 200 roslaunch trocar trocar.launch out:="$work/run1" truth:="$work/truth1.json" \
+  record:="$work/seen.bag" >"$work/launch1.log" 2>&1; code=$?
+echo "run 1 (roslaunch): exit $code: $(grep -h '"final_state"' "$work/launch1.log") truth: $(cat "$work/truth1.json" 2>/dev/null)"
+python3 - "$work/run1/metrics.json" "$code" "$work/truth1.json" <<'PY' || fail=1
 import json, sys
-s = json.load(open(sys.argv[1])); code = int(sys.argv[2]); t = json.load(open(sys.argv[3]))
-ok = (code == 0 and s["final_state"] == "Depart" and s["world"] == "topics"
-      and s["states_visited"] == ["Appro", "Push", "Hold", "Release", "Depart"] and s["goal_error_m"] < 0.002
+try:
+    s = json.load(open(sys.argv[1])); code = int(sys.argv[2]); t = json.load(open(sys.argv[3]))
+except Exception as e:
+    print("FAIL ros_nodes_reach_depart: %s" % e); sys.exit(1)
+ok = (code == 0 and s["final_state"] == "Depart" and s["completed"] and s["world"] == "topics"
+      and s["states_visited"] == ["Idle", "Appro", "Push", "Hold", "Release", "Depart"] and s["goal_error_m"] < 0.002
       and t["min_clearance_instruments_m"] > 0 and t["min_clearance_tissue_free_m"] > 0 and "Depart" in t["states_heard"])
-print(("ok   " if ok else "FAIL ") + "ros_nodes_reach_depart: clearance instruments %.2f mm, tissue %.2f mm, goal error %.2f mm, %d deadline misses"
-      % (1e3 * t["min_clearance_instruments_m"], 1e3 * t["min_clearance_tissue_free_m"], 1e3 * s["goal_error_m"], s["deadline_misses"]))
+print(("ok   " if ok else "FAIL ") + "ros_nodes_reach_depart: %s; true clearance instruments %.2f mm, tissue %.2f mm; goal error %.2f mm; deadline misses %s"
+      % (s["final_state"], 1e3 * t["min_clearance_instruments_m"], 1e3 * t["min_clearance_tissue_free_m"], 1e3 * s["goal_error_m"], s["deadline_misses"]))
 sys.exit(0 if ok else 1)
 PY
 if [[ -s $work/seen.bag && ! -e $work/.seen.tmp.bag ]]; then

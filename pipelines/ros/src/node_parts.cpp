@@ -79,7 +79,7 @@ PerceptionModel::PerceptionModel(const StereoCalibration& calib, const Pose3& T_
 PerceptionModel::~PerceptionModel() = default;
 
 PerceptionOutput PerceptionModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
-                                          const Vec3& commanded_tip_W) {
+                                          const Vec3& commanded_tip_W, bool with_rcm_depth_map) {
   Impl& m = *impl_;
   const control::WorldModelReport rep =
       m.world.Process(left, right, stamp_s, Capsule{{m.trocar_W, commanded_tip_W}, m.shaft_radius_m}, &m.mailbox);
@@ -95,8 +95,10 @@ PerceptionOutput PerceptionModel::Process(const cv::Mat& left, const cv::Mat& ri
     out.map_data = data.str();
     out.map_resolution_m = m.world.tissue_map().resolution_m();
   }
-  const mapping::DepthMap dm = w->scene->ComputeDepthMap(m.spec);
-  out.rcm_depth_m = cv::Mat(dm.rows(), dm.cols(), CV_32F, const_cast<float*>(dm.data().data())).clone();
+  if (with_rcm_depth_map) {
+    const mapping::DepthMap dm = w->scene->ComputeDepthMap(m.spec);
+    out.rcm_depth_m = cv::Mat(dm.rows(), dm.cols(), CV_32F, const_cast<float*>(dm.data().data())).clone();
+  }
   return out;
 }
 
@@ -114,6 +116,8 @@ struct TopicWorld::Impl {
   double resolution_m = 0.0;
   std::unordered_set<std::uint64_t> voxels;  // the occupied finest voxels of the last map
   std::vector<Capsule> capsules;
+  std::vector<double> update_ms;
+  std::size_t voxel_count = 0;
   std::string map_data;  // the last map as given (its .bt is made once, at the end)
   double map_resolution_m = 0.0;
   control::WorldMailbox mailbox;
@@ -144,6 +148,7 @@ TopicWorld::~TopicWorld() = default;
 
 void TopicWorld::SetTissueMap(const std::string& data, double resolution_m) {
   Impl& m = *impl_;
+  const auto t0 = Clock::now();
   std::istringstream in(data);
   const mapping::TissueMap map = mapping::TissueMap::ReadBinaryData(in, resolution_m);
   const double res = map.resolution_m();
@@ -171,6 +176,18 @@ void TopicWorld::SetTissueMap(const std::string& data, double resolution_m) {
   std::lock_guard<std::mutex> lock(m.mu);
   m.map_data = data;
   m.map_resolution_m = resolution_m;
+  m.voxel_count = m.voxels.size();
+  m.update_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+}
+
+std::vector<double> TopicWorld::map_update_ms() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->update_ms;
+}
+
+std::size_t TopicWorld::voxels() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->voxel_count;
 }
 
 void TopicWorld::SetInstruments(std::vector<mapping::InstrumentTrack> tracks, double age_s) {

@@ -64,8 +64,10 @@ class PerceptionModel {
   PerceptionModel(const StereoCalibration& calib, const Pose3& T_W_C, int working_width, const Vec3& trocar_W,
                   const Vec3& goal_W);
   ~PerceptionModel();
-  /// One pair at `stamp_s`, the commanded tool's measured tip at `commanded_tip_W`.
-  PerceptionOutput Process(const cv::Mat& left, const cv::Mat& right, double stamp_s, const Vec3& commanded_tip_W);
+  /// One pair at `stamp_s`, the commanded tool's measured tip at `commanded_tip_W`; the RCM depth
+  /// map is cast only `with_rcm_depth_map` (a display's: the planner casts its own).
+  PerceptionOutput Process(const cv::Mat& left, const cv::Mat& right, double stamp_s, const Vec3& commanded_tip_W,
+                           bool with_rcm_depth_map);
   /// The stereo self-check, off the frame path (thread-safe against Process).
   void RunSelfCheck();
 
@@ -95,6 +97,9 @@ class TopicWorld {
   [[nodiscard]] control::WorldMailbox* mailbox();
   [[nodiscard]] std::string last_map_bt() const;
   [[nodiscard]] long snapshots() const;
+  /// The time SetTissueMap took per map (ms), and how many voxels the last one had.
+  [[nodiscard]] std::vector<double> map_update_ms() const;
+  [[nodiscard]] std::size_t voxels() const;
 
  private:
   struct Impl;

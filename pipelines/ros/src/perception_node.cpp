@@ -1,7 +1,7 @@
 // trocar_perception_node: the perception-and-mapping half of the paper's layout. Takes a stereo
 // endoscope's image pairs (sensor_msgs/Image, paired by header stamp within 5 ms) and their
-// CameraInfo, and where the commanded arm is (<ns>/measured_cp, so that its own tool is not an
-// obstacle); runs trocar's world model (stereo depth → segmentation → OctoMap tissue map →
+// CameraInfo, and where the commanded arm was when each pair was taken (<ns>/measured_cp by
+// stamp, so that its own tool is not an obstacle); runs trocar's world model (stereo depth → segmentation → OctoMap tissue map →
 // Embree scene → tracked instruments) on each pair and publishes
 //   /trocar/depth          sensor_msgs/Image 32FC1 (m, the left camera's rectified view)
 //   /trocar/rcm_depth_map  sensor_msgs/Image 32FC1 (m, the commanded tool's RCM depth map, DESIGN.md)
@@ -14,6 +14,7 @@
 // temporary file; empty: none). Exit 2 naming the parameter on bad input.
 #include <geometry_msgs/PoseStamped.h>
 #include <octomap_msgs/Octomap.h>
+#include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <rosbag/bag.h>
 #include <sensor_msgs/CameraInfo.h>
@@ -23,6 +24,8 @@
 #include <atomic>
 #include <cmath>
 #include <csignal>
+#include <deque>
+#include <mutex>
 #include <filesystem>
 #include <iostream>
 #include <optional>
@@ -33,6 +36,7 @@
 #include "node_parts.hpp"
 #include "node_params.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/control/scheduler.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 
 namespace {
@@ -49,8 +53,7 @@ int main(int argc, char** argv) {
   try {
     std::string left_topic = "/endoscope/left/image_raw", right_topic = "/endoscope/right/image_raw", record;
     int width = 320;
-    rl::ArmBridgeParams ap;
-    ap.command = false;
+    rl::ArmBridgeParams ap;  // its ns and timeout
     pn.param<std::string>("left", left_topic, left_topic);
     pn.param<std::string>("right", right_topic, right_topic);
     pn.param<std::string>("ns", ap.ns, ap.ns);
@@ -61,9 +64,48 @@ int main(int argc, char** argv) {
     const Vec3 trocar_W = rl::VecParam(pn, "trocar", rl::ScenarioTrocar());
     const Vec3 goal_W = rl::VecParam(pn, "goal", rl::ScenarioGoal());
     const trocar::Pose3 T_W_C = rl::PoseParam(pn, "T_W_C", rl::ScenarioCameraPose());
-    ap.model = rl::MakePsm(rl::DefaultArmFile(), rl::DefaultToolFile(), trocar_W, goal_W, none, 0.02, "trocar_perception")
-                   ->params();
-    rl::RosArmPort arm(ap);  // where the commanded tool is (a listener: no servo_cp)
+    const trocar::Pose3 T_W_base =
+        rl::MakePsm(rl::DefaultArmFile(), rl::DefaultToolFile(), trocar_W, goal_W, none, 0.02, "trocar_perception")
+            ->params()
+            .T_W_base;
+    // Where the commanded tool was when each image was taken: the arm's measured tips of the last
+    // 2 s by stamp, interpolated at the image's stamp. (The tip at processing time is up to a
+    // frame later: at 2 cm/s a 2 mm offset of the rod, whose silhouette's edges would then enter
+    // the map as tissue hugging the tool.) Measurements older than ~timeout before the image: no
+    // arm, the frame is skipped.
+    std::deque<std::pair<ros::Time, Vec3>> tips;
+    std::mutex tips_mu;
+    ros::NodeHandle arm_nh;
+    ros::CallbackQueue arm_queue;
+    arm_nh.setCallbackQueue(&arm_queue);
+    auto cp_sub = arm_nh.subscribe<geometry_msgs::PoseStamped>(ap.ns + "/measured_cp", 10,
+        [&](const geometry_msgs::PoseStamped::ConstPtr& msg) {
+          const Vec3 tip = (T_W_base * rl::FromPose(msg->pose)).translation();
+          std::lock_guard<std::mutex> lock(tips_mu);
+          if (!tips.empty() && msg->header.stamp <= tips.back().first) return;
+          tips.emplace_back(msg->header.stamp, tip);
+          while (tips.size() > 2 && (tips.back().first - tips.front().first).toSec() > 2.0) tips.pop_front();
+        }, ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
+    ros::AsyncSpinner arm_spinner(1, &arm_queue);
+    arm_spinner.start();
+    const auto tip_at = [&](const ros::Time& t, Vec3* tip) {
+      std::lock_guard<std::mutex> lock(tips_mu);
+      if (tips.empty() || (t - tips.back().first).toSec() > ap.timeout_s) return false;
+      if (t >= tips.back().first) {
+        *tip = tips.back().second;
+        return true;
+      }
+      for (std::size_t i = tips.size() - 1; i > 0; --i) {
+        const auto& [t0, p0] = tips[i - 1];
+        const auto& [t1, p1] = tips[i];
+        if (t >= t0) {
+          const double a = (t - t0).toSec() / (t1 - t0).toSec();
+          *tip = p0 + a * (p1 - p0);
+          return true;
+        }
+      }
+      return false;  // older than the history
+    };
 
     auto depth_pub = nh.advertise<sensor_msgs::Image>("/trocar/depth", 2);
     auto dm_pub = nh.advertise<sensor_msgs::Image>("/trocar/rcm_depth_map", 2);
@@ -106,19 +148,21 @@ int main(int argc, char** argv) {
         ++skipped;
         return;
       }
-      trocar::control::CartesianState m;
-      if (!arm.measured_cp(0.0, &m)) {
-        ROS_WARN_THROTTLE(5.0, "trocar_perception: no %s/measured_cp: frame skipped", ap.ns.c_str());
+      const ros::Time stamp = left->header.stamp;
+      Vec3 tip;
+      if (!tip_at(stamp, &tip)) {
+        ROS_WARN_THROTTLE(5.0, "trocar_perception: no %s/measured_cp near the image's stamp: frame skipped", ap.ns.c_str());
         ++skipped;
         return;
       }
-      const ros::Time stamp = left->header.stamp;
-      const rl::PerceptionOutput out = model->Process(l, r, (stamp - first).toSec(), m.T_W_tip.translation());
+      // The images for displays only when one listens (the planner needs the map and the tracks).
+      const rl::PerceptionOutput out =
+          model->Process(l, r, (stamp - first).toSec(), tip, dm_pub.getNumSubscribers() > 0);
       ++frames;
       if (!out.map_data.empty()) map_pub.publish(rl::ToOctomapMsg(out.map_data, out.map_resolution_m, "world", stamp.toSec()));
       inst_pub.publish(rl::TrackMarkers(out.tracks, "world", stamp.toSec(), "instruments"));
-      depth_pub.publish(rl::ToImage(out.depth_m, left->header.frame_id, stamp.toSec()));
-      dm_pub.publish(rl::ToImage(out.rcm_depth_m, "rcm", stamp.toSec()));
+      if (depth_pub.getNumSubscribers() > 0) depth_pub.publish(rl::ToImage(out.depth_m, left->header.frame_id, stamp.toSec()));
+      if (!out.rcm_depth_m.empty()) dm_pub.publish(rl::ToImage(out.rcm_depth_m, "rcm", stamp.toSec()));
       if (bag) {
         if (frames == 1) {
           bag->write("/stereo/left/camera_info", stamp, *li);
@@ -142,13 +186,17 @@ int main(int argc, char** argv) {
     // The stereo self-check off the frame path, every 0.75 s (every other run checks a frame).
     std::atomic<bool> stop{false};
     std::thread check([&] {
+      (void)trocar::control::SetThreadScheduling(0, 10);
       while (!stop.load()) {
         std::this_thread::sleep_for(std::chrono::milliseconds(750));
         std::lock_guard<std::mutex> lock(model_mu);
         if (model) model->RunSelfCheck();
       }
     });
-    ros::spin();  // the image callbacks (and the perception work) on this one thread
+    // The image callbacks (and the perception work) on this one thread, SCHED_FIFO 5 where allowed
+    // (below the planner's loops, above the simulators: as the closed loop's perception loop).
+    (void)trocar::control::SetThreadScheduling(5, 0);
+    ros::spin();
     stop.store(true);
     check.join();
     if (bag) {

@@ -71,7 +71,7 @@ int main(int argc, char** argv) {
       ros::NodeHandle wh;
       ros::CallbackQueue queue;
       wh.setCallbackQueue(&queue);
-      auto map_sub = wh.subscribe<octomap_msgs::Octomap>("/trocar/tissue_map", 2, [&](const octomap_msgs::Octomap::ConstPtr& m) {
+      auto map_sub = wh.subscribe<octomap_msgs::Octomap>("/trocar/tissue_map", 1, [&](const octomap_msgs::Octomap::ConstPtr& m) {
         std::string problem, data;
         double res = 0.0;
         if (!rl::FromOctomapMsg(*m, &data, &res, &problem)) {
@@ -85,7 +85,7 @@ int main(int argc, char** argv) {
         }
       });
       auto inst_sub = wh.subscribe<visualization_msgs::MarkerArray>(
-          "/trocar/instruments", 2, [&](const visualization_msgs::MarkerArray::ConstPtr& m) {
+          "/trocar/instruments", 1, [&](const visualization_msgs::MarkerArray::ConstPtr& m) {
             std::vector<trocar::mapping::InstrumentTrack> tracks;
             std::string problem;
             if (!rl::FromTrackMarkers(*m, "instruments", &tracks, &problem)) {

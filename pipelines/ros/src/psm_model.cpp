@@ -1,5 +1,6 @@
 #include "psm_model.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -102,7 +103,14 @@ PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, c
   sched.Run(control::ClockMode::kWall, cli::RunDuration(o, sc.task), [&] { return controller.finished(); });
   if (on_state) on_state(std::string(control::ToString(controller.state())));
   cli::CollectRunResult(sched, controller, world->last_map_bt(), wall0, &res);
-  cli::WriteClosedLoopOutputs(out_dir, o, res, "wall", {{"world", "topics"}, {"world_snapshots", world->snapshots()}});
+  std::vector<double> ms = world->map_update_ms();
+  std::sort(ms.begin(), ms.end());
+  const nlohmann::json update = ms.empty() ? nlohmann::json(nullptr)
+                                           : nlohmann::json{{"maps", ms.size()}, {"p50", ms[ms.size() / 2]},
+                                                            {"p90", ms[ms.size() * 9 / 10]}, {"max", ms.back()}};
+  cli::WriteClosedLoopOutputs(out_dir, o, res, "wall",
+                              {{"world", "topics"}, {"world_snapshots", world->snapshots()},
+                               {"world_map_update_ms", update}, {"world_voxels", world->voxels()}});
   PlannerRunSummary s = Summarize(res);
   s.clearance_instruments_m = s.clearance_tissue_m = NAN;  // the simulator's to measure
   return s;

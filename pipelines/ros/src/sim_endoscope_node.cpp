@@ -25,6 +25,7 @@
 #include "convert.hpp"
 #include "node_parts.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/control/scheduler.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 
 int main(int argc, char** argv) {
@@ -78,6 +79,9 @@ int main(int argc, char** argv) {
       double& c = contact ? min_tissue_contact : min_tissue_free;
       c = std::min(c, shot.clearance_tissue_m);
     });
+    // The simulator yields to the loop it feeds (the closed loop's camera is niced 15 too): it
+    // shares the machine with perception and the planner, which a real endoscope does not.
+    (void)trocar::control::SetThreadScheduling(0, 15);
     ros::spin();
     const auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
     std::string json = "{\"frames\":" + std::to_string(index) + ",\"min_clearance_instruments_m\":" + num(min_instruments) +

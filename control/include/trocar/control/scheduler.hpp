@@ -69,6 +69,12 @@ struct RealtimeMemory {
 /// Skipped under AddressSanitizer (its shadow memory is not to be locked). Never throws.
 RealtimeMemory PrepareRealtimeMemory() noexcept;
 
+/// The calling thread's scheduling as a wall-clock loop's (LoopOptions): niceness `nice` (0: left
+/// as it is), then SCHED_FIFO at `realtime_priority` (1–99; 0: the default scheduler) where the
+/// process may (root, or CAP_SYS_NICE). Returns whether SCHED_FIFO was granted. For the threads of
+/// a node that are no Scheduler loop (a ROS node's spin thread). Never throws.
+bool SetThreadScheduling(int realtime_priority, int nice) noexcept;
+
 /// Runs loops at fixed rates. Bodies get their nominal release time (s from the start) and must
 /// not throw (a body that throws ends the run with that exception rethrown by Run, after every
 /// thread stopped). Bodies of different loops must share data only through short critical
