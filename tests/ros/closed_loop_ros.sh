@@ -26,6 +26,19 @@ stop() {
   for p in "$@"; do wait "$p" 2>/dev/null; done
 }
 
+# 0: bad parameters are named, with exit 2 (and nothing recorded).
+bad() {  # name, expected stderr text, command...
+  local name=$1 want=$2; shift 2
+  timeout 30 "$@" >"$work/$name.out" 2>"$work/$name.err"; local c=$?
+  if [[ $c -eq 2 ]] && grep -q -- "$want" "$work/$name.err"; then echo "ok   $name"; else echo "FAIL $name: exit $c: $(cat "$work/$name.err")"; fail=1; fi
+}
+bad ros_planner_bad_world '~world' "$bin/trocar_planner_node" _world:=bogus
+bad ros_perception_bad_record 'its folder does not exist' "$bin/trocar_perception_node" _record:=/nonexistent/seen.bag
+bad ros_endoscope_bad_width '~width' "$bin/trocar_sim_endoscope_node" _width:=8
+# Private parameters stay on the parameter server between runs: every run gives its own.
+rosparam delete /trocar_planner >/dev/null 2>&1; rosparam delete /trocar_perception >/dev/null 2>&1
+rosparam delete /trocar_sim_endoscope >/dev/null 2>&1
+
 # 1 and 2: the whole task through four nodes, started by the launch file (NODE_DIR is the build
 # tree's ROS package: package.xml, launch/, rviz/ beside the node binaries).
 ROS_PACKAGE_PATH=$bin timeout 200 roslaunch trocar trocar.launch out:="$work/run1" truth:="$work/truth1.json" \

@@ -373,7 +373,8 @@ TEST(RosConvert, TrackMarkersWithAPartMissingAreNamed) {
   std::string problem;
   EXPECT_FALSE(FromTrackMarkers(m, "instruments", &back, &problem));
   EXPECT_NE(problem.find("instruments/12"), std::string::npos) << problem;
-  EXPECT_THROW(TrackMarkers({mapping::InstrumentTrack{.id = -1}}, "world", 1.0, "instruments"), InputError);
+  t.id = -1;
+  EXPECT_THROW(TrackMarkers({t}, "world", 1.0, "instruments"), InputError);
 }
 
 // The tissue map's message against OctoMap itself: a tree of 2,000 seeded random hits and misses

@@ -122,6 +122,9 @@ int main(int argc, char** argv) {
     std::filesystem::path bag_tmp;
     if (!record.empty()) {
       const std::filesystem::path p(record);
+      if (p.has_parent_path() && !std::filesystem::is_directory(p.parent_path())) {
+        throw trocar::InputError("~record: " + record + ": its folder does not exist");
+      }
       bag_tmp = p.parent_path() / ("." + p.stem().string() + ".tmp" + p.extension().string());
       bag.emplace();
       bag->open(bag_tmp.string(), rosbag::bagmode::Write);
@@ -209,5 +212,8 @@ int main(int argc, char** argv) {
   } catch (const trocar::InputError& e) {
     std::cerr << "trocar_perception: " << e.what() << "\n";
     return 2;
+  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
+    std::cerr << "trocar_perception: " << e.what() << "\n";
+    return 1;
   }
 }

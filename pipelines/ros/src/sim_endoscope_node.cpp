@@ -105,5 +105,8 @@ int main(int argc, char** argv) {
   } catch (const trocar::InputError& e) {
     std::cerr << "trocar_sim_endoscope: " << e.what() << "\n";
     return 2;
+  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
+    std::cerr << "trocar_sim_endoscope: " << e.what() << "\n";
+    return 1;
   }
 }

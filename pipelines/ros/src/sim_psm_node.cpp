@@ -81,6 +81,9 @@ int main(int argc, char** argv) {
   } catch (const trocar::InputError& e) {
     std::cerr << "trocar_sim_psm: " << e.what() << "\n";
     return 2;
+  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
+    std::cerr << "trocar_sim_psm: " << e.what() << "\n";
+    return 1;
   }
   return 0;
 }
