@@ -297,7 +297,7 @@ void TaskController::StepLocal(double t_s) noexcept {
     local_phase_ = c.phase;
     if (c.mode == Mode::kSpline || c.mode == Mode::kStraight) local_.Reset(t_s, local_tip_, Vec3::Zero(), c.target);
     // In contact (Push, Hold, Release) the push depth bounds the tip, evasions included.
-    if (c.state == TaskState::kPush || c.state == TaskState::kHold || c.state == TaskState::kRelease) {
+    if (IsContactState(c.state)) {
       local_.SetDepthLimit(params_.goal_W, normal_W_, params_.push_depth_m);
     } else {
       local_.ClearDepthLimit();

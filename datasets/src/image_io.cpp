@@ -65,6 +65,14 @@ void WriteColourPng(const std::filesystem::path& path, int rows, int cols,
   if (!cv::imwrite(path.string(), colour)) throw Error(path.string() + ": cannot write PNG");
 }
 
+std::filesystem::path TemporaryPathFor(const std::filesystem::path& target) {
+  std::filesystem::path tmp = target;
+  std::string name(".");  // appended, not concatenated: GCC 12 warns falsely (-Wrestrict) on the latter
+  name.append(target.stem().string()).append(".tmp").append(target.extension().string());
+  tmp.replace_filename(name);
+  return tmp;
+}
+
 void WriteAllOrNothing(
     const std::vector<std::pair<std::filesystem::path,
                                 std::function<void(const std::filesystem::path&)>>>& outputs) {
@@ -75,13 +83,8 @@ void WriteAllOrNothing(
   };
   try {
     for (const auto& [target, write] : outputs) {
-      // Keep the extension last: encoders pick the format from it.
-      std::filesystem::path tmp = target;
-      std::string name(".");
-      name.append(target.stem().string()).append(".tmp").append(target.extension().string());
-      tmp.replace_filename(name);
-      temps.push_back(tmp);
-      write(tmp);
+      temps.push_back(TemporaryPathFor(target));
+      write(temps.back());
     }
     for (std::size_t k = 0; k < outputs.size(); ++k) {
       std::filesystem::rename(temps[k], outputs[k].first);

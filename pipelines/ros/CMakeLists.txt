@@ -66,7 +66,7 @@ install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/
 add_executable(trocar_planner_node src/planner_node.cpp)
 set_source_files_properties(src/planner_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 trocar_target_defaults(trocar_planner_node)
-target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm)
+target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm nlohmann_json::nlohmann_json)
 install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 
 # The perception-and-mapping node, and the scenario's simulated endoscope as a node.
@@ -74,7 +74,7 @@ foreach(_node perception sim_endoscope)
   add_executable(trocar_${_node}_node src/${_node}_node.cpp)
   set_source_files_properties(src/${_node}_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   trocar_target_defaults(trocar_${_node}_node)
-  target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm)
+  target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm nlohmann_json::nlohmann_json)
   install(TARGETS trocar_${_node}_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 endforeach()
 

@@ -139,8 +139,7 @@ void CollectRunResult(const control::Scheduler& sched, const control::TaskContro
   if (res->phase_errors.empty()) res->goal_error_m = NAN;
   for (const FrameRecord& f : res->frames) {
     res->min_clearance_instruments_m = std::min(res->min_clearance_instruments_m, f.clearance_instruments_m);
-    const bool contact = f.state == TaskState::kPush || f.state == TaskState::kHold || f.state == TaskState::kRelease;
-    double& c = contact ? res->min_clearance_tissue_contact_m : res->min_clearance_tissue_free_m;
+    double& c = control::IsContactState(f.state) ? res->min_clearance_tissue_contact_m : res->min_clearance_tissue_free_m;
     c = std::min(c, f.clearance_tissue_m);
   }
   res->last_depth_map = controller.depth_map();
@@ -176,12 +175,15 @@ control::TaskControllerParams TaskParamsFor(const datasets::TaskSpec& t, double 
   return p;
 }
 
-SimulatedEndoscope::SimulatedEndoscope(const datasets::Scenario& sc) : sc_(sc), ci_(sc.instruments.size()), renderer_(sc) {
+std::size_t CommandedIndex(const datasets::Scenario& sc, const std::string& who) {
   for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
-    if (sc.instruments[i].name == sc.task.commanded_instrument) ci_ = i;
+    if (sc.instruments[i].name == sc.task.commanded_instrument) return i;
   }
-  if (ci_ == sc.instruments.size()) throw InputError("scenario: task.commanded_instrument names no instrument");
+  throw InputError(who + ": task.commanded_instrument names no instrument");
 }
+
+SimulatedEndoscope::SimulatedEndoscope(const datasets::Scenario& sc)
+    : sc_(sc), ci_(CommandedIndex(sc, "scenario")), renderer_(sc) {}
 
 Vec3 SimulatedEndoscope::first_tip_W() const { return renderer_.ScriptedStates(0.0)[ci_].tip_W; }
 

@@ -90,6 +90,10 @@ struct ClosedLoopResult {
   control::RealtimeMemory realtime_memory;  ///< wall clock: what PrepareRealtimeMemory did
 };
 
+/// The index of the scenario's commanded instrument (task.commanded_instrument). Throws
+/// InputError naming `who` when it names none.
+std::size_t CommandedIndex(const datasets::Scenario& sc, const std::string& who);
+
 /// The scenario's endoscope as the closed loop's camera: renders the scene with the commanded
 /// instrument at the arm's measured tip (its wrist straight) and takes the true clearances of
 /// that instant (the FrameRecord's). `sc` as rendered (its endoscope size set). Used by

@@ -221,11 +221,7 @@ OfflineTask DeriveTask(const fs::path& sequence, int working_width, const Stereo
 }
 
 OfflineTask ScenarioTask(const datasets::Scenario& sc, const std::string& source, const datasets::StereoFrame& f0) {
-  std::size_t ci = sc.instruments.size();
-  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
-    if (sc.instruments[i].name == sc.task.commanded_instrument) ci = i;
-  }
-  if (ci == sc.instruments.size()) throw InputError(source + ": task.commanded_instrument names no instrument");
+  const std::size_t ci = CommandedIndex(sc, source);
   const datasets::InstrumentSpec& tool = sc.instruments[ci];
   OfflineTask t;
   t.name = sc.name;

@@ -94,6 +94,12 @@ int TaskExitCode(const char* command, const ClosedLoopResult& r) {
 std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.planned, "status"); }
 std::string ExecutedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.executed, "command"); }
 
+nlohmann::json QuantileSummary(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const auto q = [&](double p) { return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)]; };
+  return nlohmann::json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
+}
+
 nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptions& o, const ClosedLoopResult& r,
                                       const std::string& clock, const nlohmann::json& extra_metrics,
                                       const std::string& extra_html) {
@@ -133,9 +139,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
     for (const auto& f : r.frames) {
       if (f.perceived) v.push_back(get(f.perception.timings));
     }
-    std::sort(v.begin(), v.end());
-    const auto q = [&](double p) { return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)]; };
-    return json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
+    return QuantileSummary(std::move(v));
   };
   m["perception_ms"] = {{"depth", perc([](const auto& t) { return t.depth_ms; })},
                         {"segment", perc([](const auto& t) { return t.segment_ms; })},

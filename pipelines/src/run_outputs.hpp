@@ -7,6 +7,7 @@
 #include <chrono>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include "closed_loop.hpp"
 
@@ -35,6 +36,10 @@ nlohmann::json WriteClosedLoopOutputs(const std::filesystem::path& dir, const Cl
                                       const ClosedLoopResult& result, const std::string& clock,
                                       const nlohmann::json& extra_metrics = nlohmann::json::object(),
                                       const std::string& extra_html = "");
+
+/// {"p50", "p90", "max"} of `values` (nearest rank; all 0 when empty): how metrics.json summarises
+/// a timing.
+nlohmann::json QuantileSummary(std::vector<double> values);
 
 /// The exit code of a closed-loop job: kExitOk when the task completed, else kExitFailure with
 /// the final state and its reason on stderr ("trocar demo: the task did not complete: ...").

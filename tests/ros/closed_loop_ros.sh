@@ -35,9 +35,12 @@ bad() {  # name, expected stderr text, command...
 bad ros_planner_bad_world '~world' "$bin/trocar_planner_node" _world:=bogus
 bad ros_perception_bad_record 'its folder does not exist' "$bin/trocar_perception_node" _record:=/nonexistent/seen.bag
 bad ros_endoscope_bad_width '~width' "$bin/trocar_sim_endoscope_node" _width:=8
-# Private parameters stay on the parameter server between runs: every run gives its own.
-rosparam delete /trocar_planner >/dev/null 2>&1; rosparam delete /trocar_perception >/dev/null 2>&1
-rosparam delete /trocar_sim_endoscope >/dev/null 2>&1
+# Private parameters stay on the parameter server between runs (a launch's `out` would be the
+# next run's too): every run starts without any.
+clear_params() {
+  for n in trocar_planner trocar_perception trocar_sim_endoscope trocar_sim_psm; do rosparam delete "/$n" >/dev/null 2>&1; done
+}
+clear_params
 
 # 1 and 2: the whole task through four nodes, started by the launch file (NODE_DIR is the build
 # tree's ROS package: package.xml, launch/, rviz/ beside the node binaries).
@@ -69,6 +72,7 @@ else
 fi
 
 # 3: the arm dies 6 s in (the planner's in-process world: the bridge alone is under test).
+clear_params
 "$bin/trocar_sim_psm_node" >"$work/psm2.log" 2>&1 & psm=$!
 timeout 200 "$bin/trocar_planner_node" _world:=in_process _out:="$work/run2" >"$work/planner2.json" 2>"$work/planner2.err" & planner_pid=$!
 sleep 6
@@ -89,6 +93,7 @@ sys.exit(0 if ok else 1)
 PY
 
 # 4: perception dies 8 s in: the planner's world goes stale.
+clear_params
 "$bin/trocar_sim_psm_node" >"$work/psm3.log" 2>&1 & psm=$!
 "$bin/trocar_sim_endoscope_node" >"$work/endoscope3.log" 2>&1 & endo=$!
 "$bin/trocar_perception_node" >"$work/perception3.log" 2>&1 & perc=$!

@@ -3,6 +3,8 @@
 
 #include <ros/node_handle.h>
 
+#include <exception>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -10,6 +12,21 @@
 #include "trocar/common/types.hpp"
 
 namespace trocar::roslink {
+
+/// A node's main body, its errors as trocar's commands give them: bad input (InputError) exit 2,
+/// anything else (I/O: a bag, an output folder; ROS) exit 1, each as "who: what" on stderr.
+template <typename Body>
+int RunNode(const char* who, Body&& body) {
+  try {
+    return body();
+  } catch (const InputError& e) {
+    std::cerr << who << ": " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << who << ": " << e.what() << "\n";
+    return 1;
+  }
+}
 
 /// `~key` as [x, y, z] (m), or `fallback` when it is not set. Throws InputError naming the key.
 inline Vec3 VecParam(const ros::NodeHandle& pn, const std::string& key, const Vec3& fallback) {

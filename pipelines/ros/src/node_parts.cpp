@@ -19,15 +19,8 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// The closed loop's defaults (cli::ClosedLoopOptions): the nodes run the same set-up.
-constexpr double kMapResolutionM = 0.002;
-
-const datasets::InstrumentSpec& Commanded(const datasets::Scenario& sc) {
-  for (const auto& i : sc.instruments) {
-    if (i.name == sc.task.commanded_instrument) return i;
-  }
-  throw InputError("scenario: task.commanded_instrument names no instrument");
-}
+// The closed loop's map resolution (cli::ClosedLoopOptions): the nodes run the same set-up.
+const double kMapResolutionM = cli::ClosedLoopOptions{}.map_resolution_m;
 
 }  // namespace
 
@@ -58,7 +51,7 @@ struct PerceptionModel::Impl {
   Impl(const StereoCalibration& calib, const Pose3& T_W_C, int width, const Vec3& trocar, const Vec3& goal)
       : world(calib, T_W_C, cli::ClosedLoopWorldParams(width, kMapResolutionM, trocar)), trocar_W(trocar) {
     const datasets::Scenario sc = datasets::DefaultScenario();
-    const datasets::InstrumentSpec& tool = Commanded(sc);
+    const datasets::InstrumentSpec& tool = sc.instruments[cli::CommandedIndex(sc, "scenario")];
     shaft_radius_m = tool.shaft_radius_m;
     spec = cli::TaskParamsFor(sc.task, shaft_radius_m, kMapResolutionM).map;
     spec.rcm_W = trocar;
@@ -113,7 +106,6 @@ struct TopicWorld::Impl {
   }
   mapping::RaycastSceneParams params;
   std::unique_ptr<mapping::RaycastScene> scene;
-  double resolution_m = 0.0;
   std::unordered_set<std::uint64_t> voxels;  // the occupied finest voxels of the last map
   std::vector<Capsule> capsules;
   std::vector<double> update_ms;
@@ -156,7 +148,7 @@ void TopicWorld::SetTissueMap(const std::string& data, double resolution_m) {
   const std::vector<mapping::VoxelBox> boxes = map.OccupiedVoxels();
   now.reserve(boxes.size());
   for (const mapping::VoxelBox& b : boxes) now.insert(Key(b.centre_W, res));
-  if (!m.scene || res != m.resolution_m) {
+  if (!m.scene || res != m.map_resolution_m) {  // (map_resolution_m: written by this thread only)
     m.scene = std::make_unique<mapping::RaycastScene>(m.params);
     m.scene->SetVoxels(boxes);
     m.scene->SetCapsules(m.capsules);
@@ -171,7 +163,6 @@ void TopicWorld::SetTissueMap(const std::string& data, double resolution_m) {
     }
     if (!changes.empty()) m.scene->ApplyVoxelChanges(changes, res);
   }
-  m.resolution_m = res;
   m.voxels = std::move(now);
   std::lock_guard<std::mutex> lock(m.mu);
   m.map_data = data;

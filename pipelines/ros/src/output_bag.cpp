@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "bag_io.hpp"
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
@@ -81,11 +82,7 @@ OutputBagCounts WriteOutputBag(const fs::path& run_dir, const fs::path& bag, dou
   // Written whole: datasets::WriteAllOrNothing removes the temporary file on any failure.
   datasets::WriteAllOrNothing({{bag, [&](const fs::path& tmp) {
     rosbag::Bag out;
-    try {
-      out.open(tmp.string(), rosbag::bagmode::Write);
-    } catch (const std::exception& e) {
-      throw InputError(bag.string() + ": cannot write (" + e.what() + ")");
-    }
+    OpenBagForWriting(&out, tmp, bag);
     std::vector<fs::path> frames;
     if (fs::is_directory(run_dir / "frames")) {
       for (const auto& e : fs::directory_iterator(run_dir / "frames")) {

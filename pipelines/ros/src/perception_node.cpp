@@ -16,6 +16,7 @@
 #include <octomap_msgs/Octomap.h>
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
+#include <nlohmann/json.hpp>
 #include <rosbag/bag.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
@@ -32,8 +33,10 @@
 #include <thread>
 
 #include "arm_bridge.hpp"
+#include "bag_io.hpp"
 #include "convert.hpp"
 #include "node_parts.hpp"
+#include "rosbag_sequence.hpp"
 #include "node_params.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/control/scheduler.hpp"
@@ -50,7 +53,7 @@ int main(int argc, char** argv) {
   ros::init(argc, argv, "trocar_perception");
   std::signal(SIGTERM, [](int) { ros::requestShutdown(); });
   ros::NodeHandle nh, pn("~");
-  try {
+  return trocar::roslink::RunNode("trocar_perception", [&]() -> int {
     std::string left_topic = "/endoscope/left/image_raw", right_topic = "/endoscope/right/image_raw", record;
     int width = 320;
     rl::ArmBridgeParams ap;  // its ns and timeout
@@ -125,16 +128,17 @@ int main(int argc, char** argv) {
       if (p.has_parent_path() && !std::filesystem::is_directory(p.parent_path())) {
         throw trocar::InputError("~record: " + record + ": its folder does not exist");
       }
-      bag_tmp = p.parent_path() / ("." + p.stem().string() + ".tmp" + p.extension().string());
+      bag_tmp = trocar::datasets::TemporaryPathFor(p);
       bag.emplace();
-      bag->open(bag_tmp.string(), rosbag::bagmode::Write);
+      rl::OpenBagForWriting(&*bag, bag_tmp, p);
     }
+    const double pair_tolerance_s = rl::RosbagOptions{}.pair_tolerance_s;  // a bag's pairing, 5 ms
     const std::string left_info = left_topic.substr(0, left_topic.rfind('/')) + "/camera_info";
     const std::string right_info = right_topic.substr(0, right_topic.rfind('/')) + "/camera_info";
 
     const auto process = [&] {
       if (!left || !right || !li || !ri) return;
-      if (std::abs((left->header.stamp - right->header.stamp).toSec()) > 0.005) return;  // not a pair (yet)
+      if (std::abs((left->header.stamp - right->header.stamp).toSec()) > pair_tolerance_s) return;  // not a pair (yet)
       if (left->header.stamp <= last_processed) return;
       last_processed = left->header.stamp;
       {
@@ -206,14 +210,9 @@ int main(int argc, char** argv) {
       bag->close();
       std::filesystem::rename(bag_tmp, record);
     }
-    std::cout << "{\"frames\":" << frames << ",\"skipped\":" << skipped << (record.empty() ? "" : ",\"record\":\"" + record + "\"")
-              << "}" << std::endl;
+    nlohmann::json summary{{"frames", frames}, {"skipped", skipped}};
+    if (!record.empty()) summary["record"] = record;
+    std::cout << summary.dump() << std::endl;
     return 0;
-  } catch (const trocar::InputError& e) {
-    std::cerr << "trocar_perception: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
-    std::cerr << "trocar_perception: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }

@@ -15,6 +15,7 @@
 #include <octomap_msgs/Octomap.h>
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
+#include <nlohmann/json.hpp>
 #include <std_msgs/String.h>
 #include <visualization_msgs/MarkerArray.h>
 
@@ -24,6 +25,7 @@
 #include "arm_bridge.hpp"
 #include "convert.hpp"
 #include "node_parts.hpp"
+#include "node_params.hpp"
 #include "psm_model.hpp"
 #include "trocar/common/status.hpp"
 
@@ -32,7 +34,7 @@ namespace rl = trocar::roslink;
 int main(int argc, char** argv) {
   ros::init(argc, argv, "trocar_planner", ros::init_options::NoSigintHandler);
   ros::NodeHandle nh, pn("~");
-  try {
+  return trocar::roslink::RunNode("trocar_planner", [&]() -> int {
     rl::ArmBridgeParams p;
     std::string out = "planner_out", world_mode = "topics";
     double wait = 20.0, max_duration = -1.0;
@@ -104,21 +106,19 @@ int main(int argc, char** argv) {
       s = rl::RunPlannerOnTopics(&arm, &world, out, max_duration, on_state);
       spinner.stop();
     }
-    std::cout << "{\"final_state\":\"" << s.final_state << "\",\"completed\":" << (s.completed ? "true" : "false")
-              << ",\"world\":\"" << world_mode << "\",\"states_visited\":[";
-    for (std::size_t i = 0; i < s.states_visited.size(); ++i) std::cout << (i ? "," : "") << '"' << s.states_visited[i] << '"';
-    const auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
-    std::cout << "],\"min_clearance_instruments_m\":" << num(s.clearance_instruments_m)
-              << ",\"min_clearance_tissue_m\":" << num(s.clearance_tissue_m) << ",\"goal_error_m\":" << num(s.goal_error_m)
-              << ",\"deadline_misses\":" << s.deadline_misses << "}" << std::endl;
+    // NaN (not measured here, or no phase reached) is written as null.
+    std::cout << nlohmann::json{{"final_state", s.final_state},
+                                {"completed", s.completed},
+                                {"world", world_mode},
+                                {"states_visited", s.states_visited},
+                                {"min_clearance_instruments_m", s.clearance_instruments_m},
+                                {"min_clearance_tissue_m", s.clearance_tissue_m},
+                                {"goal_error_m", s.goal_error_m},
+                                {"deadline_misses", s.deadline_misses}}
+                     .dump()
+              << std::endl;
     if (!s.completed) std::cerr << "trocar_planner: final state " << s.final_state << ": " << s.last_reason << "\n";
     ros::shutdown();
     return s.completed ? 0 : 1;
-  } catch (const trocar::InputError& e) {
-    std::cerr << "trocar_planner: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
-    std::cerr << "trocar_planner: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }

@@ -1,6 +1,5 @@
 #include "psm_model.hpp"
 
-#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -17,10 +16,7 @@ std::string DefaultToolFile() { return std::string(TROCAR_DATA_DIR) + "/dvrk/too
 
 Vec3 ScenarioTrocar() {
   const datasets::Scenario sc = datasets::DefaultScenario();
-  for (const auto& i : sc.instruments) {
-    if (i.name == sc.task.commanded_instrument) return i.trocar_W;
-  }
-  throw InputError("scenario: task.commanded_instrument names no instrument");
+  return sc.instruments[cli::CommandedIndex(sc, "scenario")].trocar_W;
 }
 Vec3 ScenarioGoal() { return datasets::DefaultScenario().task.goal_W; }
 Pose3 ScenarioCameraPose() { return datasets::SyntheticRenderer(datasets::DefaultScenario()).T_W_C(); }
@@ -31,7 +27,7 @@ std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, c
   const datasets::Scenario sc = datasets::DefaultScenario();
   if (!trocar_W.allFinite()) trocar_W = ScenarioTrocar();
   if (!goal_W.allFinite()) goal_W = sc.task.goal_W;
-  if (!tip0_W.allFinite()) tip0_W = datasets::SyntheticRenderer(sc).ScriptedStates(0.0)[0].tip_W;
+  if (!tip0_W.allFinite()) tip0_W = cli::SimulatedEndoscope(sc).first_tip_W();
   return cli::MakeSimulatedPsm(arm_file, tool_file, trocar_W, goal_W, tip0_W, latency_s, who);
 }
 
@@ -82,10 +78,7 @@ PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, c
   cli::ClosedLoopOptions o = PlannerOptions(arm, max_duration_s);
   o.keep_frame_every = 0;
   const datasets::Scenario& sc = o.scenario;
-  double shaft_radius_m = NAN;
-  for (const auto& i : sc.instruments) {
-    if (i.name == sc.task.commanded_instrument) shaft_radius_m = i.shaft_radius_m;
-  }
+  const double shaft_radius_m = sc.instruments[cli::CommandedIndex(sc, "scenario")].shaft_radius_m;
   control::TaskController controller(cli::TaskParamsFor(sc.task, shaft_radius_m, o.map_resolution_m), arm,
                                      world->mailbox());
   cli::ClosedLoopResult res = cli::StartResult(controller, sc.task);
@@ -103,11 +96,9 @@ PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, c
   sched.Run(control::ClockMode::kWall, cli::RunDuration(o, sc.task), [&] { return controller.finished(); });
   if (on_state) on_state(std::string(control::ToString(controller.state())));
   cli::CollectRunResult(sched, controller, world->last_map_bt(), wall0, &res);
-  std::vector<double> ms = world->map_update_ms();
-  std::sort(ms.begin(), ms.end());
-  const nlohmann::json update = ms.empty() ? nlohmann::json(nullptr)
-                                           : nlohmann::json{{"maps", ms.size()}, {"p50", ms[ms.size() / 2]},
-                                                            {"p90", ms[ms.size() * 9 / 10]}, {"max", ms.back()}};
+  const std::vector<double> ms = world->map_update_ms();
+  nlohmann::json update = cli::QuantileSummary(ms);
+  update["maps"] = ms.size();
   cli::WriteClosedLoopOutputs(out_dir, o, res, "wall",
                               {{"world", "topics"}, {"world_snapshots", world->snapshots()},
                                {"world_map_update_ms", update}, {"world_voxels", world->voxels()}});

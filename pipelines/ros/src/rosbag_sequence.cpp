@@ -11,6 +11,7 @@
 #include <map>
 #include <optional>
 
+#include "bag_io.hpp"
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
@@ -227,11 +228,7 @@ long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool com
   // Written whole: datasets::WriteAllOrNothing removes the temporary file on any failure.
   datasets::WriteAllOrNothing({{bag, [&](const fs::path& tmp) {
     rosbag::Bag out;
-    try {
-      out.open(tmp.string(), rosbag::bagmode::Write);
-    } catch (const std::exception& e) {
-      throw InputError(bag.string() + ": cannot write (" + e.what() + ")");
-    }
+    OpenBagForWriting(&out, tmp, bag);
     sensor_msgs::CameraInfo li, ri;
     ToCameraInfo(seq->calibration(), "stereo_left", "stereo_right", &li, &ri);
     datasets::StereoFrame f;

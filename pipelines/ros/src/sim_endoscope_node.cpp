@@ -11,6 +11,7 @@
 // Private parameters: ~ns (/PSM2), ~width (px, 320: the working width of the closed loop),
 // ~out (empty: no summary). Exit 2 naming the parameter on bad input.
 #include <ros/ros.h>
+#include <nlohmann/json.hpp>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
 #include <std_msgs/String.h>
@@ -24,8 +25,10 @@
 #include "arm_bridge.hpp"
 #include "convert.hpp"
 #include "node_parts.hpp"
+#include "node_params.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/control/scheduler.hpp"
+#include "trocar/control/task_fsm.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 
 int main(int argc, char** argv) {
@@ -33,7 +36,7 @@ int main(int argc, char** argv) {
   std::signal(SIGTERM, [](int) { ros::requestShutdown(); });
   ros::NodeHandle nh, pn("~");
   namespace rl = trocar::roslink;
-  try {
+  return trocar::roslink::RunNode("trocar_sim_endoscope", [&]() -> int {
     int width = 320;
     std::string out;
     rl::ArmBridgeParams ap;
@@ -53,11 +56,15 @@ int main(int argc, char** argv) {
     auto rp = nh.advertise<sensor_msgs::Image>("/endoscope/right/image_raw", 1);
     auto lip = nh.advertise<sensor_msgs::CameraInfo>("/endoscope/left/camera_info", 1, true);
     auto rip = nh.advertise<sensor_msgs::CameraInfo>("/endoscope/right/camera_info", 1, true);
-    std::string state = "Idle";
-    std::set<std::string> states{state};
+    std::set<std::string> states{std::string(trocar::control::ToString(trocar::control::TaskState::kIdle))};
+    bool contact = false;  // the state heard last is one of the contact phases
     auto ss = nh.subscribe<std_msgs::String>("/trocar/fsm_state", 10, [&](const std_msgs::String::ConstPtr& m) {
-      state = m->data;
-      states.insert(state);
+      states.insert(m->data);
+      contact = false;
+      for (int k = 0; k < trocar::control::kNumTaskStates; ++k) {
+        const auto s = static_cast<trocar::control::TaskState>(k);
+        if (trocar::control::ToString(s) == m->data) contact = trocar::control::IsContactState(s);
+      }
     });
     double min_instruments = INFINITY, min_tissue_free = INFINITY, min_tissue_contact = INFINITY;
     long index = 0;
@@ -75,7 +82,6 @@ int main(int argc, char** argv) {
       lip.publish(li);
       rip.publish(ri);
       min_instruments = std::min(min_instruments, shot.clearance_instruments_m);
-      const bool contact = state == "Push" || state == "Hold" || state == "Release";
       double& c = contact ? min_tissue_contact : min_tissue_free;
       c = std::min(c, shot.clearance_tissue_m);
     });
@@ -83,16 +89,14 @@ int main(int argc, char** argv) {
     // shares the machine with perception and the planner, which a real endoscope does not.
     (void)trocar::control::SetThreadScheduling(0, 15);
     ros::spin();
-    const auto num = [](double v) { return std::isfinite(v) ? std::to_string(v) : std::string("null"); };
-    std::string json = "{\"frames\":" + std::to_string(index) + ",\"min_clearance_instruments_m\":" + num(min_instruments) +
-                       ",\"min_clearance_tissue_free_m\":" + num(min_tissue_free) +
-                       ",\"min_clearance_tissue_contact_m\":" + num(min_tissue_contact) + ",\"states_heard\":[";
-    bool firstc = true;
-    for (const std::string& s : states) {
-      json += (firstc ? "\"" : ",\"") + s + "\"";
-      firstc = false;
-    }
-    json += "]}\n";
+    // A state never reached (no contact phase) leaves its minimum infinite: written as null.
+    const auto finite = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+    const std::string json = nlohmann::json{{"frames", index},
+                                            {"min_clearance_instruments_m", finite(min_instruments)},
+                                            {"min_clearance_tissue_free_m", finite(min_tissue_free)},
+                                            {"min_clearance_tissue_contact_m", finite(min_tissue_contact)},
+                                            {"states_heard", states}}
+                                 .dump() + "\n";
     if (!out.empty()) {
       trocar::datasets::WriteAllOrNothing({{out, [&](const std::filesystem::path& p) {
         std::ofstream f(p);
@@ -102,11 +106,5 @@ int main(int argc, char** argv) {
     }
     std::cout << json;
     return 0;
-  } catch (const trocar::InputError& e) {
-    std::cerr << "trocar_sim_endoscope: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
-    std::cerr << "trocar_sim_endoscope: " << e.what() << "\n";
-    return 1;
-  }
+  });
 }

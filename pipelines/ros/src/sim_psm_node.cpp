@@ -30,7 +30,7 @@ using trocar::roslink::VecParam;
 int main(int argc, char** argv) {
   ros::init(argc, argv, "trocar_sim_psm", ros::init_options::NoSigintHandler);
   ros::NodeHandle nh, pn("~");
-  try {
+  return trocar::roslink::RunNode("trocar_sim_psm", [&]() -> int {
     std::string ns = "/PSM2", arm_file = trocar::roslink::DefaultArmFile(), tool_file = trocar::roslink::DefaultToolFile();
     pn.param<std::string>("ns", ns, ns);
     pn.param<std::string>("arm_file", arm_file, arm_file);
@@ -78,12 +78,6 @@ int main(int argc, char** argv) {
       st_pub.publish(st);
     });
     ros::spin();
-  } catch (const trocar::InputError& e) {
-    std::cerr << "trocar_sim_psm: " << e.what() << "\n";
-    return 2;
-  } catch (const std::exception& e) {  // I/O (a bag, an output folder), ROS
-    std::cerr << "trocar_sim_psm: " << e.what() << "\n";
-    return 1;
-  }
-  return 0;
+    return 0;
+  });
 }

@@ -27,6 +27,10 @@ inline constexpr int kNumTaskStates = 8;
 [[nodiscard]] constexpr bool IsSafetyState(TaskState s) noexcept {
   return s == TaskState::kZEmergency || s == TaskState::kNoSolution;
 }
+/// The states in contact with the tissue (the task's goal): tissue is no obstacle there.
+[[nodiscard]] constexpr bool IsContactState(TaskState s) noexcept {
+  return s == TaskState::kPush || s == TaskState::kHold || s == TaskState::kRelease;
+}
 
 /// Why a goal of the task cannot be reached (the arm's reachability check).
 struct Reachability {
