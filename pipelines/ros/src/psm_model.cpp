@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 
 #include "node_parts.hpp"
 
@@ -85,12 +86,13 @@ PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, c
   control::Scheduler sched;
   res.realtime_memory = control::PrepareRealtimeMemory();
   cli::AddPlannerLoops(&sched, &controller, o.start_delay_s, true);
-  std::string last;
+  // The state is compared as the enum: only a change builds a string and publishes.
+  std::optional<control::TaskState> last;
   sched.AddLoop("status", 0.05, [&](double) {
-    const std::string s(control::ToString(controller.state()));
+    const control::TaskState s = controller.state();
     if (s == last) return;
     last = s;
-    if (on_state) on_state(s);
+    if (on_state) on_state(std::string(control::ToString(s)));
   }, {.nice = 10, .best_effort = true});
   world->StartClock();
   sched.Run(control::ClockMode::kWall, cli::RunDuration(o, sc.task), [&] { return controller.finished(); });
