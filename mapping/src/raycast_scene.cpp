@@ -73,15 +73,23 @@ void CapsuleBounds(const RTCBoundsFunctionArguments* args) {
   SetBounds(lo, hi, args->bounds_o);
 }
 
-// Records an exact contact at t for lane i (if nearer) in the context and in Embree's ray.
-void ReportHit(const RTCIntersectFunctionNArguments* args, unsigned i, double t) {
+// The packet lane of the caller's ray in lane i of a callback: Embree may hand a 16-ray packet to
+// the callbacks in narrower pieces (8 or 1 rays on CPUs without AVX-512), so lane i of the
+// callback is lane id(i) of the packet (Trace sets each ray's id to its lane).
+unsigned PacketLane(const RTCIntersectFunctionNArguments* args, unsigned i) {
+  return RTCRayN_id(RTCRayHitN_RayN(args->rayhit, args->N), args->N, i);
+}
+
+// Records an exact contact at t for callback lane i (packet lane k, if nearer) in the context and
+// in Embree's ray.
+void ReportHit(const RTCIntersectFunctionNArguments* args, unsigned i, unsigned k, double t) {
   auto* ctx = reinterpret_cast<QueryContext*>(args->context);
-  if (!(t < ctx->best_t[i])) return;
+  if (!(t < ctx->best_t[k])) return;
   RTCRayN* ray = RTCRayHitN_RayN(args->rayhit, args->N);
   RTCHitN* hit = RTCRayHitN_HitN(args->rayhit, args->N);
   float& tfar = RTCRayN_tfar(ray, args->N, i);
   if (t > tfar) return;
-  ctx->best_t[i] = t;
+  ctx->best_t[k] = t;
   // Keep Embree's culling distance just above t, so nearer candidates are still visited.
   tfar = std::nextafter(static_cast<float>(t), INFINITY);
   RTCHitN_geomID(hit, args->N, i) = args->geomID;
@@ -102,16 +110,17 @@ void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
   const double reach = ctx->rho * (1.0 + 1e-9) + 1e-15;
   for (unsigned i = 0; i < args->N; ++i) {
     if (args->valid[i] == 0) continue;
-    const Vec3& u = ctx->dir[i];
+    const unsigned k = PacketLane(args, i);
+    const Vec3& u = ctx->dir[k];
     // Cheap rejections from the box's extent along the axis and across it (its projection's
     // bounding square must meet the disk of radius ρ): a contact lies at or beyond the box's
     // least axial coordinate, which must beat the best so far.
     const double ax = w.dot(u), hu = half.cwiseProduct(u).cwiseAbs().sum();
-    if (ax - hu >= ctx->best_t[i] || ax + hu < 0.0) continue;
+    if (ax - hu >= ctx->best_t[k] || ax + hu < 0.0) continue;
     double t0, t1, t;
     bool hit;
     if (ctx->rho > 0.0) {
-      const Vec3 &e1 = ctx->e1[i], &e2 = ctx->e2[i];
+      const Vec3 &e1 = ctx->e1[k], &e2 = ctx->e2[k];
       if (std::abs(w.dot(e1)) - half.cwiseProduct(e1).cwiseAbs().sum() > reach ||
           std::abs(w.dot(e2)) - half.cwiseProduct(e2).cwiseAbs().sum() > reach) {
         continue;
@@ -120,7 +129,7 @@ void BoxIntersect(const RTCIntersectFunctionNArguments* args) {
     } else {
       hit = internal::BoxRayRange(b.lo, b.hi, ctx->origin, u, &t0, &t1);
     }
-    if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, i, t);
+    if (hit && internal::ContactDepth(t0, t1, &t)) ReportHit(args, i, k, t);
   }
 }
 
@@ -129,11 +138,12 @@ void CapsuleIntersect(const RTCIntersectFunctionNArguments* args) {
   const auto* ctx = reinterpret_cast<const QueryContext*>(args->context);
   for (unsigned i = 0; i < args->N; ++i) {
     if (args->valid[i] == 0) continue;
+    const unsigned k = PacketLane(args, i);
     double t0, t1, t;
-    if (internal::CapsuleCylinderAxialRange(data->capsules[args->primID], ctx->origin, ctx->dir[i],
+    if (internal::CapsuleCylinderAxialRange(data->capsules[args->primID], ctx->origin, ctx->dir[k],
                                             ctx->rho, &t0, &t1) &&
         internal::ContactDepth(t0, t1, &t)) {
-      ReportHit(args, i, t);
+      ReportHit(args, i, k, t);
     }
   }
 }
