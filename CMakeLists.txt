@@ -30,10 +30,10 @@ enable_language(C)
 find_package(MPI COMPONENTS C QUIET)
 find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search features sample_consensus segmentation)
 find_package(OpenCV 4.5 REQUIRED COMPONENTS core imgcodecs imgproc calib3d video videoio ximgproc)
-find_package(nlohmann_json 3.10 REQUIRED)  # trocar recordings (datasets), JSON inputs (pipelines)
+find_package(nlohmann_json 3.10 REQUIRED)  # trocar recordings (datasets), run records and JSON inputs
+find_package(yaml-cpp 0.7 REQUIRED)  # scenario, task and online files (YAML is parsed only in runtime/)
 if(TROCAR_BUILD_PIPELINES)
   find_package(CLI11 2.1 REQUIRED)
-  find_package(yaml-cpp 0.7 REQUIRED)  # scenario files (YAML is parsed only in pipelines/)
 endif()
 if(TROCAR_BUILD_TESTS)
   find_package(GTest REQUIRED)
@@ -46,13 +46,15 @@ if(TROCAR_BUILD_BENCHMARKS)
 endif()
 
 # ---- modules: dependencies one way, enforced by target_link_libraries ----
-#   common <- perception, mapping <- planning <- control <- pipelines;  datasets <- common
+#   common <- perception, mapping <- planning <- control <- runtime <- pipelines;  datasets <- common;
+#   runtime uses datasets
 add_subdirectory(common)
 add_subdirectory(perception)
 add_subdirectory(mapping)
 add_subdirectory(planning)
 add_subdirectory(control)
 add_subdirectory(datasets)
+add_subdirectory(runtime)
 if(TROCAR_BUILD_PIPELINES)
   add_subdirectory(pipelines)
 endif()

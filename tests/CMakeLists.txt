@@ -27,41 +27,38 @@ if(TROCAR_BUILD_TESTS)
   trocar_add_unit_test(planning_tests
     SOURCES planning/hermite_test.cpp planning/ds_modulation_test.cpp planning/closed_loop_test.cpp
             planning/dtr_test.cpp lib/alloc_counter.cpp
-    LIBS trocar::planning trocar_test_support)
+    LIBS trocar::common trocar::mapping trocar::planning trocar_test_support)
   trocar_add_unit_test(mapping_tests
     SOURCES mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp mapping/tissue_map_test.cpp
             mapping/instrument_tracks_test.cpp mapping/scene_snapshots_test.cpp
             mapping/scene_update_test.cpp
-    LIBS trocar::mapping trocar_test_support octomap)
+    LIBS trocar::common trocar::mapping trocar_test_support octomap)
   trocar_add_unit_test(golden_tests
     SOURCES mapping/golden_test.cpp
     LIBS trocar::mapping trocar::datasets trocar_test_support octomap)
   trocar_add_unit_test(perception_tests
     SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp perception/segmentation_test.cpp perception/synthetic_stereo_test.cpp
-    LIBS trocar::perception trocar::datasets trocar_test_support opencv_imgcodecs pcl_common)
+    LIBS trocar::common trocar::perception trocar::datasets trocar_test_support opencv_core opencv_imgproc
+         opencv_imgcodecs opencv_calib3d pcl_common)
   trocar_add_unit_test(control_tests
     SOURCES control/task_fsm_test.cpp control/simulated_arm_test.cpp control/scheduler_test.cpp
             control/task_controller_test.cpp control/world_model_test.cpp control/pi_mutex_test.cpp
             lib/alloc_counter.cpp
-    LIBS trocar::control trocar::datasets trocar_test_support)
+    LIBS trocar::common trocar::control trocar::datasets trocar_test_support)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
             datasets/dvrk_io_test.cpp
-    LIBS trocar::datasets opencv_imgcodecs opencv_videoio)
+    LIBS trocar::common trocar::datasets opencv_imgcodecs opencv_videoio)
 
-  if(TROCAR_BUILD_PIPELINES)
-    # The pipelines' input parsers (scenario YAML), compiled from their sources.
-    trocar_add_unit_test(pipelines_tests
-      SOURCES pipelines/scenario_yaml_test.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/scenario_yaml.cpp
-      LIBS trocar::datasets yaml-cpp)
-    target_include_directories(pipelines_tests PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
-    # The closed loop of `trocar demo`, compiled from its sources.
-    trocar_add_unit_test(closed_loop_tests
-      SOURCES pipelines/closed_loop_test.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
-              ${CMAKE_SOURCE_DIR}/pipelines/src/run_outputs.cpp
-      LIBS trocar::control trocar::datasets nlohmann_json::nlohmann_json opencv_imgcodecs)
-    target_include_directories(closed_loop_tests PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
-  endif()
+  # The runtime: its input parsers (scenario YAML) and the closed loop of `trocar demo`.
+  trocar_add_unit_test(runtime_tests
+    SOURCES runtime/scenario_yaml_test.cpp runtime/closed_loop_test.cpp
+    LIBS trocar::common trocar::runtime trocar::control trocar::datasets)
+  # scripts/check-deps rejects its broken fixture (the real tree is checked by scripts/test).
+  add_test(NAME deps.check_rejects_fixture
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deps/check_deps_test.sh ${CMAKE_SOURCE_DIR}/scripts/check-deps
+                   ${CMAKE_CURRENT_SOURCE_DIR}/deps/fixture ${CMAKE_CURRENT_BINARY_DIR}/check_deps)
+  set_tests_properties(deps.check_rejects_fixture PROPERTIES LABELS unit)
 
   if(TROCAR_BUILD_PIPELINES)
     add_test(NAME cli.trocar_command
@@ -95,11 +92,11 @@ endif()
 if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   trocar_add_unit_test(ros_tests
     SOURCES ros/convert_test.cpp
-    LIBS trocar_ros trocar::datasets opencv_imgproc opencv_imgcodecs octomap)
+    LIBS trocar_ros trocar::common trocar::datasets opencv_core opencv_imgproc opencv_imgcodecs octomap)
   # The planner node's world from topics (C++20: the scene and snapshots), against full rebuilds.
   trocar_add_unit_test(ros_world_tests
     SOURCES ros/topic_world_test.cpp
-    LIBS trocar_ros_psm trocar::mapping)
+    LIBS trocar_ros_psm trocar::control trocar::mapping)
   # ROS 1 headers need C++17 (see pipelines/ros/CMakeLists.txt).
   set_source_files_properties(ros/convert_test.cpp ros/arm_bridge_test.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   # The arm bridge against the simulated PSM node, through a real roscore on loopback.

@@ -155,4 +155,16 @@ double SegmentTriangleDistance(const Segment& S, const Vec3& a, const Vec3& b, c
   return best;
 }
 
+std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip) noexcept {
+  Capsule out = c;
+  const Vec3 u = c.axis.b - c.axis.a;
+  const double len = u.norm();
+  if (len <= 0.0) return (c.axis.a - rcm).norm() > clip ? std::optional<Capsule>(c) : std::nullopt;
+  const Vec3 d = u / len;
+  const double sa = (c.axis.a - rcm).dot(d), sb = (c.axis.b - rcm).dot(d);
+  if (sb <= clip) return std::nullopt;
+  if (sa < clip) out.axis.a = c.axis.a + (clip - sa) * d;
+  return out;
+}
+
 }  // namespace trocar

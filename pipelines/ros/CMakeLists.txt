@@ -38,35 +38,32 @@ target_include_directories(trocar_ros PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src ${_
 target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${rosbag_storage_INCLUDE_DIRS}
                            ${sensor_msgs_INCLUDE_DIRS} ${geometry_msgs_INCLUDE_DIRS}
                            ${visualization_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS})
-target_link_libraries(trocar_ros PUBLIC trocar::control trocar::datasets opencv_imgcodecs opencv_calib3d
+target_link_libraries(trocar_ros PUBLIC trocar::common trocar::control trocar::datasets opencv_imgproc opencv_imgcodecs opencv_calib3d
                                         ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES} PRIVATE octomap)
 
 set_source_files_properties(src/arm_bridge.cpp src/output_bag.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 target_sources(trocar_ros PRIVATE src/arm_bridge.cpp src/output_bag.cpp)
 target_link_libraries(trocar_ros PRIVATE nlohmann_json::nlohmann_json)
 
-# The closed loop's PSM for the nodes (a C++20 TU: it includes the closed loop's headers).
-add_library(trocar_ros_psm STATIC src/psm_model.cpp src/node_parts.cpp ${CMAKE_SOURCE_DIR}/pipelines/src/closed_loop.cpp
-                                  ${CMAKE_SOURCE_DIR}/pipelines/src/run_outputs.cpp)
+# The runtime's loop, PSM and front end for the nodes (C++20 TUs behind C++17-safe headers).
+add_library(trocar_ros_psm STATIC src/psm_model.cpp src/node_parts.cpp)
 trocar_target_defaults(trocar_ros_psm)
-target_include_directories(trocar_ros_psm PRIVATE ${CMAKE_SOURCE_DIR}/pipelines/src)
 target_include_directories(trocar_ros_psm PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_compile_definitions(trocar_ros_psm PRIVATE TROCAR_DATA_DIR="${CMAKE_SOURCE_DIR}/datasets")
-target_link_libraries(trocar_ros_psm PUBLIC trocar::control opencv_core PRIVATE trocar::datasets nlohmann_json::nlohmann_json
-                      opencv_imgcodecs)
+target_link_libraries(trocar_ros_psm PUBLIC trocar::common trocar::control trocar::mapping opencv_core
+                      PRIVATE trocar::runtime trocar::datasets nlohmann_json::nlohmann_json)
 
 # The simulated PSM behind the dVRK's CRTK topics (the closed loop's arm, as a node).
 add_executable(trocar_sim_psm_node src/sim_psm_node.cpp)
 set_source_files_properties(src/sim_psm_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 trocar_target_defaults(trocar_sim_psm_node)
-target_link_libraries(trocar_sim_psm_node PRIVATE trocar_ros trocar_ros_psm)
+target_link_libraries(trocar_sim_psm_node PRIVATE trocar_ros trocar_ros_psm trocar::common)
 install(TARGETS trocar_sim_psm_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 
 # The planner node: the task's planner threads driving the arm through the CRTK bridge.
 add_executable(trocar_planner_node src/planner_node.cpp)
 set_source_files_properties(src/planner_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 trocar_target_defaults(trocar_planner_node)
-target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm nlohmann_json::nlohmann_json)
+target_link_libraries(trocar_planner_node PRIVATE trocar_ros trocar_ros_psm trocar::common nlohmann_json::nlohmann_json)
 install(TARGETS trocar_planner_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 
 # The perception-and-mapping node, and the scenario's simulated endoscope as a node.
@@ -74,7 +71,8 @@ foreach(_node perception sim_endoscope)
   add_executable(trocar_${_node}_node src/${_node}_node.cpp)
   set_source_files_properties(src/${_node}_node.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   trocar_target_defaults(trocar_${_node}_node)
-  target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm nlohmann_json::nlohmann_json)
+  target_link_libraries(trocar_${_node}_node PRIVATE trocar_ros trocar_ros_psm trocar::common trocar::control
+                        trocar::datasets nlohmann_json::nlohmann_json)
   install(TARGETS trocar_${_node}_node RUNTIME DESTINATION ${CMAKE_INSTALL_LIBDIR}/trocar)
 endforeach()
 

@@ -5,7 +5,7 @@
 #include <memory>
 
 #include "commands.hpp"
-#include "sequences.hpp"
+#include "trocar/runtime/sequences.hpp"
 #include "trocar/common/status.hpp"
 
 #if defined(TROCAR_HAVE_ROS)
@@ -31,7 +31,7 @@ Action AddToBagCommand(CLI::App& app) {
 #if defined(TROCAR_HAVE_ROS)
     datasets::OpenOptions oo;
     oo.calibration = *calib;
-    auto s = OpenAnySequence(*seq, oo);
+    auto s = runtime::OpenAnySequence(*seq, oo);
     const long n = roslink::WriteStereoBag(s.get(), *bag, *compressed);
     std::cout << "{\"bag\": \"" << *bag << "\", \"frames\": " << n << "}" << std::endl;
 #endif

@@ -24,6 +24,11 @@ Action AddOfflineCommand(CLI::App& app);
 Action AddOnlineCommand(CLI::App& app);
 Action AddToBagCommand(CLI::App& app);
 
+/// Whether this trocar was built with its ROS component (reads and writes ROS bags).
+bool HaveRos();
+/// Registers what optional components add to the runtime (the ROS component: `.bag` sequences).
+void RegisterComponents();
+
 /// The version string, for outputs that record what made them.
 extern const char* const kVersionString;
 

@@ -6,10 +6,11 @@
 #include <iostream>
 #include <memory>
 
-#include "closed_loop.hpp"
 #include "commands.hpp"
-#include "run_outputs.hpp"
-#include "scenario_yaml.hpp"
+#include "progress_bar.hpp"
+#include "trocar/runtime/run_record.hpp"
+#include "trocar/runtime/scenario_yaml.hpp"
+#include "trocar/runtime/simulated_run.hpp"
 
 namespace trocar::cli {
 namespace {
@@ -31,8 +32,8 @@ struct DemoOptions {
 Action AddDemoCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("demo", "The closed loop on the built-in bladder-pushing scenario, with its report");
   auto o = std::make_shared<DemoOptions>();
-  o->arm = (fs::path(TROCAR_DATA_DIR) / "dvrk" / "kinematic_PSM.json").string();
-  o->tool = (fs::path(TROCAR_DATA_DIR) / "dvrk" / "tool_LARGE_NEEDLE_DRIVER_400006.json").string();
+  o->arm = runtime::DefaultArmFile().string();
+  o->tool = runtime::DefaultToolFile().string();
   cmd->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
   cmd->add_option("--out", o->out, "Output folder (metrics.json, report.html, trajectories, maps)")->capture_default_str();
   cmd->add_option("--clock", o->clock, "sim: simulated clock (deterministic); wall: real time")
@@ -50,23 +51,25 @@ Action AddDemoCommand(CLI::App& app) {
   cmd->add_flag("--no-realtime-memory", o->no_realtime_memory,
                 "Wall clock: leave glibc's memory policy as it is (to measure what PrepareRealtimeMemory buys)");
   return [o] {
-    ClosedLoopOptions c;
-    c.scenario = o->scenario.empty() ? datasets::DefaultScenario() : LoadScenario(o->scenario);
+    runtime::SimulatedRunOptions c;
+    if (!o->scenario.empty()) c.scenario = runtime::LoadScenario(o->scenario);
     c.arm_file = o->arm;
     c.tool_file = o->tool;
-    c.clock = o->clock == "wall" ? control::ClockMode::kWall : control::ClockMode::kSimulated;
+    c.loop.clock = o->clock == "wall" ? control::ClockMode::kWall : control::ClockMode::kSimulated;
+    c.loop.max_duration_s = o->max_duration_s;
+    c.loop.realtime_memory = !o->no_realtime_memory;
     c.working_width = o->working_width;
     c.render_width = o->render_width;
     c.map_resolution_m = o->map_resolution_m;
     c.latency_s = o->latency_s;
-    c.max_duration_s = o->max_duration_s;
-    c.realtime_memory = !o->no_realtime_memory;
     ProgressBar bar("s simulated");
-    const ClosedLoopResult r = RunClosedLoop(c, [&](double t, double total) { bar.Update(t, total); });
+    runtime::LoopHooks hooks;
+    hooks.progress = [&](double t, double total) { bar.Update(t, total); };
+    const runtime::ClosedLoopResult r = runtime::RunSimulated(c, hooks);
     bar.Finish();
-    const nlohmann::json metrics = WriteClosedLoopOutputs(fs::path(o->out), c, r, o->clock);
+    const nlohmann::json metrics = runtime::WriteRunRecord(fs::path(o->out), r, o->clock);
     std::cout << metrics.dump() << std::endl;
-    return TaskExitCode("demo", r);
+    return runtime::TaskExitCode("demo", r);
   };
 }
 

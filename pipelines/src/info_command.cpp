@@ -3,7 +3,6 @@
 #include <iostream>
 
 #include "commands.hpp"
-#include "sequences.hpp"
 #include "trocar/common/version.hpp"
 
 namespace trocar::cli {

@@ -9,9 +9,36 @@
 #include "trocar/common/status.hpp"
 #include "trocar/common/version.hpp"
 
+#if defined(TROCAR_HAVE_ROS)
+#include "rosbag_sequence.hpp"
+#endif
+#include "trocar/runtime/sequences.hpp"
+
 const char* const trocar::cli::kVersionString = trocar::kVersion;
 
+bool trocar::cli::HaveRos() {
+#if defined(TROCAR_HAVE_ROS)
+  return true;
+#else
+  return false;
+#endif
+}
+
+void trocar::cli::RegisterComponents() {
+#if defined(TROCAR_HAVE_ROS)
+  trocar::runtime::RegisterSequenceOpener(".bag", [](const std::filesystem::path& path, const trocar::datasets::OpenOptions& o,
+                                                     const trocar::runtime::BagTopics& topics) {
+    trocar::roslink::RosbagOptions ro;
+    ro.calibration = o.calibration;
+    ro.topics.left_image = topics.left;
+    ro.topics.right_image = topics.right;
+    return trocar::roslink::OpenRosbagSequence(path, ro);
+  });
+#endif
+}
+
 int main(int argc, char** argv) {
+  trocar::cli::RegisterComponents();
   CLI::App app{"trocar: perception and motion planning for laparoscopic assistant instruments"};
   app.set_version_flag("--version", std::string("trocar ") + trocar::kVersion);
   // At most one subcommand; "none" is reported after parsing, so that an unknown option is named

@@ -8,9 +8,10 @@
 #include <memory>
 
 #include "commands.hpp"
-#include "offline.hpp"
-#include "run_outputs.hpp"
-#include "sequences.hpp"
+#include "progress_bar.hpp"
+#include "trocar/runtime/offline.hpp"
+#include "trocar/runtime/psm.hpp"
+#include "trocar/runtime/run_record.hpp"
 #include "trocar/common/status.hpp"
 
 #if defined(TROCAR_HAVE_ROS)
@@ -23,12 +24,11 @@ Action AddOfflineCommand(CLI::App& app) {
   namespace fs = std::filesystem;
   auto* cmd = app.add_subcommand("offline", "A recorded stereo sequence: per-frame depth, labels, instruments, maps; the "
                                             "task planned against it; the report (resumable)");
-  auto o = std::make_shared<OfflineOptions>();
+  auto o = std::make_shared<runtime::OfflineOptions>();
   auto seq = std::make_shared<std::string>(), out = std::make_shared<std::string>(),
        calib = std::make_shared<std::string>(), task = std::make_shared<std::string>(),
-       arm = std::make_shared<std::string>((fs::path(TROCAR_DATA_DIR) / "dvrk" / "kinematic_PSM.json").string()),
-       tool = std::make_shared<std::string>(
-           (fs::path(TROCAR_DATA_DIR) / "dvrk" / "tool_LARGE_NEEDLE_DRIVER_400006.json").string());
+       arm = std::make_shared<std::string>(runtime::DefaultArmFile().string()),
+       tool = std::make_shared<std::string>(runtime::DefaultToolFile().string());
   cmd->add_option("sequence", *seq,
                   "Sequence: a recording (sequence.json), a SCARED keyframe folder, left/ and right/ folders, or a "
                   "stereo video")
@@ -67,11 +67,11 @@ Action AddOfflineCommand(CLI::App& app) {
     o->arm_file = *arm;
     o->tool_file = *tool;
     ProgressBar bar("frames");
-    const OfflineResult r = RunOffline(*o, [&](long done, std::optional<long> total) {
+    const runtime::OfflineResult r = runtime::RunOffline(*o, [&](long done, std::optional<long> total) {
       bar.Update(static_cast<double>(done), static_cast<double>(total.value_or(done)));
     });
     bar.Finish();
-    nlohmann::json metrics = WriteOfflineOutputs(*o, r);
+    nlohmann::json metrics = runtime::WriteOfflineOutputs(*o, r);
 #if defined(TROCAR_HAVE_ROS)
     if (*bag) {
       const roslink::OutputBagCounts n = roslink::WriteOutputBag(o->out, o->out / "outputs.bag");

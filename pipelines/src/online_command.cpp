@@ -6,9 +6,9 @@
 #include <memory>
 
 #include "commands.hpp"
-#include "online.hpp"
-#include "run_outputs.hpp"
-#include "scenario_yaml.hpp"
+#include "progress_bar.hpp"
+#include "trocar/runtime/online.hpp"
+#include "trocar/runtime/run_record.hpp"
 
 namespace trocar::cli {
 
@@ -18,35 +18,17 @@ Action AddOnlineCommand(CLI::App& app) {
   cmd->add_option("--config", *config, "Online configuration (YAML; docs/control.md)")->required();
   cmd->add_option("--out", *out, "Output folder (default: the configuration's out, else online)");
   return [config, out] {
-    OnlineConfig cfg = LoadOnlineConfig(*config);
+    runtime::OnlineConfig cfg = runtime::LoadOnlineConfig(*config);
     if (!out->empty()) cfg.out = *out;
     if (cfg.out.empty()) cfg.out = "online";
-    ClosedLoopOptions c;
-    c.clock = control::ClockMode::kWall;
-    c.arm_file = cfg.arm;
-    c.tool_file = cfg.tool;
-    c.working_width = cfg.working_width;
-    c.map_resolution_m = cfg.map_resolution_m;
-    c.latency_s = cfg.latency_s;
-    c.max_duration_s = cfg.duration_s;
     ProgressBar bar("s");
-    const auto update = [&](double t, double total) { bar.Update(t, total); };
-    ClosedLoopResult r;
-    nlohmann::json extra = nlohmann::json::object();
-    if (cfg.source == SourceKind::kSimulated) {
-      c.scenario = cfg.scenario.empty() ? datasets::DefaultScenario() : LoadScenario(cfg.scenario);
-      r = RunClosedLoop(c, update);
-      extra["source"] = "simulated";
-    } else {
-      c.scenario.name = cfg.source == SourceKind::kLive ? "camera " + cfg.device : cfg.sequence.string();
-      r = RunSequenceLoop(cfg, update);
-      extra["source"] = cfg.source == SourceKind::kLive ? "live" : "replay";
-      extra["clearance_reference"] = "perceived map and tracks";
-    }
+    const runtime::ClosedLoopResult r = runtime::RunOnline(cfg, [&](double t, double total) { bar.Update(t, total); });
     bar.Finish();
-    const nlohmann::json metrics = WriteClosedLoopOutputs(cfg.out, c, r, "wall", extra);
+    const char* kinds[] = {"simulated", "replay", "live"};
+    const nlohmann::json metrics =
+        runtime::WriteRunRecord(cfg.out, r, "wall", {{"source", kinds[static_cast<int>(cfg.source)]}});
     std::cout << metrics.dump() << std::endl;
-    return TaskExitCode("online", r);
+    return runtime::TaskExitCode("online", r);
   };
 }
 

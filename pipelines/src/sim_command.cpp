@@ -10,8 +10,8 @@
 #include <memory>
 
 #include "commands.hpp"
-#include "run_outputs.hpp"
-#include "scenario_yaml.hpp"
+#include "progress_bar.hpp"
+#include "trocar/runtime/scenario_yaml.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/sequence.hpp"
@@ -42,16 +42,16 @@ Action AddSimCommand(CLI::App& app) {
   auto* scenario = sim->add_subcommand("scenario", "Print the built-in scenario as YAML (a template for your own)");
   return [o, scenario] {
     if (scenario->parsed()) {
-      std::cout << ScenarioYaml(datasets::DefaultScenario());
+      std::cout << runtime::ScenarioYaml(datasets::DefaultScenario());
       return kExitOk;
     }
-    const datasets::Scenario sc = o->scenario.empty() ? datasets::DefaultScenario() : LoadScenario(o->scenario);
+    const datasets::Scenario sc = o->scenario.empty() ? datasets::DefaultScenario() : runtime::LoadScenario(o->scenario);
     datasets::SyntheticRenderer renderer(sc);
     const fs::path out(o->out);
     datasets::RecordingWriter writer(out, renderer.calibration());
     datasets::WriteAllOrNothing({{out / "scenario.yaml", [&](const fs::path& t) {
                                     std::ofstream f(t);
-                                    f << ScenarioYaml(sc);
+                                    f << runtime::ScenarioYaml(sc);
                                     if (!f) throw Error(t.string() + ": write failed");
                                   }}});
     ProgressBar progress("frames");

@@ -7,7 +7,8 @@
 #include <sstream>
 #include <unordered_set>
 
-#include "closed_loop.hpp"
+#include "trocar/datasets/simulated_endoscope.hpp"
+#include "trocar/runtime/task.hpp"
 #include "trocar/control/world.hpp"
 #include "trocar/control/world_model.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
@@ -19,8 +20,8 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// The closed loop's map resolution (cli::ClosedLoopOptions): the nodes run the same set-up.
-const double kMapResolutionM = cli::ClosedLoopOptions{}.map_resolution_m;
+// The closed loop's front end (runtime::FrontEndOptions): the nodes run the same set-up.
+const runtime::FrontEndOptions kFrontEnd{};
 
 }  // namespace
 
@@ -29,16 +30,16 @@ const double kMapResolutionM = cli::ClosedLoopOptions{}.map_resolution_m;
 struct SimEndoscopeModel::Impl {
   explicit Impl(const datasets::Scenario& sc) : fps(sc.fps), camera(sc) {}
   double fps;
-  cli::SimulatedEndoscope camera;
+  datasets::SimulatedEndoscope camera;
 };
 
 SimEndoscopeModel::SimEndoscopeModel(int width)
-    : impl_(std::make_unique<Impl>(cli::RenderedScenario(datasets::DefaultScenario(), width))) {}
+    : impl_(std::make_unique<Impl>(datasets::RenderedScenario(datasets::DefaultScenario(), width))) {}
 SimEndoscopeModel::~SimEndoscopeModel() = default;
 
 SimEndoscopeModel::Shot SimEndoscopeModel::Capture(long index, double t_s, const Vec3& tip_W) {
-  cli::SimulatedEndoscope::Shot s = impl_->camera.Capture(index, t_s, tip_W);
-  return {s.frame.left, s.frame.right, s.rec.clearance_instruments_m, s.rec.clearance_tissue_m};
+  datasets::SimulatedEndoscope::Shot s = impl_->camera.Capture(index, t_s, tip_W);
+  return {s.frame.left, s.frame.right, s.truth.clearance_instruments_m, s.truth.clearance_tissue_m};
 }
 StereoCalibration SimEndoscopeModel::calibration() const { return impl_->camera.renderer().calibration(); }
 Pose3 SimEndoscopeModel::T_W_C() const { return impl_->camera.renderer().T_W_C(); }
@@ -48,16 +49,22 @@ double SimEndoscopeModel::fps() const { return impl_->fps; }
 // ---- the perception–mapping front end ----
 
 struct PerceptionModel::Impl {
-  Impl(const StereoCalibration& calib, const Pose3& T_W_C, int width, const Vec3& trocar, const Vec3& goal)
-      : world(calib, T_W_C, cli::ClosedLoopWorldParams(width, kMapResolutionM, trocar)), trocar_W(trocar) {
-    const datasets::Scenario sc = datasets::DefaultScenario();
-    const datasets::InstrumentSpec& tool = sc.instruments[cli::CommandedIndex(sc, "scenario")];
-    shaft_radius_m = tool.shaft_radius_m;
-    spec = cli::TaskParamsFor(sc.task, shaft_radius_m, kMapResolutionM).map;
-    spec.rcm_W = trocar;
-    spec.axis_W = (goal - trocar).normalized();
-    spec.r_tool_m = shaft_radius_m;
+  Impl(const StereoCalibration& calib, const Pose3& T_W_C, int width, const runtime::CommandedTask& task)
+      : world(calib, T_W_C, runtime::FrontEndParams(FrontEnd(width), task)), trocar_W(task.trocar_W),
+        shaft_radius_m(task.shaft_radius_m),
+        spec(runtime::CommandedDepthMapSpec(runtime::TaskParamsFor(task, kFrontEnd.map_resolution_m), task)) {
     spec.Validate();
+  }
+  static runtime::FrontEndOptions FrontEnd(int width) {
+    runtime::FrontEndOptions o = kFrontEnd;
+    o.working_width = width;
+    return o;
+  }
+  static runtime::CommandedTask TaskOf(const Vec3& trocar, const Vec3& goal) {
+    runtime::CommandedTask t = runtime::TaskFromScenario(datasets::DefaultScenario(), "scenario");
+    t.trocar_W = trocar;
+    t.task.goal_W = goal;
+    return t;
   }
   control::WorldModel world;
   control::WorldMailbox mailbox;
@@ -68,7 +75,7 @@ struct PerceptionModel::Impl {
 
 PerceptionModel::PerceptionModel(const StereoCalibration& calib, const Pose3& T_W_C, int working_width,
                                  const Vec3& trocar_W, const Vec3& goal_W)
-    : impl_(std::make_unique<Impl>(calib, T_W_C, working_width, trocar_W, goal_W)) {}
+    : impl_(std::make_unique<Impl>(calib, T_W_C, working_width, Impl::TaskOf(trocar_W, goal_W))) {}
 PerceptionModel::~PerceptionModel() = default;
 
 PerceptionOutput PerceptionModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,

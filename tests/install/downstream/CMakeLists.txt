@@ -4,4 +4,4 @@ project(trocar_downstream LANGUAGES CXX)
 find_package(trocar 0.1 CONFIG REQUIRED)
 add_executable(downstream main.cpp)
 target_link_libraries(downstream PRIVATE trocar::common trocar::mapping trocar::planning
-                      trocar::control trocar::perception trocar::datasets)
+                      trocar::control trocar::perception trocar::datasets trocar::runtime)

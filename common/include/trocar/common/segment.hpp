@@ -1,5 +1,7 @@
 #pragma once
 
+#include <optional>
+
 #include "trocar/common/types.hpp"
 
 namespace trocar {
@@ -70,6 +72,13 @@ struct CapsuleDistance {
 /// The closest point of triangle (a, b, c) to x (Ericson, Real-Time Collision Detection §5.1.5:
 /// Voronoi regions of the vertices, edges and face).
 [[nodiscard]] Vec3 ClosestPointOnTriangle(const Vec3& x, const Vec3& a, const Vec3& b, const Vec3& c) noexcept;
+
+/// The first this much of a shaft from its trocar lies in the cannula through the abdominal wall:
+/// the wall around the trocar is not an obstacle of that instrument.
+inline constexpr double kCannulaM = 0.015;
+
+/// The part of capsule `c` farther than `clip` [m] from `rcm` along its axis (nullopt: none of it).
+[[nodiscard]] std::optional<Capsule> ClipFromRcm(const Capsule& c, const Vec3& rcm, double clip) noexcept;
 
 /// The minimum distance between segment S and triangle (a, b, c), exact: 0 where S crosses the
 /// triangle, otherwise the least of the distances from S's end points to the triangle and from

@@ -7,7 +7,7 @@
 
 /// Scenario files (YAML, docs/datasets.md): strict reading (unknown keys, wrong types and
 /// missing required keys are errors naming the file and the key path) and writing.
-namespace trocar::cli {
+namespace trocar::runtime {
 
 /// Reads a scenario; keys left out take the defaults of the datasets::Scenario structs.
 /// Throws trocar::InputError naming the file and the key.
@@ -19,4 +19,4 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
 /// The YAML of a scenario (every field).
 std::string ScenarioYaml(const datasets::Scenario& scenario);
 
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

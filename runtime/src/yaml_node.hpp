@@ -11,7 +11,7 @@
 #include "trocar/common/status.hpp"
 #include "trocar/common/types.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 
 /// A YAML node with its key path, for errors ("scenario.yaml: instruments[1].keys[0].tip_m: ...").
 class YamlNode {
@@ -95,4 +95,4 @@ inline YAML::Node LoadYamlFile(const std::string& path) {
   }
 }
 
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

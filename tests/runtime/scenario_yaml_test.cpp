@@ -2,10 +2,10 @@
 
 #include <filesystem>
 
-#include "scenario_yaml.hpp"
+#include "trocar/runtime/scenario_yaml.hpp"
 #include "trocar/common/status.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 namespace {
 
 void ExpectSame(const datasets::Scenario& a, const datasets::Scenario& b) {
@@ -114,4 +114,4 @@ TEST(ScenarioYaml, PsmDrivenInstruments) {
 }
 
 }  // namespace
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

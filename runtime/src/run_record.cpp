@@ -1,6 +1,4 @@
-#include "run_outputs.hpp"
-
-#include <unistd.h>
+#include "trocar/runtime/run_record.hpp"
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -9,11 +7,10 @@
 #include <iostream>
 #include <sstream>
 
-#include "commands.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/plot.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 namespace {
 
 namespace fs = std::filesystem;
@@ -48,29 +45,6 @@ std::string Html(const std::string& s) {
   return o;
 }
 
-}  // namespace
-
-ProgressBar::ProgressBar(std::string unit) : unit_(std::move(unit)), tty_(::isatty(STDERR_FILENO) != 0), start_(Clock::now()) {}
-
-void ProgressBar::Update(double done, double total) {
-  done_ = done, total_ = total;
-  const double s = std::chrono::duration<double>(Clock::now() - start_).count();
-  const double frac = total > 0 ? std::clamp(done / total, 0.0, 1.0) : 1.0;
-  const int width = 30, filled = static_cast<int>(width * frac);
-  const int decile = static_cast<int>(10 * frac);
-  if (!tty_ && decile == last_decile_) return;
-  last_decile_ = decile;
-  std::fprintf(stderr, "%s[%s%s] %.1f/%.1f %s, %.1f s%s", tty_ ? "\r" : "", std::string(filled, '#').c_str(),
-               std::string(width - filled, ' ').c_str(), done, total, unit_.c_str(), s, tty_ ? "" : "\n");
-  std::fflush(stderr);
-}
-
-void ProgressBar::Finish() {
-  if (tty_) std::fprintf(stderr, "\n");
-}
-
-namespace {
-
 // t, tip, FSM state and the sample's status (`status_column` names it) per sample.
 std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples, const char* status_column) {
   std::string s = std::string("t,x,y,z,state,") + status_column + "\n";
@@ -84,11 +58,11 @@ std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples,
 }  // namespace
 
 int TaskExitCode(const char* command, const ClosedLoopResult& r) {
-  if (r.completed) return kExitOk;
+  if (r.completed) return 0;
   std::cerr << "trocar " << command << ": the task did not complete: final state " << control::ToString(r.final_state)
             << (r.transitions.empty() ? std::string() : std::string(" (") + r.transitions.back().reason.data() + ")")
             << "\n";
-  return kExitFailure;
+  return 1;
 }
 
 std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.planned, "status"); }
@@ -100,12 +74,11 @@ nlohmann::json QuantileSummary(std::vector<double> v) {
   return nlohmann::json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
 }
 
-nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptions& o, const ClosedLoopResult& r,
-                                      const std::string& clock, const nlohmann::json& extra_metrics,
-                                      const std::string& extra_html) {
+nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, const std::string& clock,
+                              const nlohmann::json& extra_metrics, const std::string& extra_html) {
   using nlohmann::json;
   json m;
-  m["scenario"] = o.scenario.name;
+  m["scenario"] = r.name;
   m["clock"] = clock;
   json visited = json::array({"Idle"});
   for (const auto& t : r.transitions) visited.push_back(std::string(control::ToString(t.to)));
@@ -153,6 +126,7 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
                   {"to", std::string(control::ToString(t.to))}, {"reason", std::string(t.reason.data())}});
   }
   m["transitions"] = tr;
+  m["clearance_reference"] = r.clearance_reference;
   m["wall_time_s"] = r.wall_s;
   for (const auto& [key, value] : extra_metrics.items()) m[key] = value;
 
@@ -235,10 +209,10 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   out.emplace_back(dir / "metrics.json", Text(m.dump(2) + "\n"));
 
   std::ostringstream h;
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(o.scenario.name)
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(r.name)
     << "</title><style>body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse}"
        "td,th{border:1px solid #ccc;padding:3px 8px}figure{display:inline-block;margin:4px}</style></head><body>\n";
-  h << "<h1>trocar closed loop: " << Html(o.scenario.name) << "</h1>\n<p>Clock: " << Html(clock)
+  h << "<h1>trocar closed loop: " << Html(r.name) << "</h1>\n<p>Clock: " << Html(clock)
     << ". Final state: <b>" << Html(m["final_state"].get<std::string>()) << "</b>"
     << (r.completed ? " (task completed)" : " (task not completed)") << ".</p>\n<table>\n";
   h << "<tr><th>minimum clearance to the instruments</th><td>" << Num(r.min_clearance_instruments_m) << " m</td></tr>\n";
@@ -267,4 +241,4 @@ nlohmann::json WriteClosedLoopOutputs(const fs::path& dir, const ClosedLoopOptio
   return m;
 }
 
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

@@ -1,4 +1,4 @@
-#include "scenario_yaml.hpp"
+#include "trocar/runtime/scenario_yaml.hpp"
 
 #include "yaml_node.hpp"
 
@@ -11,10 +11,10 @@
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 namespace {
 
-using YamlNode = trocar::cli::YamlNode;
+using YamlNode = trocar::runtime::YamlNode;
 using Node = YamlNode;
 
 datasets::OrganSpec ReadOrgan(const Node& n) {
@@ -240,4 +240,4 @@ std::string ScenarioYaml(const datasets::Scenario& s) {
   return std::string(e.c_str()) + "\n";
 }
 
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

@@ -5,12 +5,13 @@
 // a real arm plugs in behind the same port).
 
 #include <filesystem>
+#include <functional>
 #include <string>
 
-#include "closed_loop.hpp"
+#include "trocar/runtime/closed_loop.hpp"
 #include "trocar/datasets/sequence.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 
 enum class SourceKind { kSimulated, kReplay, kLive };
 
@@ -19,7 +20,7 @@ struct OnlineConfig {
   std::filesystem::path file;  ///< Where it was read from (errors, relative paths)
   SourceKind source = SourceKind::kSimulated;
   std::filesystem::path scenario;     ///< simulated: the scene (empty: the built-in one)
-  std::filesystem::path sequence;     ///< replay: what OpenSequence opens
+  std::filesystem::path sequence;     ///< replay: what OpenAnySequence opens (a rosbag too)
   std::string device;                 ///< live: camera index or cv::VideoCapture string
   datasets::StereoLayout layout = datasets::StereoLayout::kSideBySide;  ///< live
   std::filesystem::path calibration;  ///< replay (optional), live (required)
@@ -39,7 +40,8 @@ struct OnlineConfig {
 /// naming the file and the key.
 OnlineConfig LoadOnlineConfig(const std::filesystem::path& file);
 
-/// Runs a replayed or live source through the loop on the wall clock.
-ClosedLoopResult RunSequenceLoop(const OnlineConfig& config, const std::function<void(double, double)>& progress = {});
+/// Runs the configured source through the loop on the wall clock; `progress(t, duration)` after
+/// every perception frame.
+ClosedLoopResult RunOnline(const OnlineConfig& config, const std::function<void(double, double)>& progress = {});
 
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

@@ -6,19 +6,19 @@
 #include <cmath>
 #include <string>
 
-#include "closed_loop.hpp"
-#include "run_outputs.hpp"
+#include "trocar/runtime/run_record.hpp"
+#include "trocar/runtime/simulated_run.hpp"
 
-namespace trocar::cli {
+namespace trocar::runtime {
 namespace {
 
-ClosedLoopOptions Base() {
-  ClosedLoopOptions o;
+SimulatedRunOptions Base() {
+  SimulatedRunOptions o;
   o.scenario = datasets::DefaultScenario();
   const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
   o.arm_file = dir + "kinematic_PSM.json";
   o.tool_file = dir + "tool_LARGE_NEEDLE_DRIVER_400006.json";
-  o.keep_frame_every = 0;
+  o.loop.keep_frame_every = 0;
   return o;
 }
 
@@ -27,9 +27,9 @@ std::string LastReason(const ClosedLoopResult& r) {
 }
 
 TEST(ClosedLoop, SimulatedTimeRunsAreByteIdentical) {
-  ClosedLoopOptions o = Base();
-  o.max_duration_s = 2.0;
-  const ClosedLoopResult a = RunClosedLoop(o), b = RunClosedLoop(o);
+  SimulatedRunOptions o = Base();
+  o.loop.max_duration_s = 2.0;
+  const ClosedLoopResult a = RunSimulated(o), b = RunSimulated(o);
   ASSERT_GT(a.planned.size(), 300u);
   EXPECT_EQ(PlannedCsv(a), PlannedCsv(b));
   EXPECT_EQ(ExecutedCsv(a), ExecutedCsv(b));
@@ -37,9 +37,9 @@ TEST(ClosedLoop, SimulatedTimeRunsAreByteIdentical) {
 }
 
 TEST(ClosedLoop, PerceptionStoppingEndsInZEmergencyWithinTheTimeout) {
-  ClosedLoopOptions o = Base();
-  o.perception_stops_at_s = 2.0;
-  const ClosedLoopResult r = RunClosedLoop(o);
+  SimulatedRunOptions o = Base();
+  o.faults.perception_stops_at_s = 2.0;
+  const ClosedLoopResult r = RunSimulated(o);
   ASSERT_EQ(r.final_state, control::TaskState::kZEmergency) << LastReason(r);
   const double last_frame = 2.0 - 1.0 / o.scenario.fps;
   EXPECT_LE(r.transitions.back().t_s, last_frame + 0.5 + 0.011);  // timeout 0.5 s, one 100 Hz step
@@ -51,13 +51,13 @@ TEST(ClosedLoop, PerceptionStoppingEndsInZEmergencyWithinTheTimeout) {
 }
 
 TEST(ClosedLoop, InstrumentJumpingOntoThePathNeverCollides) {
-  ClosedLoopOptions o = Base();
+  SimulatedRunOptions o = Base();
   // At 3 s the surgeon's tip jumps onto the commanded tool's way to the approach pose.
-  o.jump_at_s = 3.0;
-  o.jump_instrument = "surgeon";
-  o.jump_tip_W = Vec3(0.012, 0.0, 0.045);
-  o.max_duration_s = 8.0;
-  const ClosedLoopResult r = RunClosedLoop(o);
+  o.faults.jump_at_s = 3.0;
+  o.faults.jump_instrument = "surgeon";
+  o.faults.jump_tip_W = Vec3(0.012, 0.0, 0.045);
+  o.loop.max_duration_s = 8.0;
+  const ClosedLoopResult r = RunSimulated(o);
   EXPECT_GT(r.min_clearance_instruments_m, 0.0) << "final " << control::ToString(r.final_state) << ": " << LastReason(r);
   EXPECT_GT(r.min_clearance_tissue_free_m, 0.0);
   // Either the DS layer kept going around it or the FSM is in a safety state; never a collision.
@@ -67,19 +67,19 @@ TEST(ClosedLoop, InstrumentJumpingOntoThePathNeverCollides) {
 }
 
 TEST(ClosedLoop, UnreachableGoalIsNoSolutionWithAReason) {
-  ClosedLoopOptions o = Base();
+  SimulatedRunOptions o = Base();
   // Past the PSM's insertion limit (0.24 m from its RCM): the far side of the bladder's top is
   // reachable, a goal 30 cm from the trocar is not.
   const Vec3 trocar = o.scenario.instruments[0].trocar_W;
   o.goal_W = trocar + (o.scenario.task.goal_W - trocar).normalized() * 0.30;
-  o.max_duration_s = 2.0;
-  const ClosedLoopResult r = RunClosedLoop(o);
+  o.loop.max_duration_s = 2.0;
+  const ClosedLoopResult r = RunSimulated(o);
   ASSERT_EQ(r.final_state, control::TaskState::kNoSolution) << LastReason(r);
   EXPECT_NE(LastReason(r).find("insertion"), std::string::npos) << LastReason(r);
 }
 
 TEST(ClosedLoop, GoalOutsideTheRcmConeIsNoSolutionWithAReason) {
-  ClosedLoopOptions o = Base();
+  SimulatedRunOptions o = Base();
   // The safe pose 10 cm from the trocar, 120° from the tool's zero-angle axis (the PSM's base is
   // turned to point that axis at the goal): inside the insertion range (0–0.24 m), outside the
   // cone that yaw (±91°) and pitch (±53°) sweep, whose widest half-angle is
@@ -89,8 +89,8 @@ TEST(ClosedLoop, GoalOutsideTheRcmConeIsNoSolutionWithAReason) {
   const Vec3 side = axis.cross(Vec3::UnitY()).normalized();
   const double a = 120.0 * M_PI / 180.0;
   o.scenario.task.safe_W = trocar + 0.10 * (std::cos(a) * axis + std::sin(a) * side);
-  o.max_duration_s = 2.0;
-  const ClosedLoopResult r = RunClosedLoop(o);
+  o.loop.max_duration_s = 2.0;
+  const ClosedLoopResult r = RunSimulated(o);
   ASSERT_EQ(r.final_state, control::TaskState::kNoSolution) << LastReason(r);
   EXPECT_NE(LastReason(r).find("safe pose"), std::string::npos) << LastReason(r);
   EXPECT_TRUE(LastReason(r).find("yaw") != std::string::npos || LastReason(r).find("pitch") != std::string::npos)
@@ -98,4 +98,4 @@ TEST(ClosedLoop, GoalOutsideTheRcmConeIsNoSolutionWithAReason) {
 }
 
 }  // namespace
-}  // namespace trocar::cli
+}  // namespace trocar::runtime

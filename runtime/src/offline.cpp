@@ -1,0 +1,500 @@
+#include "trocar/runtime/offline.hpp"
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <fstream>
+#include <sstream>
+
+#include "trocar/runtime/run_record.hpp"
+#include "trocar/runtime/psm.hpp"
+#include "trocar/runtime/sequences.hpp"
+#include "trocar/runtime/sources.hpp"
+#include "trocar/common/labels.hpp"
+#include "trocar/common/segment.hpp"
+#include "trocar/datasets/frame_io.hpp"
+#include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/sequence.hpp"
+
+namespace trocar::runtime {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using control::TaskState;
+
+// Version of the folder layout below; a folder of another version is not resumed.
+constexpr int kLayoutVersion = 1;
+
+std::string FrameName(long index) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%06ld", index);
+  return buf;
+}
+
+json V(const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); }
+json PoseJson(const Pose3& T) {
+  json a = json::array();
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) a.push_back(T.matrix()(r, c));
+  }
+  return a;
+}
+
+json ReadJson(const fs::path& p) {
+  std::ifstream f(p);
+  if (!f) throw InputError(p.string() + ": cannot read");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  try {
+    return json::parse(ss.str());
+  } catch (const json::exception& e) {
+    throw InputError(p.string() + ": not valid JSON (" + e.what() + "); rerun with --restart");
+  }
+}
+
+// Strict reads of trocar's own state files (their errors name the file and the key).
+struct Reader {
+  fs::path file;
+  [[noreturn]] void Fail(const std::string& key, const std::string& what) const {
+    throw InputError(file.string() + ": " + key + ": " + what + "; rerun with --restart");
+  }
+  const json& At(const json& j, const std::string& key) const {
+    if (!j.is_object() || !j.contains(key)) Fail(key, "missing");
+    return j.at(key);
+  }
+  double Num(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_number()) Fail(key, "expected a number");
+    return v.get<double>();
+  }
+  std::string Str(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_string()) Fail(key, "expected a string");
+    return v.get<std::string>();
+  }
+  bool Bool(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_boolean()) Fail(key, "expected true or false");
+    return v.get<bool>();
+  }
+  std::uint64_t U64(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_number_unsigned()) Fail(key, "expected a non-negative integer");
+    return v.get<std::uint64_t>();
+  }
+  Vec3 Vec(const json& j, const std::string& key) const { return VecOf(At(j, key), key); }
+  Vec3 VecOf(const json& v, const std::string& key) const {
+    if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() || !v[2].is_number())
+      Fail(key, "expected [x, y, z]");
+    return {v[0].get<double>(), v[1].get<double>(), v[2].get<double>()};
+  }
+  Pose3 Pose(const json& j, const std::string& key) const {
+    const json& v = At(j, key);
+    if (!v.is_array() || v.size() != 16 || !std::all_of(v.begin(), v.end(), [](const json& x) { return x.is_number(); }))
+      Fail(key, "expected 16 numbers");
+    Pose3 T;
+    for (int r = 0; r < 4; ++r) {
+      for (int c = 0; c < 4; ++c) T.matrix()(r, c) = v[static_cast<std::size_t>(4 * r + c)].get<double>();
+    }
+    return T;
+  }
+};
+
+json TaskJson(const CommandedTask& t) {
+  const datasets::TaskSpec& k = t.task;
+  return {{"name", t.name}, {"source", t.source}, {"T_W_C", PoseJson(t.T_W_C)}, {"trocar_W", V(t.trocar_W)},
+          {"tip0_W", V(t.tip0_W)}, {"shaft_radius_m", t.shaft_radius_m}, {"commanded_label", t.commanded_label},
+          {"goal_W", V(k.goal_W)}, {"goal_normal_W", V(k.goal_normal_W)}, {"push_depth_m", k.push_depth_m},
+          {"hold_s", k.hold_s}, {"safe_W", V(k.safe_W)}, {"appro_s", k.appro_s}, {"push_s", k.push_s},
+          {"release_s", k.release_s}, {"depart_s", k.depart_s}};
+}
+
+CommandedTask TaskFromJson(const json& j, const Reader& r) {
+  CommandedTask t;
+  t.name = r.Str(j, "name");
+  t.source = r.Str(j, "source");
+  t.T_W_C = r.Pose(j, "T_W_C");
+  t.trocar_W = r.Vec(j, "trocar_W");
+  t.tip0_W = r.Vec(j, "tip0_W");
+  t.shaft_radius_m = r.Num(j, "shaft_radius_m");
+  t.commanded_label = static_cast<int>(r.Num(j, "commanded_label"));
+  t.task.goal_W = r.Vec(j, "goal_W");
+  t.task.goal_normal_W = r.Vec(j, "goal_normal_W");
+  t.task.push_depth_m = r.Num(j, "push_depth_m");
+  t.task.hold_s = r.Num(j, "hold_s");
+  t.task.safe_W = r.Vec(j, "safe_W");
+  t.task.appro_s = r.Num(j, "appro_s");
+  t.task.push_s = r.Num(j, "push_s");
+  t.task.release_s = r.Num(j, "release_s");
+  t.task.depart_s = r.Num(j, "depart_s");
+  return t;
+}
+
+// What a rerun must share with the run it resumes.
+json Fingerprint(const OfflineOptions& o) {
+  auto abs = [](const fs::path& p) { return p.empty() ? std::string() : fs::absolute(p).lexically_normal().string(); };
+  return {{"layout", kLayoutVersion}, {"sequence", abs(o.sequence)}, {"calibration", abs(o.calibration)},
+          {"task_file", abs(o.task_file)}, {"arm", abs(o.arm_file)}, {"tool", abs(o.tool_file)},
+          {"working_width", o.working_width}, {"latency_s", o.latency_s}, {"start_delay_s", o.start_delay_s},
+          {"max_frames", o.max_frames}, {"overlay_every", o.overlay_every}};
+}
+
+// ---- The front end's checkpoint: state/checkpoint.json (the commit point) and state/map_N.ot.
+
+json TrackJson(const mapping::InstrumentTrack& t) {
+  return {{"id", t.id}, {"rcm_W", V(t.rcm_W)}, {"tip_W", V(t.tip_W)}, {"radius_m", t.radius_m},
+          {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}};
+}
+mapping::InstrumentTrack TrackFromJson(const json& j, const Reader& r) {
+  mapping::InstrumentTrack t;
+  t.id = static_cast<int>(r.Num(j, "id"));
+  t.rcm_W = r.Vec(j, "rcm_W");
+  t.tip_W = r.Vec(j, "tip_W");
+  t.radius_m = r.Num(j, "radius_m");
+  t.tip_velocity_W = r.Vec(j, "tip_velocity_W");
+  t.stamp_s = r.Num(j, "stamp_s");
+  return t;
+}
+
+void WriteText(const fs::path& p, const std::string& text) {
+  datasets::WriteAllOrNothing({{p, [&](const fs::path& tmp) {
+                                  std::ofstream f(tmp, std::ios::binary);
+                                  f << text;
+                                  if (!f) throw Error(tmp.string() + ": cannot write");
+                                }}});
+}
+
+void WriteCheckpoint(const fs::path& state_dir, long frame, const control::WorldModelState& s) {
+  const std::string map_name = "map_" + FrameName(frame) + ".ot";
+  WriteText(state_dir / map_name, s.map_ot);
+  json corr = json::array();
+  for (const auto& c : s.depth.corrections) corr.push_back({c.shift_px, c.slope_x, c.slope_y});
+  json rcm = json::array();
+  for (const auto& t : s.rcm_tracks) {
+    json pts = json::array(), dirs = json::array();
+    for (const Vec3& p : t.points) pts.push_back(V(p));
+    for (const Vec3& d : t.dirs) dirs.push_back(V(d));
+    rcm.push_back({{"id", t.id}, {"missed", t.missed}, {"points", pts}, {"dirs", dirs},
+                   {"rcm", {{"valid", t.rcm.valid}, {"point", V(t.rcm.point)}, {"rms_distance_m", t.rcm.rms_distance_m},
+                            {"min_eigenvalue", t.rcm.min_eigenvalue}, {"lines", t.rcm.lines}}}});
+  }
+  json tracks = json::array();
+  for (const auto& t : s.tracks) tracks.push_back(TrackJson(t));
+  const json ck = {{"last_frame", frame}, {"map", map_name}, {"depth_frames", s.depth.frames},
+                   {"corrections", corr}, {"rcm_next_id", s.rcm_next_id}, {"rcm_tracks", rcm},
+                   {"tracks", tracks}, {"version", s.version}};
+  WriteText(state_dir / "checkpoint.json", ck.dump() + "\n");
+  for (const auto& e : fs::directory_iterator(state_dir)) {  // older maps
+    const std::string n = e.path().filename().string();
+    if (n.rfind("map_", 0) == 0 && n != map_name) fs::remove(e.path());
+  }
+}
+
+struct Checkpoint {
+  long last_frame = -1;
+  json j;
+};
+
+Checkpoint ReadCheckpoint(const fs::path& state_dir) {
+  Checkpoint ck;
+  const fs::path p = state_dir / "checkpoint.json";
+  if (!fs::exists(p)) return ck;
+  ck.j = ReadJson(p);
+  ck.last_frame = static_cast<long>(Reader{p}.Num(ck.j, "last_frame"));
+  return ck;
+}
+
+control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const json& j) {
+  const Reader r{state_dir / "checkpoint.json"};
+  control::WorldModelState s;
+  const fs::path map = state_dir / r.Str(j, "map");
+  std::ifstream f(map, std::ios::binary);
+  if (!f) throw InputError(map.string() + ": missing (named by " + r.file.string() + "); rerun with --restart");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  s.map_ot = ss.str();
+  s.depth.frames = static_cast<long>(r.Num(j, "depth_frames"));
+  for (const json& c : r.At(j, "corrections")) {
+    const Vec3 v = r.VecOf(c, "corrections");  // [shift, slope_x, slope_y]
+    s.depth.corrections.push_back({v[0], v[1], v[2]});
+  }
+  s.rcm_next_id = static_cast<int>(r.Num(j, "rcm_next_id"));
+  for (const json& t : r.At(j, "rcm_tracks")) {
+    perception::RcmTracker::Track tr;
+    tr.id = static_cast<int>(r.Num(t, "id"));
+    tr.missed = static_cast<int>(r.Num(t, "missed"));
+    for (const json& p : r.At(t, "points")) tr.points.push_back(r.VecOf(p, "rcm_tracks[].points"));
+    for (const json& d : r.At(t, "dirs")) tr.dirs.push_back(r.VecOf(d, "rcm_tracks[].dirs"));
+    const json& e = r.At(t, "rcm");
+    tr.rcm.valid = r.Bool(e, "valid");
+    tr.rcm.point = r.Vec(e, "point");
+    tr.rcm.rms_distance_m = r.Num(e, "rms_distance_m");
+    tr.rcm.min_eigenvalue = r.Num(e, "min_eigenvalue");
+    tr.rcm.lines = static_cast<int>(r.Num(e, "lines"));
+    s.rcm_tracks.push_back(std::move(tr));
+  }
+  for (const json& t : r.At(j, "tracks")) s.tracks.push_back(TrackFromJson(t, r));
+  s.version = r.U64(j, "version");
+  return s;
+}
+
+// Depth and segmentation of a processed frame against its ground truth (working resolution).
+json Accuracy(const datasets::StereoFrame& f, const perception::DepthFrame& d, const cv::Mat& labels) {
+  json a = json::object();
+  if (!f.depth_m.empty()) {
+    cv::Mat gt;
+    cv::resize(f.depth_m, gt, d.depth_m.size(), 0, 0, cv::INTER_NEAREST);
+    std::vector<double> err;
+    long gt_valid = 0;
+    for (int r = 0; r < gt.rows; ++r) {
+      for (int c = 0; c < gt.cols; ++c) {
+        const float g = gt.at<float>(r, c), e = d.depth_m.at<float>(r, c);
+        if (!std::isfinite(g)) continue;
+        ++gt_valid;
+        if (std::isfinite(e)) err.push_back(std::abs(double(e) - g));
+      }
+    }
+    std::sort(err.begin(), err.end());
+    const auto q = [&](double p) { return err.empty() ? NAN : err[static_cast<std::size_t>(p * (err.size() - 1) + 0.5)]; };
+    a["depth_abs_error_m"] = {{"p50", q(0.5)}, {"p90", q(0.9)}};
+    a["depth_coverage"] = gt_valid > 0 ? double(err.size()) / double(gt_valid) : 0.0;
+  }
+  if (!f.labels.empty()) {
+    cv::Mat gt;
+    cv::resize(f.labels, gt, labels.size(), 0, 0, cv::INTER_NEAREST);
+    const cv::Mat gi = (gt >= kLabelFirstInstrument) & (gt < kLabelTissue);
+    const cv::Mat ei = (labels >= kLabelFirstInstrument) & (labels < kLabelTissue);
+    const int inter = cv::countNonZero(gi & ei), uni = cv::countNonZero(gi | ei);
+    a["instrument_iou"] = uni > 0 ? json(double(inter) / uni) : json(nullptr);
+  }
+  return a;
+}
+
+double Finite(const json& j) { return j.is_number() ? j.get<double>() : NAN; }
+
+}  // namespace
+
+OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long, std::optional<long>)>& progress) {
+  if (o.working_width <= 0 || o.overlay_every < 0 || o.checkpoint_every <= 0) {
+    throw InputError("offline: --working-width and --checkpoint-every must be > 0, --overlay-every >= 0");
+  }
+  datasets::OpenOptions oo;
+  oo.calibration = o.calibration;
+  SequenceSourceOptions so;
+  so.mode = SequenceMode::kEveryFrame;
+  so.max_frames = o.max_frames;
+  SequenceSource source([&] { return OpenAnySequence(o.sequence, oo, {o.left_topic, o.right_topic}); }, so,
+                        o.sequence.string());
+  const StereoCalibration& calib = source.calibration();
+  const fs::path out = o.out, frames_dir = out / "frames", state_dir = out / "state", run_file = out / "run.json";
+  if (o.restart) {
+    fs::remove_all(frames_dir);
+    fs::remove_all(state_dir);
+    fs::remove(run_file);
+  }
+  OfflineResult res;
+  const json fp = Fingerprint(o);
+  if (fs::exists(run_file)) {
+    const json run = ReadJson(run_file);
+    const Reader r{run_file};
+    const json& was = r.At(run, "options");
+    for (const auto& [key, value] : fp.items()) {
+      if (!was.contains(key) || was[key] != value) {
+        throw InputError(run_file.string() + ": this folder holds a run with " + key + " = " +
+                         (was.contains(key) ? was[key].dump() : std::string("(none)")) + ", not " + value.dump() +
+                         ": rerun with --restart to start it over, or choose another --out");
+      }
+    }
+    res.task = TaskFromJson(r.At(run, "task"), r);
+  } else {
+    res.task = TaskForSequence(o.task_file, o.sequence, o.working_width, calib, source.first_frame());
+  }
+  const CommandedTask& task = res.task;
+  source.SetTask(task);
+  const std::optional<long> total = source.size();
+  FrontEndOptions fe;
+  fe.working_width = o.working_width;
+  fe.map_resolution_m = mapping::TissueMapParams{}.resolution_m;  // 1 mm: offline has the time
+  fe.self_check_loop = false;  // every 30th frame, in the frame path
+  fe.single_frame = total && *total == 1;
+  fe.commanded_by_trocar = true;
+  const control::WorldModelParams wp = FrontEndParams(fe, task);
+  const std::unique_ptr<control::SimulatedRcmArm> psm =
+      MakeSimulatedPsm(o.arm_file, o.tool_file, task.trocar_W, task.task.goal_W, task.tip0_W, o.latency_s,
+                       "offline task '" + task.name + "' (" + task.source + ")");
+  const control::TaskControllerParams tp = TaskParamsFor(task, wp.map.resolution_m);
+  LoopSettings ls;
+  ls.start_delay_s = o.start_delay_s;
+  ls.keep_frame_every = o.overlay_every;
+  ls.self_check_period_s = 0.0;
+  ClosedLoop loop(task, wp, tp, &source, psm.get(), ls);
+  control::WorldModel& world = *loop.world();
+  // Inputs are all read and valid: only now is anything written.
+  if (!fs::exists(run_file)) {
+    fs::create_directories(out);
+    WriteText(run_file, json{{"options", fp}, {"task", TaskJson(res.task)}}.dump(2) + "\n");
+  }
+  fs::create_directories(frames_dir);
+  fs::create_directories(state_dir);
+  const Checkpoint ck = ReadCheckpoint(state_dir);
+  // Frame folders past the checkpoint were written by a run that stopped before checkpointing
+  // them: they are redone.
+  for (const auto& e : fs::directory_iterator(frames_dir)) {
+    const std::string n = e.path().filename().string();
+    const bool numbered = e.is_directory() && !n.empty() && std::all_of(n.begin(), n.end(), ::isdigit);
+    if ((numbered && std::stol(n) > ck.last_frame) || n.ends_with(".partial")) {
+      fs::remove_all(e.path());
+    }
+  }
+  const mapping::DepthMapSpec map_spec = CommandedDepthMapSpec(tp, task);
+
+  bool imported = false;
+  mapping::RaycastScene loader(wp.scene);  // scenes of resumed frames, from their .bt snapshots
+  std::vector<json> accuracy;
+  long since_checkpoint = 0, last_processed = -1;
+  LoopHooks hooks;
+  // A frame finished by an earlier run is loaded from its folder, not perceived again.
+  hooks.restore = [&](const SourceFrame& sf, FrameRecord* rec) -> LoopHooks::Restored {
+    const datasets::StereoFrame& f = sf.frame;
+    if (f.index > ck.last_frame) {
+      if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
+      imported = true;
+      return {};
+    }
+    const fs::path dir = frames_dir / FrameName(f.index);
+    if (!fs::is_directory(dir)) {
+      throw InputError(dir.string() + ": missing, but " + (state_dir / "checkpoint.json").string() +
+                       " says it is done; rerun with --restart");
+    }
+    const json fj = ReadJson(dir / "frame.json");
+    const Reader r{dir / "frame.json"};
+    std::ifstream bt(dir / "tissue_map.bt", std::ios::binary);
+    const mapping::TissueMap m = mapping::TissueMap::ReadBinary(bt);
+    auto w = std::make_shared<control::WorldSnapshot>();
+    std::vector<Capsule> caps;
+    for (const json& tj : r.At(fj, "tracks")) {
+      w->instruments.push_back(TrackFromJson(tj, r));
+      caps.push_back(w->instruments.back().capsule());
+    }
+    loader.SetVoxels(m.OccupiedVoxels());
+    loader.SetCapsules(caps);
+    loader.Commit();
+    w->scene = loader.Snapshot();
+    w->stamp_s = sf.t_s;
+    w->version = r.U64(fj, "version");
+    const json& tm = r.At(fj, "timings_ms");
+    rec->perception.timings = {r.Num(tm, "depth"), r.Num(tm, "segment"), r.Num(tm, "integrate"), r.Num(tm, "scene"),
+                               r.Num(tm, "total")};
+    rec->perception.tissue_points = static_cast<std::size_t>(r.Num(fj, "tissue_points"));
+    rec->perception.voxels_flipped = static_cast<std::size_t>(r.Num(fj, "voxels_flipped"));
+    rec->perception.chunks_rebuilt = static_cast<std::size_t>(r.Num(fj, "chunks_rebuilt"));
+    rec->perception.instruments_detected = static_cast<int>(r.Num(fj, "instruments_detected"));
+    accuracy.push_back(r.At(fj, "accuracy"));
+    ++res.frames_resumed;
+    LoopHooks::Restored restored;
+    restored.world = std::move(w);
+    if (fs::exists(dir / "overlay.png")) restored.overlay = cv::imread((dir / "overlay.png").string());
+    return restored;
+  };
+  // A perceived frame's folder, written whole under a temporary name and renamed; the front end
+  // checkpointed every checkpoint_every frames.
+  hooks.perceived = [&](const SourceFrame& sf, const FrameRecord& rec, const control::WorldSnapshot& w,
+                        const cv::Mat& overlay) {
+    const datasets::StereoFrame& f = sf.frame;
+    const json acc = Accuracy(f, world.last_depth(), world.last_segmentation().labels);
+    accuracy.push_back(acc);
+    const mapping::DepthMap dm = w.scene->ComputeDepthMap(map_spec);
+    const fs::path dir = frames_dir / FrameName(f.index), tmp = frames_dir / (FrameName(f.index) + ".partial");
+    fs::remove_all(tmp);
+    fs::create_directories(tmp);
+    const control::WorldModelTimings& tm = rec.perception.timings;
+    json tracks = json::array();
+    for (const auto& tr : w.instruments) tracks.push_back(TrackJson(tr));
+    const json fj = {{"index", f.index}, {"stamp_s", f.stamp_s}, {"source", f.source}, {"version", w.version},
+                     {"timings_ms", {{"depth", tm.depth_ms}, {"segment", tm.segment_ms}, {"integrate", tm.integrate_ms},
+                                     {"scene", tm.scene_ms}, {"total", tm.total_ms}}},
+                     {"tissue_points", rec.perception.tissue_points}, {"voxels_flipped", rec.perception.voxels_flipped},
+                     {"chunks_rebuilt", rec.perception.chunks_rebuilt},
+                     {"instruments_detected", rec.perception.instruments_detected},
+                     {"commanded_detected", rec.perception.commanded_detected}, {"tracks", tracks},
+                     {"accuracy", acc}};
+    const cv::Mat& z = world.last_depth().depth_m;
+    datasets::WriteFloatTiff(tmp / "depth.tiff", z.rows, z.cols, std::span<const float>(z.ptr<float>(0), z.total()));
+    datasets::WriteImage(tmp / "labels.png", world.last_segmentation().labels);
+    {
+      std::ofstream bt(tmp / "tissue_map.bt", std::ios::binary);
+      world.tissue_map().WriteBinary(bt);
+      if (!bt) throw Error((tmp / "tissue_map.bt").string() + ": cannot write");
+    }
+    datasets::WriteFloatTiff(tmp / "rcm_depth_map.tiff", dm.rows(), dm.cols(), dm.data());
+    datasets::WriteColourPng(tmp / "rcm_depth_map.png", dm.rows(), dm.cols(), dm.data(), 0.0f,
+                             static_cast<float>(map_spec.r_max_m));
+    if (!overlay.empty()) datasets::WriteImage(tmp / "overlay.png", overlay);
+    WriteText(tmp / "frame.json", fj.dump(2) + "\n");
+    fs::remove_all(dir);
+    fs::rename(tmp, dir);
+    ++res.frames_processed;
+    last_processed = f.index;
+    if (++since_checkpoint >= o.checkpoint_every) {
+      WriteCheckpoint(state_dir, f.index, world.ExportState());
+      since_checkpoint = 0;
+    }
+  };
+  hooks.progress = [&](double, double) {
+    if (progress) progress(source.frames_read(), total);
+  };
+  hooks.finished = [&] {
+    // The frames processed since the last checkpoint (checkpoint_every > 1) are checkpointed too.
+    if (since_checkpoint > 0) WriteCheckpoint(state_dir, last_processed, world.ExportState());
+    // A rerun that found every frame done has the final map in the checkpoint.
+    if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
+  };
+  res.loop = loop.Run(hooks);
+  res.frames_read = source.frames_read();
+  res.frames_skipped = source.frames_skipped();
+  res.problems = source.problems();
+  // Accuracy over the frames that have ground truth.
+  std::vector<double> p50, iou, cov;
+  for (const json& a : accuracy) {
+    if (a.contains("depth_abs_error_m")) p50.push_back(Finite(a["depth_abs_error_m"]["p50"]));
+    if (a.contains("depth_coverage")) cov.push_back(Finite(a["depth_coverage"]));
+    if (a.contains("instrument_iou") && a["instrument_iou"].is_number()) iou.push_back(a["instrument_iou"].get<double>());
+  }
+  auto median = [](std::vector<double> v) -> json {
+    v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+    if (v.empty()) return nullptr;
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  res.accuracy = {{"frames_with_ground_truth", p50.size()}, {"depth_abs_error_m_median_of_p50", median(p50)},
+                  {"depth_coverage_median", median(cov)}, {"instrument_iou_median", median(iou)}};
+  return res;
+}
+
+
+nlohmann::json WriteOfflineOutputs(const OfflineOptions& o, const OfflineResult& r) {
+  const json extra = {{"sequence", o.sequence.string()},
+                      {"task_source", r.task.source},
+                      {"frames_read", r.frames_read},
+                      {"frames_processed", r.frames_processed},
+                      {"frames_resumed", r.frames_resumed},
+                      {"frames_skipped", r.frames_skipped},
+                      {"problems", r.problems},
+                      {"accuracy", r.accuracy}};
+  std::string html = "<h2>Sequence</h2>\n<p>" + o.sequence.string() + ": " + std::to_string(r.frames_read) +
+                     " frames read (" + std::to_string(r.frames_processed) + " processed in this run, " +
+                     std::to_string(r.frames_resumed) + " from an earlier run, " + std::to_string(r.frames_skipped) +
+                     " skipped). Task: " + r.task.source + ". Clearances against the " + r.loop.clearance_reference +
+                     ". Every frame's depth, labels, instruments, map snapshot and RCM depth map are in frames/NNNNNN/.</p>\n";
+  return WriteRunRecord(o.out, r.loop, "sim (offline)", extra, html);
+}
+
+}  // namespace trocar::runtime
