@@ -105,6 +105,11 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   target_link_libraries(ros_roscore_tests PRIVATE trocar_ros trocar_ros_psm GTest::gtest_main)
   target_compile_definitions(ros_roscore_tests PRIVATE TROCAR_SIM_PSM_NODE="$<TARGET_FILE:trocar_sim_psm_node>")
   add_dependencies(ros_roscore_tests trocar_sim_psm_node)
+  # A separate process on the arm's set-point topics (the closed-loop test's CRTK checks).
+  add_executable(trocar_setpoint_probe ros/setpoint_probe.cpp)
+  set_source_files_properties(ros/setpoint_probe.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  trocar_target_defaults(trocar_setpoint_probe)
+  target_link_libraries(trocar_setpoint_probe PRIVATE trocar_ros)
   add_test(NAME ros.arm_bridge_with_roscore
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
   set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
@@ -115,7 +120,8 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   if(TROCAR_ROS_CLOSED_LOOP_TEST)
     add_test(NAME ros.closed_loop_with_roscore
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
-                     $<TARGET_FILE_DIR:trocar_planner_node> $<TARGET_FILE:trocar> ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop)
+                     $<TARGET_FILE_DIR:trocar_planner_node> $<TARGET_FILE:trocar> ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop
+                     $<TARGET_FILE:trocar_setpoint_probe>)
     set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 600 RUN_SERIAL TRUE)
   endif()
 endif()

@@ -1,5 +1,6 @@
 #include "trocar/common/rcm.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -97,6 +98,45 @@ Status PointToTipVelocity(const Vec3& rcm, const Vec3& tip, const Vec3& point_ve
   const Vec3 v_res = point_velocity - v_proj;
   *tip_velocity = (length / point_distance_m) * v_res + v_proj;  // eq. (6) solved for the tip
   return Status::kOk;
+}
+
+Mat3 ShaftOrientation(const Vec3& rcm_W, const Vec3& tip_W, const Mat3& R_ref) noexcept {
+  const Vec3 d = tip_W - rcm_W;
+  const double len = d.norm();
+  if (!(len > kMinInsertionDepthM) || !d.allFinite()) return R_ref;
+  const Vec3 z = d / len;
+  Vec3 x = ProjectOnPlane(R_ref.col(0), z);
+  if (x.norm() < kDegenerateProjection) x = ProjectOnPlane(R_ref.col(1), z);
+  if (x.norm() < kDegenerateProjection) x = ProjectOnPlane(Vec3::UnitX(), z);
+  if (x.norm() < kDegenerateProjection) x = ProjectOnPlane(Vec3::UnitY(), z);
+  x.normalize();
+  Mat3 R;
+  R.col(0) = x;
+  R.col(1) = z.cross(x);
+  R.col(2) = z;
+  return R;
+}
+
+Mat3 ShaftOrientationWithRoll(const Vec3& rcm_W, const Vec3& tip_W, double roll_rad) noexcept {
+  const Mat3 R0 = ShaftOrientation(rcm_W, tip_W, Mat3::Identity());
+  const Vec3 z = R0.col(2);
+  Vec3 x = ProjectOnPlane(Vec3::UnitX(), z);
+  if (x.norm() < kDegenerateProjection) x = ProjectOnPlane(Vec3::UnitY(), z);
+  x.normalize();
+  Mat3 R;
+  R.col(0) = std::cos(roll_rad) * x + std::sin(roll_rad) * z.cross(x);
+  R.col(2) = z;
+  R.col(1) = z.cross(R.col(0));
+  return R;
+}
+
+double ShaftMisalignmentRad(const Vec3& rcm_W, const Pose3& T) noexcept {
+  const Vec3 d = T.translation() - rcm_W;
+  const double len = d.norm();
+  if (!(len > kMinInsertionDepthM)) return M_PI;
+  // atan2 of the sine and cosine: exact near 0, where acos of a dot product loses half the digits.
+  const Vec3 z = T.linear().col(2).normalized(), u = d / len;
+  return std::atan2(z.cross(u).norm(), z.dot(u));
 }
 
 }  // namespace trocar

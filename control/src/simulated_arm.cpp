@@ -5,6 +5,7 @@
 #include <Eigen/Dense>
 
 #include "trocar/common/status.hpp"
+#include "trocar/common/rcm.hpp"
 #include "trocar/control/arm.hpp"
 
 namespace trocar::control {
@@ -209,9 +210,20 @@ void SimulatedRcmArm::InjectFault() noexcept {
   state_ = OperatingState::kFault;
 }
 
+void SimulatedRcmArm::SetOperatingState(OperatingState state, bool homed) noexcept {
+  std::lock_guard<PiMutex> lock(mu_);
+  state_ = state;
+  homed_ = homed;
+}
+
 OperatingState SimulatedRcmArm::operating_state() const noexcept {
   std::lock_guard<PiMutex> lock(mu_);
   return state_;
+}
+
+bool SimulatedRcmArm::homed() const noexcept {
+  std::lock_guard<PiMutex> lock(mu_);
+  return homed_;
 }
 
 bool SimulatedRcmArm::measured_js(double now_s, JointState* out) noexcept {
@@ -245,11 +257,17 @@ bool SimulatedRcmArm::setpoint_cp(double now_s, CartesianState* out) noexcept {
 }
 
 Status SimulatedRcmArm::servo_cp(double now_s, const Pose3& T_W_tip_goal) noexcept {
+  // A pose the rod cannot take: not a rotation, or its z axis off the shaft.
+  const Mat3 R = T_W_tip_goal.linear();
+  if (!T_W_tip_goal.matrix().allFinite() || (R.transpose() * R - Mat3::Identity()).cwiseAbs().maxCoeff() > 1e-6 ||
+      R.determinant() < 0.0 || ShaftMisalignmentRad(rcm_W(), T_W_tip_goal) > kMaxShaftMisalignmentRad) {
+    return Status::kInvalidInput;
+  }
   JointState hint;
   {
     std::lock_guard<PiMutex> lock(mu_);
     AdvanceLocked(now_s);
-    if (state_ != OperatingState::kEnabled) return Status::kInvalidInput;
+    if (state_ != OperatingState::kEnabled || !homed_) return Status::kInvalidInput;
     // The newest goal in flight (or the setpoint) seeds the solution: consecutive goals are close.
     hint = count_ > 0 ? pending_[(head_ + count_ - 1) % pending_.size()].goal : setpoint_;
   }

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <utility>
 
+#include "trocar/common/rcm.hpp"
+
 namespace trocar::control {
 namespace {
 
@@ -54,6 +56,7 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
   CartesianState m;
   if (arm->measured_cp(0.0, &m)) {
     local_tip_ = reference_.tip_W = measured_tip_ = m.T_W_tip.translation();
+    measured_R_ = m.T_W_tip.linear();
     measured_stamp_s_ = m.stamp_s;
   }
 }
@@ -239,6 +242,15 @@ void TaskController::StepGlobal(double t_s) noexcept {
   in.start = start_.load(std::memory_order_acquire);
   const TaskState s = fsm_.state();
   if (s == TaskState::kIdle && in.start) {
+    // The arm must be enabled and homed before anything is sent to it (CRTK operating_state).
+    const OperatingState os = arm_->operating_state();
+    if (os != OperatingState::kEnabled || !arm_->homed()) {
+      in.arm.ok = false;
+      std::snprintf(in.arm.reason.data(), in.arm.reason.size(), "%s",
+                    os == OperatingState::kFault      ? "operating_state FAULT"
+                    : os == OperatingState::kDisabled ? "operating_state DISABLED (enable it on the console)"
+                                                      : "enabled but not homed (home it on the console)");
+    }
     // Every goal of the task must be reachable before it starts (paper: No solution otherwise).
     const char* names[3] = {"approach pose", "push point", "safe pose"};
     const Vec3 goals[3] = {approach_W_, push_W_, params_.safe_W};
@@ -354,14 +366,24 @@ void TaskController::StepLocal(double t_s) noexcept {
 void TaskController::StepArm(double t_s) noexcept {
   Vec3 tip;
   TaskState s;
+  Mat3 R_measured;
   {
     std::lock_guard<PiMutex> lock(mu_);
     tip = reference_.tip_W;
     s = command_.state;
+    R_measured = measured_R_;
   }
-  Pose3 goal = Pose3::Identity();
-  goal.translation() = tip;
-  const Status cmd = arm_->servo_cp(t_s, goal);
+  // Set-points flow once the task has left Idle with a ready arm (a refused task sends none).
+  if (s != TaskState::kIdle && s != TaskState::kNoSolution) commanding_ = true;
+  Status cmd = Status::kOk;
+  if (commanding_) {
+    // A full pose (CRTK): z along the shaft, RCM → tip, the roll held or set by the task.
+    Pose3 goal = Pose3::Identity();
+    goal.translation() = tip;
+    goal.linear() = params_.roll_rad ? ShaftOrientationWithRoll(rcm_W_, tip, *params_.roll_rad)
+                                     : ShaftOrientation(rcm_W_, tip, R_measured);
+    cmd = arm_->servo_cp(t_s, goal);
+  }
   CartesianState m;
   const bool ok = arm_->measured_cp(t_s, &m);
   const bool fault = !ok || arm_->operating_state() == OperatingState::kFault;
@@ -374,6 +396,7 @@ void TaskController::StepArm(double t_s) noexcept {
     const double dt = m.stamp_s - measured_stamp_s_;
     measured_speed_ = dt > 0.0 ? (p - measured_tip_).norm() / dt : measured_speed_;
     measured_tip_ = p;
+    measured_R_ = m.T_W_tip.linear();
     measured_stamp_s_ = m.stamp_s;
   }
   arm_fault_ = fault;

@@ -100,6 +100,11 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
   switch (s) {
     case TaskState::kIdle:
       if (!in.start) return false;
+      if (!in.arm.ok) {  // nothing has been sent to it
+        std::snprintf(why, sizeof why, "arm not ready: %.160s", in.arm.reason.data());
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
       if (!in.goals.ok) {
         std::snprintf(why, sizeof why, "unreachable goal: %.160s", in.goals.reason.data());
         Enter(TaskState::kNoSolution, in.t_s, why);

@@ -18,7 +18,7 @@ namespace {
 namespace fs = std::filesystem;
 
 struct DemoOptions {
-  std::string scenario, out = "demo", clock = "sim", arm, tool;
+  std::string scenario, task, out = "demo", clock = "sim", arm, tool;
   int working_width = 320;
   int render_width = 0;
   double map_resolution_m = 0.002;
@@ -35,6 +35,7 @@ Action AddDemoCommand(CLI::App& app) {
   o->arm = runtime::DefaultArmFile().string();
   o->tool = runtime::DefaultToolFile().string();
   cmd->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
+  cmd->add_option("--task", o->task, "Task file (YAML, docs/control.md): replaces the scenario's task");
   cmd->add_option("--out", o->out, "Output folder (metrics.json, report.html, trajectories, maps)")->capture_default_str();
   cmd->add_option("--clock", o->clock, "sim: simulated clock (deterministic); wall: real time")
       ->check(CLI::IsMember({"sim", "wall"}))->capture_default_str();
@@ -53,6 +54,7 @@ Action AddDemoCommand(CLI::App& app) {
   return [o] {
     runtime::SimulatedRunOptions c;
     if (!o->scenario.empty()) c.scenario = runtime::LoadScenario(o->scenario);
+    if (!o->task.empty()) c.scenario.task = runtime::LoadTask(o->task);
     c.arm_file = o->arm;
     c.tool_file = o->tool;
     c.loop.clock = o->clock == "wall" ? control::ClockMode::kWall : control::ClockMode::kSimulated;

@@ -36,8 +36,8 @@ Action AddOfflineCommand(CLI::App& app) {
   cmd->add_option("--out", *out, "Output folder (frames/NNNNNN/, metrics.json, report.html, ...)")->required();
   cmd->add_option("--calib", *calib, "Stereo calibration (default: the sequence's own)");
   cmd->add_option("--task", *task,
-                  "Scenario YAML giving the endoscope pose, commanded instrument and task (default: the recording's "
-                  "scenario.yaml, else derived from the first frame)");
+                  "Task file (YAML), or a scenario YAML giving the endoscope pose, commanded instrument and task "
+                  "(default: the recording's scenario.yaml, else derived from the first frame)");
   cmd->add_option("--arm", *arm, "dVRK arm kinematics (JSON)")->capture_default_str();
   cmd->add_option("--tool", *tool, "dVRK tool kinematics (JSON)")->capture_default_str();
   cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)

@@ -86,6 +86,7 @@ ClosedLoopResult RunOnline(const OnlineConfig& cfg, const std::function<void(dou
   if (cfg.source == SourceKind::kSimulated) {
     SimulatedRunOptions o;
     if (!cfg.scenario.empty()) o.scenario = LoadScenario(cfg.scenario);
+    if (!cfg.task.empty()) o.scenario.task = IsTaskFile(cfg.task) ? LoadTask(cfg.task) : LoadScenario(cfg.task).task;
     o.arm_file = cfg.arm;
     o.tool_file = cfg.tool;
     o.loop.clock = control::ClockMode::kWall;

@@ -30,7 +30,76 @@ datasets::OrganSpec ReadOrgan(const Node& n) {
   return o;
 }
 
+// The task schema, shared by task files and a scenario's `task:` block.
+void ReadTask(const Node& t, datasets::TaskSpec* task) {
+  t.OnlyKeys({"commanded_instrument", "arm", "target_organ", "goal_m", "goal_normal", "push_depth_m", "hold_s",
+              "safe_m", "appro_s", "push_s", "release_s", "depart_s", "roll_rad"});
+  t.Get("commanded_instrument", &task->commanded_instrument);
+  t.Get("arm", &task->arm);
+  t.Get("target_organ", &task->target_organ);
+  t.Get("goal_m", &task->goal_W);
+  t.Get("goal_normal", &task->goal_normal_W);
+  t.Get("push_depth_m", &task->push_depth_m);
+  t.Get("hold_s", &task->hold_s);
+  t.Get("safe_m", &task->safe_W);
+  t.Get("appro_s", &task->appro_s);
+  t.Get("push_s", &task->push_s);
+  t.Get("release_s", &task->release_s);
+  t.Get("depart_s", &task->depart_s);
+  if (t.Has("roll_rad")) task->roll_rad = t.Child("roll_rad").Number();
+  // Physical ranges: a goal inside the abdomen's reach (|x| < 1 m in W), a push of at most 5 cm,
+  // phases of 0.1 s to 10 min, a hold of at most 10 min.
+  const auto vec = [&](const char* key, const Vec3& v, bool unit) {
+    if (!v.allFinite() || v.norm() > 1.0) t.Child(key).Fail("must be finite and within 1 m of W's origin");
+    if (unit && !(v.norm() > 1e-9)) t.Child(key).Fail("must be a non-zero vector");
+  };
+  vec("goal_m", task->goal_W, false);
+  vec("goal_normal", task->goal_normal_W, true);
+  vec("safe_m", task->safe_W, false);
+  if (!(task->push_depth_m >= 0.0 && task->push_depth_m <= 0.05)) t.Child("push_depth_m").Fail("must be in [0, 0.05] m");
+  if (!(task->hold_s >= 0.0 && task->hold_s <= 600.0)) t.Child("hold_s").Fail("must be in [0, 600] s");
+  for (const auto& [key, v] : {std::pair{"appro_s", task->appro_s}, std::pair{"push_s", task->push_s},
+                               std::pair{"release_s", task->release_s}, std::pair{"depart_s", task->depart_s}}) {
+    if (!(v >= 0.1 && v <= 600.0)) t.Child(key).Fail("must be in [0.1, 600] s");
+  }
+  if (task->roll_rad && !(std::abs(*task->roll_rad) <= 2.0 * M_PI)) t.Child("roll_rad").Fail("must be within ±2π rad");
+  if (task->arm.empty() || task->arm[0] != '/') t.Child("arm").Fail("must be an absolute ROS namespace such as /PSM2");
+}
+
 }  // namespace
+
+datasets::TaskSpec ParseTask(const std::string& text, const std::string& source) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    throw InputError(source + ": not valid YAML: " + e.what());
+  }
+  const Node top(root, source, "");
+  for (const char* key : {"goal_m", "goal_normal", "safe_m"}) {
+    if (!top.Has(key)) top.Child(key).Fail("missing (a task file gives the goal, its surface normal and the safe pose)");
+  }
+  datasets::TaskSpec task;
+  ReadTask(top, &task);
+  return task;
+}
+
+datasets::TaskSpec LoadTask(const std::filesystem::path& path) {
+  std::ifstream in(path);
+  if (!in || std::filesystem::is_directory(path)) throw InputError(path.string() + ": cannot open the task file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ParseTask(ss.str(), path.string());
+}
+
+bool IsTaskFile(const std::filesystem::path& path) {
+  try {
+    const YAML::Node root = YAML::LoadFile(path.string());
+    return root.IsMap() && root["goal_m"] && !root["instruments"];
+  } catch (const YAML::Exception&) {
+    return false;  // the reader that follows names the problem
+  }
+}
 
 datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
                                  const std::filesystem::path& base_dir) {
@@ -126,22 +195,7 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
     e.Get("light_power", &s.endoscope.light_power);
     e.Get("noise_levels", &s.endoscope.noise_levels);
   }
-  if (top.Has("task")) {
-    const Node t = top.Child("task");
-    t.OnlyKeys({"commanded_instrument", "target_organ", "goal_m", "goal_normal", "push_depth_m", "hold_s", "safe_m",
-                "appro_s", "push_s", "release_s", "depart_s"});
-    t.Get("commanded_instrument", &s.task.commanded_instrument);
-    t.Get("target_organ", &s.task.target_organ);
-    t.Get("goal_m", &s.task.goal_W);
-    t.Get("goal_normal", &s.task.goal_normal_W);
-    t.Get("push_depth_m", &s.task.push_depth_m);
-    t.Get("hold_s", &s.task.hold_s);
-    t.Get("safe_m", &s.task.safe_W);
-    t.Get("appro_s", &s.task.appro_s);
-    t.Get("push_s", &s.task.push_s);
-    t.Get("release_s", &s.task.release_s);
-    t.Get("depart_s", &s.task.depart_s);
-  }
+  if (top.Has("task")) ReadTask(top.Child("task"), &s.task);
   try {
     s.Validate();
   } catch (const InputError& e) {
@@ -162,6 +216,18 @@ namespace {
 
 void EmitVec(YAML::Emitter& e, const char* key, const Vec3& v) {
   e << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq << v.x() << v.y() << v.z() << YAML::EndSeq;
+}
+
+void EmitTask(YAML::Emitter& e, const datasets::TaskSpec& t) {
+  e << YAML::Key << "commanded_instrument" << YAML::Value << t.commanded_instrument << YAML::Key << "arm" << YAML::Value
+    << t.arm << YAML::Key << "target_organ" << YAML::Value << t.target_organ;
+  EmitVec(e, "goal_m", t.goal_W);
+  EmitVec(e, "goal_normal", t.goal_normal_W);
+  e << YAML::Key << "push_depth_m" << YAML::Value << t.push_depth_m << YAML::Key << "hold_s" << YAML::Value << t.hold_s;
+  EmitVec(e, "safe_m", t.safe_W);
+  e << YAML::Key << "appro_s" << YAML::Value << t.appro_s << YAML::Key << "push_s" << YAML::Value << t.push_s
+    << YAML::Key << "release_s" << YAML::Value << t.release_s << YAML::Key << "depart_s" << YAML::Value << t.depart_s;
+  if (t.roll_rad) e << YAML::Key << "roll_rad" << YAML::Value << *t.roll_rad;
 }
 
 void EmitOrgan(YAML::Emitter& e, const datasets::OrganSpec& o) {
@@ -226,16 +292,16 @@ std::string ScenarioYaml(const datasets::Scenario& s) {
   }
   e << YAML::EndSeq;
   e << YAML::Key << "task" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "commanded_instrument" << YAML::Value << s.task.commanded_instrument << YAML::Key << "target_organ"
-    << YAML::Value << s.task.target_organ;
-  EmitVec(e, "goal_m", s.task.goal_W);
-  EmitVec(e, "goal_normal", s.task.goal_normal_W);
-  e << YAML::Key << "push_depth_m" << YAML::Value << s.task.push_depth_m << YAML::Key << "hold_s" << YAML::Value
-    << s.task.hold_s;
-  EmitVec(e, "safe_m", s.task.safe_W);
-  e << YAML::Key << "appro_s" << YAML::Value << s.task.appro_s << YAML::Key << "push_s" << YAML::Value << s.task.push_s
-    << YAML::Key << "release_s" << YAML::Value << s.task.release_s << YAML::Key << "depart_s" << YAML::Value
-    << s.task.depart_s << YAML::EndMap;
+  EmitTask(e, s.task);
+  e << YAML::EndMap;
+  e << YAML::EndMap;
+  return std::string(e.c_str()) + "\n";
+}
+
+std::string TaskYaml(const datasets::TaskSpec& t) {
+  YAML::Emitter e;
+  e << YAML::BeginMap;
+  EmitTask(e, t);
   e << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
 }

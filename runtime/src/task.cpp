@@ -99,10 +99,20 @@ CommandedTask TaskFromScenario(const datasets::Scenario& sc, const std::string& 
 
 CommandedTask TaskForSequence(const fs::path& task_file, const fs::path& sequence, int working_width,
                               const StereoCalibration& calib, const datasets::StereoFrame& f0) {
-  fs::path file = task_file;
+  // A task file gives the task alone: the set-up (endoscope pose, trocar, shaft) is the
+  // recording's scenario where it has one, else derived from the first frame.
+  const bool task_only = !task_file.empty() && IsTaskFile(task_file);
+  fs::path file = task_only ? fs::path() : task_file;
   if (file.empty() && !sequence.empty() && fs::is_regular_file(sequence / "scenario.yaml")) file = sequence / "scenario.yaml";
-  if (file.empty()) return DeriveTask(sequence, working_width, calib, f0);
-  return TaskFromScenario(LoadScenario(file), file.string(), &f0);
+  CommandedTask t = file.empty() ? DeriveTask(sequence, working_width, calib, f0)
+                                 : TaskFromScenario(LoadScenario(file), file.string(), &f0);
+  if (task_only) {
+    t.task = LoadTask(task_file);
+    t.source = task_file.string() + " (set-up: " + t.source + ")";
+    // The start is 4 cm inside the trocar towards the file's goal unless the recording shows the tool.
+    if (t.commanded_label == 0) t.tip0_W = t.trocar_W + kStartInsideM * (t.task.goal_W - t.trocar_W).normalized();
+  }
+  return t;
 }
 
 control::TaskControllerParams TaskParamsFor(const CommandedTask& task, double map_resolution_m) {
@@ -117,6 +127,7 @@ control::TaskControllerParams TaskParamsFor(const CommandedTask& task, double ma
   p.release_s = t.release_s;
   p.depart_s = t.depart_s;
   p.fsm.hold_s = t.hold_s;
+  p.roll_rad = t.roll_rad;
   p.local.ds.tool_radius_m = task.shaft_radius_m;
   p.dtr.tool_radius_m = task.shaft_radius_m;
   // The map's cubes enclose the measured surface, so its faces lie up to one voxel in front of it:

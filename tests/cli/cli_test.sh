@@ -144,6 +144,12 @@ grep -q '"states_visited"' "$tmp/demo/metrics.json" && echo "ok   demo_metrics" 
 check demo_bad_clock 2 'clock' stderr -- demo --clock sundial --out "$tmp/demo2"
 check demo_missing_arm 2 'nope.json' stderr -- demo --arm "$tmp/nope.json" --out "$tmp/demo3"
 [[ ! -e $tmp/demo3 ]] && echo "ok   demo_bad_input_writes_nothing" || { echo "FAIL demo left $tmp/demo3"; fail=1; }
+# Task files: the shipped one runs; a bad one is exit 2 naming the file and the key, nothing written.
+check demo_task_file 1 'did not complete: final state' stderr -- demo --task "$data/../../datasets/tasks/bladder_pushing.yaml" --max-duration 0.6 --out "$tmp/demo4"
+printf 'goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\npush_depth_m: .nan\n' >"$tmp/bad_task.yaml"
+check demo_bad_task_file 2 'bad_task.yaml: push_depth_m: must be in' stderr -- demo --task "$tmp/bad_task.yaml" --out "$tmp/demo5"
+[[ ! -e $tmp/demo5 ]] && echo "ok   demo_bad_task_writes_nothing" || { echo "FAIL demo left $tmp/demo5"; fail=1; }
+check demo_task_unknown_instrument 2 "commanded_instrument 'nobody' is not an instrument" stderr -- demo --task <(printf 'commanded_instrument: nobody\ngoal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n') --out "$tmp/demo6"
 # trocar offline: the SCARED keyframe (one frame, a task derived from it) and a rendered recording;
 # an interrupted run resumes from its checkpoint and ends with the same trajectories.
 frame_files="depth.tiff labels.png frame.json tissue_map.bt rcm_depth_map.tiff rcm_depth_map.png"

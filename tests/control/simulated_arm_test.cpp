@@ -2,9 +2,11 @@
 // kinematics over random joint values, the RCM property, limits, latency and speed limits.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <random>
 #include <string>
 
+#include "trocar/common/rcm.hpp"
 #include "trocar/control/arm.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
 
@@ -35,6 +37,14 @@ JointState Js(const std::vector<double>& q) {
   j.size = q.size();
   for (std::size_t i = 0; i < q.size(); ++i) j.position[i] = q[i];
   return j;
+}
+
+// A set-point the rod can take: the tip at `tip`, z along the shaft, the roll of `R_ref` held.
+Pose3 ShaftPose(const SimulatedRcmArm& arm, const Vec3& tip, const Mat3& R_ref) {
+  Pose3 T = Pose3::Identity();
+  T.translation() = tip;
+  T.linear() = ShaftOrientation(arm.rcm_W(), tip, R_ref);
+  return T;
 }
 
 TEST(SimulatedRcmArm, InverseKinematicsInvertsForwardKinematicsOverRandomJoints) {
@@ -120,8 +130,7 @@ TEST(SimulatedRcmArm, GoalsArriveAfterTheLatencyAndJointsRespectTheirSpeedLimits
   ASSERT_TRUE(arm.measured_cp(0.0, &start));
   std::vector<double> q = Zero(p);
   q[0] = 0.3, q[2] = 0.15;
-  Pose3 goal = Pose3::Identity();
-  goal.translation() = arm.ForwardTip(Js(q));
+  const Pose3 goal = ShaftPose(arm, arm.ForwardTip(Js(q)), start.T_W_tip.linear());
   ASSERT_EQ(arm.servo_cp(0.0, goal), Status::kOk);
   CartesianState m;
   ASSERT_TRUE(arm.measured_cp(0.019, &m));  // before the latency: not moved
@@ -140,14 +149,135 @@ TEST(SimulatedRcmArm, GoalsArriveAfterTheLatencyAndJointsRespectTheirSpeedLimits
   ASSERT_TRUE(arm.measured_cp(0.6, &m));
   EXPECT_LT((m.T_W_tip.translation() - goal.translation()).norm(), 1e-7);
   // An unreachable goal is refused and leaves the setpoint.
-  Pose3 bad = Pose3::Identity();
-  bad.translation() = arm.rcm_W() + (goal.translation() - arm.rcm_W()).normalized() * 0.4;
+  const Pose3 bad = ShaftPose(arm, arm.rcm_W() + (goal.translation() - arm.rcm_W()).normalized() * 0.4, goal.linear());
   EXPECT_EQ(arm.servo_cp(0.6, bad), Status::kNoSolution);
   ASSERT_TRUE(arm.measured_cp(1.0, &m));
   EXPECT_LT((m.T_W_tip.translation() - goal.translation()).norm(), 1e-7);
   arm.InjectFault();
   EXPECT_EQ(arm.operating_state(), OperatingState::kFault);
   EXPECT_NE(arm.servo_cp(1.0, goal), Status::kOk);
+}
+
+// The dVRK tool's tip frame with the wrist straight: its z axis runs along the shaft, from the
+// RCM to the tip, for any yaw, pitch, insertion and roll (300 seeded joint sets). Within 2e-5 rad:
+// the dVRK files give π/2 as 1.5708 (3.7e-6 rad short), several times along the chain.
+TEST(SimulatedRcmArm, MeasuredTipFrameRunsAlongTheShaft) {
+  const SimulatedRcmArmParams p = PsmParams();
+  std::mt19937_64 rng(20261217);
+  const auto& joints = p.chain.joints();
+  double worst = 0.0;
+  for (int k = 0; k < 300; ++k) {
+    std::vector<double> q(p.chain.size(), 0.0);
+    for (std::size_t j = 0; j < 4 && j < q.size(); ++j) {
+      const double lo = std::max(joints[j].q_min, j == 2 ? 0.02 : -3.0), hi = std::min(joints[j].q_max, 3.0);
+      q[j] = std::uniform_real_distribution<double>(lo, hi)(rng);
+    }
+    SimulatedRcmArm arm(p, q, 0.0);
+    CartesianState m;
+    ASSERT_TRUE(arm.measured_cp(0.0, &m));
+    worst = std::max(worst, ShaftMisalignmentRad(arm.rcm_W(), m.T_W_tip));
+    EXPECT_NEAR(m.T_W_tip.linear().determinant(), 1.0, 1e-9);
+  }
+  std::printf("tip frame z axis within %.1e rad of the shaft\n", worst);
+  EXPECT_LT(worst, 2e-5);
+}
+
+// The commanded pose (z along the shaft, the measured roll held) is one the whole dVRK chain
+// reaches with its wrist straight: a full-chain inverse kinematics (damped Newton on position and
+// orientation over all joints, from the arm's joints) lands on the pose with the wrist joints at
+// zero and the roll joint where it was. 200 seeded reachable tips.
+TEST(SimulatedRcmArm, CommandedShaftPoseIsReachedWithTheWristStraight) {
+  const SimulatedRcmArmParams p = PsmParams();
+  const std::size_t n = p.chain.size();
+  ASSERT_GE(n, 6u);
+  std::mt19937_64 rng(7);
+  const auto fk = [&](const std::vector<double>& q) {
+    Pose3 T = p.T_W_base;
+    for (std::size_t i = 0; i < n; ++i) T = T * DhChain::JointTransform(p.chain.joints()[i], q[i]);
+    return Pose3(T * p.chain.T_last_tip());
+  };
+  const auto error = [&](const Pose3& T, const Pose3& goal) {
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = T.translation() - goal.translation();
+    const Eigen::AngleAxisd aa(goal.linear().transpose() * T.linear());
+    e.tail<3>() = aa.angle() * aa.axis();
+    return e;
+  };
+  double worst_wrist = 0.0, worst_roll = 0.0, worst_residual = 0.0;
+  for (int k = 0; k < 200; ++k) {
+    std::vector<double> q0(n, 0.0);
+    q0[0] = std::uniform_real_distribution<double>(-0.8, 0.8)(rng);
+    q0[1] = std::uniform_real_distribution<double>(-0.6, 0.6)(rng);
+    q0[2] = std::uniform_real_distribution<double>(0.05, 0.2)(rng);
+    q0[3] = std::uniform_real_distribution<double>(-1.5, 1.5)(rng);
+    SimulatedRcmArm arm(p, q0, 0.0);
+    CartesianState m;
+    ASSERT_TRUE(arm.measured_cp(0.0, &m));
+    // A new tip 1–3 cm away inside the workspace, commanded as the task controller does.
+    std::vector<double> qt = q0;
+    qt[0] += std::uniform_real_distribution<double>(-0.1, 0.1)(rng);
+    qt[1] += std::uniform_real_distribution<double>(-0.1, 0.1)(rng);
+    qt[2] += std::uniform_real_distribution<double>(-0.02, 0.02)(rng);
+    const Pose3 goal = ShaftPose(arm, arm.ForwardTip(Js(qt)), m.T_W_tip.linear());
+    const Vec3 u0 = (m.T_W_tip.translation() - arm.rcm_W()).normalized(), u1 = (goal.translation() - arm.rcm_W()).normalized();
+    const double swing = std::atan2(u0.cross(u1).norm(), u0.dot(u1));
+    ASSERT_EQ(arm.servo_cp(0.0, goal), Status::kOk);
+    std::vector<double> q = q0;
+    for (int it = 0; it < 60; ++it) {
+      const Eigen::Matrix<double, 6, 1> e = error(fk(q), goal);
+      if (e.norm() < 1e-12) break;
+      Eigen::MatrixXd J(6, static_cast<long>(n));
+      for (std::size_t j = 0; j < n; ++j) {
+        std::vector<double> a = q, b = q;
+        a[j] += 1e-7, b[j] -= 1e-7;
+        J.col(static_cast<long>(j)) = (error(fk(a), goal) - error(fk(b), goal)) / 2e-7;
+      }
+      const Eigen::MatrixXd JJt = J * J.transpose() + 1e-12 * Eigen::MatrixXd::Identity(6, 6);
+      const Eigen::VectorXd dq = J.transpose() * JJt.ldlt().solve(e);
+      for (std::size_t j = 0; j < n; ++j) q[j] -= dq[static_cast<long>(j)];
+    }
+    worst_residual = std::max(worst_residual, error(fk(q), goal).norm());
+    for (std::size_t j = 4; j < 6; ++j) worst_wrist = std::max(worst_wrist, std::abs(q[j]));
+    // Holding the roll by the least rotation about the new shaft moves the roll joint by less
+    // than the shaft swings (the yaw–pitch gimbal turns the frame about the shaft as it swings).
+    worst_roll = std::max(worst_roll, std::abs(q[3] - q0[3]) / std::max(swing, 1e-9));
+  }
+  std::printf("full-chain IK of 200 commanded poses: residual %.1e, wrist joints within %.1e rad, roll joint moved "
+              "at most %.2f x the shaft's swing\n",
+              worst_residual, worst_wrist, worst_roll);
+  EXPECT_LT(worst_residual, 1e-9);
+  EXPECT_LT(worst_wrist, 2e-5);  // straight (the files' 1.5708); a 1° misaligned pose needs ~1.7e-2 rad
+  EXPECT_LT(worst_roll, 1.0);
+}
+
+// What a real PSM would not end where it is told: a set-point whose z axis is off the shaft by
+// more than 1°, a reflection, a matrix that is no rotation; and an arm not enabled or not homed.
+TEST(SimulatedRcmArm, SetPointsTheRodCannotTakeAreRefused) {
+  const SimulatedRcmArmParams p = PsmParams();
+  SimulatedRcmArm arm(p, Zero(p), 0.0);
+  CartesianState m;
+  ASSERT_TRUE(arm.measured_cp(0.0, &m));
+  const Vec3 tip = m.T_W_tip.translation() + 0.005 * (m.T_W_tip.translation() - arm.rcm_W()).normalized();
+  const Pose3 ok = ShaftPose(arm, tip, m.T_W_tip.linear());
+  const Vec3 side = ok.linear().col(0);
+  for (double deg : {0.5, 0.9, 1.1, 5.0, 90.0}) {
+    Pose3 tilted = ok;
+    tilted.linear() = Eigen::AngleAxisd(deg * M_PI / 180.0, side).toRotationMatrix() * ok.linear();
+    EXPECT_EQ(arm.servo_cp(0.0, tilted), deg <= 1.0 ? Status::kOk : Status::kInvalidInput) << deg << "°";
+  }
+  Pose3 mirrored = ok;
+  mirrored.linear().col(0) *= -1.0;  // det −1, z still along the shaft
+  EXPECT_EQ(arm.servo_cp(0.0, mirrored), Status::kInvalidInput);
+  Pose3 scaled = ok;
+  scaled.linear() *= 1.01;
+  EXPECT_EQ(arm.servo_cp(0.0, scaled), Status::kInvalidInput);
+  arm.SetOperatingState(OperatingState::kEnabled, false);
+  EXPECT_FALSE(arm.homed());
+  EXPECT_EQ(arm.servo_cp(0.0, ok), Status::kInvalidInput);
+  arm.SetOperatingState(OperatingState::kDisabled, true);
+  EXPECT_EQ(arm.servo_cp(0.0, ok), Status::kInvalidInput);
+  arm.SetOperatingState(OperatingState::kEnabled, true);
+  EXPECT_EQ(arm.servo_cp(0.0, ok), Status::kOk);
 }
 
 TEST(SimulatedRcmArm, BadConstructionIsAnInputError) {

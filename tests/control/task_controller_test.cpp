@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "alloc_counter.hpp"
+#include "trocar/common/rcm.hpp"
 #include "trocar/control/task_controller.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
 
@@ -122,6 +123,116 @@ TEST(TaskController, StaleWorldEndsInZEmergencyAndTheToolRetractsAlongItsAxis) {
   const Vec3 rcm = rig->arm->rcm_W(), last = t2.planned().back().tip_W;
   EXPECT_LT((last - rcm).cross(at_emergency - rcm).norm() / ((last - rcm).norm() * (at_emergency - rcm).norm()), 1e-9);
   EXPECT_LT((last - rcm).norm(), (at_emergency - rcm).norm() - 0.01);
+}
+
+// The arm port between the controller and the simulated PSM, recording every set-point.
+class RecordingArm final : public ArmPort {
+ public:
+  explicit RecordingArm(SimulatedRcmArm* arm) : arm_(arm) {
+    sent.reserve(4096);
+    measured_before.reserve(4096);
+  }
+  [[nodiscard]] OperatingState operating_state() const noexcept override { return arm_->operating_state(); }
+  [[nodiscard]] bool homed() const noexcept override { return arm_->homed(); }
+  bool measured_cp(double t, CartesianState* o) noexcept override { return arm_->measured_cp(t, o); }
+  bool measured_js(double t, JointState* o) noexcept override { return arm_->measured_js(t, o); }
+  bool setpoint_cp(double t, CartesianState* o) noexcept override { return arm_->setpoint_cp(t, o); }
+  bool setpoint_js(double t, JointState* o) noexcept override { return arm_->setpoint_js(t, o); }
+  Status servo_cp(double t, const Pose3& goal) noexcept override {
+    if (sent.size() < sent.capacity()) {
+      CartesianState m;
+      arm_->measured_cp(t, &m);
+      sent.push_back(goal);
+      measured_before.push_back(m.T_W_tip.linear());
+    }
+    return arm_->servo_cp(t, goal);
+  }
+  [[nodiscard]] Reachability Reachable(const Vec3& tip) const noexcept override { return arm_->Reachable(tip); }
+  [[nodiscard]] Vec3 rcm_W() const noexcept override { return arm_->rcm_W(); }
+  std::vector<Pose3> sent;
+  std::vector<Mat3> measured_before;  // the arm's orientation when each set-point was sent
+
+ private:
+  SimulatedRcmArm* arm_;
+};
+
+// Runs the rig's task at the paper's rates for `seconds` through `arm`.
+void RunTask(TaskController* task, double seconds) {
+  task->StepMaps(0.0);
+  task->Start();
+  for (int k = 0; k <= static_cast<int>(200 * seconds); ++k) {
+    const double t = k * 0.005;
+    if (k % 40 == 0) task->StepMaps(t);
+    if (k % 2 == 0) task->StepGlobal(t);
+    task->StepLocal(t);
+    if (k % 10 == 0) task->StepArm(t);
+    if (task->finished()) break;
+  }
+}
+
+// Every set-point of a whole task is a full pose the rod can take: z along RCM → tip (1e-9 rad),
+// a proper rotation, the measured roll held (the x axis of each set-point is the measured x axis
+// of the arm's last arm-loop sample, 50 ms earlier, projected onto the plane normal to the shaft).
+TEST(TaskController, EverySetPointRunsAlongTheShaftWithTheRollHeld) {
+  auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+  RecordingArm arm(rig->arm.get());
+  TaskController task(rig->task->params(), &arm, &rig->world);
+  CartesianState m0;
+  ASSERT_TRUE(rig->arm->measured_cp(0.0, &m0));
+  RunTask(&task, 14.0);
+  EXPECT_TRUE(task.completed()) << ToString(task.state());
+  ASSERT_GT(arm.sent.size(), 100u);
+  double worst_axis = 0.0, worst_det = 0.0, worst_twist = 0.0;
+  Vec3 x_measured = m0.T_W_tip.linear().col(0);  // the controller's last sample before the first
+  for (std::size_t k = 0; k < arm.sent.size(); ++k) {
+    const Pose3& T = arm.sent[k];
+    worst_axis = std::max(worst_axis, ShaftMisalignmentRad(arm.rcm_W(), T));
+    worst_det = std::max(worst_det, std::abs(T.linear().determinant() - 1.0));
+    const Vec3 z = T.linear().col(2), x = T.linear().col(0);
+    const Vec3 x_proj = (x_measured - x_measured.dot(z) * z).normalized();
+    worst_twist = std::max(worst_twist, (x - x_proj).norm());
+    x_measured = arm.measured_before[k].col(0);  // the controller samples after sending
+  }
+  EXPECT_LT(worst_axis, 1e-9);
+  EXPECT_LT(worst_det, 1e-12);
+  EXPECT_LT(worst_twist, 1e-6);
+  // A task roll overrides the measured one: every set-point's x axis at that roll from the RCM
+  // frame's.
+  TaskControllerParams tp = rig->task->params();
+  tp.roll_rad = 0.4;
+  auto rig2 = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+  RecordingArm arm2(rig2->arm.get());
+  TaskController rolled(tp, &arm2, &rig2->world);
+  RunTask(&rolled, 2.0);
+  ASSERT_FALSE(arm2.sent.empty());
+  for (const Pose3& T : arm2.sent) {
+    const Mat3 R = ShaftOrientationWithRoll(arm2.rcm_W(), T.translation(), 0.4);
+    EXPECT_LT((T.linear() - R).cwiseAbs().maxCoeff(), 1e-12);
+  }
+}
+
+// An arm the console has not enabled, or not homed, refuses the task with the reason and is sent
+// nothing; a faulted one too.
+TEST(TaskController, ArmNotEnabledOrNotHomedRefusesTheTaskAndIsSentNothing) {
+  struct Case {
+    OperatingState state;
+    bool homed;
+    const char* reason;
+  };
+  for (const Case& c : {Case{OperatingState::kDisabled, true, "DISABLED"}, Case{OperatingState::kEnabled, false, "not homed"},
+                        Case{OperatingState::kFault, true, "FAULT"}}) {
+    auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+    rig->arm->SetOperatingState(c.state, c.homed);
+    RecordingArm arm(rig->arm.get());
+    TaskController task(rig->task->params(), &arm, &rig->world);
+    RunTask(&task, 1.0);
+    EXPECT_EQ(task.state(), TaskState::kNoSolution) << c.reason;
+    ASSERT_GE(task.fsm().num_logged(), 1u);
+    const std::string why = task.fsm().transition(task.fsm().num_logged() - 1).reason.data();
+    EXPECT_NE(why.find("arm not ready"), std::string::npos) << why;
+    EXPECT_NE(why.find(c.reason), std::string::npos) << why;
+    EXPECT_TRUE(arm.sent.empty()) << c.reason << ": " << arm.sent.size() << " set-points sent";
+  }
 }
 
 }  // namespace

@@ -7,15 +7,18 @@
 #   trocar_planner_node        DTR / DS / map / arm threads and the task FSM, its world from the
 #                              perception node's topics, driving the PSM through the bridge
 #  1. Started by launch/trocar.launch, the task ends in Depart, the true clearances (instruments; tissue outside the contact phases)
-#     > 0, goal error < 2 mm.
+#     > 0, goal error < 2 mm; a separate process on /PSM2/interpolate_cp and servo_cp sees the
+#     set-points at >= 18 Hz, each a proper rotation whose z axis is within 2° of RCM → tip.
 #  2. The bag the perception node recorded of what it saw reads back through the rosbag sequence
 #     reader into `trocar offline` (its first 40 frames).
 #  3. The arm node is killed mid-task: the planner ends in Z-emergency ("arm fault") within the
 #     bridge's timeout (0.25 s) plus one FSM step of the last measured sample it had.
 #  4. The perception node is killed mid-task: the planner ends in Z-emergency (stale perception).
-# Usage: closed_loop_ros.sh NODE_DIR TROCAR WORKDIR
+#  5. The simulated arm reports DISABLED, then not homed: the planner refuses the task (No-solution,
+#     "arm not ready") and not one set-point reaches the arm's topics.
+# Usage: closed_loop_ros.sh NODE_DIR TROCAR WORKDIR PROBE
 set -uo pipefail
-bin=$1 trocar=$2 work=$3
+bin=$1 trocar=$2 work=$3 probe=$4
 rm -rf "$work"; mkdir -p "$work"
 fail=0
 # SIGTERM (a non-interactive shell's background jobs ignore SIGINT); SIGKILL after 10 s.
@@ -44,8 +47,21 @@ clear_params
 
 # 1 and 2: the whole task through four nodes, started by the launch file (NODE_DIR is the build
 # tree's ROS package: package.xml, launch/, rviz/ beside the node binaries).
-ROS_PACKAGE_PATH=$bin timeout 200 roslaunch trocar trocar.launch out:="$work/run1" truth:="$work/truth1.json" \
+"$probe" _out:="$work/setpoints1.json" >"$work/probe1.log" 2>&1 & probe_pid=$!
+ROS_PACKAGE_PATH=$bin timeout 200 roslaunch trocar trocar.launch out:="$work/run1" truth:="$work/truth1.json" task:="$bin/tasks/bladder_pushing.yaml" \
   record:="$work/seen.bag" >"$work/launch1.log" 2>&1; code=$?
+stop "$probe_pid"
+python3 - "$work/setpoints1.json" <<'PY' || fail=1
+import json, sys
+try:
+    p = json.load(open(sys.argv[1]))
+except Exception as e:
+    print("FAIL ros_setpoints_are_shaft_poses: %s" % e); sys.exit(1)
+ok = p["interpolate_cp"] > 100 and p["servo_cp"] == 0 and p["rate_hz"] >= 18 and p["max_z_angle_deg"] <= 2 and p["max_det_error"] < 1e-6
+print(("ok   " if ok else "FAIL ") + "ros_setpoints_are_shaft_poses: %d interpolate_cp, %d servo_cp at %.1f Hz; z axis within %.2e deg of RCM -> tip; |det - 1| <= %.1e"
+      % (p["interpolate_cp"], p["servo_cp"], p["rate_hz"], p["max_z_angle_deg"], p["max_det_error"]))
+sys.exit(0 if ok else 1)
+PY
 echo "run 1 (roslaunch): exit $code: $(grep -h '"final_state"' "$work/launch1.log") truth: $(cat "$work/truth1.json" 2>/dev/null)"
 python3 - "$work/run1/metrics.json" "$code" "$work/truth1.json" <<'PY' || fail=1
 import json, sys
@@ -112,4 +128,25 @@ ok = code == 1 and world == "topics" and last["to"] == "Z-emergency" and "percep
 print(("ok   " if ok else "FAIL ") + "ros_perception_killed_is_z_emergency: %s at %.2f s (%s)" % (last["to"], float(last["t"]), last["reason"]))
 sys.exit(0 if ok else 1)
 PY
+# 5: an arm the console has not enabled, or not homed: the task is refused, nothing is sent.
+for arm_state in "_state:=DISABLED" "_homed:=false"; do
+  clear_params
+  "$bin/trocar_sim_psm_node" "$arm_state" >"$work/psm5.log" 2>&1 & psm=$!
+  "$probe" _out:="$work/setpoints5.json" >"$work/probe5.log" 2>&1 & probe_pid=$!
+  timeout 100 "$bin/trocar_planner_node" _world:=in_process _out:="$work/run5" >"$work/planner5.json" 2>"$work/planner5.err"; code=$?
+  sleep 0.5
+  stop "$probe_pid" "$psm"
+  python3 - "$work/run5" "$code" "$work/setpoints5.json" "$arm_state" <<'PY' || fail=1
+import csv, json, sys
+run, code, arm_state = sys.argv[1], int(sys.argv[2]), sys.argv[4]
+last = list(csv.DictReader(open(run + "/fsm_transitions.csv")))[-1]
+p = json.load(open(sys.argv[3]))
+want = "DISABLED" if "DISABLED" in arm_state else "not homed"
+ok = code == 1 and last["from"] == "Idle" and last["to"] == "No-solution" and "arm not ready" in last["reason"] and want in last["reason"] \
+     and p["interpolate_cp"] + p["servo_cp"] == 0
+print(("ok   " if ok else "FAIL ") + "ros_arm_not_ready_refuses_the_task (%s): %s (%s); %d set-points sent"
+      % (arm_state, last["to"], last["reason"], p["interpolate_cp"] + p["servo_cp"]))
+sys.exit(0 if ok else 1)
+PY
+done
 exit $fail

@@ -1,6 +1,9 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <random>
+#include <string>
+#include <vector>
 
 #include "trocar/runtime/scenario_yaml.hpp"
 #include "trocar/common/status.hpp"
@@ -111,6 +114,79 @@ TEST(ScenarioYaml, PsmDrivenInstruments) {
   error(head + "    psm: {arm: kinematic_PSM.json, tool: tool_LARGE_NEEDLE_DRIVER_400006.json, aim_m: [0, 0, 0],\n"
                "          joint_keys: [{t_s: 0, q: [2.0, 0, 0.1, 0, 0, 0]}]}\n",
         "joint_keys[0]: yaw = 2");
+}
+
+// Task files: the schema of a scenario's task block at the top level.
+TEST(TaskYaml, RoundTripsOverRandomTasksAndIsTheScenarioBlock) {
+  std::mt19937_64 rng(18);
+  std::uniform_real_distribution<double> u(-0.2, 0.2);
+  for (int k = 0; k < 200; ++k) {
+    datasets::TaskSpec t;
+    t.commanded_instrument = "assistant";
+    t.arm = k % 2 ? "/PSM1" : "/PSM2";
+    t.goal_W = Vec3(u(rng), u(rng), u(rng));
+    t.goal_normal_W = Vec3(u(rng), u(rng), 0.3);
+    t.safe_W = Vec3(u(rng), u(rng), u(rng));
+    t.push_depth_m = 0.01 + 0.1 * std::abs(u(rng));
+    t.hold_s = 1.0 + std::abs(u(rng));
+    t.appro_s = 3.0 + u(rng);
+    if (k % 3 == 0) t.roll_rad = 5.0 * u(rng);
+    const datasets::TaskSpec b = ParseTask(TaskYaml(t), "task.yaml");
+    EXPECT_EQ(b.arm, t.arm);
+    EXPECT_EQ(b.commanded_instrument, t.commanded_instrument);
+    EXPECT_LT((b.goal_W - t.goal_W).norm(), 1e-12);
+    EXPECT_LT((b.goal_normal_W - t.goal_normal_W).norm(), 1e-12);
+    EXPECT_LT((b.safe_W - t.safe_W).norm(), 1e-12);
+    EXPECT_NEAR(b.push_depth_m, t.push_depth_m, 1e-12);
+    EXPECT_NEAR(b.appro_s, t.appro_s, 1e-12);
+    ASSERT_EQ(b.roll_rad.has_value(), t.roll_rad.has_value());
+    if (t.roll_rad) {
+      EXPECT_NEAR(*b.roll_rad, *t.roll_rad, 1e-12);
+    }
+  }
+  // The built-in scenario's task, written as a task file, reads back as the same task; and a
+  // scenario's task block takes the task file's keys.
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  const datasets::TaskSpec t = ParseTask(TaskYaml(sc.task), "task.yaml");
+  EXPECT_LT((t.goal_W - sc.task.goal_W).norm(), 1e-12);
+  EXPECT_EQ(t.commanded_instrument, sc.task.commanded_instrument);
+  std::string yaml = ScenarioYaml(sc);
+  yaml.replace(yaml.find("arm: /PSM2"), 10, "arm: /PSM3\n  roll_rad: 0.25");
+  const datasets::Scenario sc2 = ParseScenario(yaml, "scenario.yaml");
+  EXPECT_EQ(sc2.task.arm, "/PSM3");
+  ASSERT_TRUE(sc2.task.roll_rad.has_value());
+  EXPECT_DOUBLE_EQ(*sc2.task.roll_rad, 0.25);
+}
+
+TEST(TaskYaml, BadTasksNameTheFileTheKeyAndTheValue) {
+  const std::string ok = "goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n";
+  EXPECT_NO_THROW(ParseTask(ok, "t.yaml"));
+  struct Case {
+    std::string yaml, want;
+  };
+  const std::vector<Case> cases = {
+      {"goal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "t.yaml: goal_m: missing"},
+      {ok + "bogus: 1\n", "t.yaml: bogus: unknown key"},
+      {ok + "push_depth_m: .nan\n", "push_depth_m: must be in [0, 0.05] m"},
+      {ok + "push_depth_m: -0.001\n", "push_depth_m"},
+      {ok + "hold_s: 1e308\n", "hold_s: must be in [0, 600] s"},
+      {ok + "appro_s: 0\n", "appro_s: must be in [0.1, 600] s"},
+      {ok + "depart_s: .inf\n", "depart_s"},
+      {ok + "roll_rad: 1e9\n", "roll_rad: must be within"},
+      {ok + "arm: PSM2\n", "arm: must be an absolute ROS namespace"},
+      {"goal_m: [0.01, .nan, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: must be finite"},
+      {"goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, 0]\nsafe_m: [0, 0, 0.05]\n", "goal_normal: must be a non-zero vector"},
+      {"goal_m: [0.01, 0.02]\ngoal_normal: [0, 0, 1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: expected [x, y, z]"},
+      {"goal_m: [0.01, 0.02, 0.1\n", "t.yaml: not valid YAML"},
+  };
+  for (const Case& c : cases) {
+    try {
+      (void)ParseTask(c.yaml, "t.yaml");
+      ADD_FAILURE() << "accepted: " << c.yaml;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(c.want), std::string::npos) << e.what() << "\nwanted: " << c.want;
+    }
+  }
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "convert.hpp"
+#include "trocar/common/status.hpp"
 
 namespace trocar::roslink {
 namespace {
@@ -37,6 +38,7 @@ struct RosArmPort::Impl {
   Clock::time_point cp_at{}, js_at{}, state_at{};
   bool have_cp = false, have_js = false, have_state = false;
   control::OperatingState state = control::OperatingState::kDisabled;
+  bool homed = false;
 };
 
 RosArmPort::RosArmPort(const ArmBridgeParams& params) : params_(params), impl_(std::make_unique<Impl>()) {
@@ -50,7 +52,10 @@ RosArmPort::RosArmPort(const ArmBridgeParams& params) : params_(params), impl_(s
   }
   m.model = std::make_unique<control::SimulatedRcmArm>(params.model, q0, 0.0);
   const std::string ns = params.ns;
-  if (params.command) m.servo = m.nh.advertise<geometry_msgs::PoseStamped>(ns + "/servo_cp", 1);
+  if (params.verb != "interpolate_cp" && params.verb != "servo_cp") {
+    throw InputError("arm bridge: verb '" + params.verb + "' is neither interpolate_cp nor servo_cp");
+  }
+  if (params.command) m.servo = m.nh.advertise<geometry_msgs::PoseStamped>(ns + "/" + params.verb, 1);
   m.cp_sub = m.nh.subscribe<geometry_msgs::PoseStamped>(
       ns + "/measured_cp", 1, [this](const geometry_msgs::PoseStamped::ConstPtr& msg) {
         const Pose3 T_W_tip = params_.model.T_W_base * FromPose(msg->pose);
@@ -79,6 +84,7 @@ RosArmPort::RosArmPort(const ArmBridgeParams& params) : params_(params), impl_(s
                                                                      : control::OperatingState::kFault;  // PAUSED, FAULT
         std::lock_guard<control::PiMutex> lock(impl_->mu);
         impl_->state = s;
+        impl_->homed = msg->is_homed;
         impl_->state_at = Clock::now();
         impl_->have_state = true;
       });
@@ -95,6 +101,11 @@ control::OperatingState RosArmPort::operating_state() const noexcept {
   if (!impl_->have_state || Age(impl_->state_at) > params_.timeout_s) return control::OperatingState::kFault;
   if (!impl_->have_cp || Age(impl_->cp_at) > params_.timeout_s) return control::OperatingState::kFault;
   return impl_->state;
+}
+
+bool RosArmPort::homed() const noexcept {
+  std::lock_guard<control::PiMutex> lock(impl_->mu);
+  return impl_->have_state && impl_->homed;
 }
 
 bool RosArmPort::measured_cp(double now_s, control::CartesianState* out) noexcept {

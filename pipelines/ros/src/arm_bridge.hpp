@@ -12,7 +12,7 @@
 namespace trocar::roslink {
 
 struct ArmBridgeParams {
-  /// The arm's CRTK namespace: `<ns>/servo_cp` (geometry_msgs/PoseStamped, published),
+  /// The arm's CRTK namespace: `<ns>/<verb>` (geometry_msgs/PoseStamped, published),
   /// `<ns>/measured_cp` (PoseStamped), `<ns>/measured_js` (sensor_msgs/JointState) and
   /// `<ns>/operating_state` (crtk_msgs/operating_state), all in the arm's base frame.
   std::string ns = "/PSM2";
@@ -22,6 +22,10 @@ struct ArmBridgeParams {
   /// A measurement (measured_cp, measured_js) or operating state older than this is stale: the
   /// port then reports no measurement and kFault, which the task FSM turns into Z-emergency.
   double timeout_s = 0.25;
+  /// The CRTK verb of the 20 Hz set-point stream: interpolate_cp (CRTK: a stream at a regular
+  /// rate below the arm's servo loop, which the arm's controller interpolates between; the
+  /// default, docs/ros.md) or servo_cp (a direct set-point, for arms that take only that).
+  std::string verb = "interpolate_cp";
   /// False: a listener only (the perception node and the simulated endoscope read where the arm
   /// is); servo_cp is not advertised and returns kInvalidInput.
   bool command = true;
@@ -40,6 +44,7 @@ class RosArmPort final : public control::ArmPort {
   RosArmPort& operator=(const RosArmPort&) = delete;
 
   [[nodiscard]] control::OperatingState operating_state() const noexcept override;
+  [[nodiscard]] bool homed() const noexcept override;
   bool measured_cp(double now_s, control::CartesianState* out) noexcept override;
   bool measured_js(double now_s, control::JointState* out) noexcept override;
   bool setpoint_cp(double now_s, control::CartesianState* out) noexcept override;

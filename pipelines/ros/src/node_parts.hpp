@@ -111,7 +111,9 @@ class TopicWorld {
 /// `world`; `on_state(state)` is called (from a 20 Hz best-effort loop) when the FSM's state
 /// changes. Writes the run's outputs (trajectories, transitions, metrics, the last maps) to
 /// `out_dir`; clearances are the simulator's to measure (NaN here).
+/// `task_file` (a task file, docs/control.md) replaces the scenario's task when given.
 PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, const std::string& out_dir,
-                                     double max_duration_s, const std::function<void(const std::string&)>& on_state);
+                                     double max_duration_s, const std::function<void(const std::string&)>& on_state,
+                                     const std::string& task_file = "");
 
 }  // namespace trocar::roslink

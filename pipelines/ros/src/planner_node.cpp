@@ -1,6 +1,7 @@
 // trocar_planner_node: the planner of the paper as a ROS node. Its DTR (100 Hz) and DS (200 Hz)
 // threads, the 20 Hz map and arm threads and the task FSM run on the wall clock and command the
-// dVRK arm through the CRTK bridge (<ns>/servo_cp, measured_cp, measured_js, operating_state).
+// dVRK arm through the CRTK bridge (<ns>/interpolate_cp, measured_cp, measured_js, operating_state): full
+// tip poses, z along the shaft with the roll held, once the arm reports ENABLED and homed.
 // Its world (~world):
 //   topics      (default) the perception node's: /trocar/tissue_map (octomap_msgs/Octomap: the
 //               Embree scene's voxels; only the chunks of flipped voxels are rebuilt) and
@@ -10,7 +11,8 @@
 // Publishes the task state on /trocar/fsm_state (std_msgs/String, latched) when it changes.
 // Ends with the run's outputs in ~out and exit 0 when the task completed, 1 in any other final
 // state (a stale or dead arm, stale perception: Z-emergency), 2 for bad input. Private
-// parameters: ~ns (/PSM2), ~out (planner_out), ~world (topics), ~timeout (s, 0.25), ~wait (s to
+// parameters: ~task (a task file, docs/control.md; default: the built-in scenario's task), ~ns (the task's
+// arm, else /PSM2), ~verb (interpolate_cp, or servo_cp), ~out (planner_out), ~world (topics), ~timeout (s, 0.25), ~wait (s to
 // wait for the arm and the world, 20), ~max_duration (s, until the task ends).
 #include <octomap_msgs/Octomap.h>
 #include <ros/callback_queue.h>
@@ -36,9 +38,13 @@ int main(int argc, char** argv) {
   ros::NodeHandle nh, pn("~");
   return trocar::roslink::RunNode("trocar_planner", [&]() -> int {
     rl::ArmBridgeParams p;
-    std::string out = "planner_out", world_mode = "topics";
+    std::string out = "planner_out", world_mode = "topics", task_file;
+    pn.param<std::string>("task", task_file, task_file);
+    // A task file names its arm; ~ns overrides it.
+    if (!task_file.empty()) p.ns = rl::TaskArm(task_file);
     double wait = 20.0, max_duration = -1.0;
     pn.param<std::string>("ns", p.ns, p.ns);
+    pn.param<std::string>("verb", p.verb, p.verb);
     pn.param<std::string>("out", out, out);
     pn.param<std::string>("world", world_mode, world_mode);
     pn.param("timeout", p.timeout_s, p.timeout_s);
@@ -65,7 +71,7 @@ int main(int argc, char** argv) {
     };
     rl::PlannerRunSummary s;
     if (world_mode == "in_process") {
-      s = rl::RunPlannerLoop(&arm, out, max_duration);
+      s = rl::RunPlannerLoop(&arm, out, max_duration, task_file);
     } else {
       // The world's subscriptions on a spinner thread of their own (scene updates never run on
       // a planner thread).
@@ -103,7 +109,7 @@ int main(int argc, char** argv) {
         std::cerr << "trocar_planner: no /trocar/tissue_map and /trocar/instruments within " << wait << " s\n";
         return 1;
       }
-      s = rl::RunPlannerOnTopics(&arm, &world, out, max_duration, on_state);
+      s = rl::RunPlannerOnTopics(&arm, &world, out, max_duration, on_state, task_file);
       spinner.stop();
     }
     // NaN (not measured here, or no phase reached) is written as null.

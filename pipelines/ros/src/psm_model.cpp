@@ -11,6 +11,7 @@
 #include "trocar/runtime/closed_loop.hpp"
 #include "trocar/runtime/psm.hpp"
 #include "trocar/runtime/run_record.hpp"
+#include "trocar/runtime/scenario_yaml.hpp"
 #include "trocar/runtime/simulated_run.hpp"
 #include "trocar/runtime/task.hpp"
 
@@ -65,8 +66,12 @@ PlannerRunSummary Summarize(const runtime::ClosedLoopResult& r) {
 
 }  // namespace
 
-PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s) {
+std::string TaskArm(const std::string& task_file) { return runtime::LoadTask(task_file).arm; }
+
+PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s,
+                                 const std::string& task_file) {
   runtime::SimulatedRunOptions o;
+  if (!task_file.empty()) o.scenario.task = runtime::LoadTask(task_file);
   o.loop = PlannerSettings(max_duration_s);
   o.external_arm = arm;
   const runtime::ClosedLoopResult r = runtime::RunSimulated(o);
@@ -75,8 +80,11 @@ PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_d
 }
 
 PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, const std::string& out_dir,
-                                     double max_duration_s, const std::function<void(const std::string&)>& on_state) {
-  const runtime::CommandedTask task = runtime::TaskFromScenario(datasets::DefaultScenario(), "scenario");
+                                     double max_duration_s, const std::function<void(const std::string&)>& on_state,
+                                     const std::string& task_file) {
+  datasets::Scenario sc = datasets::DefaultScenario();
+  if (!task_file.empty()) sc.task = runtime::LoadTask(task_file);
+  const runtime::CommandedTask task = runtime::TaskFromScenario(sc, task_file.empty() ? "scenario" : task_file);
   runtime::LoopSettings settings = PlannerSettings(max_duration_s);
   settings.keep_frame_every = 0;
   const double map_resolution_m = runtime::FrontEndOptions{}.map_resolution_m;

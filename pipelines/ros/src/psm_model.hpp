@@ -30,7 +30,11 @@ struct PlannerRunSummary {
 /// The closed loop of `trocar demo` on the built-in scenario on the wall clock, its commanded
 /// instrument driven through `arm` (the planner node: a RosArmPort); writes the demo's outputs to
 /// `out_dir`. `max_duration_s` < 0: until the task ends.
-PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s);
+PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s,
+                                 const std::string& task_file = "");
+
+/// The arm namespace a task file names (its `arm`); throws InputError naming the file and key.
+std::string TaskArm(const std::string& task_file);
 
 /// The built-in scenario's commanded trocar, task goal and left-camera pose (W).
 Vec3 ScenarioTrocar();

@@ -1,6 +1,6 @@
 // trocar_sim_psm_node: trocar's simulated dVRK PSM (SimulatedRcmArm on the PSM and tool files)
 // behind the dVRK's CRTK topics, so that the planner node drives it exactly as it would drive a
-// real arm. Subscribes <ns>/servo_cp; publishes <ns>/measured_cp, <ns>/measured_js and
+// real arm. Subscribes <ns>/interpolate_cp and <ns>/servo_cp; publishes <ns>/measured_cp, <ns>/measured_js and
 // <ns>/operating_state (ENABLED) at `~rate` Hz, in its base frame (origin at the RCM).
 // Private parameters: ~ns (/PSM2), ~arm_file, ~tool_file (dVRK JSON; default: trocar's shipped
 // copies), ~trocar, ~goal, ~tip0 ([x, y, z] in W, m; default: the built-in scenario's commanded
@@ -10,6 +10,7 @@
 #include <geometry_msgs/PoseStamped.h>
 #include <ros/ros.h>
 #include <sensor_msgs/JointState.h>
+#include <std_msgs/UInt32.h>
 
 #include <iostream>
 
@@ -52,15 +53,37 @@ int main(int argc, char** argv) {
     auto cp_pub = nh.advertise<geometry_msgs::PoseStamped>(ns + "/measured_cp", 1);
     auto js_pub = nh.advertise<sensor_msgs::JointState>(ns + "/measured_js", 1);
     auto st_pub = nh.advertise<crtk_msgs::operating_state>(ns + "/operating_state", 1, true);
-    auto servo = nh.subscribe<geometry_msgs::PoseStamped>(
-        ns + "/servo_cp", 1,
-        [&](const geometry_msgs::PoseStamped::ConstPtr& msg) {
-          (void)arm->servo_cp(now_s(), arm->params().T_W_base * trocar::roslink::FromPose(msg->pose));
-        },
-        ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
+    // Both CRTK set-point verbs: the simulated arm tracks each goal in joint space at its speed
+    // limits, which interpolates a 20 Hz stream as a real arm's interpolate_cp does. A pose whose z
+    // axis is off the shaft is refused (the arm stays on its set-point), as a real PSM would end
+    // elsewhere; refusals are counted on ~refused (std_msgs/UInt32).
+    std::uint32_t refused = 0;
+    auto refused_pub = pn.advertise<std_msgs::UInt32>("refused", 1, true);
+    const auto on_setpoint = [&](const geometry_msgs::PoseStamped::ConstPtr& msg) {
+      const trocar::Status s = arm->servo_cp(now_s(), arm->params().T_W_base * trocar::roslink::FromPose(msg->pose));
+      if (s == trocar::Status::kInvalidInput) {
+        std_msgs::UInt32 n;
+        n.data = ++refused;
+        refused_pub.publish(n);
+        ROS_WARN_THROTTLE(2.0, "trocar_sim_psm: set-point refused (arm not enabled and homed, or its z axis off the shaft)");
+      }
+    };
+    auto servo = nh.subscribe<geometry_msgs::PoseStamped>(ns + "/servo_cp", 1, on_setpoint, ros::VoidConstPtr(),
+                                                          ros::TransportHints().tcpNoDelay());
+    auto interpolate = nh.subscribe<geometry_msgs::PoseStamped>(ns + "/interpolate_cp", 1, on_setpoint,
+                                                                ros::VoidConstPtr(), ros::TransportHints().tcpNoDelay());
+    // What the console reports (~state ENABLED or DISABLED, ~homed): an arm not yet enabled or
+    // homed takes no set-point, and the planner refuses its task.
+    std::string state = "ENABLED";
+    bool homed = true;
+    pn.param<std::string>("state", state, state);
+    pn.param("homed", homed, homed);
+    if (state != "ENABLED" && state != "DISABLED") throw trocar::InputError("~state: '" + state + "' is neither ENABLED nor DISABLED");
+    arm->SetOperatingState(state == "ENABLED" ? trocar::control::OperatingState::kEnabled
+                                              : trocar::control::OperatingState::kDisabled, homed);
     crtk_msgs::operating_state st;
-    st.state = "ENABLED";
-    st.is_homed = true;
+    st.state = state;
+    st.is_homed = homed;
     auto timer = nh.createWallTimer(ros::WallDuration(1.0 / rate), [&](const ros::WallTimerEvent&) {
       const double t = now_s();
       trocar::control::CartesianState m;

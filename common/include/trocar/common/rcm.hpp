@@ -5,6 +5,22 @@
 
 namespace trocar {
 
+/// The orientation of a tool tip on a rod through an RCM, as CRTK's `*_cp` poses carry it (the
+/// dVRK PSM's tip frame with its wrist straight): z along the shaft, from the RCM to the tip; x the
+/// reference's x axis projected onto the plane normal to z (the roll held: the least rotation
+/// about z that brings the reference's z onto the shaft), its y axis projected where x is
+/// parallel to the shaft; y = z × x. A proper rotation (det +1). With the tip within
+/// kMinInsertionDepthM of the RCM (no shaft direction) the reference is returned as it is.
+[[nodiscard]] Mat3 ShaftOrientation(const Vec3& rcm_W, const Vec3& tip_W, const Mat3& R_W_reference) noexcept;
+
+/// The same with a roll set outright: x the RCM frame's x axis (DESIGN.md: world x projected, or
+/// world y) of the shaft direction, turned by `roll_rad` about the shaft.
+[[nodiscard]] Mat3 ShaftOrientationWithRoll(const Vec3& rcm_W, const Vec3& tip_W, double roll_rad) noexcept;
+
+/// The angle between a pose's z axis and the shaft from `rcm_W` to its origin [rad] (π when the
+/// origin is at the RCM): how far a commanded tip orientation is from one the rod can take.
+[[nodiscard]] double ShaftMisalignmentRad(const Vec3& rcm_W, const Pose3& T_W_tip) noexcept;
+
 /// Configuration of a rod through an RCM in its frame R (DESIGN.md): polar angle θ from the R z axis,
 /// azimuth φ about it in [0, 2π), and insertion depth d (distance from the RCM to the tip).
 struct RodConfig {

@@ -39,21 +39,32 @@ class ArmPort {
  public:
   virtual ~ArmPort() = default;
   [[nodiscard]] virtual OperatingState operating_state() const noexcept = 0;
+  /// CRTK operating_state.is_homed: the arm knows where its joints are. Nothing is commanded
+  /// before the arm is enabled and homed.
+  [[nodiscard]] virtual bool homed() const noexcept = 0;
   /// CRTK measured_cp / measured_js: what the arm's sensors say, at `now_s`.
   virtual bool measured_cp(double now_s, CartesianState* out) noexcept = 0;
   virtual bool measured_js(double now_s, JointState* out) noexcept = 0;
   /// CRTK setpoint_cp / setpoint_js: what the arm's controller is tracking now.
   virtual bool setpoint_cp(double now_s, CartesianState* out) noexcept = 0;
   virtual bool setpoint_js(double now_s, JointState* out) noexcept = 0;
-  /// CRTK servo_cp: a new tip goal, to be tracked immediately (no trajectory generation). The
-  /// tip position is honoured; an instrument without a wrist motion keeps its wrist straight.
-  /// kNoSolution when the goal is outside the workspace (the setpoint is then unchanged).
+  /// The streamed tip set-point (a full CRTK pose: z along the shaft, RCM → tip; trocar's task
+  /// controller streams it at 20 Hz). A dVRK over ROS receives it as `interpolate_cp` (CRTK: a
+  /// stream the arm's controller interpolates between; docs/ros.md), the simulated arm tracks it
+  /// in joint space at its speed limits. kNoSolution when the goal is outside the workspace,
+  /// kInvalidInput when the arm is not enabled or the pose is not one the rod can take (not a
+  /// rotation, or its z axis more than kMaxShaftMisalignmentRad off the shaft); the set-point is
+  /// then unchanged.
   virtual Status servo_cp(double now_s, const Pose3& T_W_tip_goal) noexcept = 0;
   /// Whether a tip position can be reached (joint limits of the RCM), and why not.
   [[nodiscard]] virtual Reachability Reachable(const Vec3& tip_W) const noexcept = 0;
   /// The remote centre of motion in W.
   [[nodiscard]] virtual Vec3 rcm_W() const noexcept = 0;
 };
+
+/// A commanded tip pose whose z axis is farther than this from the shaft direction (RCM → tip)
+/// is refused: a real PSM's inverse kinematics would bend its wrist to reach it and end elsewhere.
+inline constexpr double kMaxShaftMisalignmentRad = 1.0 * 3.14159265358979323846 / 180.0;
 
 struct SimulatedRcmArmParams {
   DhChain chain;                     ///< Joints from the RCM base (dVRK PSM + tool files).
@@ -91,8 +102,12 @@ class SimulatedRcmArm final : public ArmPort {
   void Advance(double now_s) noexcept;
   /// Simulates a fault (the arm stops, operating_state() = kFault).
   void InjectFault() noexcept;
+  /// Sets what operating_state() and homed() report (a console that has not enabled or homed the
+  /// arm yet); a disabled arm takes no set-point.
+  void SetOperatingState(OperatingState state, bool homed) noexcept;
 
   [[nodiscard]] OperatingState operating_state() const noexcept override;
+  [[nodiscard]] bool homed() const noexcept override;
   bool measured_cp(double now_s, CartesianState* out) noexcept override;
   bool measured_js(double now_s, JointState* out) noexcept override;
   bool setpoint_cp(double now_s, CartesianState* out) noexcept override;
@@ -119,6 +134,7 @@ class SimulatedRcmArm final : public ArmPort {
   std::size_t head_ = 0, count_ = 0;
   double t_ = 0.0;
   OperatingState state_ = OperatingState::kEnabled;
+  bool homed_ = true;
 };
 
 }  // namespace trocar::control

@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <vector>
 
 #include "trocar/control/arm.hpp"
@@ -27,6 +28,9 @@ struct TaskControllerParams {
   /// Appro ends this far above the goal along the normal (out of contact; Push closes it). The
   /// rod keeps `approach_standoff_m − tool radius` from the goal's surface there. > tool radius.
   double approach_standoff_m = 0.012;
+  /// The tool's roll about its shaft in every set-point [rad], from the RCM frame's x axis
+  /// (DESIGN.md); unset: the measured roll is held.
+  std::optional<double> roll_rad;
   /// A motion is done when the measured tip is within this of its goal and slower than
   /// settle_speed_mps. > 0.
   double goal_tolerance_m = 0.0005;
@@ -163,6 +167,8 @@ class TaskController {
   std::shared_ptr<const mapping::DepthMap> map_;
   std::shared_ptr<const mapping::DepthMap> previous_map_;  // kept alive one more map period
   Vec3 measured_tip_ = Vec3::Zero();
+  Mat3 measured_R_ = Mat3::Identity();  // the measured tip orientation (its roll is held)
+  bool commanding_ = false;             // (the arm thread's own) the task started: set-points flow
   double measured_speed_ = 0.0;
   double measured_stamp_s_ = -1.0;
   bool arm_fault_ = false;

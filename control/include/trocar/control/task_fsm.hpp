@@ -58,6 +58,7 @@ struct FsmInputs {
   double t_s = 0.0;
   bool start = false;              ///< Idle → Appro when the task's goals are reachable.
   Reachability goals;              ///< Every goal of the task (approach, push, safe pose).
+  Reachability arm;                ///< The arm enabled and homed (CRTK operating_state), else why not.
   bool motion_done = false;        ///< The current phase's motion reached its goal, settled.
   Status dtr_status = Status::kOk; ///< Last global-planner step (Appro, Depart).
   int dtr_blocked_cp = -1;

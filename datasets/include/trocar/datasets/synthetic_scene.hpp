@@ -85,8 +85,10 @@ struct EndoscopeSpec {
 
 /// The task of the commanded instrument (paper §IV-B): approach `goal_W` on the organ surface
 /// along its normal, push `push_depth_m`, hold, release, depart to `safe_W`.
+/// The commanded tool's task (a task file, or a scenario's `task:` block; docs/control.md).
 struct TaskSpec {
   std::string commanded_instrument;
+  std::string arm = "/PSM2";  ///< The commanded instrument's arm: its CRTK namespace (ROS)
   std::string target_organ;
   Vec3 goal_W = Vec3::Zero();
   Vec3 goal_normal_W = Vec3::UnitZ();  ///< Outward surface normal at the goal.
@@ -94,6 +96,9 @@ struct TaskSpec {
   double hold_s = 2.0;
   Vec3 safe_W = Vec3::Zero();
   double appro_s = 6.0, push_s = 2.0, release_s = 2.0, depart_s = 6.0;
+  /// The tool's roll about its shaft in every set-point [rad] (from the RCM frame's x axis);
+  /// unset: the arm's measured roll is held.
+  std::optional<double> roll_rad;
 };
 
 struct Scenario {

@@ -16,6 +16,17 @@ datasets::Scenario LoadScenario(const std::filesystem::path& path);
 /// Relative file names in it (a PSM's arm and tool files) are taken from `base_dir`.
 datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
                                  const std::filesystem::path& base_dir = ".");
+/// Task files (YAML, docs/control.md "Task files"): the schema of a scenario's `task:` block at
+/// the top level (goal_m, goal_normal and safe_m required; commanded_instrument, arm,
+/// target_organ, push_depth_m, hold_s, the phase times and roll_rad optional). Every value is
+/// checked for finiteness and its physical range; errors name the file and the key.
+datasets::TaskSpec LoadTask(const std::filesystem::path& path);
+datasets::TaskSpec ParseTask(const std::string& text, const std::string& source);
+/// Whether `path` reads as a task file rather than a scenario (a top-level goal_m, no instruments).
+bool IsTaskFile(const std::filesystem::path& path);
+/// The YAML of a task (every field).
+std::string TaskYaml(const datasets::TaskSpec& task);
+
 /// The YAML of a scenario (every field).
 std::string ScenarioYaml(const datasets::Scenario& scenario);
 

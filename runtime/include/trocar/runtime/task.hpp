@@ -37,7 +37,8 @@ CommandedTask TaskFromScenario(const datasets::Scenario& sc, const std::string& 
 
 /// The task of a sequence: `task_file` (a scenario YAML) if given, else the sequence's own
 /// scenario.yaml (a `trocar sim render` recording), else derived from its first frame `f0`
-/// (docs/control.md). Throws InputError naming the file or the frame.
+/// (docs/control.md). A task file (scenario_yaml.hpp) as `task_file` replaces the task of the
+/// set-up found the same way. Throws InputError naming the file or the frame.
 CommandedTask TaskForSequence(const std::filesystem::path& task_file, const std::filesystem::path& sequence,
                               int working_width, const StereoCalibration& calib, const datasets::StereoFrame& f0);
 
