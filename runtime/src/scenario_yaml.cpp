@@ -66,16 +66,26 @@ void ReadTask(const Node& t, datasets::TaskSpec* task) {
   if (task->arm.empty() || task->arm[0] != '/') t.Child("arm").Fail("must be an absolute ROS namespace such as /PSM2");
 }
 
-}  // namespace
-
-datasets::TaskSpec ParseTask(const std::string& text, const std::string& source) {
-  YAML::Node root;
+YAML::Node ParseYaml(const std::string& text, const std::string& source) {
   try {
-    root = YAML::Load(text);
+    return YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw InputError(source + ": not valid YAML: " + e.what());
   }
-  const Node top(root, source, "");
+}
+
+std::string ReadText(const std::filesystem::path& path, const char* what) {
+  std::ifstream in(path);
+  if (!in || std::filesystem::is_directory(path)) throw InputError(path.string() + ": cannot open the " + what);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+}  // namespace
+
+datasets::TaskSpec ParseTask(const std::string& text, const std::string& source) {
+  const Node top(ParseYaml(text, source), source, "");
   for (const char* key : {"goal_m", "goal_normal", "safe_m"}) {
     if (!top.Has(key)) top.Child(key).Fail("missing (a task file gives the goal, its surface normal and the safe pose)");
   }
@@ -84,13 +94,7 @@ datasets::TaskSpec ParseTask(const std::string& text, const std::string& source)
   return task;
 }
 
-datasets::TaskSpec LoadTask(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in || std::filesystem::is_directory(path)) throw InputError(path.string() + ": cannot open the task file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ParseTask(ss.str(), path.string());
-}
+datasets::TaskSpec LoadTask(const std::filesystem::path& path) { return ParseTask(ReadText(path, "task file"), path.string()); }
 
 bool IsTaskFile(const std::filesystem::path& path) {
   try {
@@ -103,13 +107,7 @@ bool IsTaskFile(const std::filesystem::path& path) {
 
 datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
                                  const std::filesystem::path& base_dir) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(text);
-  } catch (const YAML::Exception& e) {
-    throw InputError(source + ": not valid YAML: " + e.what());
-  }
-  const Node top(root, source, "");
+  const Node top(ParseYaml(text, source), source, "");
   top.OnlyKeys({"name", "seed", "fps", "breathing_period_s", "wall", "organs", "instruments", "endoscope", "task"});
   datasets::Scenario s;
   top.Get("name", &s.name);
@@ -205,11 +203,7 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
 }
 
 datasets::Scenario LoadScenario(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path.string() + ": cannot open the scenario");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ParseScenario(ss.str(), path.string(), path.parent_path());
+  return ParseScenario(ReadText(path, "scenario"), path.string(), path.parent_path());
 }
 
 namespace {

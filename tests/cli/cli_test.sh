@@ -210,6 +210,13 @@ grep -q '"clock":"wall"' <(tr -d ' \n' < "$tmp/online/sim_out/metrics.json") && 
 printf 'source: {kind: replay, sequence: %s}\nduration_s: 4\n' "$tmp/rec" > "$tmp/online/replay.yaml"
 check online_replay_goes_dark 1 'Z-emergency \(.*perception' stderr -- online --config "$tmp/online/replay.yaml" --out "$tmp/online/replay_out"
 [[ -s $tmp/online/replay_out/fsm_transitions.csv ]] && echo "ok   online_replay_outputs" || { echo "FAIL online replay outputs"; fail=1; }
+# online replays every sequence offline reads: a ROS bag too (where trocar has its ROS component).
+if [[ -s $tmp/rec.bag ]]; then
+  printf 'source: {kind: replay, sequence: %s}\nduration_s: 4\n' "$tmp/rec.bag" > "$tmp/online/replay_bag.yaml"
+  check online_replay_bag 1 'Z-emergency \(.*perception' stderr -- online --config "$tmp/online/replay_bag.yaml" --out "$tmp/online/replay_bag_out"
+  python3 -c "import json,sys; m=json.load(open(sys.argv[1])); sys.exit(0 if m['source']=='replay' and m['frames']>=5 else 1)" \
+    "$tmp/online/replay_bag_out/metrics.json" && echo "ok   online_replay_bag_perceived" || { echo "FAIL online replay of a bag perceived too few frames"; fail=1; }
+fi
 printf 'source: {kind: replay}\n' > "$tmp/online/bad1.yaml"
 check online_replay_needs_sequence 2 'source.sequence: missing' stderr -- online --config "$tmp/online/bad1.yaml"
 printf 'source: {kind: webcam}\n' > "$tmp/online/bad2.yaml"
