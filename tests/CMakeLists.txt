@@ -123,5 +123,11 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
                      $<TARGET_FILE_DIR:trocar_planner_node> $<TARGET_FILE:trocar> ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop
                      $<TARGET_FILE:trocar_setpoint_probe>)
     set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 600 RUN_SERIAL TRUE)
+    # Safe under load: both cores saturated by busy loops, 5 runs each of `trocar demo --clock wall`
+    # and of the launched four-node loop (tests/load/under_load.sh; figures in docs/ros.md).
+    add_test(NAME load.safe_under_cpu_starvation
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/load/under_load.sh
+                     $<TARGET_FILE:trocar> $<TARGET_FILE_DIR:trocar_planner_node> ${CMAKE_CURRENT_BINARY_DIR}/under_load 5)
+    set_tests_properties(load.safe_under_cpu_starvation PROPERTIES LABELS integration TIMEOUT 1200 RUN_SERIAL TRUE)
   endif()
 endif()

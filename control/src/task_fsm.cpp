@@ -27,6 +27,7 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
   TROCAR_THROW_UNLESS(p.ds_emergency_persist_s >= 0.0, "ds_emergency_persist_s=", p.ds_emergency_persist_s);
   TROCAR_THROW_UNLESS(p.over_push_m > 0.0, "over_push_m=", p.over_push_m);
   TROCAR_THROW_UNLESS(p.hold_s >= 0.0, "hold_s=", p.hold_s);
+  TROCAR_THROW_UNLESS(p.start_wait_s > 0.0, "start_wait_s=", p.start_wait_s);
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
@@ -102,6 +103,14 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       if (!in.start) return false;
       if (!in.arm.ok) {  // nothing has been sent to it
         std::snprintf(why, sizeof why, "arm not ready: %.160s", in.arm.reason.data());
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
+      if (start_requested_s_ < 0.0) start_requested_s_ = in.t_s;
+      if (!(in.map_age_s <= params_.perception_timeout_s)) {  // wait for perception's first map
+        if (in.t_s - start_requested_s_ < params_.start_wait_s) return false;
+        std::snprintf(why, sizeof why, "no perception: no fresh map %.1f s after the start (timeout %.3f s)",
+                      in.t_s - start_requested_s_, params_.perception_timeout_s);
         Enter(TaskState::kNoSolution, in.t_s, why);
         return true;
       }

@@ -284,9 +284,11 @@ void ClosedLoop::Collect(const control::Scheduler& sched, const LoopHooks& hooks
   }
   if (res->phase_errors.empty()) res->goal_error_m = NAN;
   bool any_true = false, any_perceived = false;
+  control::ContactEpisode episode;  // a retraction from contact (a safety state) still counts as contact
   for (const FrameRecord& f : res->frames) {
     res->min_clearance_instruments_m = std::min(res->min_clearance_instruments_m, f.clearance_instruments_m);
-    double& c = control::IsContactState(f.state) ? res->min_clearance_tissue_contact_m : res->min_clearance_tissue_free_m;
+    double& c = episode.Update(f.state, f.clearance_tissue_m) ? res->min_clearance_tissue_contact_m
+                                                              : res->min_clearance_tissue_free_m;
     c = std::min(c, f.clearance_tissue_m);
     (f.clearance_true ? any_true : any_perceived) = true;
   }

@@ -68,6 +68,49 @@ TEST(TaskFsm, UnreachableGoalIsNoSolutionWithTheReason) {
   EXPECT_EQ(f.state(), TaskState::kNoSolution);
 }
 
+// A started task leaves Idle only on a fresh map; no map for start_wait_s: No-solution saying so.
+TEST(TaskFsm, TheTaskWaitsInIdleForAFreshMapThenGivesUpWithTheReason) {
+  TaskFsm f;
+  FsmInputs in = Fresh(0.0);
+  in.map_age_s = INFINITY;  // no map yet
+  for (double t = 0.0; t < 9.99; t += 0.01) {
+    in.t_s = 0.5 + t;
+    ASSERT_FALSE(f.Evaluate(in)) << t;
+    ASSERT_EQ(f.state(), TaskState::kIdle);
+  }
+  TaskFsm g;
+  FsmInputs late = Fresh(0.5);
+  late.map_age_s = INFINITY;
+  EXPECT_FALSE(g.Evaluate(late));
+  late.t_s = 3.0;
+  late.map_age_s = 0.05;  // the first map arrives: the task starts
+  EXPECT_TRUE(g.Evaluate(late));
+  EXPECT_EQ(g.state(), TaskState::kAppro);
+  in.t_s = 10.51;
+  EXPECT_TRUE(f.Evaluate(in));
+  EXPECT_EQ(f.state(), TaskState::kNoSolution);
+  EXPECT_NE(LastReason(f).find("no perception: no fresh map 10.0 s after the start"), std::string::npos) << LastReason(f);
+}
+
+// The truth's contact accounting: the retraction from a contact phase (a safety state) counts as
+// contact until the tool has cleared the tissue; afterwards, and in any other phase, a negative
+// gap is a penetration outside contact.
+TEST(ContactEpisode, TheRetractionFromContactIsContactUntilTheToolClearsTheTissue) {
+  ContactEpisode e;
+  EXPECT_FALSE(e.Update(TaskState::kAppro, 0.004));
+  EXPECT_FALSE(e.Update(TaskState::kAppro, -0.001));  // a real penetration in Appro
+  EXPECT_TRUE(e.Update(TaskState::kPush, -0.002));
+  EXPECT_TRUE(e.Update(TaskState::kZEmergency, -0.0018));  // retracting out of the push
+  EXPECT_TRUE(e.Update(TaskState::kZEmergency, 0.0));
+  EXPECT_FALSE(e.Update(TaskState::kZEmergency, 0.0005));  // cleared
+  EXPECT_FALSE(e.Update(TaskState::kZEmergency, -0.001));  // touching again: outside contact
+  ContactEpisode d;
+  EXPECT_TRUE(d.Update(TaskState::kRelease, -0.001));
+  EXPECT_FALSE(d.Update(TaskState::kDepart, -0.001));  // Depart is no contact phase
+  ContactEpisode n;
+  EXPECT_FALSE(n.Update(TaskState::kNoSolution, -0.001));  // never in contact: a penetration
+}
+
 TEST(TaskFsm, StalePerceptionIsZEmergencyInEveryMovingState) {
   for (int phases = 0; phases < 5; ++phases) {
     TaskFsm f({.perception_timeout_s = 0.5});

@@ -57,13 +57,13 @@ int main(int argc, char** argv) {
     auto lip = nh.advertise<sensor_msgs::CameraInfo>("/endoscope/left/camera_info", 1, true);
     auto rip = nh.advertise<sensor_msgs::CameraInfo>("/endoscope/right/camera_info", 1, true);
     std::set<std::string> states{std::string(trocar::control::ToString(trocar::control::TaskState::kIdle))};
-    bool contact = false;  // the state heard last is one of the contact phases
+    trocar::control::TaskState heard = trocar::control::TaskState::kIdle;  // the state heard last
+    trocar::control::ContactEpisode episode;  // a retraction from contact still counts as contact
     auto ss = nh.subscribe<std_msgs::String>("/trocar/fsm_state", 10, [&](const std_msgs::String::ConstPtr& m) {
       states.insert(m->data);
-      contact = false;
       for (int k = 0; k < trocar::control::kNumTaskStates; ++k) {
         const auto s = static_cast<trocar::control::TaskState>(k);
-        if (trocar::control::ToString(s) == m->data) contact = trocar::control::IsContactState(s);
+        if (trocar::control::ToString(s) == m->data) heard = s;
       }
     });
     double min_instruments = INFINITY, min_tissue_free = INFINITY, min_tissue_contact = INFINITY;
@@ -82,7 +82,7 @@ int main(int argc, char** argv) {
       lip.publish(li);
       rip.publish(ri);
       min_instruments = std::min(min_instruments, shot.clearance_instruments_m);
-      double& c = contact ? min_tissue_contact : min_tissue_free;
+      double& c = episode.Update(heard, shot.clearance_tissue_m) ? min_tissue_contact : min_tissue_free;
       c = std::min(c, shot.clearance_tissue_m);
     });
     // The simulator yields to the loop it feeds (the closed loop's camera is niced 15 too): it

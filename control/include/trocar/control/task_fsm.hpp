@@ -32,6 +32,23 @@ inline constexpr int kNumTaskStates = 8;
   return s == TaskState::kPush || s == TaskState::kHold || s == TaskState::kRelease;
 }
 
+/// The ground truth's accounting of tissue contact (the demo's and the simulated endoscope's): a
+/// frame belongs to the task's contact while the FSM is in a contact phase and, after a safety
+/// state interrupts one, until the tool has cleared the tissue (its true gap positive again) — the
+/// retraction from contact is part of the contact, not a penetration outside it. Feed the frames
+/// in order; returns whether this one counts as contact.
+class ContactEpisode {
+ public:
+  bool Update(TaskState s, double tissue_gap_m) noexcept {
+    if (IsContactState(s)) return active_ = true;
+    if (active_ && IsSafetyState(s) && !(tissue_gap_m > 0.0)) return true;
+    return active_ = false;
+  }
+
+ private:
+  bool active_ = false;
+};
+
 /// Why a goal of the task cannot be reached (the arm's reachability check).
 struct Reachability {
   bool ok = true;
@@ -51,6 +68,9 @@ struct TaskFsmParams {
   /// Contact deeper than the push depth plus this is an over-push: Z-emergency. > 0.
   double over_push_m = 0.003;
   double hold_s = 2.0;  ///< Time in Hold. ≥ 0.
+  /// A started task leaves Idle only with a fresh map (nothing moves on a world it has not seen);
+  /// no fresh map this long after the start: No-solution. > 0.
+  double start_wait_s = 10.0;
 };
 
 /// What the guards look at, once per evaluation (the 100 Hz thread).
@@ -112,6 +132,7 @@ class TaskFsm {
   TaskState state_ = TaskState::kIdle;
   double entered_s_ = 0.0;
   double no_solution_since_s_ = -1.0;
+  double start_requested_s_ = -1.0;
   double ds_emergency_since_s_ = -1.0;
   bool completed_ = false;
   std::uint32_t visited_ = 1u;
