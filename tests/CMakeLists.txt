@@ -110,6 +110,12 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   set_source_files_properties(ros/setpoint_probe.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
   trocar_target_defaults(trocar_setpoint_probe)
   target_link_libraries(trocar_setpoint_probe PRIVATE trocar_ros)
+  # A console's side of /trocar/task (the closed-loop test's action checks).
+  add_executable(trocar_task_client ros/task_client.cpp)
+  set_source_files_properties(ros/task_client.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  trocar_target_defaults(trocar_task_client)
+  target_link_libraries(trocar_task_client PRIVATE trocar_ros)
+  add_dependencies(trocar_task_client trocar_ros_msgs)
   add_test(NAME ros.arm_bridge_with_roscore
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh $<TARGET_FILE:ros_roscore_tests>)
   set_tests_properties(ros.arm_bridge_with_roscore PROPERTIES LABELS integration TIMEOUT 120)
@@ -121,7 +127,7 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
     add_test(NAME ros.closed_loop_with_roscore
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/with_roscore.sh bash ${CMAKE_CURRENT_SOURCE_DIR}/ros/closed_loop_ros.sh
                      $<TARGET_FILE_DIR:trocar_planner_node> $<TARGET_FILE:trocar> ${CMAKE_CURRENT_BINARY_DIR}/ros_closed_loop
-                     $<TARGET_FILE:trocar_setpoint_probe>)
+                     $<TARGET_FILE:trocar_setpoint_probe> $<TARGET_FILE:trocar_task_client>)
     set_tests_properties(ros.closed_loop_with_roscore PROPERTIES LABELS integration TIMEOUT 600 RUN_SERIAL TRUE)
     # Safe under load: both cores saturated by busy loops, 5 runs each of `trocar demo --clock wall`
     # and of the launched four-node loop (tests/load/under_load.sh; figures in docs/ros.md).

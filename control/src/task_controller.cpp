@@ -73,7 +73,9 @@ bool TaskController::completed() const noexcept {
 
 bool TaskController::finished() const noexcept {
   std::lock_guard<PiMutex> lock(mu_);
-  return completed_flag_ || IsSafetyState(command_.state);
+  // An aborted task is over once the arm has been told to hold where it was measured.
+  return (completed_flag_ || IsSafetyState(command_.state)) &&
+         (!aborted_.load(std::memory_order_acquire) || hold_sent_.load(std::memory_order_acquire));
 }
 
 std::shared_ptr<const mapping::DepthMap> TaskController::depth_map() const {
@@ -240,6 +242,21 @@ void TaskController::StepGlobal(double t_s) noexcept {
   FsmInputs in;
   in.t_s = t_s;
   in.start = start_.load(std::memory_order_acquire);
+  if (abort_.load(std::memory_order_acquire) && !aborted_.load(std::memory_order_relaxed)) {
+    aborted_.store(true, std::memory_order_release);
+    const TaskState was = fsm_.state();
+    if (!IsSafetyState(was) && !fsm_.completed()) {
+      char why[96];
+      const std::string_view name = ToString(was);
+      std::snprintf(why, sizeof why, "aborted: by the operator in %.*s", static_cast<int>(name.size()), name.data());
+      fsm_.Enter(TaskState::kNoSolution, t_s, why);
+      EnterPhase(TaskState::kNoSolution, t_s, ref.tip_W);  // stand still; finished() from now on
+      dtr_active_ = false;
+      std::lock_guard<PiMutex> lock(mu_);
+      command_phase_seen_ = command_.phase;
+      return;
+    }
+  }
   const TaskState s = fsm_.state();
   if (s == TaskState::kIdle && in.start) {
     // The arm must be enabled and homed before anything is sent to it (CRTK operating_state).
@@ -376,7 +393,21 @@ void TaskController::StepArm(double t_s) noexcept {
   // Set-points flow once the task has left Idle with a ready arm (a refused task sends none).
   if (s != TaskState::kIdle && s != TaskState::kNoSolution) commanding_ = true;
   Status cmd = Status::kOk;
-  if (commanding_) {
+  if (aborted_.load(std::memory_order_acquire)) {
+    // After an abort the arm is sent the pose it was measured at then, and nothing else.
+    if (!holding_) {
+      holding_ = true;
+      CartesianState m0;
+      if (arm_->measured_cp(t_s, &m0)) {
+        hold_pose_ = m0.T_W_tip;
+        hold_pose_.linear() = ShaftOrientation(rcm_W_, hold_pose_.translation(), hold_pose_.linear());
+      } else {
+        commanding_ = false;  // no measurement to hold: send nothing, the arm keeps its own set-point
+      }
+    }
+    if (commanding_) cmd = arm_->servo_cp(t_s, hold_pose_);
+    hold_sent_.store(true, std::memory_order_release);
+  } else if (commanding_) {
     // A full pose (CRTK): z along the shaft, RCM → tip, the roll held or set by the task.
     Pose3 goal = Pose3::Identity();
     goal.translation() = tip;

@@ -24,6 +24,25 @@ foreach(_m crtk_msgs/operating_state octomap_msgs/Octomap)
     COMMENT "gencpp: ${_m}")
   list(APPEND _gen_headers ${_gen}/${_m}.h)
 endforeach()
+# trocar_msgs/Task.action (the planner's /trocar/task action): genaction.py (Debian's actionlib_msgs)
+# writes its seven messages, gencpp their headers; actionlib_msgs' GoalID and GoalStatus
+# definitions (Debian packages only their headers) are msg/actionlib_msgs/, MD5s equal to Debian's.
+set(_action_msgs ${CMAKE_CURRENT_BINARY_DIR}/action_msg/trocar_msgs)
+set(_action_cmds COMMAND ${TROCAR_ROS_PYTHON} ${TROCAR_GENACTION} -o ${_action_msgs}
+                 ${CMAKE_CURRENT_SOURCE_DIR}/action/trocar_msgs/Task.action)
+foreach(_m TaskGoal TaskResult TaskFeedback TaskActionGoal TaskActionResult TaskActionFeedback TaskAction)
+  list(APPEND _action_cmds COMMAND ${TROCAR_ROS_PYTHON} ${TROCAR_GENCPP} -p trocar_msgs -o ${_gen}/trocar_msgs
+       -I trocar_msgs:${_action_msgs} -I actionlib_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/actionlib_msgs
+       -I std_msgs:${CMAKE_CURRENT_SOURCE_DIR}/msg/std_msgs -e ${TROCAR_GENCPP_TEMPLATES} ${_action_msgs}/${_m}.msg)
+  list(APPEND _gen_headers ${_gen}/trocar_msgs/${_m}.h)
+endforeach()
+add_custom_command(OUTPUT ${_gen}/trocar_msgs/TaskAction.h ${_gen}/trocar_msgs/TaskGoal.h ${_gen}/trocar_msgs/TaskResult.h
+                          ${_gen}/trocar_msgs/TaskFeedback.h ${_gen}/trocar_msgs/TaskActionGoal.h
+                          ${_gen}/trocar_msgs/TaskActionResult.h ${_gen}/trocar_msgs/TaskActionFeedback.h
+                   ${_action_cmds}
+                   DEPENDS action/trocar_msgs/Task.action msg/actionlib_msgs/GoalID.msg msg/actionlib_msgs/GoalStatus.msg
+                           msg/std_msgs/Header.msg
+                   COMMENT "genaction + gencpp: trocar_msgs/Task.action")
 add_custom_target(trocar_ros_msgs DEPENDS ${_gen_headers})
 
 add_library(trocar_ros STATIC src/convert.cpp src/rosbag_sequence.cpp)
@@ -37,9 +56,10 @@ target_include_directories(trocar_ros PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src ${_
 # ROS headers are third-party: as system includes, their warnings are not ours.
 target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${rosbag_storage_INCLUDE_DIRS}
                            ${sensor_msgs_INCLUDE_DIRS} ${geometry_msgs_INCLUDE_DIRS}
-                           ${visualization_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS})
+                           ${visualization_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS} ${TROCAR_ACTIONLIB_INCLUDE}
+                           ${TROCAR_ACTIONLIB_MSGS_INCLUDE})
 target_link_libraries(trocar_ros PUBLIC trocar::common trocar::control trocar::datasets opencv_imgproc opencv_imgcodecs opencv_calib3d
-                                        ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES} PRIVATE octomap)
+                                        ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES} ${TROCAR_ACTIONLIB_LIBRARY} PRIVATE octomap)
 
 set_source_files_properties(src/arm_bridge.cpp src/output_bag.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 target_sources(trocar_ros PRIVATE src/arm_bridge.cpp src/output_bag.cpp)

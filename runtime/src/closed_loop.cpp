@@ -250,10 +250,11 @@ ClosedLoopResult ClosedLoop::Run(const LoopHooks& hooks) {
   AddPlannerLoops(&sched);
   // The state is compared as the enum: only a change calls on_state.
   std::optional<TaskState> last_state;
-  if (hooks.on_state) {
-    sched.AddLoop("status", 0.05, [&](double) {
+  if (hooks.on_state || hooks.status) {
+    sched.AddLoop("status", 0.05, [&](double t) {
+      if (hooks.status) hooks.status(t, *controller_);
       const TaskState s = controller_->state();
-      if (s == last_state) return;
+      if (s == last_state || !hooks.on_state) return;
       last_state = s;
       hooks.on_state(s);
     }, {.nice = wall ? 10 : 0, .best_effort = true});

@@ -16,9 +16,13 @@
 #  4. The perception node is killed mid-task: the planner ends in Z-emergency (stale perception).
 #  5. The simulated arm reports DISABLED, then not homed: the planner refuses the task (No-solution,
 #     "arm not ready") and not one set-point reaches the arm's topics.
-# Usage: closed_loop_ros.sh NODE_DIR TROCAR WORKDIR PROBE
+#  6. The planner serving /trocar/task (~action): an actionlib client in its own process starts the
+#     shipped task file, gets feedback, cancels it 1 s into Appro: result "aborted", and after
+#     0.1 s no set-point but the hold pose; a task with an unknown key and one whose goal is out of
+#     reach are refused with their reasons, and no set-point is sent for them.
+# Usage: closed_loop_ros.sh NODE_DIR TROCAR WORKDIR PROBE CLIENT
 set -uo pipefail
-bin=$1 trocar=$2 work=$3 probe=$4
+bin=$1 trocar=$2 work=$3 probe=$4 client=$5
 rm -rf "$work"; mkdir -p "$work"
 fail=0
 # SIGTERM (a non-interactive shell's background jobs ignore SIGINT); SIGKILL after 10 s.
@@ -41,7 +45,7 @@ bad ros_endoscope_bad_width '~width' "$bin/trocar_sim_endoscope_node" _width:=8
 # Private parameters stay on the parameter server between runs (a launch's `out` would be the
 # next run's too): every run starts without any.
 clear_params() {
-  for n in trocar_planner trocar_perception trocar_sim_endoscope trocar_sim_psm; do rosparam delete "/$n" >/dev/null 2>&1; done
+  for n in trocar_planner trocar_perception trocar_sim_endoscope trocar_sim_psm trocar_setpoint_probe; do rosparam delete "/$n" >/dev/null 2>&1; done
 }
 clear_params
 
@@ -128,6 +132,50 @@ ok = code == 1 and world == "topics" and last["to"] == "Z-emergency" and "percep
 print(("ok   " if ok else "FAIL ") + "ros_perception_killed_is_z_emergency: %s at %.2f s (%s)" % (last["to"], float(last["t"]), last["reason"]))
 sys.exit(0 if ok else 1)
 PY
+# 6: tasks handed over as actions, watched, aborted, refused.
+clear_params
+"$bin/trocar_sim_psm_node" >"$work/psm6.log" 2>&1 & psm=$!
+"$bin/trocar_sim_endoscope_node" >"$work/endoscope6.log" 2>&1 & endo=$!
+"$bin/trocar_perception_node" >"$work/perception6.log" 2>&1 & perc=$!
+"$probe" _out:="$work/setpoints6.json" _csv:="$work/setpoints6.csv" >"$work/probe6.log" 2>&1 & probe_pid=$!
+"$bin/trocar_planner_node" _action:=true _out:="$work/run6" >"$work/planner6.json" 2>"$work/planner6.err" & planner_pid=$!
+timeout 200 "$client" _task:="$bin/tasks/bladder_pushing.yaml" _abort_in:=Appro _abort_after:=1.0 _out:="$work/client6a.json" >"$work/client6a.log" 2>&1
+sleep 1
+printf 'goal_m: [0.004, 0.004, 0.0194]\ngoal_normal: [0, 0, 1]\nsafe_m: [0.045, -0.03, 0.065]\nspeeed_mps: 1\n' >"$work/bad_task.yaml"
+timeout 60 "$client" _task:="$work/bad_task.yaml" _out:="$work/client6b.json" >"$work/client6b.log" 2>&1
+printf 'goal_m: [0.3, 0.3, -0.3]\ngoal_normal: [0, 0, 1]\nsafe_m: [0.045, -0.03, 0.065]\n' >"$work/far_task.yaml"
+timeout 60 "$client" _task:="$work/far_task.yaml" _out:="$work/client6c.json" >"$work/client6c.log" 2>&1
+sleep 0.5
+stop "$planner_pid" "$probe_pid" "$perc" "$endo" "$psm"
+python3 - "$work" <<'PY' || fail=1
+import csv, json, sys
+w = sys.argv[1]
+try:
+    a, b, c = (json.load(open("%s/client6%s.json" % (w, k))) for k in "abc")
+    rows = [tuple(float(v) for v in (r["t"], r["x"], r["y"], r["z"])) for r in csv.DictReader(open(w + "/setpoints6.csv"))]
+except Exception as e:
+    print("FAIL ros_task_action: %s" % e); sys.exit(1)
+ok = True
+# The aborted task: preempted with "aborted", feedback received; after the cancel + 0.1 s only the
+# hold pose (the task is over: the planner sends at most a few, all the same, and the arm stays).
+after = [r for r in rows if r[0] > a["cancel_s"] + 0.1]
+hold_spread = max((max(abs(r[i] - after[0][i]) for i in (1, 2, 3)) for r in after), default=0.0)
+last = rows[-1][0] - a["cancel_s"] if rows else float("inf")
+ok_a = (a["status"] == "PREEMPTED" and a["reason"].startswith("aborted") and a["final_state"] == "No-solution"
+        and a["feedback"] > 0 and "Appro" in a["states"] and a["cancel_s"] > 0 and hold_spread < 1e-9 and 0 < last < 0.25)
+print(("ok   " if ok_a else "FAIL ") + "ros_task_action_abort: %s, %s (%s); %d feedback; %d set-points during the task, the last "
+      "(the hold pose) %.3f s after the cancel; %d later than 0.1 s, spread %.1e m"
+      % (a["status"], a["final_state"], a["reason"], a["feedback"], len(rows), last, len(after), hold_spread))
+# The refused tasks: each ended before anything moved, no set-point but the hold pose while they ran.
+moved = [r for r in rows if r[0] > a["cancel_s"] + 0.1 and max(abs(r[i] - after[0][i]) for i in (1, 2, 3)) > 1e-9] if after else []
+ok_b = b["status"] == "ABORTED" and "speeed_mps: unknown key" in b["reason"]
+ok_c = c["status"] == "ABORTED" and c["final_state"] == "No-solution" and "unreachable goal" in c["reason"]
+print(("ok   " if ok_b else "FAIL ") + "ros_task_action_bad_task_refused: %s (%s)" % (b["status"], b["reason"]))
+print(("ok   " if ok_c else "FAIL ") + "ros_task_action_unreachable_refused: %s, %s (%s)" % (c["status"], c["final_state"], c["reason"]))
+print(("ok   " if not moved else "FAIL ") + "ros_task_action_refused_tasks_move_nothing: %d set-points off the hold pose" % len(moved))
+sys.exit(0 if ok_a and ok_b and ok_c and not moved else 1)
+PY
+
 # 5: an arm the console has not enabled, or not homed: the task is refused, nothing is sent.
 for arm_state in "_state:=DISABLED" "_homed:=false"; do
   clear_params

@@ -35,9 +35,16 @@ int main(int argc, char** argv) {
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGINT, OnSignal);
   ros::NodeHandle nh, pn("~");
-  std::string ns = "/PSM2", out = "setpoints.json";
+  std::string ns = "/PSM2", out = "setpoints.json", csv;
   pn.param<std::string>("ns", ns, ns);
   pn.param<std::string>("out", out, out);
+  pn.param<std::string>("csv", csv, csv);  // every set-point: receive time (wall, s), x, y, z (base frame)
+  std::ofstream rows;
+  if (!csv.empty()) {
+    rows.open(csv);
+    rows << "t,x,y,z\n";
+    rows.precision(17);
+  }
   Summary s;
   std::mutex mu;
   const auto on = [&](bool interpolate) {
@@ -57,6 +64,7 @@ int main(int argc, char** argv) {
       s.max_angle_deg = std::max(s.max_angle_deg, angle);
       s.max_det_error = std::max(s.max_det_error, std::abs(R.determinant() - 1.0));
       s.max_orthonormal_error = std::max(s.max_orthonormal_error, std::abs(n2 - 1.0));
+      if (rows.is_open()) rows << t << "," << p.x() << "," << p.y() << "," << p.z() << "\n" << std::flush;
     };
   };
   auto a = nh.subscribe<geometry_msgs::PoseStamped>(ns + "/interpolate_cp", 100, on(true));

@@ -19,6 +19,8 @@
   <arg name="verb" default="interpolate_cp"/>
   <!-- a task file (docs/control.md); empty: the built-in scenario's task -->
   <arg name="task" default=""/>
+  <!-- true: the planner serves tasks on the /trocar/task action instead of running `task` once -->
+  <arg name="action" default="false"/>
 
   <node if="$(arg simulate)" pkg="trocar" type="trocar_sim_psm_node" name="trocar_sim_psm">
     <param name="ns" value="$(arg ns)"/>
@@ -38,6 +40,7 @@
     <param name="world" value="topics"/>
     <param name="verb" value="$(arg verb)"/>
     <param name="task" value="$(arg task)"/>
+    <param name="action" value="$(arg action)"/>
     <param name="out" value="$(arg out)"/>
   </node>
   <node if="$(arg rviz)" pkg="rviz" type="rviz" name="rviz" args="-d $(find trocar)/rviz/trocar.rviz"/>

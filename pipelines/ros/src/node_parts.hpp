@@ -113,7 +113,7 @@ class TopicWorld {
 /// `out_dir`; clearances are the simulator's to measure (NaN here).
 /// `task_file` (a task file, docs/control.md) replaces the scenario's task when given.
 PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, const std::string& out_dir,
-                                     double max_duration_s, const std::function<void(const std::string&)>& on_state,
+                                     double max_duration_s, const TaskRunCallbacks& callbacks,
                                      const std::string& task_file = "");
 
 }  // namespace trocar::roslink

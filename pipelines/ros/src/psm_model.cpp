@@ -1,5 +1,6 @@
 #include "psm_model.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <optional>
@@ -49,6 +50,35 @@ runtime::LoopSettings PlannerSettings(double max_duration_s) {
   return s;
 }
 
+// The loop's hooks for a caller's callbacks: state changes, 5 Hz feedback (the phase's progress,
+// the least clearances to the perceived world in `mailbox`), and the abort poll.
+runtime::LoopHooks HooksFor(const TaskRunCallbacks& cb, const runtime::CommandedTask& task, control::ArmPort* arm,
+                            control::WorldMailbox* mailbox) {
+  runtime::LoopHooks h;
+  if (cb.on_state) h.on_state = [cb](control::TaskState s) { cb.on_state(std::string(control::ToString(s))); };
+  auto least = std::make_shared<std::pair<double, double>>(INFINITY, INFINITY);
+  auto ticks = std::make_shared<long>(0);
+  const datasets::TaskSpec spec = task.task;
+  h.status = [cb, task, arm, mailbox, least, ticks, spec](double t, control::TaskController& c) {
+    if (cb.abort_requested && cb.abort_requested()) c.Abort();
+    if (!cb.on_feedback || (*ticks)++ % 4 != 0) return;
+    runtime::FrameRecord rec;
+    control::CartesianState m;
+    if (arm->measured_cp(t, &m)) rec.tip_W = m.T_W_tip.translation();
+    const std::shared_ptr<const control::WorldSnapshot> w = mailbox ? mailbox->Latest() : nullptr;
+    if (w) runtime::MeasureClearances(task, nullptr, w.get(), &rec);
+    least->first = std::min(least->first, rec.clearance_instruments_m);
+    least->second = std::min(least->second, rec.clearance_tissue_m);
+    const control::TaskState s = c.state();
+    const double nominal = s == control::TaskState::kAppro ? spec.appro_s : s == control::TaskState::kPush ? spec.push_s
+                           : s == control::TaskState::kHold ? spec.hold_s : s == control::TaskState::kRelease ? spec.release_s
+                           : s == control::TaskState::kDepart ? spec.depart_s : 0.0;
+    const double progress = nominal > 0.0 ? std::clamp((t - c.fsm().entered_at_s()) / nominal, 0.0, 1.0) : 0.0;
+    cb.on_feedback(std::string(control::ToString(s)), progress, least->first, least->second);
+  };
+  return h;
+}
+
 PlannerRunSummary Summarize(const runtime::ClosedLoopResult& r) {
   PlannerRunSummary s;
   s.final_state = control::ToString(r.final_state);
@@ -68,29 +98,44 @@ PlannerRunSummary Summarize(const runtime::ClosedLoopResult& r) {
 
 std::string TaskArm(const std::string& task_file) { return runtime::LoadTask(task_file).arm; }
 
+namespace {
+
+// The built-in scenario's set-up with a task file's task; a task that names no commanded
+// instrument commands the scenario's (the one this node's arm holds).
+datasets::Scenario ScenarioWithTask(const std::string& task_file) {
+  datasets::Scenario sc = datasets::DefaultScenario();
+  if (task_file.empty()) return sc;
+  datasets::TaskSpec t = runtime::LoadTask(task_file);
+  if (t.commanded_instrument.empty()) t.commanded_instrument = sc.task.commanded_instrument;
+  if (t.target_organ.empty()) t.target_organ = sc.task.target_organ;
+  sc.task = t;
+  return sc;
+}
+
+}  // namespace
+
 PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s,
-                                 const std::string& task_file) {
+                                 const std::string& task_file, const TaskRunCallbacks& callbacks) {
   runtime::SimulatedRunOptions o;
-  if (!task_file.empty()) o.scenario.task = runtime::LoadTask(task_file);
+  o.scenario = ScenarioWithTask(task_file);
   o.loop = PlannerSettings(max_duration_s);
   o.external_arm = arm;
-  const runtime::ClosedLoopResult r = runtime::RunSimulated(o);
+  const runtime::CommandedTask task = runtime::TaskFromScenario(o.scenario, "scenario");
+  const runtime::ClosedLoopResult r = runtime::RunSimulated(o, HooksFor(callbacks, task, arm, nullptr));
   runtime::WriteRunRecord(out_dir, r, "wall");
   return Summarize(r);
 }
 
 PlannerRunSummary RunPlannerOnTopics(control::ArmPort* arm, TopicWorld* world, const std::string& out_dir,
-                                     double max_duration_s, const std::function<void(const std::string&)>& on_state,
+                                     double max_duration_s, const TaskRunCallbacks& callbacks,
                                      const std::string& task_file) {
-  datasets::Scenario sc = datasets::DefaultScenario();
-  if (!task_file.empty()) sc.task = runtime::LoadTask(task_file);
+  const datasets::Scenario sc = ScenarioWithTask(task_file);
   const runtime::CommandedTask task = runtime::TaskFromScenario(sc, task_file.empty() ? "scenario" : task_file);
   runtime::LoopSettings settings = PlannerSettings(max_duration_s);
   settings.keep_frame_every = 0;
   const double map_resolution_m = runtime::FrontEndOptions{}.map_resolution_m;
   runtime::ClosedLoop loop(task, runtime::TaskParamsFor(task, map_resolution_m), world->mailbox(), arm, settings);
-  runtime::LoopHooks hooks;
-  if (on_state) hooks.on_state = [&](control::TaskState s) { on_state(std::string(control::ToString(s))); };
+  runtime::LoopHooks hooks = HooksFor(callbacks, task, arm, world->mailbox());
   hooks.final_map_bt = [world] { return world->last_map_bt(); };
   world->StartClock();
   const runtime::ClosedLoopResult res = loop.Run(hooks);

@@ -1,5 +1,6 @@
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -17,6 +18,18 @@ std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, c
                                                   Vec3 trocar_W, Vec3 goal_W, Vec3 tip0_W, double latency_s,
                                                   const std::string& who);
 
+/// What a task's caller sees of it while it runs (the planner node's /trocar/task action).
+struct TaskRunCallbacks {
+  std::function<void(const std::string& state)> on_state;  ///< when the FSM's state changes
+  /// Every 200 ms: the state, the fraction of the current phase's nominal time passed, and the
+  /// least clearances of the commanded tool to the perceived instruments and tissue so far [m].
+  std::function<void(const std::string& state, double phase_progress, double clearance_instruments_m,
+                     double clearance_tissue_m)>
+      on_feedback;
+  /// Polled every 50 ms: true aborts the task (the arm then holds its measured pose).
+  std::function<bool()> abort_requested;
+};
+
 /// What a planner run ended in (C++17-safe: the nodes read it).
 struct PlannerRunSummary {
   std::string final_state;
@@ -31,7 +44,7 @@ struct PlannerRunSummary {
 /// instrument driven through `arm` (the planner node: a RosArmPort); writes the demo's outputs to
 /// `out_dir`. `max_duration_s` < 0: until the task ends.
 PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s,
-                                 const std::string& task_file = "");
+                                 const std::string& task_file = "", const TaskRunCallbacks& callbacks = {});
 
 /// The arm namespace a task file names (its `arm`); throws InputError naming the file and key.
 std::string TaskArm(const std::string& task_file);

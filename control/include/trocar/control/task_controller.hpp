@@ -83,6 +83,10 @@ class TaskController {
 
   /// Requests the start of the task (Idle → Appro at the next StepGlobal).
   void Start() noexcept { start_.store(true, std::memory_order_release); }
+  /// Aborts the task (an operator's cancel): at the next StepGlobal the FSM ends in No-solution
+  /// with reason "aborted" and from the next StepArm on the arm is sent only the pose it was
+  /// measured at (the hold pose). No effect once the task is over.
+  void Abort() noexcept { abort_.store(true, std::memory_order_release); }
 
   void StepMaps(double t_s) noexcept;
   void StepGlobal(double t_s) noexcept;
@@ -140,6 +144,9 @@ class TaskController {
   const WorldMailbox* world_;
   Vec3 rcm_W_, normal_W_, approach_W_, push_W_;
   std::atomic<bool> start_{false};
+  std::atomic<bool> abort_{false};
+  std::atomic<bool> aborted_{false};  // the FSM took the abort (StepArm then holds)
+  std::atomic<bool> hold_sent_{false};  // the hold pose went to the arm: an aborted task is over
 
   // StepGlobal's own.
   TaskFsm fsm_;
@@ -169,6 +176,8 @@ class TaskController {
   Vec3 measured_tip_ = Vec3::Zero();
   Mat3 measured_R_ = Mat3::Identity();  // the measured tip orientation (its roll is held)
   bool commanding_ = false;             // (the arm thread's own) the task started: set-points flow
+  bool holding_ = false;                // (the arm thread's own) aborted: the hold pose only
+  Pose3 hold_pose_ = Pose3::Identity(); // (the arm thread's own) the measured pose at the abort
   double measured_speed_ = 0.0;
   double measured_stamp_s_ = -1.0;
   bool arm_fault_ = false;

@@ -144,6 +144,8 @@ struct LoopHooks {
   std::function<void(double, double)> progress;
   /// The FSM's state whenever it changes (a best-effort 20 Hz loop).
   std::function<void(control::TaskState)> on_state;
+  /// Every 50 ms from the same best-effort loop (loop time, the controller: feedback, an abort).
+  std::function<void(double, control::TaskController&)> status;
   /// After the loop stopped, before its result is collected.
   std::function<void()> finished;
   /// The final tissue map as OctoMap binary (a loop whose world came from elsewhere).

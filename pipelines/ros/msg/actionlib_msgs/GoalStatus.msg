@@ -1,0 +1,15 @@
+# actionlib_msgs/GoalStatus: the canonical text, MD5 d388f9b87b3c471f784434d671988d4a as Debian's
+# actionlib_msgs/GoalStatus.h.
+GoalID goal_id
+uint8 status
+uint8 PENDING         = 0
+uint8 ACTIVE          = 1
+uint8 PREEMPTED       = 2
+uint8 SUCCEEDED       = 3
+uint8 ABORTED         = 4
+uint8 REJECTED        = 5
+uint8 PREEMPTING      = 6
+uint8 RECALLING       = 7
+uint8 RECALLED        = 8
+uint8 LOST            = 9
+string text
