@@ -226,7 +226,7 @@ ClosedLoopResult ClosedLoop::Run(const LoopHooks& hooks) {
       std::lock_guard<std::mutex> lock(released_mu);
       r->n = released_count++;
       released = std::move(r);
-    }, {.nice = wall ? 15 : 0, .best_effort = true});
+    }, {.nice = wall ? 5 : 0, .best_effort = true});
     int perception_loop = -1;
     perception_loop = sched.AddLoop("perception", source_->period_s(), [&](double t) {
       std::shared_ptr<const Released> r;
