@@ -5,8 +5,8 @@ add_executable(trocar src/main.cpp src/info_command.cpp src/modulate_command.cpp
                       src/demo_command.cpp src/offline_command.cpp src/bag_command.cpp src/online_command.cpp)
 trocar_target_defaults(trocar)
 target_link_libraries(trocar PRIVATE trocar::common trocar::mapping trocar::planning trocar::control trocar::perception
-                                     trocar::datasets trocar::runtime opencv_core opencv_imgproc opencv_imgcodecs
-                                     opencv_calib3d CLI11::CLI11 nlohmann_json::nlohmann_json)
+                                     trocar::datasets trocar::runtime opencv_core opencv_imgcodecs CLI11::CLI11
+                                     nlohmann_json::nlohmann_json)
 install(TARGETS trocar EXPORT trocarTargets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # ---- the optional ROS 1 component (pipelines/ros) ----

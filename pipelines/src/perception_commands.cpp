@@ -1,8 +1,7 @@
 // `trocar depth`, `trocar segment`, `trocar calibrate`: the perception jobs on stereo pairs.
 // Thin: read inputs (datasets), run perception, write outputs all or nothing, print one JSON line.
-#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include <nlohmann/json.hpp>
 
@@ -17,6 +16,7 @@
 #include "trocar/datasets/frame_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/perception/segmentation.hpp"
+#include "trocar/perception/stereo_calibration.hpp"
 #include "trocar/perception/stereo_depth.hpp"
 
 namespace trocar::cli {
@@ -299,62 +299,21 @@ Action AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--square", o->square_m, "Chessboard square side [m]")->capture_default_str();
   cmd->add_option("--out", o->out, "Calibration to write (.yaml, .xml or .json)")->required();
   return [o] {
-    const auto pairs = ReadImageList(o->list);
-    const cv::Size board(o->board_cols, o->board_rows);
-    std::vector<std::vector<cv::Point2f>> lp, rp;
-    std::vector<std::vector<cv::Point3f>> obj;
-    std::vector<cv::Point3f> corners3;
-    for (int r = 0; r < board.height; ++r)
-      for (int c = 0; c < board.width; ++c)
-        corners3.emplace_back(float(c * o->square_m), float(r * o->square_m), 0.f);
-    cv::Size size;
-    json skipped = json::array();
-    for (const auto& [lf, rf] : pairs) {
-      const cv::Mat l = datasets::ReadColourImage(lf), r = datasets::ReadColourImage(rf);
-      if (size.area() == 0) size = l.size();
-      if (l.size() != size || r.size() != size)
-        throw InputError(lf.string() + ": image size differs from the first pair's");
-      std::vector<cv::Point2f> cl, cr;
-      cv::Mat gl, gr;
-      cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
-      cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
-      const int flags = cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE;
-      if (!cv::findChessboardCorners(gl, board, cl, flags) || !cv::findChessboardCorners(gr, board, cr, flags)) {
-        skipped.push_back(lf.filename().string());
-        continue;
-      }
-      const cv::TermCriteria term(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
-      cv::cornerSubPix(gl, cl, cv::Size(11, 11), cv::Size(-1, -1), term);
-      cv::cornerSubPix(gr, cr, cv::Size(11, 11), cv::Size(-1, -1), term);
-      lp.push_back(cl);
-      rp.push_back(cr);
-      obj.push_back(corners3);
+    std::vector<std::pair<cv::Mat, cv::Mat>> views;
+    const auto files = ReadImageList(o->list);
+    for (const auto& [lf, rf] : files) views.emplace_back(datasets::ReadColourImage(lf), datasets::ReadColourImage(rf));
+    perception::StereoCalibrationResult r;
+    try {
+      r = perception::CalibrateStereo(views, {o->board_cols, o->board_rows, o->square_m});
+    } catch (const InputError& e) {
+      throw InputError(o->list + ": " + e.what());
     }
-    if (obj.size() < 3)
-      throw InputError(o->list + ": the chessboard was found in " + std::to_string(obj.size()) +
-                       " pairs; at least 3 are needed");
-    cv::Mat K1, D1, K2, D2, R, T, E, F;
-    std::vector<cv::Mat> rv, tv;
-    const double rms1 = cv::calibrateCamera(obj, lp, size, K1, D1, rv, tv);
-    const double rms2 = cv::calibrateCamera(obj, rp, size, K2, D2, rv, tv);
-    const double rms = cv::stereoCalibrate(obj, lp, rp, K1, D1, K2, D2, size, R, T, E, F, cv::CALIB_USE_INTRINSIC_GUESS,
-                                           cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 100, 1e-6));
-    StereoCalibration calib;
-    calib.width = size.width;
-    calib.height = size.height;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) {
-        calib.left.K(r, c) = K1.at<double>(r, c);
-        calib.right.K(r, c) = K2.at<double>(r, c);
-        calib.R_right_left(r, c) = R.at<double>(r, c);
-      }
-    calib.left.distortion.assign(D1.begin<double>(), D1.end<double>());
-    calib.right.distortion.assign(D2.begin<double>(), D2.end<double>());
-    calib.t_right_left_m = Vec3(T.at<double>(0), T.at<double>(1), T.at<double>(2));
-    datasets::WriteStereoCalibration(o->out, calib, rms);
-    std::cout << json{{"pairs_used", obj.size()}, {"pairs_skipped", skipped}, {"rms_px", rms},
-                      {"rms_left_px", rms1}, {"rms_right_px", rms2}, {"baseline_m", calib.baseline_m()},
-                      {"out", o->out}}.dump()
+    datasets::WriteStereoCalibration(o->out, r.calibration, r.rms_px);
+    json skipped = json::array();
+    for (std::size_t i : r.skipped) skipped.push_back(files[i].first.filename().string());
+    std::cout << json{{"pairs_used", r.used.size()}, {"pairs_skipped", skipped}, {"rms_px", r.rms_px},
+                      {"rms_left_px", r.rms_left_px}, {"rms_right_px", r.rms_right_px},
+                      {"baseline_m", r.calibration.baseline_m()}, {"out", o->out}}.dump()
               << std::endl;
     return kExitOk;
   };
