@@ -2,7 +2,9 @@
 // bladder-pushing scenario (or a scenario file), ending with the report.
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <filesystem>
+#include <string>
 #include <iostream>
 #include <memory>
 
@@ -48,7 +50,18 @@ Action AddDemoCommand(CLI::App& app) {
   cmd->add_option("--map-resolution", o->map_resolution_m, "Tissue map voxel edge [m]")->check(CLI::PositiveNumber)
       ->capture_default_str();
   cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
-  cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)");
+  cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)")
+      ->check(CLI::Validator(
+          [](std::string& v) -> std::string {
+            // CLI::Range lets NaN through (its comparisons are false): the range is checked here.
+            double d = NAN;
+            try {
+              d = std::stod(v);
+            } catch (const std::exception&) {
+            }
+            return d >= 0.01 && d <= 86400.0 ? std::string() : "'" + v + "' is not in [0.01, 86400] s";
+          },
+          "[0.01, 86400] s"));
   cmd->add_flag("--no-realtime-memory", o->no_realtime_memory,
                 "Wall clock: leave glibc's memory policy as it is (to measure what PrepareRealtimeMemory buys)");
   return [o] {

@@ -75,6 +75,10 @@ OnlineConfig LoadOnlineConfig(const fs::path& file) {
   top.Get("map_resolution_m", &c.map_resolution_m);
   if (!(c.map_resolution_m > 0.0)) top.Child("map_resolution_m").Fail("must be > 0");
   top.Get("duration_s", &c.duration_s);
+  // A run of a second's fraction to a day; unset: until the task ends (its phases + the slack).
+  if (top.Has("duration_s") && !(c.duration_s >= 0.01 && c.duration_s <= 86400.0)) {
+    top.Child("duration_s").Fail(std::to_string(c.duration_s) + ": must be in [0.01, 86400] s");
+  }
   if (top.Has("out")) c.out = Relative(base, top.Child("out").String());
   (void)s;
   return c;

@@ -149,6 +149,10 @@ check demo_task_file 1 'did not complete: final state' stderr -- demo --task "$d
 printf 'goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\npush_depth_m: .nan\n' >"$tmp/bad_task.yaml"
 check demo_bad_task_file 2 'bad_task.yaml: push_depth_m: must be in' stderr -- demo --task "$tmp/bad_task.yaml" --out "$tmp/demo5"
 [[ ! -e $tmp/demo5 ]] && echo "ok   demo_bad_task_writes_nothing" || { echo "FAIL demo left $tmp/demo5"; fail=1; }
+# Run lengths out of range are refused, not ignored (shared bad-inputs: -1, NaN).
+check demo_negative_max_duration 2 'max-duration' stderr -- demo --max-duration -1 --out "$tmp/demo7"
+check demo_nan_max_duration 2 'max-duration' stderr -- demo --max-duration nan --out "$tmp/demo7"
+[[ ! -e $tmp/demo7 ]] && echo "ok   demo_bad_duration_writes_nothing" || { echo "FAIL demo left $tmp/demo7"; fail=1; }
 check demo_task_unknown_instrument 2 "commanded_instrument 'nobody' is not an instrument" stderr -- demo --task <(printf 'commanded_instrument: nobody\ngoal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n') --out "$tmp/demo6"
 # trocar offline: the SCARED keyframe (one frame, a task derived from it) and a rendered recording;
 # an interrupted run resumes from its checkpoint and ends with the same trajectories.
@@ -217,6 +221,11 @@ if [[ -s $tmp/rec.bag ]]; then
   python3 -c "import json,sys; m=json.load(open(sys.argv[1])); sys.exit(0 if m['source']=='replay' and m['frames']>=5 else 1)" \
     "$tmp/online/replay_bag_out/metrics.json" && echo "ok   online_replay_bag_perceived" || { echo "FAIL online replay of a bag perceived too few frames"; fail=1; }
 fi
+for d in .nan .inf -1 0; do
+  printf 'source: {kind: simulated}\nduration_s: %s\nout: %s\n' "$d" "$tmp/online/dur_out" > "$tmp/online/dur.yaml"
+  check "online_duration_$d" 2 'duration_s: .*must be in \[0.01, 86400\] s' stderr -- online --config "$tmp/online/dur.yaml"
+done
+[[ ! -e $tmp/online/dur_out ]] && echo "ok   online_bad_duration_writes_nothing" || { echo "FAIL online left $tmp/online/dur_out"; fail=1; }
 printf 'source: {kind: replay}\n' > "$tmp/online/bad1.yaml"
 check online_replay_needs_sequence 2 'source.sequence: missing' stderr -- online --config "$tmp/online/bad1.yaml"
 printf 'source: {kind: webcam}\n' > "$tmp/online/bad2.yaml"
