@@ -243,9 +243,11 @@ void TaskController::StepGlobal(double t_s) noexcept {
   in.t_s = t_s;
   in.start = start_.load(std::memory_order_acquire);
   if (abort_.load(std::memory_order_acquire) && !aborted_.load(std::memory_order_relaxed)) {
-    aborted_.store(true, std::memory_order_release);
+    // A task already over (Depart reached, or a safety state retracting) is not aborted: its
+    // safety state keeps its own motion.
     const TaskState was = fsm_.state();
     if (!IsSafetyState(was) && !fsm_.completed()) {
+      aborted_.store(true, std::memory_order_release);
       char why[96];
       const std::string_view name = ToString(was);
       std::snprintf(why, sizeof why, "aborted: by the operator in %.*s", static_cast<int>(name.size()), name.data());

@@ -114,7 +114,10 @@ TEST(TaskController, StaleWorldEndsInZEmergencyAndTheToolRetractsAlongItsAxis) {
     if (k % 2 == 0) t2.StepGlobal(t);
     t2.StepLocal(t);
     if (k % 10 == 0) t2.StepArm(t);
-    if (t2.state() == TaskState::kZEmergency && at_emergency == Vec3::Zero()) at_emergency = t2.planned().back().tip_W;
+    if (t2.state() == TaskState::kZEmergency && at_emergency == Vec3::Zero()) {
+      at_emergency = t2.planned().back().tip_W;
+      t2.Abort();  // an operator's cancel during the retraction does not stop it
+    }
   }
   ASSERT_EQ(t2.state(), TaskState::kZEmergency);
   const Transition& tr = t2.fsm().transition(t2.fsm().num_logged() - 1);

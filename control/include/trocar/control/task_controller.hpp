@@ -85,7 +85,8 @@ class TaskController {
   void Start() noexcept { start_.store(true, std::memory_order_release); }
   /// Aborts the task (an operator's cancel): at the next StepGlobal the FSM ends in No-solution
   /// with reason "aborted" and from the next StepArm on the arm is sent only the pose it was
-  /// measured at (the hold pose). No effect once the task is over.
+  /// measured at (the hold pose). No effect once the task is over (Depart reached, or a safety
+  /// state: Z-emergency keeps retracting).
   void Abort() noexcept { abort_.store(true, std::memory_order_release); }
 
   void StepMaps(double t_s) noexcept;
