@@ -3,13 +3,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include <Eigen/Eigenvalues>
-
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <deque>
 #include <fstream>
 #include <sstream>
 
@@ -18,7 +14,6 @@
 #include "trocar/runtime/sequences.hpp"
 #include "trocar/runtime/sources.hpp"
 #include "trocar/common/labels.hpp"
-#include "trocar/common/segment.hpp"
 #include "trocar/datasets/frame_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/sequence.hpp"

@@ -1,9 +1,6 @@
 #include "trocar/runtime/online.hpp"
 
-#include <chrono>
 #include <cmath>
-#include <mutex>
-#include <sstream>
 
 #include "trocar/runtime/psm.hpp"
 #include "trocar/runtime/scenario_yaml.hpp"

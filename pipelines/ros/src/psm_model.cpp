@@ -56,25 +56,23 @@ runtime::LoopHooks HooksFor(const TaskRunCallbacks& cb, const runtime::Commanded
                             control::WorldMailbox* mailbox) {
   runtime::LoopHooks h;
   if (cb.on_state) h.on_state = [cb](control::TaskState s) { cb.on_state(std::string(control::ToString(s))); };
-  auto least = std::make_shared<std::pair<double, double>>(INFINITY, INFINITY);
-  auto ticks = std::make_shared<long>(0);
-  const datasets::TaskSpec spec = task.task;
-  h.status = [cb, task, arm, mailbox, least, ticks, spec](double t, control::TaskController& c) {
+  h.status = [cb, task, arm, mailbox, least_instruments = double{INFINITY}, least_tissue = double{INFINITY},
+              ticks = 0L](double t, control::TaskController& c) mutable {
     if (cb.abort_requested && cb.abort_requested()) c.Abort();
-    if (!cb.on_feedback || (*ticks)++ % 4 != 0) return;
+    if (!cb.on_feedback || ticks++ % 4 != 0) return;
     runtime::FrameRecord rec;
     control::CartesianState m;
     if (arm->measured_cp(t, &m)) rec.tip_W = m.T_W_tip.translation();
     const std::shared_ptr<const control::WorldSnapshot> w = mailbox ? mailbox->Latest() : nullptr;
     if (w) runtime::MeasureClearances(task, nullptr, w.get(), &rec);
-    least->first = std::min(least->first, rec.clearance_instruments_m);
-    least->second = std::min(least->second, rec.clearance_tissue_m);
+    least_instruments = std::min(least_instruments, rec.clearance_instruments_m);
+    least_tissue = std::min(least_tissue, rec.clearance_tissue_m);
     const control::TaskState s = c.state();
-    const double nominal = s == control::TaskState::kAppro ? spec.appro_s : s == control::TaskState::kPush ? spec.push_s
-                           : s == control::TaskState::kHold ? spec.hold_s : s == control::TaskState::kRelease ? spec.release_s
-                           : s == control::TaskState::kDepart ? spec.depart_s : 0.0;
+    const double nominal = s == control::TaskState::kAppro ? task.task.appro_s : s == control::TaskState::kPush ? task.task.push_s
+                           : s == control::TaskState::kHold ? task.task.hold_s : s == control::TaskState::kRelease ? task.task.release_s
+                           : s == control::TaskState::kDepart ? task.task.depart_s : 0.0;
     const double progress = nominal > 0.0 ? std::clamp((t - c.fsm().entered_at_s()) / nominal, 0.0, 1.0) : 0.0;
-    cb.on_feedback(std::string(control::ToString(s)), progress, least->first, least->second);
+    cb.on_feedback(std::string(control::ToString(s)), progress, least_instruments, least_tissue);
   };
   return h;
 }

@@ -197,7 +197,6 @@ class ClosedLoop {
   std::unique_ptr<control::TaskController> controller_;
   std::chrono::steady_clock::time_point wall0_;
   std::shared_ptr<const control::WorldSnapshot> last_world_;
-  const FrameTruth* last_truth_ = nullptr;
   FrameTruth held_truth_;
 };
 
