@@ -31,7 +31,7 @@ find_package(MPI COMPONENTS C QUIET)
 find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search features sample_consensus segmentation)
 find_package(OpenCV 4.5 REQUIRED COMPONENTS core imgcodecs imgproc calib3d video videoio ximgproc)
 find_package(nlohmann_json 3.10 REQUIRED)  # trocar recordings (datasets), run records and JSON inputs
-find_package(yaml-cpp 0.7 REQUIRED)  # scenario, task and online files (YAML is parsed only in runtime/)
+find_package(yaml-cpp 0.7 REQUIRED)  # scenario, task and online files (parsed only by datasets/key_reader)
 if(TROCAR_BUILD_PIPELINES)
   find_package(CLI11 2.1 REQUIRED)
 endif()

@@ -54,7 +54,7 @@ double LoopStats::Percentile(double q) const {
 
 int Scheduler::AddLoop(std::string name, double period_s, Body body, const LoopOptions& options) {
   if (!(period_s > 0.0) || !std::isfinite(period_s)) {
-    throw InputError("scheduler: loop '" + name + "': period " + std::to_string(period_s) + " s must be > 0");
+    throw ConfigError("scheduler: loop '" + name + "': period " + std::to_string(period_s) + " s must be > 0");
   }
   LoopStats s;
   s.name = std::move(name);

@@ -23,19 +23,19 @@ SimulatedRcmArm::SimulatedRcmArm(const SimulatedRcmArmParams& p, const std::vect
     : params_(p), t_(t0_s) {
   const std::size_t n = p.chain.size();
   if (n < p.positioning_joints || p.positioning_joints == 0 || n > kMaxArmJoints) {
-    throw InputError("simulated arm: the chain has " + std::to_string(n) + " joints; needs at least " +
+    throw ConfigError("simulated arm: the chain has " + std::to_string(n) + " joints; needs at least " +
                      std::to_string(p.positioning_joints) + " and at most " + std::to_string(kMaxArmJoints));
   }
   if (!(p.max_revolute_speed > 0.0) || !(p.max_prismatic_speed > 0.0) || !(p.latency_s >= 0.0)) {
-    throw InputError("simulated arm: speed limits must be > 0 and the latency >= 0");
+    throw ConfigError("simulated arm: speed limits must be > 0 and the latency >= 0");
   }
   if (q0.size() != n) {
-    throw InputError("simulated arm: " + std::to_string(q0.size()) + " initial joint values for a chain of " +
+    throw ConfigError("simulated arm: " + std::to_string(q0.size()) + " initial joint values for a chain of " +
                      std::to_string(n));
   }
   const std::size_t bad = p.chain.FirstOutOfLimits(q0);
   if (bad < n) {
-    throw InputError("simulated arm: initial joint '" + p.chain.joints()[bad].name + "' = " +
+    throw ConfigError("simulated arm: initial joint '" + p.chain.joints()[bad].name + "' = " +
                      std::to_string(q0[bad]) + " is outside its limits");
   }
   q_.size = setpoint_.size = n;

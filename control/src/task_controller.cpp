@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <utility>
 
+#include "trocar/common/assert.hpp"
 #include "trocar/common/rcm.hpp"
 
 namespace trocar::control {
@@ -13,26 +14,37 @@ namespace {
 constexpr double kGlobalDt = 0.01;  // 100 Hz
 constexpr double kLocalDt = 0.005;  // 200 Hz
 
-void Fail(const std::string& what) { throw InputError("task controller: " + what); }
-
 }  // namespace
 
 TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, const WorldMailbox* world)
     : params_(p), arm_(arm), world_(world), fsm_(p.fsm), dtr_(p.dtr), local_(p.local), ds_out_(local_.MakeOutput()) {
-  if (arm == nullptr || world == nullptr) Fail("needs an arm and a world mailbox");
-  if (!(p.goal_normal_W.norm() > 0.0) || !p.goal_normal_W.allFinite()) Fail("goal_normal must be a non-zero vector");
-  if (!(p.push_depth_m >= 0.0)) Fail("push_depth_m must be >= 0");
-  for (double d : {p.appro_s, p.push_s, p.release_s, p.depart_s}) {
-    if (!(d > 0.0)) Fail("phase durations (appro_s, push_s, release_s, depart_s) must be > 0");
-  }
-  if (!(p.approach_standoff_m > p.local.ds.tool_radius_m)) {
-    Fail("approach_standoff_m=" + std::to_string(p.approach_standoff_m) + " must exceed the tool radius " +
-         std::to_string(p.local.ds.tool_radius_m));
-  }
-  if (!(p.goal_tolerance_m > 0.0) || !(p.settle_speed_mps > 0.0)) Fail("goal_tolerance_m and settle_speed_mps must be > 0");
-  if (!(p.retract_speed_mps > 0.0) || !(p.retract_distance_m > 0.0)) Fail("retract_speed_mps and retract_distance_m must be > 0");
-  if (!(p.tissue_influence_m > 0.0)) Fail("tissue_influence_m must be > 0");
-  if (!(p.rcm_exclusion_m >= 0.0)) Fail("rcm_exclusion_m must be >= 0");
+  if (arm == nullptr || world == nullptr) throw ConfigError("TaskController: needs an arm and a world mailbox");
+  const auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
+  TROCAR_PARAM_UNLESS(p.goal_W.allFinite(), "TaskControllerParams.goal_W", p.goal_W, "must be finite");
+  TROCAR_PARAM_UNLESS(p.goal_normal_W.allFinite() && p.goal_normal_W.norm() > 0.0, "TaskControllerParams.goal_normal_W",
+                      p.goal_normal_W, "must be a finite, non-zero vector");
+  TROCAR_PARAM_UNLESS(p.safe_W.allFinite(), "TaskControllerParams.safe_W", p.safe_W, "must be finite");
+  TROCAR_PARAM_UNLESS(p.push_depth_m >= 0.0 && std::isfinite(p.push_depth_m), "TaskControllerParams.push_depth_m",
+                      p.push_depth_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.appro_s), "TaskControllerParams.appro_s", p.appro_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.push_s), "TaskControllerParams.push_s", p.push_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.release_s), "TaskControllerParams.release_s", p.release_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.depart_s), "TaskControllerParams.depart_s", p.depart_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.approach_standoff_m > p.local.ds.tool_radius_m && std::isfinite(p.approach_standoff_m),
+                      "TaskControllerParams.approach_standoff_m", p.approach_standoff_m,
+                      "must exceed the tool radius (local.ds.tool_radius_m)");
+  TROCAR_PARAM_UNLESS(positive(p.goal_tolerance_m), "TaskControllerParams.goal_tolerance_m", p.goal_tolerance_m,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.settle_speed_mps), "TaskControllerParams.settle_speed_mps", p.settle_speed_mps,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.retract_speed_mps), "TaskControllerParams.retract_speed_mps", p.retract_speed_mps,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.retract_distance_m), "TaskControllerParams.retract_distance_m", p.retract_distance_m,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.tissue_influence_m), "TaskControllerParams.tissue_influence_m", p.tissue_influence_m,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(p.rcm_exclusion_m >= 0.0 && std::isfinite(p.rcm_exclusion_m), "TaskControllerParams.rcm_exclusion_m",
+                      p.rcm_exclusion_m, "must be >= 0");
   rcm_W_ = arm->rcm_W();
   normal_W_ = p.goal_normal_W.normalized();
   approach_W_ = p.goal_W + p.approach_standoff_m * normal_W_;
@@ -40,11 +52,7 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
   params_.map.rcm_W = rcm_W_;
   params_.map.axis_W = (p.goal_W - rcm_W_).normalized();
   params_.map.r_tool_m = p.local.ds.tool_radius_m;
-  try {
-    params_.map.Validate();
-  } catch (const Error& e) {
-    Fail(std::string("depth map: ") + e.what());
-  }
+  params_.map.Validate();
   segments_.reserve(p.dtr.max_cps);
   dtr_obstacles_.resize(p.dtr.max_obstacles);
   shared_obstacles_.resize(p.dtr.max_obstacles);

@@ -22,12 +22,17 @@ std::string_view ToString(TaskState s) noexcept {
 }
 
 TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
-  TROCAR_THROW_UNLESS(p.perception_timeout_s > 0.0, "perception_timeout_s=", p.perception_timeout_s);
-  TROCAR_THROW_UNLESS(p.no_solution_persist_s >= 0.0, "no_solution_persist_s=", p.no_solution_persist_s);
-  TROCAR_THROW_UNLESS(p.ds_emergency_persist_s >= 0.0, "ds_emergency_persist_s=", p.ds_emergency_persist_s);
-  TROCAR_THROW_UNLESS(p.over_push_m > 0.0, "over_push_m=", p.over_push_m);
-  TROCAR_THROW_UNLESS(p.hold_s >= 0.0, "hold_s=", p.hold_s);
-  TROCAR_THROW_UNLESS(p.start_wait_s > 0.0, "start_wait_s=", p.start_wait_s);
+  const auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
+  const auto nonneg = [](double v) { return v >= 0.0 && std::isfinite(v); };
+  TROCAR_PARAM_UNLESS(positive(p.perception_timeout_s), "TaskFsmParams.perception_timeout_s", p.perception_timeout_s,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.no_solution_persist_s), "TaskFsmParams.no_solution_persist_s",
+                      p.no_solution_persist_s, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.ds_emergency_persist_s), "TaskFsmParams.ds_emergency_persist_s",
+                      p.ds_emergency_persist_s, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.over_push_m), "TaskFsmParams.over_push_m", p.over_push_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.hold_s), "TaskFsmParams.hold_s", p.hold_s, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.start_wait_s), "TaskFsmParams.start_wait_s", p.start_wait_s, "must be > 0");
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {

@@ -28,7 +28,7 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
       !(p.instrument_clearance_m >= 0.0) || p.instrument_dilation_px < 0 ||
       !(p.max_depth_spread > 0.0) || !(p.commanded_trocar_distance_m > 0.0) ||
       !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2)) {
-    throw InputError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m and "
+    throw ConfigError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m and "
                      "instrument_clearance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2)");
   }
 }

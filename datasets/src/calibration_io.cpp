@@ -17,7 +17,7 @@ std::string Shape(const cv::Mat& m) {
 }
 
 [[noreturn]] void Fail(const std::filesystem::path& path, const std::string& key, const std::string& what) {
-  throw InputError(path.string() + ": " + key + ": " + what);
+  throw ConfigError(path.string() + ": " + key + ": " + what);
 }
 
 /// The matrix under the first present key of `keys`, as CV_64F; names the key when it is absent
@@ -76,12 +76,12 @@ CameraIntrinsics ReadCamera(const cv::FileStorage& fs, const std::filesystem::pa
 }  // namespace
 
 StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
-  if (!std::filesystem::is_regular_file(path)) throw InputError(path.string() + ": calibration file not found");
+  if (!std::filesystem::is_regular_file(path)) throw ConfigError(path.string() + ": calibration file not found");
   cv::FileStorage fs;
   try {
-    if (!fs.open(path.string(), cv::FileStorage::READ)) throw InputError(path.string() + ": cannot open the calibration");
+    if (!fs.open(path.string(), cv::FileStorage::READ)) throw ConfigError(path.string() + ": cannot open the calibration");
   } catch (const cv::Exception& e) {
-    throw InputError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.err);
+    throw ConfigError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.err);
   }
   StereoCalibration calib;
   calib.left = ReadCamera(fs, path, "K1", "M1", "D1");

@@ -15,16 +15,16 @@
 namespace trocar::datasets {
 
 cv::Mat ReadColourImage(const std::filesystem::path& path) {
-  if (!std::filesystem::is_regular_file(path)) throw InputError(path.string() + ": image not found");
+  if (!std::filesystem::is_regular_file(path)) throw ConfigError(path.string() + ": image not found");
   cv::Mat raw;
   try {
     raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception& e) {
-    throw InputError(path.string() + ": unreadable image: " + e.err);
+    throw ConfigError(path.string() + ": unreadable image: " + e.err);
   }
-  if (raw.empty()) throw InputError(path.string() + ": unreadable or truncated image");
+  if (raw.empty()) throw ConfigError(path.string() + ": unreadable or truncated image");
   if (raw.depth() != CV_8U) {
-    if (raw.depth() != CV_16U) throw InputError(path.string() + ": expected an 8- or 16-bit image");
+    if (raw.depth() != CV_16U) throw ConfigError(path.string() + ": expected an 8- or 16-bit image");
     raw.convertTo(raw, CV_8U, 1.0 / 257.0);
   }
   cv::Mat bgr;
@@ -32,7 +32,7 @@ cv::Mat ReadColourImage(const std::filesystem::path& path) {
     case 1: cv::cvtColor(raw, bgr, cv::COLOR_GRAY2BGR); break;
     case 3: bgr = raw; break;
     case 4: cv::cvtColor(raw, bgr, cv::COLOR_BGRA2BGR); break;
-    default: throw InputError(path.string() + ": unsupported channel count " + std::to_string(raw.channels()));
+    default: throw ConfigError(path.string() + ": unsupported channel count " + std::to_string(raw.channels()));
   }
   return bgr;
 }

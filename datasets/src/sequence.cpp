@@ -16,6 +16,7 @@
 #include "trocar/datasets/calibration_io.hpp"
 #include "trocar/datasets/frame_io.hpp"
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/key_reader.hpp"
 
 namespace trocar::datasets {
 namespace {
@@ -28,7 +29,7 @@ bool TryRead(const fs::path& path, cv::Mat* out, std::string* problem) {
   try {
     *out = ReadColourImage(path);
     return true;
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     *problem = e.what();
     return false;
   }
@@ -41,7 +42,7 @@ fs::path FindCalibration(const fs::path& explicit_path, const std::vector<fs::pa
     if (fs::is_regular_file(c)) return c;
   std::string names;
   for (const auto& c : candidates) names += (names.empty() ? "" : ", ") + c.filename().string();
-  throw InputError(where.string() + ": no calibration found (looked for " + names + "; give one with --calib)");
+  throw ConfigError(where.string() + ": no calibration found (looked for " + names + "; give one with --calib)");
 }
 
 StereoCalibration LoadCalibration(const fs::path& path, const cv::Size& image_size) {
@@ -115,9 +116,9 @@ class PairFolder final : public StereoSequence {
   PairFolder(const fs::path& dir, const OpenOptions& o) : dir_(dir), fps_(o.video_fps > 0 ? o.video_fps : 1.0) {
     lefts_ = ImagesIn(dir / "left");
     rights_ = ImagesIn(dir / "right");
-    if (lefts_.empty()) throw InputError(dir.string() + ": empty sequence (no images in left/)");
+    if (lefts_.empty()) throw ConfigError(dir.string() + ": empty sequence (no images in left/)");
     if (lefts_.size() != rights_.size())
-      throw InputError(dir.string() + ": left/ has " + std::to_string(lefts_.size()) + " images but right/ has " +
+      throw ConfigError(dir.string() + ": left/ has " + std::to_string(lefts_.size()) + " images but right/ has " +
                        std::to_string(rights_.size()));
     const fs::path cal = FindCalibration(o.calibration, {dir / "calibration.yaml", dir / "calibration.yml",
                                                          dir / "calibration.xml", dir / "calibration.json"}, dir);
@@ -170,14 +171,14 @@ void SplitStereo(const cv::Mat& both, StereoLayout layout, StereoFrame* f) {
 class StereoVideo final : public StereoSequence {
  public:
   StereoVideo(const fs::path& path, const OpenOptions& o) : path_(path), layout_(o.layout) {
-    if (!fs::is_regular_file(path)) throw InputError(path.string() + ": video not found");
-    if (!cap_.open(path.string()) || !cap_.isOpened()) throw InputError(path.string() + ": cannot open the video");
+    if (!fs::is_regular_file(path)) throw ConfigError(path.string() + ": video not found");
+    if (!cap_.open(path.string()) || !cap_.isOpened()) throw ConfigError(path.string() + ": cannot open the video");
     fps_ = o.video_fps > 0 ? o.video_fps : cap_.get(cv::CAP_PROP_FPS);
     if (!(fps_ > 0)) fps_ = 25.0;
     const long n = static_cast<long>(cap_.get(cv::CAP_PROP_FRAME_COUNT));
     if (n > 0) count_ = n;
     const int w = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), h = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT));
-    if (w <= 0 || h <= 0) throw InputError(path.string() + ": empty sequence (no video frames)");
+    if (w <= 0 || h <= 0) throw ConfigError(path.string() + ": empty sequence (no video frames)");
     const cv::Size view = layout_ == StereoLayout::kStacked ? cv::Size(w, h / 2) : cv::Size(w / 2, h);
     // SCARED keeps the calibration beside data/: look there and beside the video.
     calib_ = LoadCalibration(FindCalibration(o.calibration, {path.parent_path() / "endoscope_calibration.yaml",
@@ -226,12 +227,12 @@ class StereoVideo final : public StereoSequence {
 class StereoCamera final : public StereoSequence {
  public:
   StereoCamera(const std::string& device, const OpenOptions& o) : device_(device), layout_(o.layout) {
-    if (o.calibration.empty()) throw InputError("camera " + device + ": a live camera needs its calibration");
+    if (o.calibration.empty()) throw ConfigError("camera " + device + ": a live camera needs its calibration");
     const bool index = !device.empty() && std::all_of(device.begin(), device.end(), ::isdigit);
     const bool opened = index ? cap_.open(std::stoi(device)) : cap_.open(device);
-    if (!opened || !cap_.isOpened()) throw InputError("camera " + device + ": cannot open it");
+    if (!opened || !cap_.isOpened()) throw ConfigError("camera " + device + ": cannot open it");
     const int w = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_WIDTH)), h = static_cast<int>(cap_.get(cv::CAP_PROP_FRAME_HEIGHT));
-    if (w <= 0 || h <= 0) throw InputError("camera " + device + ": no frame size");
+    if (w <= 0 || h <= 0) throw ConfigError("camera " + device + ": no frame size");
     const cv::Size view = layout_ == StereoLayout::kStacked ? cv::Size(w, h / 2) : cv::Size(w / 2, h);
     calib_ = LoadCalibration(o.calibration, view);
   }
@@ -270,79 +271,61 @@ class StereoCamera final : public StereoSequence {
 
 json VecJson(const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); }
 
-Vec3 JsonVec(const json& j, const std::string& where) {
-  if (!j.is_array() || j.size() != 3 || !j[0].is_number() || !j[1].is_number() || !j[2].is_number())
-    throw InputError(where + ": expected [x, y, z]");
-  return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
-}
 
 /// trocar's recorded format (docs/datasets.md).
 class Recording final : public StereoSequence {
  public:
-  Recording(const fs::path& dir, const OpenOptions& o) : dir_(dir) {
-    const fs::path index = dir / "sequence.json";
-    std::ifstream in(index);
-    if (!in) throw InputError(index.string() + ": cannot open");
-    try {
-      index_ = json::parse(in);
-    } catch (const json::exception& e) {
-      throw InputError(index.string() + ": not valid JSON: " + e.what());
-    }
-    auto need = [&](const char* key) -> const json& {
-      if (!index_.contains(key)) throw InputError(index.string() + ": " + key + ": missing");
-      return index_[key];
-    };
-    if (need("format") != "trocar-sequence") throw InputError(index.string() + ": format: expected \"trocar-sequence\"");
-    if (need("version") != 1) throw InputError(index.string() + ": version: only version 1 is known");
-    if (!need("frames").is_array() || index_["frames"].empty())
-      throw InputError(index.string() + ": frames: empty sequence");
-    if (!need("calibration").is_string()) throw InputError(index.string() + ": calibration: expected a file name");
-    calib_ = ReadStereoCalibration(o.calibration.empty() ? dir / index_["calibration"].get<std::string>() : o.calibration);
-    if (calib_.width == 0) throw InputError(index.string() + ": the calibration has no image size");
+  Recording(const fs::path& dir, const OpenOptions& o) : dir_(dir), index_(LoadJsonInput(dir / "sequence.json")) {
+    const KeyNode root(index_);
+    if (root["format"].String() != "trocar-sequence") root["format"].Fail("expected \"trocar-sequence\"");
+    if (root["version"].Integer() != 1) root["version"].Fail("only version 1 is known");
+    if (root["frames"].Size() == 0) root["frames"].Fail("empty sequence");
+    const std::string calibration = root["calibration"].String();
+    calib_ = ReadStereoCalibration(o.calibration.empty() ? dir / calibration : o.calibration);
+    if (calib_.width == 0) root["calibration"].Fail("the calibration has no image size");
   }
   const StereoCalibration& calibration() const override { return calib_; }
-  std::optional<long> size() const override { return static_cast<long>(index_["frames"].size()); }
+  std::optional<long> size() const override { return static_cast<long>(index_.root["frames"].size()); }
   std::string description() const override { return "trocar recording " + dir_.string(); }
   ReadResult Next(StereoFrame* f, std::string* problem) override {
-    const json& frames = index_["frames"];
-    if (next_ >= frames.size()) return ReadResult::kEnd;
-    const std::size_t i = next_++;
-    const std::string where = (dir_ / "sequence.json").string() + ": frames[" + std::to_string(i) + "]";
+    const KeyNode frames = KeyNode(index_)["frames"];
+    if (next_ >= frames.Size()) return ReadResult::kEnd;
+    const KeyNode r = frames.At(next_++);
     *f = StereoFrame{};
-    try {
-      const json& r = frames[i];
-      f->index = r.at("index").get<long>();
-      f->stamp_s = r.at("stamp_s").get<double>();
-      f->source = (dir_ / r.at("left").get<std::string>()).string();
-      if (!TryRead(dir_ / r.at("left").get<std::string>(), &f->left, problem) ||
-          !TryRead(dir_ / r.at("right").get<std::string>(), &f->right, problem))
+    try {  // a bad frame entry is a skipped frame (its reason listed), not the end of the sequence
+      r.OnlyKeys({"index", "stamp_s", "left", "right", "depth", "labels", "instruments"});
+      f->index = static_cast<long>(r["index"].Integer());
+      f->stamp_s = r["stamp_s"].Number();
+      f->source = (dir_ / r["left"].String()).string();
+      if (!TryRead(dir_ / r["left"].String(), &f->left, problem) || !TryRead(dir_ / r["right"].String(), &f->right, problem))
         return ReadResult::kSkipped;
-      if (r.contains("depth") && !r["depth"].is_null()) {
-        const FloatImage d = ReadFloatTiff(dir_ / r["depth"].get<std::string>());
+      if (r.Has("depth")) {
+        const FloatImage d = ReadFloatTiff(dir_ / r["depth"].String());
         f->depth_m = cv::Mat(d.rows, d.cols, CV_32F, const_cast<float*>(d.data.data())).clone();
       }
-      if (r.contains("labels") && !r["labels"].is_null()) {
-        const fs::path lp = dir_ / r["labels"].get<std::string>();
+      if (r.Has("labels")) {
+        const fs::path lp = dir_ / r["labels"].String();
         f->labels = cv::imread(lp.string(), cv::IMREAD_UNCHANGED);
         if (f->labels.empty() || f->labels.type() != CV_16UC1) {
           *problem = lp.string() + ": unreadable or not a 16-bit label image";
           return ReadResult::kSkipped;
         }
       }
-      for (const json& t : r.value("instruments", json::array())) {
-        InstrumentPose p;
-        p.label = t.at("label").get<int>();
-        p.rcm_C = JsonVec(t.at("rcm_C"), where);
-        p.tip_C = JsonVec(t.at("tip_C"), where);
-        p.wrist_C = JsonVec(t.at("wrist_C"), where);
-        p.radius_m = t.at("radius_m").get<double>();
-        p.jaw_opening_rad = t.value("jaw_opening_rad", 0.0);
-        f->instruments.push_back(p);
+      if (r.Has("instruments")) {
+        const KeyNode tools = r["instruments"];
+        for (std::size_t k = 0; k < tools.Size(); ++k) {
+          const KeyNode t = tools.At(k);
+          InstrumentPose p;
+          p.label = static_cast<int>(t["label"].Integer());
+          p.rcm_C = t["rcm_C"].Vector3();
+          p.tip_C = t["tip_C"].Vector3();
+          p.wrist_C = t["wrist_C"].Vector3();
+          p.radius_m = t["radius_m"].Number();
+          p.jaw_opening_rad = t.Number("jaw_opening_rad", 0.0);
+          f->instruments.push_back(p);
+        }
       }
-    } catch (const json::exception& e) {
-      *problem = where + ": " + e.what();
-      return ReadResult::kSkipped;
-    } catch (const Error& e) {
+    } catch (const Error& e) {  // ConfigError naming the key, or an unreadable depth TIFF
       *problem = e.what();
       return ReadResult::kSkipped;
     }
@@ -351,7 +334,7 @@ class Recording final : public StereoSequence {
 
  private:
   fs::path dir_;
-  json index_;
+  InputDocument index_;
   StereoCalibration calib_;
   std::size_t next_ = 0;
 };
@@ -365,13 +348,13 @@ std::unique_ptr<StereoSequence> OpenSequence(const fs::path& path, const OpenOpt
       return std::make_unique<ScaredKeyframe>(path, options);
     if (fs::is_directory(path / "left") && fs::is_directory(path / "right"))
       return std::make_unique<PairFolder>(path, options);
-    throw InputError(path.string() + ": not a sequence (no sequence.json, Left_Image.png, or left/ and right/)");
+    throw ConfigError(path.string() + ": not a sequence (no sequence.json, Left_Image.png, or left/ and right/)");
   }
   std::string ext = path.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
   if (ext == ".mp4" || ext == ".avi" || ext == ".mkv" || ext == ".mov") return std::make_unique<StereoVideo>(path, options);
-  if (!fs::exists(path)) throw InputError(path.string() + ": sequence not found");
-  throw InputError(path.string() + ": not a sequence (expected a directory or a video file)");
+  if (!fs::exists(path)) throw ConfigError(path.string() + ": sequence not found");
+  throw ConfigError(path.string() + ": not a sequence (expected a directory or a video file)");
 }
 
 std::unique_ptr<StereoSequence> OpenStereoCamera(const std::string& device, const OpenOptions& options) {
@@ -379,7 +362,7 @@ std::unique_ptr<StereoSequence> OpenStereoCamera(const std::string& device, cons
 }
 
 RecordingWriter::RecordingWriter(const fs::path& dir, const StereoCalibration& calib) : dir_(dir) {
-  if (calib.width <= 0 || calib.height <= 0) throw InputError("recording: the calibration needs an image size");
+  if (calib.width <= 0 || calib.height <= 0) throw ConfigError("recording: the calibration needs an image size");
   fs::create_directories(dir / "frames");
   WriteStereoCalibration(dir / "calibration.yaml", calib);
 }

@@ -33,12 +33,12 @@ std::size_t CommandedIndex(const Scenario& sc, const std::string& who) {
   for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
     if (sc.instruments[i].name == sc.task.commanded_instrument) return i;
   }
-  throw InputError(who + ": task.commanded_instrument: '" + sc.task.commanded_instrument + "' names no instrument");
+  throw ConfigError(who + ": task.commanded_instrument: '" + sc.task.commanded_instrument + "' names no instrument");
 }
 
 Scenario RenderedScenario(Scenario sc, int w, const std::optional<Vec3>& goal_W) {
   if (goal_W) sc.task.goal_W = *goal_W;
-  if (w <= 0) throw InputError("endoscope width: " + std::to_string(w) + " px, must be > 0");
+  if (w <= 0) throw ConfigError("endoscope width: " + std::to_string(w) + " px, must be > 0");
   if (w != sc.endoscope.width) {
     sc.endoscope.height = static_cast<int>(std::lround(double(sc.endoscope.height) * w / sc.endoscope.width));
     sc.endoscope.width = w;

@@ -263,7 +263,7 @@ void MakeMesh(OrganMesh* m, std::uint32_t seed) {
 Pose3 LookAt(const EndoscopeSpec& e) {
   const Vec3 z = (e.look_at_W - e.position_W).normalized();
   Vec3 y = -(e.up_W - e.up_W.dot(z) * z);
-  if (y.norm() < 1e-9) throw InputError("scenario: endoscope.up is parallel to the viewing direction");
+  if (y.norm() < 1e-9) throw ConfigError("scenario: endoscope.up is parallel to the viewing direction");
   y.normalize();
   const Vec3 x = y.cross(z);
   Pose3 T = Pose3::Identity();
@@ -328,7 +328,7 @@ void NoisyQuantise(const float level[3][16], const std::uint32_t pixel[16], std:
 }  // namespace
 
 void Scenario::Validate() const {
-  auto fail = [](const std::string& what) { throw InputError("scenario: " + what); };
+  auto fail = [](const std::string& what) { throw ConfigError("scenario: " + what); };
   if (!(fps > 0)) fail("fps must be positive");
   if (!(breathing_period_s > 0)) fail("breathing_period_s must be positive");
   if (endoscope.width < 16 || endoscope.height < 16) fail("endoscope.width/height must be at least 16");
@@ -787,7 +787,7 @@ StereoFrame SyntheticRenderer::Render(long index, double t, const std::vector<In
   const std::vector<InstrumentState> scripted = states ? std::vector<InstrumentState>{} : ScriptedStates(t);
   const std::vector<InstrumentState>& use = states ? *states : scripted;
   if (use.size() != m.tools.size())
-    throw InputError("synthetic renderer: " + std::to_string(use.size()) + " instrument states for " +
+    throw ConfigError("synthetic renderer: " + std::to_string(use.size()) + " instrument states for " +
                      std::to_string(m.tools.size()) + " instruments");
   m.PlaceTissue(t);
   m.PlaceTools(use);

@@ -9,15 +9,20 @@
 namespace trocar::mapping {
 
 void DepthMapSpec::Validate() const {
-  TROCAR_THROW_UNLESS(rcm_W.allFinite(), "rcm=", rcm_W.transpose());
-  TROCAR_THROW_UNLESS(axis_W.allFinite() && axis_W.norm() > 0.0, "axis must be non-zero, axis=",
-                      axis_W.transpose());
-  TROCAR_THROW_UNLESS(theta_max_rad > 0.0 && theta_max_rad <= std::numbers::pi,
-                      "theta_max_rad=", theta_max_rad, " (must be in (0, pi])");
-  TROCAR_THROW_UNLESS(n_theta > 0, "n_theta=", n_theta, " (must be > 0)");
-  TROCAR_THROW_UNLESS(n_phi > 0, "n_phi=", n_phi, " (must be > 0)");
-  TROCAR_THROW_UNLESS(r_tool_m >= 0.0 && std::isfinite(r_tool_m), "r_tool_m=", r_tool_m);
-  TROCAR_THROW_UNLESS(r_max_m > 0.0 && std::isfinite(r_max_m), "r_max_m=", r_max_m);
+  TROCAR_PARAM_UNLESS(rcm_W.allFinite(), "DepthMapSpec.rcm_W", rcm_W, "must be finite");
+  TROCAR_PARAM_UNLESS(axis_W.allFinite() && axis_W.norm() > 0.0, "DepthMapSpec.axis_W", axis_W,
+                      "must be finite and non-zero");
+  TROCAR_PARAM_UNLESS(theta_max_rad > 0.0 && theta_max_rad <= std::numbers::pi, "DepthMapSpec.theta_max_rad",
+                      theta_max_rad, "must be in (0, pi]");
+  TROCAR_PARAM_UNLESS(n_theta > 0 && n_theta <= kMaxDepthMapSide, "DepthMapSpec.n_theta", n_theta,
+                      "must be in [1, 65536]");
+  TROCAR_PARAM_UNLESS(n_phi > 0 && n_phi <= kMaxDepthMapSide, "DepthMapSpec.n_phi", n_phi, "must be in [1, 65536]");
+  TROCAR_PARAM_UNLESS(static_cast<long long>(n_theta) * n_phi <= kMaxDepthMapCells, "DepthMapSpec.n_theta x n_phi",
+                      static_cast<long long>(n_theta) * n_phi, "must be at most 16777216 cells (64 MiB of ranges)");
+  TROCAR_PARAM_UNLESS(r_tool_m >= 0.0 && std::isfinite(r_tool_m), "DepthMapSpec.r_tool_m", r_tool_m,
+                      "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(r_max_m > 0.0 && std::isfinite(r_max_m), "DepthMapSpec.r_max_m", r_max_m,
+                      "must be > 0 and finite");
 }
 
 namespace {

@@ -7,8 +7,9 @@
 namespace trocar::mapping {
 
 InstrumentTracks::InstrumentTracks(const InstrumentTracksParams& params) : params_(params) {
-  TROCAR_THROW_UNLESS(params.timeout_s > 0.0, "timeout_s=", params.timeout_s);
-  TROCAR_THROW_UNLESS(params.max_tracks > 0, "max_tracks=", params.max_tracks);
+  TROCAR_PARAM_UNLESS(params.timeout_s > 0.0 && std::isfinite(params.timeout_s), "InstrumentTracksParams.timeout_s",
+                      params.timeout_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(params.max_tracks > 0, "InstrumentTracksParams.max_tracks", params.max_tracks, "must be > 0");
   tracks_.reserve(params.max_tracks);
 }
 

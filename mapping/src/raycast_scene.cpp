@@ -656,12 +656,13 @@ struct RaycastScene::Impl {
 };
 
 RaycastScene::RaycastScene(const RaycastSceneParams& params) : impl_(std::make_unique<Impl>()) {
-  TROCAR_THROW_UNLESS(params.max_tool_radius_m >= 0.0, "max_tool_radius_m=",
-                      params.max_tool_radius_m);
-  TROCAR_THROW_UNLESS(params.num_threads >= 0, "num_threads=", params.num_threads);
-  TROCAR_THROW_UNLESS(params.cull_margin_m >= 0.0, "cull_margin_m=", params.cull_margin_m);
-  TROCAR_THROW_UNLESS(!params.view_origin_W || params.view_origin_W->allFinite(),
-                      "view_origin_W not finite");
+  TROCAR_PARAM_UNLESS(params.max_tool_radius_m >= 0.0 && std::isfinite(params.max_tool_radius_m),
+                      "RaycastSceneParams.max_tool_radius_m", params.max_tool_radius_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(params.num_threads >= 0, "RaycastSceneParams.num_threads", params.num_threads, "must be >= 0");
+  TROCAR_PARAM_UNLESS(params.cull_margin_m >= 0.0 && std::isfinite(params.cull_margin_m),
+                      "RaycastSceneParams.cull_margin_m", params.cull_margin_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(!params.view_origin_W || params.view_origin_W->allFinite(), "RaycastSceneParams.view_origin_W",
+                      params.view_origin_W ? *params.view_origin_W : Vec3::Zero(), "must be finite");
   impl_->params = params;
   impl_->cull = {params.view_origin_W.has_value(), params.view_origin_W.value_or(Vec3::Zero()),
                  params.cull_margin_m};

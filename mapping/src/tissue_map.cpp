@@ -6,8 +6,10 @@
 #include <cmath>
 #include <istream>
 #include <ostream>
+#include <string>
 
 #include "trocar/common/assert.hpp"
+#include "trocar/common/status.hpp"
 #include "internal/voxel_grid.hpp"
 
 namespace trocar::mapping {
@@ -82,16 +84,22 @@ bool Usable(std::span<const PointLabel> labels, std::size_t i) {
 }  // namespace
 
 TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>()) {
-  TROCAR_THROW_UNLESS(p.resolution_m > 0.0, "resolution_m=", p.resolution_m);
-  TROCAR_THROW_UNLESS(p.max_range_m > 0.0, "max_range_m=", p.max_range_m);
-  TROCAR_THROW_UNLESS(Probability(p.prob_hit) && p.prob_hit > 0.5, "prob_hit=", p.prob_hit);
-  TROCAR_THROW_UNLESS(Probability(p.prob_miss) && p.prob_miss < 0.5, "prob_miss=", p.prob_miss);
-  TROCAR_THROW_UNLESS(Probability(p.clamp_min) && Probability(p.clamp_max) &&
-                          p.clamp_min < 0.5 && p.clamp_max > 0.5,
-                      "clamp_min=", p.clamp_min, " clamp_max=", p.clamp_max);
-  TROCAR_THROW_UNLESS(p.clear_band_m >= 0.0, "clear_band_m=", p.clear_band_m);
-  TROCAR_THROW_UNLESS(p.occupancy_threshold > 0.0 && p.occupancy_threshold < p.clamp_max, "occupancy_threshold=",
-                      p.occupancy_threshold, " clamp_max=", p.clamp_max);
+  TROCAR_PARAM_UNLESS(p.resolution_m > 0.0 && std::isfinite(p.resolution_m), "TissueMapParams.resolution_m",
+                      p.resolution_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.max_range_m > 0.0 && std::isfinite(p.max_range_m), "TissueMapParams.max_range_m", p.max_range_m,
+                      "must be > 0");
+  TROCAR_PARAM_UNLESS(Probability(p.prob_hit) && p.prob_hit > 0.5, "TissueMapParams.prob_hit", p.prob_hit,
+                      "must be in (0.5, 1)");
+  TROCAR_PARAM_UNLESS(Probability(p.prob_miss) && p.prob_miss < 0.5, "TissueMapParams.prob_miss", p.prob_miss,
+                      "must be in (0, 0.5)");
+  TROCAR_PARAM_UNLESS(Probability(p.clamp_min) && p.clamp_min < 0.5, "TissueMapParams.clamp_min", p.clamp_min,
+                      "must be in (0, 0.5)");
+  TROCAR_PARAM_UNLESS(Probability(p.clamp_max) && p.clamp_max > 0.5, "TissueMapParams.clamp_max", p.clamp_max,
+                      "must be in (0.5, 1)");
+  TROCAR_PARAM_UNLESS(p.clear_band_m >= 0.0 && std::isfinite(p.clear_band_m), "TissueMapParams.clear_band_m",
+                      p.clear_band_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.occupancy_threshold > 0.0 && p.occupancy_threshold < p.clamp_max,
+                      "TissueMapParams.occupancy_threshold", p.occupancy_threshold, "must be in (0, clamp_max)");
   impl_->tree = std::make_unique<octomap::OcTree>(p.resolution_m);
   impl_->tree->setProbHit(p.prob_hit);
   impl_->tree->setProbMiss(p.prob_miss);
@@ -320,20 +328,21 @@ std::optional<Vec3> TissueMap::CastRayOctomap(const Vec3& origin, const Vec3& di
   return std::nullopt;
 }
 
-TissueMap TissueMap::ReadBinary(std::istream& in) {
+TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
-  TROCAR_THROW_UNLESS(in.good() && impl->tree->readBinary(in),
-                      "not a readable binary OctoMap (.bt) stream");
+  if (!in.good() || !impl->tree->readBinary(in)) {
+    throw ConfigError(std::string(source) + ": not a readable binary OctoMap (.bt) stream");
+  }
   impl->params.resolution_m = impl->tree->getResolution();
   impl->MirrorLeaves();
   return TissueMap(std::move(impl));
 }
 
-TissueMap TissueMap::ReadFull(std::istream& in) {
+TissueMap TissueMap::ReadFull(std::istream& in, std::string_view source) {
   std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(in));
   auto* tree = dynamic_cast<octomap::OcTree*>(abstract.get());
-  TROCAR_THROW_UNLESS(tree != nullptr, "not a readable OcTree (.ot) stream");
+  if (tree == nullptr) throw ConfigError(std::string(source) + ": not a readable OcTree (.ot) stream");
   abstract.release();
   auto impl = std::make_unique<Impl>();
   impl->tree.reset(tree);

@@ -41,16 +41,16 @@ int BorderDistance(const cv::Point& px, cv::Size size) {
 }  // namespace
 
 Segmenter::Segmenter(const SegmentationParams& p) : params_(p) {
-  if (p.candidate_stride_px < 1 || p.organ_stride_px < 1) throw InputError("segmenter: strides must be >= 1");
+  if (p.candidate_stride_px < 1 || p.organ_stride_px < 1) throw ConfigError("segmenter: strides must be >= 1");
   if (!(p.min_radius_m > 0.0) || !(p.max_radius_m > p.min_radius_m))
-    throw InputError("segmenter: need 0 < min_radius_m < max_radius_m");
+    throw ConfigError("segmenter: need 0 < min_radius_m < max_radius_m");
   if (p.max_instruments < 0 || p.max_instruments > kLabelTissue - kLabelFirstInstrument)
-    throw InputError("segmenter: max_instruments must be in [0, 63]");
+    throw ConfigError("segmenter: max_instruments must be in [0, 63]");
 }
 
 SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& colour) const {
   if (points_C.type() != CV_32FC3 || colour.type() != CV_8UC3 || points_C.size() != colour.size())
-    throw InputError("segmenter: expected CV_32FC3 points and CV_8UC3 colour of one size");
+    throw ConfigError("segmenter: expected CV_32FC3 points and CV_8UC3 colour of one size");
   const SegmentationParams& p = params_;
   const auto t0 = Clock::now();
   SegmentationResult out;
@@ -391,7 +391,7 @@ std::vector<int> RcmTracker::Add(const std::vector<InstrumentDetection>& detecti
 
 void ToPclCloud(const cv::Mat& points_C, const cv::Mat& colour, pcl::PointCloud<pcl::PointXYZRGB>* cloud) {
   if (points_C.type() != CV_32FC3 || colour.type() != CV_8UC3 || points_C.size() != colour.size())
-    throw InputError("ToPclCloud: expected CV_32FC3 points and CV_8UC3 colour of one size");
+    throw ConfigError("ToPclCloud: expected CV_32FC3 points and CV_8UC3 colour of one size");
   cloud->width = static_cast<std::uint32_t>(points_C.cols);
   cloud->height = static_cast<std::uint32_t>(points_C.rows);
   cloud->is_dense = false;

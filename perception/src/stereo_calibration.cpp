@@ -11,7 +11,7 @@ namespace trocar::perception {
 
 StereoCalibrationResult CalibrateStereo(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs, const ChessboardSpec& b) {
   if (b.inner_cols < 2 || b.inner_rows < 2 || !(b.square_m > 0.0) || b.square_m > 1.0) {
-    throw InputError("chessboard: " + std::to_string(b.inner_cols) + " x " + std::to_string(b.inner_rows) +
+    throw ConfigError("chessboard: " + std::to_string(b.inner_cols) + " x " + std::to_string(b.inner_rows) +
                      " inner corners of " + std::to_string(b.square_m) + " m: needs at least 2 x 2, a square in (0, 1] m");
   }
   const cv::Size board(b.inner_cols, b.inner_rows);
@@ -33,7 +33,7 @@ StereoCalibrationResult CalibrateStereo(const std::vector<std::pair<cv::Mat, cv:
     const cv::Mat gl = grey(pairs[i].first), gr = grey(pairs[i].second);
     if (size.area() == 0) size = gl.size();
     if (gl.size() != size || gr.size() != size) {
-      throw InputError("pair " + std::to_string(i) + ": image size differs from the first pair's");
+      throw ConfigError("pair " + std::to_string(i) + ": image size differs from the first pair's");
     }
     std::vector<cv::Point2f> cl, cr;
     const int flags = cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE;
@@ -50,7 +50,7 @@ StereoCalibrationResult CalibrateStereo(const std::vector<std::pair<cv::Mat, cv:
     res.used.push_back(i);
   }
   if (obj.size() < 3) {
-    throw InputError("the chessboard was found in " + std::to_string(obj.size()) + " pairs; at least 3 are needed");
+    throw ConfigError("the chessboard was found in " + std::to_string(obj.size()) + " pairs; at least 3 are needed");
   }
   cv::Mat K1, D1, K2, D2, R, T, E, F;
   std::vector<cv::Mat> rv, tv;

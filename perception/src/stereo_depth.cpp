@@ -5,6 +5,7 @@
 #include <limits>
 #include <string>
 
+#include "trocar/common/assert.hpp"
 #include "trocar/common/status.hpp"
 #include "internal/util.hpp"
 
@@ -23,10 +24,12 @@ StereoMatcherParams WithRange(StereoMatcherParams m, double d_min, double d_max)
 }
 
 StereoDepthParams Validated(const StereoDepthParams& p) {
-  if (!(p.min_depth_m > 0.0) || !(p.max_depth_m > p.min_depth_m))
-    throw InputError("stereo depth: need 0 < min_depth_m < max_depth_m, got " + std::to_string(p.min_depth_m) +
-                     ", " + std::to_string(p.max_depth_m));
-  if (p.check_every_n_frames < 0) throw InputError("stereo depth: check_every_n_frames must be >= 0");
+  TROCAR_PARAM_UNLESS(p.min_depth_m > 0.0 && std::isfinite(p.min_depth_m), "StereoDepthParams.min_depth_m",
+                      p.min_depth_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.max_depth_m > p.min_depth_m && std::isfinite(p.max_depth_m), "StereoDepthParams.max_depth_m",
+                      p.max_depth_m, "must be finite and > min_depth_m");
+  TROCAR_PARAM_UNLESS(p.check_every_n_frames >= 0, "StereoDepthParams.check_every_n_frames", p.check_every_n_frames,
+                      "must be >= 0");
   return p;
 }
 

@@ -74,17 +74,17 @@ cv::Mat ToFloat(const cv::Mat& d16, int min_disparity) {
 }  // namespace
 
 StereoMatcher::StereoMatcher(const StereoMatcherParams& p) : params_(p) {
-  if (p.num_disparities <= 0) throw InputError("stereo matcher: num_disparities must be positive");
-  if (p.block_size < 1 || p.block_size % 2 == 0) throw InputError("stereo matcher: block_size must be odd and positive");
-  if (p.min_disparity_px < 0) throw InputError("stereo matcher: min_disparity_px must be >= 0");
+  if (p.num_disparities <= 0) throw ConfigError("stereo matcher: num_disparities must be positive");
+  if (p.block_size < 1 || p.block_size % 2 == 0) throw ConfigError("stereo matcher: block_size must be odd and positive");
+  if (p.min_disparity_px < 0) throw ConfigError("stereo matcher: min_disparity_px must be >= 0");
   if (p.wls && p.consistency != ConsistencyCheck::kLeftRight)
-    throw InputError("stereo matcher: wls needs consistency = left_right");
+    throw ConfigError("stereo matcher: wls needs consistency = left_right");
   params_.num_disparities = RoundUp16(p.num_disparities);
 }
 
 cv::Mat StereoMatcher::Compute(const cv::Mat& left_rect, const cv::Mat& right_rect) const {
   if (left_rect.size() != right_rect.size() || left_rect.type() != right_rect.type() || left_rect.empty())
-    throw InputError("stereo matcher: the rectified images differ in size or type");
+    throw ConfigError("stereo matcher: the rectified images differ in size or type");
   const StereoMatcherParams& p = params_;
   cv::Mat gl = Grey(left_rect), gr = Grey(right_rect);
   const int pad = p.pad_left_border ? p.min_disparity_px + p.num_disparities : 0;

@@ -24,12 +24,12 @@ std::string SizeText(cv::Size s) { return std::to_string(s.width) + "x" + std::t
 
 StereoRectifier::StereoRectifier(const StereoCalibration& calib, const RectifierParams& params) {
   if (calib.width <= 0 || calib.height <= 0)
-    throw InputError("stereo rectifier: the calibration has no image size");
+    throw ConfigError("stereo rectifier: the calibration has no image size");
   if (params.working_width_px < 0 || params.working_width_px > calib.width)
-    throw InputError("stereo rectifier: working_width_px " + std::to_string(params.working_width_px) +
+    throw ConfigError("stereo rectifier: working_width_px " + std::to_string(params.working_width_px) +
                      " must be in [0, " + std::to_string(calib.width) + "]");
   if (!(params.alpha >= 0.0 && params.alpha <= 1.0) && params.alpha != -1.0)
-    throw InputError("stereo rectifier: alpha must be in [0, 1]");
+    throw ConfigError("stereo rectifier: alpha must be in [0, 1]");
   source_size_ = cv::Size(calib.width, calib.height);
   scale_ = params.working_width_px == 0 ? 1.0 : double(params.working_width_px) / calib.width;
   working_ = calib.Scaled(scale_);
@@ -48,9 +48,9 @@ StereoRectifier::StereoRectifier(const StereoCalibration& calib, const Rectifier
   cy_ = P1.at<double>(1, 2);
   baseline_m_ = std::abs(P2.at<double>(0, 3) / P2.at<double>(0, 0));
   if (!(f_ > 0.0) || !(baseline_m_ > 0.0) || std::abs(P2.at<double>(0, 3)) < 1e-12 * f_)
-    throw InputError("stereo rectifier: degenerate calibration (zero baseline or focal length)");
+    throw ConfigError("stereo rectifier: degenerate calibration (zero baseline or focal length)");
   if (P2.at<double>(0, 3) > 0.0)
-    throw InputError("stereo rectifier: the right camera is on the left of the left camera (T.x > 0); swap the images");
+    throw ConfigError("stereo rectifier: the right camera is on the left of the left camera (T.x > 0); swap the images");
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) R_C_rect_(r, c) = R1.at<double>(c, r);
 
@@ -110,7 +110,7 @@ void StereoRectifier::RebuildRightFixed() {
 
 void StereoRectifier::ToWorking(const cv::Mat& image, const char* which, cv::Mat* working) const {
   if (image.size() != source_size_)
-    throw InputError(std::string(which) + " image is " + SizeText(image.size()) + ", the calibration is for " +
+    throw ConfigError(std::string(which) + " image is " + SizeText(image.size()) + ", the calibration is for " +
                      SizeText(source_size_));
   if (working_size_ == source_size_) *working = image;
   else cv::resize(image, *working, working_size_, 0, 0, cv::INTER_AREA);

@@ -25,7 +25,7 @@ Action AddToBagCommand(CLI::App& app) {
   cmd->add_flag("--compressed", *compressed, "sensor_msgs/CompressedImage (PNG) instead of raw images");
   return [=] {
     if (!HaveRos()) {
-      throw InputError("to-bag: this trocar was built without its ROS component (TROCAR_WITH_ROS; scripts/setup installs "
+      throw ConfigError("to-bag: this trocar was built without its ROS component (TROCAR_WITH_ROS; scripts/setup installs "
                        "Debian's ROS packages)");
     }
 #if defined(TROCAR_HAVE_ROS)

@@ -12,7 +12,7 @@
 #include <sstream>
 
 #include "commands.hpp"
-#include "json_input.hpp"
+#include "trocar/common/status.hpp"
 #include "scene_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
@@ -34,7 +34,7 @@ double Median(std::vector<double> v) {
 
 Vec3 ParseVec3(const std::vector<double>& v, const char* name) {
   if (v.size() != 3) {
-    throw InputError(std::string("--") + name + ": expected X,Y,Z, got " + std::to_string(v.size()) +
+    throw ConfigError(std::string("--") + name + ": expected X,Y,Z, got " + std::to_string(v.size()) +
                      " values");
   }
   return {v[0], v[1], v[2]};
@@ -77,14 +77,10 @@ Action AddDepthmapCommand(CLI::App& app) {
     spec.n_phi = o->n_phi;
     spec.r_tool_m = o->r_tool;
     spec.r_max_m = o->r_max;
-    try {
-      spec.Validate();
-    } catch (const Error& e) {
-      throw InputError(std::string("bad depth-map parameters: ") + e.what());
-    }
+    spec.Validate();  // a ConfigError naming the field (--n-theta → DepthMapSpec.n_theta): exit 2
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif") {
-      throw InputError(o->out + ": the output must be a .tiff or .tif file");
+      throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
     }
     const std::vector<Capsule> capsules = o->capsules.empty() ? std::vector<Capsule>{}
                                                               : LoadCapsules(o->capsules);
@@ -98,7 +94,7 @@ Action AddDepthmapCommand(CLI::App& app) {
       const mapping::TissueMap map = LoadMap(o->map);
       const auto t1 = Clock::now();
       if (map.IsOccupied(spec.rcm_W)) {
-        throw InputError("--rcm " + std::to_string(spec.rcm_W.x()) + "," +
+        throw ConfigError("--rcm " + std::to_string(spec.rcm_W.x()) + "," +
                          std::to_string(spec.rcm_W.y()) + "," + std::to_string(spec.rcm_W.z()) +
                          " lies inside an occupied voxel of " + o->map);
       }
@@ -139,23 +135,19 @@ Action AddDepthmapCommand(CLI::App& app) {
                       {"trocar_version", kVersionString}};
     const fs::path json_path = fs::path(out).replace_extension(".json");
     const fs::path png_path = fs::path(out).replace_extension(".png");
-    try {
-      datasets::WriteAllOrNothing(
-          {{out, [&](const fs::path& p) {
-              datasets::WriteFloatTiff(p, dm->rows(), dm->cols(), dm->data());
-            }},
-           {json_path, [&](const fs::path& p) {
-              std::ofstream f(p);
-              f << side.dump(2) << "\n";
-              if (!f) throw Error(p.string() + ": cannot write");
-            }},
-           {png_path, [&](const fs::path& p) {
-              datasets::WriteColourPng(p, dm->rows(), dm->cols(), dm->data(), 0.0f,
-                                       static_cast<float>(spec.r_max_m));
-            }}});
-    } catch (const Error& e) {
-      throw std::runtime_error(e.what());  // an I/O failure: exit 1
-    }
+    datasets::WriteAllOrNothing(
+        {{out, [&](const fs::path& p) {
+            datasets::WriteFloatTiff(p, dm->rows(), dm->cols(), dm->data());
+          }},
+         {json_path, [&](const fs::path& p) {
+            std::ofstream f(p);
+            f << side.dump(2) << "\n";
+            if (!f) throw Error(p.string() + ": cannot write");
+          }},
+         {png_path, [&](const fs::path& p) {
+            datasets::WriteColourPng(p, dm->rows(), dm->cols(), dm->data(), 0.0f,
+                                     static_cast<float>(spec.r_max_m));
+          }}});
     if (o->stats) {
       nlohmann::json s = {{"map_load_ms", Median(load_ms)},
                           {"scene_build_ms", Median(build_ms)},

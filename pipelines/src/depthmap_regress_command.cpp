@@ -10,7 +10,7 @@
 #include <numbers>
 
 #include "commands.hpp"
-#include "json_input.hpp"
+#include "trocar/datasets/key_reader.hpp"
 #include "scene_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
@@ -18,6 +18,8 @@
 #include "trocar/mapping/tissue_map.hpp"
 
 namespace trocar::cli {
+
+using datasets::KeyNode;
 namespace {
 
 namespace fs = std::filesystem;
@@ -37,12 +39,12 @@ Scene LoadScene(const fs::path& file) {
   s.file = file;
   s.name = file.filename().string();
   s.name = s.name.substr(0, s.name.size() - std::string(".scene.json").size());
-  const nlohmann::json doc = JsonNode::Parse(ReadTextFile(file.string(), "scene"), file.string());
-  const JsonNode root(doc, file.string(), "");
+  const datasets::InputDocument doc = datasets::LoadJsonInput(file.string());
+  const KeyNode root(doc);
   root.OnlyKeys({"description", "obstacles", "depthmap", "tolerance"});
   s.tolerance_m = root.Number("tolerance", s.tolerance_m);
 
-  const JsonNode dm = root["depthmap"];
+  const KeyNode dm = root["depthmap"];
   dm.OnlyKeys({"rcm", "axis", "theta_max_deg", "n_theta", "n_phi", "r_tool", "r_max"});
   s.spec.rcm_W = dm["rcm"].Vector3();
   s.spec.axis_W = dm["axis"].Vector3();
@@ -51,13 +53,9 @@ Scene LoadScene(const fs::path& file) {
   s.spec.n_phi = static_cast<int>(dm.Number("n_phi", 360));
   s.spec.r_tool_m = dm.Number("r_tool", 0.0);
   s.spec.r_max_m = dm.Number("r_max", 0.3);
-  try {
-    s.spec.Validate();
-  } catch (const Error& e) {
-    throw InputError(file.string() + ": depthmap: " + e.what());
-  }
+  dm.Checked([&] { s.spec.Validate(); });
 
-  const JsonNode ob = root["obstacles"];
+  const KeyNode ob = root["obstacles"];
   ob.OnlyKeys({"map", "synthetic", "capsules"});
   if (ob.Has("map")) {
     const fs::path map_path = file.parent_path() / ob["map"].String();
@@ -67,7 +65,7 @@ Scene LoadScene(const fs::path& file) {
       s.map = std::make_unique<mapping::TissueMap>(LoadMap(map_path.string()));
     }
   } else if (ob.Has("synthetic")) {
-    const JsonNode syn = ob["synthetic"];
+    const KeyNode syn = ob["synthetic"];
     const std::string type = syn["type"].String();
     const double res = syn["resolution"].Number();
     s.map = std::make_unique<mapping::TissueMap>(mapping::TissueMapParams{.resolution_m = res});
@@ -113,14 +111,14 @@ Action AddDepthmapRegressCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--update-golden", o->update, "Rewrite the golden files from this build");
   return [o] {
-    if (!fs::is_directory(o->suite)) throw InputError(o->suite + ": not a folder");
+    if (!fs::is_directory(o->suite)) throw ConfigError(o->suite + ": not a folder");
     std::vector<fs::path> files;
     for (const auto& e : fs::directory_iterator(o->suite)) {
       const std::string n = e.path().filename().string();
       if (n.size() > 11 && n.ends_with(".scene.json")) files.push_back(e.path());
     }
     std::sort(files.begin(), files.end());
-    if (files.empty()) throw InputError(o->suite + ": no *.scene.json files");
+    if (files.empty()) throw ConfigError(o->suite + ": no *.scene.json files");
     fs::create_directories(o->out);
 
     int passed = 0, failed = 0, skipped = 0;

@@ -11,13 +11,15 @@
 #include <sstream>
 
 #include "commands.hpp"
-#include "json_input.hpp"
+#include "trocar/datasets/key_reader.hpp"
 #include "scene_io.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/plot.hpp"
 #include "trocar/planning/dtr.hpp"
 
 namespace trocar::cli {
+
+using datasets::KeyNode;
 namespace {
 
 namespace fs = std::filesystem;
@@ -57,15 +59,15 @@ struct DtrScene {
 };
 
 DtrScene LoadDtrScene(const std::string& file) {
-  const nlohmann::json doc = JsonNode::Parse(ReadTextFile(file, "scene"), file);
-  const JsonNode root(doc, file, "");
+  const datasets::InputDocument doc = datasets::LoadJsonInput(file);
+  const KeyNode root(doc);
   root.OnlyKeys({"description", "rcm", "start", "start_direction", "goal", "duration", "dt",
                  "trajectory_time", "params", "obstacles"});
   DtrScene s;
   s.rcm = root["rcm"].Vector3();
   s.start = root["start"].Vector3();
   s.start_direction = root.Has("start_direction") ? root["start_direction"].Vector3() : Vec3::Zero();
-  const JsonNode g = root["goal"];
+  const KeyNode g = root["goal"];
   g.OnlyKeys({"position", "arrival_direction", "on_surface"});
   s.goal.position_W = g["position"].Vector3();
   s.goal.arrival_direction_W = g["arrival_direction"].Vector3();
@@ -78,7 +80,7 @@ DtrScene LoadDtrScene(const std::string& file) {
   if (!(s.duration_s > 0.0)) root["duration"].Fail("must be > 0");
   if (!(s.trajectory_time_s > 0.0)) root["trajectory_time"].Fail("must be > 0");
   if (root.Has("params")) {
-    const JsonNode p = root["params"];
+    const KeyNode p = root["params"];
     p.OnlyKeys({"cp_spacing", "tool_radius", "safety_margin", "influence", "k_repulsion", "k_origin",
                 "k_neighbour", "damping", "max_cp_speed"});
     s.params.cp_spacing_m = p.Number("cp_spacing", s.params.cp_spacing_m);
@@ -90,11 +92,12 @@ DtrScene LoadDtrScene(const std::string& file) {
     s.params.k_neighbour = p.Number("k_neighbour", s.params.k_neighbour);
     s.params.damping = p.Number("damping", s.params.damping);
     s.params.max_cp_speed_mps = p.Number("max_cp_speed", s.params.max_cp_speed_mps);
+    p.Checked([&] { s.params.Validate(); });
   }
   if (root.Has("obstacles")) {
-    const JsonNode list = root["obstacles"];
-    for (std::size_t i = 0; i < list.ArraySize(); ++i) {
-      const JsonNode o = list.At(i);
+    const KeyNode list = root["obstacles"];
+    for (std::size_t i = 0; i < list.Size(); ++i) {
+      const KeyNode o = list.At(i);
       Scripted sc;
       const std::string type = o["type"].String();
       if (type == "capsule") {
@@ -102,10 +105,10 @@ DtrScene LoadDtrScene(const std::string& file) {
         sc.capsule = {{o["a"].Vector3(), o["b"].Vector3()}, o["radius"].Number()};
       } else if (type == "instrument") {
         o.OnlyKeys({"type", "rcm", "radius", "keyframes"});
-        const JsonNode keys = o["keyframes"];
-        if (keys.ArraySize() == 0) keys.Fail("needs at least one keyframe");
-        for (std::size_t k = 0; k < keys.ArraySize(); ++k) {
-          const JsonNode key = keys.At(k);
+        const KeyNode keys = o["keyframes"];
+        if (keys.Size() == 0) keys.Fail("needs at least one keyframe");
+        for (std::size_t k = 0; k < keys.Size(); ++k) {
+          const KeyNode key = keys.At(k);
           key.OnlyKeys({"t", "tip"});
           sc.keys.emplace_back(key["t"].Number(), key["tip"].Vector3());
           if (k > 0 && !(sc.keys[k].first > sc.keys[k - 1].first)) key["t"].Fail("times must increase");
@@ -139,15 +142,9 @@ Action AddDtrCommand(CLI::App& app) {
   cmd->add_option("--out", *out_dir, "Output folder")->capture_default_str();
   return [scene_file, out_dir] {
     const DtrScene s = LoadDtrScene(*scene_file);
-    planning::DtrPlanner dtr = [&] {
-      try {
-        return planning::DtrPlanner(s.params);
-      } catch (const Error& e) {
-        throw InputError(*scene_file + ": params: " + e.what());
-      }
-    }();
+    planning::DtrPlanner dtr(s.params);
     if (dtr.Plan(s.rcm, s.start, s.start_direction, s.goal) != Status::kOk) {
-      throw InputError(*scene_file + ": cannot plan: the start is the goal, or the trajectory needs "
+      throw ConfigError(*scene_file + ": cannot plan: the start is the goal, or the trajectory needs "
                        "more than " + std::to_string(s.params.max_cps) + " control points");
     }
     const std::vector<Vec3> initial = dtr.cps();
@@ -238,23 +235,19 @@ Action AddDtrCommand(CLI::App& app) {
         if (!f) throw Error(p.string() + ": cannot write");
       };
     };
-    try {
-      datasets::WriteAllOrNothing(
-          {{out / "cps.csv", text(cps_csv.str())},
-           {out / "tool.csv", text(tool_csv.str())},
-           {out / "spline.csv", text(spline_csv.str())},
-           {out / "summary.json", text(summary.dump(2) + "\n")},
-           {out / "trajectories_xz.png", [&](const fs::path& p) {
-              datasets::WritePlotPng(p, project(0), "DTR: initial (grey), reconfigured (red), tool (blue)",
-                                     "x [m]", "z [m]");
-            }},
-           {out / "trajectories_yz.png", [&](const fs::path& p) {
-              datasets::WritePlotPng(p, project(1), "DTR: initial (grey), reconfigured (red), tool (blue)",
-                                     "y [m]", "z [m]");
-            }}});
-    } catch (const Error& e) {
-      throw std::runtime_error(e.what());
-    }
+    datasets::WriteAllOrNothing(
+        {{out / "cps.csv", text(cps_csv.str())},
+         {out / "tool.csv", text(tool_csv.str())},
+         {out / "spline.csv", text(spline_csv.str())},
+         {out / "summary.json", text(summary.dump(2) + "\n")},
+         {out / "trajectories_xz.png", [&](const fs::path& p) {
+            datasets::WritePlotPng(p, project(0), "DTR: initial (grey), reconfigured (red), tool (blue)",
+                                   "x [m]", "z [m]");
+          }},
+         {out / "trajectories_yz.png", [&](const fs::path& p) {
+            datasets::WritePlotPng(p, project(1), "DTR: initial (grey), reconfigured (red), tool (blue)",
+                                   "y [m]", "z [m]");
+          }}});
     std::cout << summary.dump() << "\n";
     return kExitOk;
   };

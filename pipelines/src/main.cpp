@@ -5,7 +5,6 @@
 #include <string>
 
 #include "commands.hpp"
-#include "json_input.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/common/version.hpp"
 
@@ -94,7 +93,7 @@ int main(int argc, char** argv) {
     if (sub->parsed()) {
       try {
         return action();
-      } catch (const trocar::cli::InputError& e) {
+      } catch (const trocar::ConfigError& e) {
         std::cerr << "trocar " << sub->get_name() << ": error: " << e.what() << "\n";
         return trocar::cli::kExitUsage;
       } catch (const std::exception& e) {

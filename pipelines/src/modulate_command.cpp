@@ -7,10 +7,12 @@
 #include <vector>
 
 #include "commands.hpp"
-#include "json_input.hpp"
+#include "trocar/datasets/key_reader.hpp"
 #include "trocar/planning/ds_modulation.hpp"
 
 namespace trocar::cli {
+
+using datasets::KeyNode;
 namespace {
 
 std::string ReadAll(const std::string& path) {
@@ -18,13 +20,13 @@ std::string ReadAll(const std::string& path) {
     return {std::istreambuf_iterator<char>(std::cin), std::istreambuf_iterator<char>()};
   }
   std::ifstream f(path, std::ios::binary);
-  if (!f) throw InputError(path + ": cannot open for reading");
+  if (!f) throw ConfigError(path + ": cannot open for reading");
   std::ostringstream ss;
   ss << f.rdbuf();
   return ss.str();
 }
 
-planning::DsParams LoadDsParams(const JsonNode& n) {
+planning::DsParams LoadDsParams(const KeyNode& n) {
   n.OnlyKeys({"rho", "safety_margin", "tool_radius", "tail_effect", "max_tip_speed",
               "safety_filter", "barrier_rate", "barrier_buffer", "barrier_headway", "escape_speed",
               "min_lever"});
@@ -46,7 +48,7 @@ planning::DsParams LoadDsParams(const JsonNode& n) {
   return p;
 }
 
-planning::DsObstacle LoadObstacle(const JsonNode& n) {
+planning::DsObstacle LoadObstacle(const KeyNode& n) {
   planning::DsObstacle o;
   if (n.Has("rcm")) {  // a laparoscopic instrument pivoting about its own trocar
     n.OnlyKeys({"rcm", "tip", "radius", "tip_velocity"});
@@ -82,31 +84,27 @@ Action AddModulateCommand(CLI::App& app) {
   cmd->add_flag("--pretty", *pretty, "Indent the output");
   return [input, pretty] {
     const std::string& file = *input;
-    const nlohmann::json doc = JsonNode::Parse(ReadAll(file), file);
-    const JsonNode root(doc, file, "");
+    const datasets::InputDocument doc = datasets::ParseJsonInput(ReadAll(file), file);
+    const KeyNode root(doc);
     root.OnlyKeys({"rcm", "tip", "desired_tip_velocity", "dt", "params", "obstacles"});
     planning::DsParams params;
     if (root.Has("params")) params = LoadDsParams(root["params"]);
     std::vector<planning::DsObstacle> obstacles;
     if (root.Has("obstacles")) {
-      const JsonNode list = root["obstacles"];
-      for (std::size_t i = 0; i < list.ArraySize(); ++i) obstacles.push_back(LoadObstacle(list.At(i)));
+      const KeyNode list = root["obstacles"];
+      for (std::size_t i = 0; i < list.Size(); ++i) obstacles.push_back(LoadObstacle(list.At(i)));
     }
     params.max_obstacles = std::max<std::size_t>(obstacles.size(), 1);
-    std::unique_ptr<planning::DsModulator> ds;
-    try {
-      ds = std::make_unique<planning::DsModulator>(params);
-    } catch (const Error& e) {
-      throw InputError(file + ": params: " + e.what());
-    }
+    root.Child("params").Checked([&] { params.Validate(); });
+    const planning::DsModulator ds(params);
     planning::DsInput in;
     in.rcm = root["rcm"].Vector3();
     in.tip = root["tip"].Vector3();
     in.desired_tip_velocity = root["desired_tip_velocity"].Vector3();
     in.dt_s = root.Number("dt", in.dt_s);
     in.obstacles = obstacles;
-    planning::DsOutput out = ds->MakeOutput();
-    const Status status = ds->Update(in, &out);
+    planning::DsOutput out = ds.MakeOutput();
+    const Status status = ds.Update(in, &out);
 
     nlohmann::json j;
     j["status"] = std::string(ToString(status));

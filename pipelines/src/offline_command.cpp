@@ -58,7 +58,7 @@ Action AddOfflineCommand(CLI::App& app) {
                 "needs trocar's ROS component)");
   return [o, seq, out, calib, task, arm, tool, bag] {
     if (*bag && !HaveRos()) {
-      throw InputError("offline --bag: this trocar was built without its ROS component (TROCAR_WITH_ROS)");
+      throw ConfigError("offline --bag: this trocar was built without its ROS component (TROCAR_WITH_ROS)");
     }
     o->sequence = *seq;
     o->out = *out;

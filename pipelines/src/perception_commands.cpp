@@ -11,7 +11,7 @@
 #include <memory>
 
 #include "commands.hpp"
-#include "json_input.hpp"
+#include "trocar/common/status.hpp"
 #include "trocar/datasets/calibration_io.hpp"
 #include "trocar/datasets/frame_io.hpp"
 #include "trocar/datasets/image_io.hpp"
@@ -54,12 +54,12 @@ class DepthRunner {
     const cv::Mat left = datasets::ReadColourImage(left_path), right = datasets::ReadColourImage(right_path);
     auto size = [](const cv::Mat& m) { return std::to_string(m.cols) + "x" + std::to_string(m.rows); };
     if (left.size() != right.size())
-      throw InputError(left_path + " is " + size(left) + " but " + right_path + " is " + size(right));
+      throw ConfigError(left_path + " is " + size(left) + " but " + right_path + " is " + size(right));
     if (calib_.width == 0) {
       calib_.width = left.cols;
       calib_.height = left.rows;
     } else if (calib_.width != left.cols || calib_.height != left.rows) {
-      throw InputError(left_path + " is " + size(left) + " but " + o_.calib + " is for " +
+      throw ConfigError(left_path + " is " + size(left) + " but " + o_.calib + " is for " +
                        std::to_string(calib_.width) + "x" + std::to_string(calib_.height) + " images");
     }
     if (!depth_) {
@@ -68,11 +68,7 @@ class DepthRunner {
       p.min_depth_m = o_.min_depth;
       p.max_depth_m = o_.max_depth;
       if (o_.profile == "accurate") p.matcher = perception::StereoMatcherParams::Accurate();
-      try {
-        depth_ = std::make_unique<perception::StereoDepth>(calib_, p);
-      } catch (const InputError& e) {
-        throw InputError(o_.calib + ": " + e.what());
-      }
+      depth_ = std::make_unique<perception::StereoDepth>(calib_, p);
     }
     return depth_->Process(left, right);
   }
@@ -154,7 +150,7 @@ Action AddDepthCommand(CLI::App& app) {
   return [o] {
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif")
-      throw InputError(o->out + ": the output must be a .tiff or .tif file");
+      throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
     DepthRunner runner(*o);
     const perception::DepthFrame f = runner.Run(o->left, o->right);
     json line = DepthJson(f);
@@ -192,9 +188,9 @@ Action AddSegmentCommand(CLI::App& app) {
       ->required();
   return [o, lefts, rights] {
     const fs::path out(o->out);
-    if (out.extension() != ".png") throw InputError(o->out + ": the output must be a .png file");
+    if (out.extension() != ".png") throw ConfigError(o->out + ": the output must be a .png file");
     if (lefts->size() != rights->size())
-      throw InputError("--left has " + std::to_string(lefts->size()) + " images but --right has " +
+      throw ConfigError("--left has " + std::to_string(lefts->size()) + " images but --right has " +
                        std::to_string(rights->size()));
     perception::RcmTracker tracker;
     DepthRunner runner(*o);
@@ -266,22 +262,22 @@ struct CalibrateOptions {
 /// Image pairs from an OpenCV image list (`<imagelist>` of left, right, left, right, ...;
 /// paths relative to the list).
 std::vector<std::pair<fs::path, fs::path>> ReadImageList(const fs::path& list) {
-  if (!fs::is_regular_file(list)) throw InputError(list.string() + ": image list not found");
+  if (!fs::is_regular_file(list)) throw ConfigError(list.string() + ": image list not found");
   cv::FileStorage fsr;
   try {
     fsr.open(list.string(), cv::FileStorage::READ);
   } catch (const cv::Exception& e) {
-    throw InputError(list.string() + ": not an OpenCV FileStorage image list: " + e.err);
+    throw ConfigError(list.string() + ": not an OpenCV FileStorage image list: " + e.err);
   }
   const cv::FileNode n = fsr["imagelist"];
   if (n.empty() || !(n.isSeq() || n.isString()))
-    throw InputError(list.string() + ": imagelist: missing or not a sequence of file names");
+    throw ConfigError(list.string() + ": imagelist: missing or not a sequence of file names");
   std::vector<std::string> names;
   if (n.isString()) names.push_back(n.string());
   else
     for (const auto& it : n) names.push_back(static_cast<std::string>(it));
   if (names.size() % 2 != 0 || names.empty())
-    throw InputError(list.string() + ": imagelist: expected left/right pairs, got " + std::to_string(names.size()) + " names");
+    throw ConfigError(list.string() + ": imagelist: expected left/right pairs, got " + std::to_string(names.size()) + " names");
   std::vector<std::pair<fs::path, fs::path>> pairs;
   for (std::size_t i = 0; i < names.size(); i += 2)
     pairs.emplace_back(list.parent_path() / names[i], list.parent_path() / names[i + 1]);
@@ -302,12 +298,9 @@ Action AddCalibrateCommand(CLI::App& app) {
     std::vector<std::pair<cv::Mat, cv::Mat>> views;
     const auto files = ReadImageList(o->list);
     for (const auto& [lf, rf] : files) views.emplace_back(datasets::ReadColourImage(lf), datasets::ReadColourImage(rf));
-    perception::StereoCalibrationResult r;
-    try {
-      r = perception::CalibrateStereo(views, {o->board_cols, o->board_rows, o->square_m});
-    } catch (const InputError& e) {
-      throw InputError(o->list + ": " + e.what());
-    }
+    // Its ConfigError names the pair ("pair 3: image size differs ..."): pairs are counted in the list's order.
+    const perception::StereoCalibrationResult r =
+        perception::CalibrateStereo(views, {o->board_cols, o->board_rows, o->square_m});
     datasets::WriteStereoCalibration(o->out, r.calibration, r.rms_px);
     json skipped = json::array();
     for (std::size_t i : r.skipped) skipped.push_back(files[i].first.filename().string());

@@ -109,24 +109,30 @@ Mat3 OrthonormalFrame(const Vec3& n) {
 
 }  // namespace
 
-DsModulator::DsModulator(const DsParams& p) : params_(p) {
-  TROCAR_THROW_UNLESS(p.reactivity_rho > 0.0 && std::isfinite(p.reactivity_rho),
-                      "reactivity_rho=", p.reactivity_rho);
-  TROCAR_THROW_UNLESS(p.safety_margin_m >= 0.0 && std::isfinite(p.safety_margin_m),
-                      "safety_margin_m=", p.safety_margin_m);
-  TROCAR_THROW_UNLESS(p.tool_radius_m >= 0.0 && std::isfinite(p.tool_radius_m),
-                      "tool_radius_m=", p.tool_radius_m);
-  TROCAR_THROW_UNLESS(p.max_tip_speed_mps > 0.0, "max_tip_speed_mps=", p.max_tip_speed_mps);
-  TROCAR_THROW_UNLESS(p.barrier_rate > 0.0 && p.barrier_rate <= 1.0, "barrier_rate=",
-                      p.barrier_rate);
-  TROCAR_THROW_UNLESS(p.barrier_buffer_m >= 0.0, "barrier_buffer_m=", p.barrier_buffer_m);
-  TROCAR_THROW_UNLESS(p.barrier_headway_s >= 0.0, "barrier_headway_s=", p.barrier_headway_s);
-  TROCAR_THROW_UNLESS(p.escape_speed_mps > 0.0 && p.escape_speed_mps <= p.max_tip_speed_mps,
-                      "escape_speed_mps=", p.escape_speed_mps,
-                      " (must be in (0, max_tip_speed_mps=", p.max_tip_speed_mps, "])");
-  TROCAR_THROW_UNLESS(p.min_lever_m > 0.0, "min_lever_m=", p.min_lever_m);
-  TROCAR_THROW_UNLESS(p.max_obstacles > 0, "max_obstacles=", p.max_obstacles);
+void DsParams::Validate() const {
+  const DsParams& p = *this;
+  TROCAR_PARAM_UNLESS(p.reactivity_rho > 0.0 && std::isfinite(p.reactivity_rho), "DsParams.reactivity_rho",
+                      p.reactivity_rho, "must be > 0 and finite");
+  TROCAR_PARAM_UNLESS(p.safety_margin_m >= 0.0 && std::isfinite(p.safety_margin_m), "DsParams.safety_margin_m",
+                      p.safety_margin_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(p.tool_radius_m >= 0.0 && std::isfinite(p.tool_radius_m), "DsParams.tool_radius_m",
+                      p.tool_radius_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(p.max_tip_speed_mps > 0.0 && std::isfinite(p.max_tip_speed_mps), "DsParams.max_tip_speed_mps",
+                      p.max_tip_speed_mps, "must be > 0 and finite");
+  TROCAR_PARAM_UNLESS(p.barrier_rate > 0.0 && p.barrier_rate <= 1.0, "DsParams.barrier_rate", p.barrier_rate,
+                      "must be in (0, 1]");
+  TROCAR_PARAM_UNLESS(p.barrier_buffer_m >= 0.0 && std::isfinite(p.barrier_buffer_m), "DsParams.barrier_buffer_m",
+                      p.barrier_buffer_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(p.barrier_headway_s >= 0.0 && std::isfinite(p.barrier_headway_s), "DsParams.barrier_headway_s",
+                      p.barrier_headway_s, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(p.escape_speed_mps > 0.0 && p.escape_speed_mps <= p.max_tip_speed_mps,
+                      "DsParams.escape_speed_mps", p.escape_speed_mps, "must be in (0, max_tip_speed_mps]");
+  TROCAR_PARAM_UNLESS(p.min_lever_m > 0.0 && std::isfinite(p.min_lever_m), "DsParams.min_lever_m", p.min_lever_m,
+                      "must be > 0 and finite");
+  TROCAR_PARAM_UNLESS(p.max_obstacles > 0, "DsParams.max_obstacles", p.max_obstacles, "must be > 0");
 }
+
+DsModulator::DsModulator(const DsParams& p) : params_(p) { p.Validate(); }
 
 DsOutput DsModulator::MakeOutput() const {
   DsOutput out;

@@ -87,18 +87,34 @@ std::vector<Vec3> InitialCubic::EquallySpaced(double spacing) const {
 
 // ---- planner ----
 
+void DtrParams::Validate() const {
+  const DtrParams& p = *this;
+  const auto nonneg = [](double v) { return v >= 0.0 && std::isfinite(v); };
+  const auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
+  TROCAR_PARAM_UNLESS(positive(p.cp_spacing_m), "DtrParams.cp_spacing_m", p.cp_spacing_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.tool_radius_m), "DtrParams.tool_radius_m", p.tool_radius_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.safety_margin_m), "DtrParams.safety_margin_m", p.safety_margin_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.influence_m), "DtrParams.influence_m", p.influence_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.k_repulsion), "DtrParams.k_repulsion", p.k_repulsion, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.k_origin), "DtrParams.k_origin", p.k_origin, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.k_neighbour), "DtrParams.k_neighbour", p.k_neighbour, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.k_rcm), "DtrParams.k_rcm", p.k_rcm, "must be >= 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.damping), "DtrParams.damping", p.damping, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.max_cp_speed_mps), "DtrParams.max_cp_speed_mps", p.max_cp_speed_mps, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.max_force), "DtrParams.max_force", p.max_force, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.window_half_rows >= 0 && p.window_half_rows <= 64, "DtrParams.window_half_rows",
+                      p.window_half_rows, "must be in [0, 64]");
+  TROCAR_PARAM_UNLESS(p.window_half_cols >= 0 && p.window_half_cols <= 64, "DtrParams.window_half_cols",
+                      p.window_half_cols, "must be in [0, 64]");
+  TROCAR_PARAM_UNLESS(nonneg(p.emergency_horizon_s), "DtrParams.emergency_horizon_s", p.emergency_horizon_s,
+                      "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.max_cps >= 3 && p.max_cps <= 100000, "DtrParams.max_cps", p.max_cps, "must be in [3, 100000]");
+  TROCAR_PARAM_UNLESS(p.max_obstacles >= 1 && p.max_obstacles <= 100000, "DtrParams.max_obstacles", p.max_obstacles,
+                      "must be in [1, 100000]");
+}
+
 DtrPlanner::DtrPlanner(const DtrParams& p) : params_(p) {
-  TROCAR_THROW_UNLESS(p.cp_spacing_m > 0.0, "cp_spacing_m=", p.cp_spacing_m);
-  TROCAR_THROW_UNLESS(p.tool_radius_m >= 0.0 && p.safety_margin_m >= 0.0, "tool_radius_m=",
-                      p.tool_radius_m, " safety_margin_m=", p.safety_margin_m);
-  TROCAR_THROW_UNLESS(p.influence_m > 0.0, "influence_m=", p.influence_m);
-  TROCAR_THROW_UNLESS(p.k_repulsion >= 0.0 && p.k_origin >= 0.0 && p.k_neighbour >= 0.0 &&
-                          p.k_rcm >= 0.0 && p.damping >= 0.0,
-                      "gains must be >= 0");
-  TROCAR_THROW_UNLESS(p.max_cp_speed_mps > 0.0 && p.max_force > 0.0, "max_cp_speed_mps=",
-                      p.max_cp_speed_mps, " max_force=", p.max_force);
-  TROCAR_THROW_UNLESS(p.max_cps >= 3 && p.max_obstacles >= 1, "max_cps=", p.max_cps,
-                      " max_obstacles=", p.max_obstacles);
+  p.Validate();
   for (auto* v : {&cps_, &original_, &velocity_, &repulsion_, &force_, &scratch_}) v->reserve(p.max_cps);
   arc_.reserve(kArcSamples + 1);
   risk_.reserve(p.max_cps * p.max_obstacles);

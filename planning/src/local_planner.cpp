@@ -8,8 +8,8 @@
 namespace trocar::planning {
 
 LocalPlanner::LocalPlanner(const LocalPlannerParams& params) : params_(params), ds_(params.ds) {
-  TROCAR_THROW_UNLESS(params.min_segment_duration_s > 0.0, "min_segment_duration_s=",
-                      params.min_segment_duration_s);
+  TROCAR_PARAM_UNLESS(params.min_segment_duration_s > 0.0 && std::isfinite(params.min_segment_duration_s),
+                      "LocalPlannerParams.min_segment_duration_s", params.min_segment_duration_s, "must be > 0");
 }
 
 void LocalPlanner::Reset(double t_s, const Vec3& tip, const Vec3& nominal_velocity,

@@ -16,6 +16,7 @@
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/frame_io.hpp"
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/key_reader.hpp"
 #include "trocar/datasets/sequence.hpp"
 
 namespace trocar::runtime {
@@ -43,65 +44,19 @@ json PoseJson(const Pose3& T) {
   return a;
 }
 
-json ReadJson(const fs::path& p) {
-  std::ifstream f(p);
-  if (!f) throw InputError(p.string() + ": cannot read");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  try {
-    return json::parse(ss.str());
-  } catch (const json::exception& e) {
-    throw InputError(p.string() + ": not valid JSON (" + e.what() + "); rerun with --restart");
-  }
-}
-
-// Strict reads of trocar's own state files (their errors name the file and the key).
-struct Reader {
-  fs::path file;
-  [[noreturn]] void Fail(const std::string& key, const std::string& what) const {
-    throw InputError(file.string() + ": " + key + ": " + what + "; rerun with --restart");
-  }
-  const json& At(const json& j, const std::string& key) const {
-    if (!j.is_object() || !j.contains(key)) Fail(key, "missing");
-    return j.at(key);
-  }
-  double Num(const json& j, const std::string& key) const {
-    const json& v = At(j, key);
-    if (!v.is_number()) Fail(key, "expected a number");
-    return v.get<double>();
-  }
-  std::string Str(const json& j, const std::string& key) const {
-    const json& v = At(j, key);
-    if (!v.is_string()) Fail(key, "expected a string");
-    return v.get<std::string>();
-  }
-  bool Bool(const json& j, const std::string& key) const {
-    const json& v = At(j, key);
-    if (!v.is_boolean()) Fail(key, "expected true or false");
-    return v.get<bool>();
-  }
-  std::uint64_t U64(const json& j, const std::string& key) const {
-    const json& v = At(j, key);
-    if (!v.is_number_unsigned()) Fail(key, "expected a non-negative integer");
-    return v.get<std::uint64_t>();
-  }
-  Vec3 Vec(const json& j, const std::string& key) const { return VecOf(At(j, key), key); }
-  Vec3 VecOf(const json& v, const std::string& key) const {
-    if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() || !v[2].is_number())
-      Fail(key, "expected [x, y, z]");
-    return {v[0].get<double>(), v[1].get<double>(), v[2].get<double>()};
-  }
-  Pose3 Pose(const json& j, const std::string& key) const {
-    const json& v = At(j, key);
-    if (!v.is_array() || v.size() != 16 || !std::all_of(v.begin(), v.end(), [](const json& x) { return x.is_number(); }))
-      Fail(key, "expected 16 numbers");
-    Pose3 T;
-    for (int r = 0; r < 4; ++r) {
-      for (int c = 0; c < 4; ++c) T.matrix()(r, c) = v[static_cast<std::size_t>(4 * r + c)].get<double>();
+// trocar's own state files, read strictly: their errors name the file and the key, and say how to
+// get out of a folder a run cannot resume from.
+datasets::InputDocument ReadState(const fs::path& p) {
+  datasets::InputDocument doc = [&] {
+    try {
+      return datasets::LoadJsonInput(p);
+    } catch (const ConfigError& e) {
+      throw ConfigError(std::string(e.what()) + "; rerun with --restart");
     }
-    return T;
-  }
-};
+  }();
+  doc.hint = "rerun with --restart";
+  return doc;
+}
 
 json TaskJson(const CommandedTask& t) {
   const datasets::TaskSpec& k = t.task;
@@ -112,24 +67,24 @@ json TaskJson(const CommandedTask& t) {
           {"release_s", k.release_s}, {"depart_s", k.depart_s}};
 }
 
-CommandedTask TaskFromJson(const json& j, const Reader& r) {
+CommandedTask TaskFromJson(const datasets::KeyNode& j) {
   CommandedTask t;
-  t.name = r.Str(j, "name");
-  t.source = r.Str(j, "source");
-  t.T_W_C = r.Pose(j, "T_W_C");
-  t.trocar_W = r.Vec(j, "trocar_W");
-  t.tip0_W = r.Vec(j, "tip0_W");
-  t.shaft_radius_m = r.Num(j, "shaft_radius_m");
-  t.commanded_label = static_cast<int>(r.Num(j, "commanded_label"));
-  t.task.goal_W = r.Vec(j, "goal_W");
-  t.task.goal_normal_W = r.Vec(j, "goal_normal_W");
-  t.task.push_depth_m = r.Num(j, "push_depth_m");
-  t.task.hold_s = r.Num(j, "hold_s");
-  t.task.safe_W = r.Vec(j, "safe_W");
-  t.task.appro_s = r.Num(j, "appro_s");
-  t.task.push_s = r.Num(j, "push_s");
-  t.task.release_s = r.Num(j, "release_s");
-  t.task.depart_s = r.Num(j, "depart_s");
+  t.name = j["name"].String();
+  t.source = j["source"].String();
+  t.T_W_C = j["T_W_C"].Pose();
+  t.trocar_W = j["trocar_W"].Vector3();
+  t.tip0_W = j["tip0_W"].Vector3();
+  t.shaft_radius_m = j["shaft_radius_m"].Number();
+  t.commanded_label = static_cast<int>(j["commanded_label"].Integer());
+  t.task.goal_W = j["goal_W"].Vector3();
+  t.task.goal_normal_W = j["goal_normal_W"].Vector3();
+  t.task.push_depth_m = j["push_depth_m"].Number();
+  t.task.hold_s = j["hold_s"].Number();
+  t.task.safe_W = j["safe_W"].Vector3();
+  t.task.appro_s = j["appro_s"].Number();
+  t.task.push_s = j["push_s"].Number();
+  t.task.release_s = j["release_s"].Number();
+  t.task.depart_s = j["depart_s"].Number();
   return t;
 }
 
@@ -148,14 +103,14 @@ json TrackJson(const mapping::InstrumentTrack& t) {
   return {{"id", t.id}, {"rcm_W", V(t.rcm_W)}, {"tip_W", V(t.tip_W)}, {"radius_m", t.radius_m},
           {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}};
 }
-mapping::InstrumentTrack TrackFromJson(const json& j, const Reader& r) {
+mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   mapping::InstrumentTrack t;
-  t.id = static_cast<int>(r.Num(j, "id"));
-  t.rcm_W = r.Vec(j, "rcm_W");
-  t.tip_W = r.Vec(j, "tip_W");
-  t.radius_m = r.Num(j, "radius_m");
-  t.tip_velocity_W = r.Vec(j, "tip_velocity_W");
-  t.stamp_s = r.Num(j, "stamp_s");
+  t.id = static_cast<int>(j["id"].Integer());
+  t.rcm_W = j["rcm_W"].Vector3();
+  t.tip_W = j["tip_W"].Vector3();
+  t.radius_m = j["radius_m"].Number();
+  t.tip_velocity_W = j["tip_velocity_W"].Vector3();
+  t.stamp_s = j["stamp_s"].Number();
   return t;
 }
 
@@ -195,49 +150,52 @@ void WriteCheckpoint(const fs::path& state_dir, long frame, const control::World
 
 struct Checkpoint {
   long last_frame = -1;
-  json j;
+  datasets::InputDocument doc;
 };
 
 Checkpoint ReadCheckpoint(const fs::path& state_dir) {
   Checkpoint ck;
   const fs::path p = state_dir / "checkpoint.json";
   if (!fs::exists(p)) return ck;
-  ck.j = ReadJson(p);
-  ck.last_frame = static_cast<long>(Reader{p}.Num(ck.j, "last_frame"));
+  ck.doc = ReadState(p);
+  ck.last_frame = static_cast<long>(datasets::KeyNode(ck.doc)["last_frame"].Integer());
   return ck;
 }
 
-control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const json& j) {
-  const Reader r{state_dir / "checkpoint.json"};
+control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const datasets::InputDocument& doc) {
+  const datasets::KeyNode j(doc);
   control::WorldModelState s;
-  const fs::path map = state_dir / r.Str(j, "map");
+  const fs::path map = state_dir / j["map"].String();
   std::ifstream f(map, std::ios::binary);
-  if (!f) throw InputError(map.string() + ": missing (named by " + r.file.string() + "); rerun with --restart");
+  if (!f) throw ConfigError(map.string() + ": missing (named by " + doc.file + "); rerun with --restart");
   std::stringstream ss;
   ss << f.rdbuf();
   s.map_ot = ss.str();
-  s.depth.frames = static_cast<long>(r.Num(j, "depth_frames"));
-  for (const json& c : r.At(j, "corrections")) {
-    const Vec3 v = r.VecOf(c, "corrections");  // [shift, slope_x, slope_y]
+  s.depth.frames = static_cast<long>(j["depth_frames"].Integer());
+  const datasets::KeyNode corrections = j["corrections"];
+  for (std::size_t i = 0; i < corrections.Size(); ++i) {
+    const Vec3 v = corrections.At(i).Vector3();  // [shift, slope_x, slope_y]
     s.depth.corrections.push_back({v[0], v[1], v[2]});
   }
-  s.rcm_next_id = static_cast<int>(r.Num(j, "rcm_next_id"));
-  for (const json& t : r.At(j, "rcm_tracks")) {
+  s.rcm_next_id = static_cast<int>(j["rcm_next_id"].Integer());
+  const datasets::KeyNode rcm_tracks = j["rcm_tracks"];
+  for (std::size_t i = 0; i < rcm_tracks.Size(); ++i) {
+    const datasets::KeyNode t = rcm_tracks.At(i);
     perception::RcmTracker::Track tr;
-    tr.id = static_cast<int>(r.Num(t, "id"));
-    tr.missed = static_cast<int>(r.Num(t, "missed"));
-    for (const json& p : r.At(t, "points")) tr.points.push_back(r.VecOf(p, "rcm_tracks[].points"));
-    for (const json& d : r.At(t, "dirs")) tr.dirs.push_back(r.VecOf(d, "rcm_tracks[].dirs"));
-    const json& e = r.At(t, "rcm");
-    tr.rcm.valid = r.Bool(e, "valid");
-    tr.rcm.point = r.Vec(e, "point");
-    tr.rcm.rms_distance_m = r.Num(e, "rms_distance_m");
-    tr.rcm.min_eigenvalue = r.Num(e, "min_eigenvalue");
-    tr.rcm.lines = static_cast<int>(r.Num(e, "lines"));
+    tr.id = static_cast<int>(t["id"].Integer());
+    tr.missed = static_cast<int>(t["missed"].Integer());
+    for (std::size_t k = 0; k < t["points"].Size(); ++k) tr.points.push_back(t["points"].At(k).Vector3());
+    for (std::size_t k = 0; k < t["dirs"].Size(); ++k) tr.dirs.push_back(t["dirs"].At(k).Vector3());
+    const datasets::KeyNode e = t["rcm"];
+    tr.rcm.valid = e["valid"].Bool();
+    tr.rcm.point = e["point"].Vector3();
+    tr.rcm.rms_distance_m = e["rms_distance_m"].Number();
+    tr.rcm.min_eigenvalue = e["min_eigenvalue"].Number();
+    tr.rcm.lines = static_cast<int>(e["lines"].Integer());
     s.rcm_tracks.push_back(std::move(tr));
   }
-  for (const json& t : r.At(j, "tracks")) s.tracks.push_back(TrackFromJson(t, r));
-  s.version = r.U64(j, "version");
+  for (std::size_t i = 0; i < j["tracks"].Size(); ++i) s.tracks.push_back(TrackFromJson(j["tracks"].At(i)));
+  s.version = j["version"].Unsigned();
   return s;
 }
 
@@ -279,7 +237,7 @@ double Finite(const json& j) { return j.is_number() ? j.get<double>() : NAN; }
 
 OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long, std::optional<long>)>& progress) {
   if (o.working_width <= 0 || o.overlay_every < 0 || o.checkpoint_every <= 0) {
-    throw InputError("offline: --working-width and --checkpoint-every must be > 0, --overlay-every >= 0");
+    throw ConfigError("offline: --working-width and --checkpoint-every must be > 0, --overlay-every >= 0");
   }
   datasets::OpenOptions oo;
   oo.calibration = o.calibration;
@@ -298,17 +256,17 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   OfflineResult res;
   const json fp = Fingerprint(o);
   if (fs::exists(run_file)) {
-    const json run = ReadJson(run_file);
-    const Reader r{run_file};
-    const json& was = r.At(run, "options");
+    const datasets::InputDocument run_doc = ReadState(run_file);
+    const datasets::KeyNode run(run_doc);
+    const json& was = run["options"].json();
     for (const auto& [key, value] : fp.items()) {
       if (!was.contains(key) || was[key] != value) {
-        throw InputError(run_file.string() + ": this folder holds a run with " + key + " = " +
+        throw ConfigError(run_file.string() + ": this folder holds a run with " + key + " = " +
                          (was.contains(key) ? was[key].dump() : std::string("(none)")) + ", not " + value.dump() +
                          ": rerun with --restart to start it over, or choose another --out");
       }
     }
-    res.task = TaskFromJson(r.At(run, "task"), r);
+    res.task = TaskFromJson(run["task"]);
   } else {
     res.task = TaskForSequence(o.task_file, o.sequence, o.working_width, calib, source.first_frame());
   }
@@ -360,23 +318,23 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   hooks.restore = [&](const SourceFrame& sf, FrameRecord* rec) -> LoopHooks::Restored {
     const datasets::StereoFrame& f = sf.frame;
     if (f.index > ck.last_frame) {
-      if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
+      if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.doc));
       imported = true;
       return {};
     }
     const fs::path dir = frames_dir / FrameName(f.index);
     if (!fs::is_directory(dir)) {
-      throw InputError(dir.string() + ": missing, but " + (state_dir / "checkpoint.json").string() +
+      throw ConfigError(dir.string() + ": missing, but " + (state_dir / "checkpoint.json").string() +
                        " says it is done; rerun with --restart");
     }
-    const json fj = ReadJson(dir / "frame.json");
-    const Reader r{dir / "frame.json"};
+    const datasets::InputDocument frame_doc = ReadState(dir / "frame.json");
+    const datasets::KeyNode fj(frame_doc);
     std::ifstream bt(dir / "tissue_map.bt", std::ios::binary);
-    const mapping::TissueMap m = mapping::TissueMap::ReadBinary(bt);
+    const mapping::TissueMap m = mapping::TissueMap::ReadBinary(bt, (dir / "tissue_map.bt").string());
     auto w = std::make_shared<control::WorldSnapshot>();
     std::vector<Capsule> caps;
-    for (const json& tj : r.At(fj, "tracks")) {
-      w->instruments.push_back(TrackFromJson(tj, r));
+    for (std::size_t i = 0; i < fj["tracks"].Size(); ++i) {
+      w->instruments.push_back(TrackFromJson(fj["tracks"].At(i)));
       caps.push_back(w->instruments.back().capsule());
     }
     loader.SetVoxels(m.OccupiedVoxels());
@@ -384,15 +342,15 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     loader.Commit();
     w->scene = loader.Snapshot();
     w->stamp_s = sf.t_s;
-    w->version = r.U64(fj, "version");
-    const json& tm = r.At(fj, "timings_ms");
-    rec->perception.timings = {r.Num(tm, "depth"), r.Num(tm, "segment"), r.Num(tm, "integrate"), r.Num(tm, "scene"),
-                               r.Num(tm, "total")};
-    rec->perception.tissue_points = static_cast<std::size_t>(r.Num(fj, "tissue_points"));
-    rec->perception.voxels_flipped = static_cast<std::size_t>(r.Num(fj, "voxels_flipped"));
-    rec->perception.chunks_rebuilt = static_cast<std::size_t>(r.Num(fj, "chunks_rebuilt"));
-    rec->perception.instruments_detected = static_cast<int>(r.Num(fj, "instruments_detected"));
-    accuracy.push_back(r.At(fj, "accuracy"));
+    w->version = fj["version"].Unsigned();
+    const datasets::KeyNode tm = fj["timings_ms"];
+    rec->perception.timings = {tm["depth"].Number(), tm["segment"].Number(), tm["integrate"].Number(), tm["scene"].Number(),
+                               tm["total"].Number()};
+    rec->perception.tissue_points = static_cast<std::size_t>(fj["tissue_points"].Integer());
+    rec->perception.voxels_flipped = static_cast<std::size_t>(fj["voxels_flipped"].Integer());
+    rec->perception.chunks_rebuilt = static_cast<std::size_t>(fj["chunks_rebuilt"].Integer());
+    rec->perception.instruments_detected = static_cast<int>(fj["instruments_detected"].Integer());
+    accuracy.push_back(fj["accuracy"].json());
     ++res.frames_resumed;
     LoopHooks::Restored restored;
     restored.world = std::move(w);
@@ -450,7 +408,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     // The frames processed since the last checkpoint (checkpoint_every > 1) are checkpointed too.
     if (since_checkpoint > 0) WriteCheckpoint(state_dir, last_processed, world.ExportState());
     // A rerun that found every frame done has the final map in the checkpoint.
-    if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.j));
+    if (!imported && ck.last_frame >= 0) world.ImportState(StateFromCheckpoint(state_dir, ck.doc));
   };
   res.loop = loop.Run(hooks);
   res.frames_read = source.frames_read();

@@ -7,7 +7,7 @@
 #include "trocar/runtime/sequences.hpp"
 #include "trocar/runtime/simulated_run.hpp"
 #include "trocar/runtime/sources.hpp"
-#include "yaml_node.hpp"
+#include "trocar/datasets/key_reader.hpp"
 
 namespace trocar::runtime {
 namespace {
@@ -23,13 +23,14 @@ fs::path Relative(const fs::path& base, const std::string& p) {
 }  // namespace
 
 OnlineConfig LoadOnlineConfig(const fs::path& file) {
-  const YamlNode top(LoadYamlFile(file.string()), file.string(), "");
+  const datasets::InputDocument doc = datasets::LoadYamlInput(file);
+  const datasets::KeyNode top(doc);
   top.OnlyKeys({"source", "task", "arm", "working_width", "map_resolution_m", "duration_s", "out"});
   OnlineConfig c;
   c.file = file;
   const fs::path base = file.parent_path();
   if (!top.Has("source")) top.Child("source").Fail("missing (kind: simulated, replay or live)");
-  const YamlNode src = top.Child("source");
+  const datasets::KeyNode src = top.Child("source");
   src.OnlyKeys({"kind", "scenario", "sequence", "device", "layout", "calibration", "speed", "repeat", "fps"});
   std::string kind, s;
   src.Get("kind", &kind);
@@ -57,7 +58,7 @@ OnlineConfig LoadOnlineConfig(const fs::path& file) {
   c.arm = DefaultArmFile();
   c.tool = DefaultToolFile();
   if (top.Has("arm")) {
-    const YamlNode arm = top.Child("arm");
+    const datasets::KeyNode arm = top.Child("arm");
     arm.OnlyKeys({"kind", "kinematics", "tool", "latency_s"});
     std::string ak = "simulated";
     arm.Get("kind", &ak);

@@ -35,7 +35,7 @@ std::unique_ptr<control::SimulatedRcmArm> MakeSimulatedPsm(const std::filesystem
   for (std::size_t i = 0; i < chain.size(); ++i) hint.position[i] = qz[i];
   control::Reachability why;
   if (control::SimulatedRcmArm(ap, qz, 0.0).InverseKinematics(tip0, hint, &q0js, &why) != Status::kOk) {
-    throw InputError(who + ": its first tip is outside the PSM's workspace: " + why.reason.data());
+    throw ConfigError(who + ": its first tip is outside the PSM's workspace: " + why.reason.data());
   }
   std::vector<double> q0(q0js.position.begin(), q0js.position.begin() + static_cast<long>(chain.size()));
   return std::make_unique<control::SimulatedRcmArm>(ap, q0, 0.0);

@@ -1,21 +1,16 @@
 #include "trocar/runtime/scenario_yaml.hpp"
 
-#include "yaml_node.hpp"
-
 #include <yaml-cpp/yaml.h>
 
-#include <fstream>
-#include <set>
-#include <sstream>
 
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
+#include "trocar/datasets/key_reader.hpp"
 
 namespace trocar::runtime {
 namespace {
 
-using YamlNode = trocar::runtime::YamlNode;
-using Node = YamlNode;
+using Node = datasets::KeyNode;
 
 datasets::OrganSpec ReadOrgan(const Node& n) {
   n.OnlyKeys({"name", "centre_m", "radii_m", "albedo", "bumps_m", "breathing_m"});
@@ -66,26 +61,7 @@ void ReadTask(const Node& t, datasets::TaskSpec* task) {
   if (task->arm.empty() || task->arm[0] != '/') t.Child("arm").Fail("must be an absolute ROS namespace such as /PSM2");
 }
 
-YAML::Node ParseYaml(const std::string& text, const std::string& source) {
-  try {
-    return YAML::Load(text);
-  } catch (const YAML::Exception& e) {
-    throw InputError(source + ": not valid YAML: " + e.what());
-  }
-}
-
-std::string ReadText(const std::filesystem::path& path, const char* what) {
-  std::ifstream in(path);
-  if (!in || std::filesystem::is_directory(path)) throw InputError(path.string() + ": cannot open the " + what);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-}  // namespace
-
-datasets::TaskSpec ParseTask(const std::string& text, const std::string& source) {
-  const Node top(ParseYaml(text, source), source, "");
+datasets::TaskSpec ReadTaskFile(const Node& top) {
   for (const char* key : {"goal_m", "goal_normal", "safe_m"}) {
     if (!top.Has(key)) top.Child(key).Fail("missing (a task file gives the goal, its surface normal and the safe pose)");
   }
@@ -94,20 +70,39 @@ datasets::TaskSpec ParseTask(const std::string& text, const std::string& source)
   return task;
 }
 
-datasets::TaskSpec LoadTask(const std::filesystem::path& path) { return ParseTask(ReadText(path, "task file"), path.string()); }
+datasets::Scenario ReadScenario(const Node& top, const std::filesystem::path& base_dir);
+
+}  // namespace
+
+datasets::TaskSpec ParseTask(const std::string& text, const std::string& source) {
+  const datasets::InputDocument doc = datasets::ParseYamlInput(text, source);
+  return ReadTaskFile(Node(doc));
+}
+
+datasets::TaskSpec LoadTask(const std::filesystem::path& path) {
+  const datasets::InputDocument doc = datasets::LoadYamlInput(path);
+  return ReadTaskFile(Node(doc));
+}
 
 bool IsTaskFile(const std::filesystem::path& path) {
   try {
-    const YAML::Node root = YAML::LoadFile(path.string());
-    return root.IsMap() && root["goal_m"] && !root["instruments"];
-  } catch (const YAML::Exception&) {
+    const datasets::InputDocument doc = datasets::LoadYamlInput(path);
+    const Node top(doc);
+    return top.json().is_object() && top.Has("goal_m") && !top.Has("instruments");
+  } catch (const ConfigError&) {
     return false;  // the reader that follows names the problem
   }
 }
 
 datasets::Scenario ParseScenario(const std::string& text, const std::string& source,
                                  const std::filesystem::path& base_dir) {
-  const Node top(ParseYaml(text, source), source, "");
+  const datasets::InputDocument doc = datasets::ParseYamlInput(text, source);
+  return ReadScenario(Node(doc), base_dir);
+}
+
+namespace {
+
+datasets::Scenario ReadScenario(const Node& top, const std::filesystem::path& base_dir) {
   top.OnlyKeys({"name", "seed", "fps", "breathing_period_s", "wall", "organs", "instruments", "endoscope", "task"});
   datasets::Scenario s;
   top.Get("name", &s.name);
@@ -117,11 +112,11 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
   if (top.Has("wall")) s.wall = ReadOrgan(top.Child("wall"));
   if (top.Has("organs")) {
     const Node l = top.Child("organs");
-    for (std::size_t i = 0; i < l.SeqSize(); ++i) s.organs.push_back(ReadOrgan(l.At(i)));
+    for (std::size_t i = 0; i < l.Size(); ++i) s.organs.push_back(ReadOrgan(l.At(i)));
   }
   if (top.Has("instruments")) {
     const Node l = top.Child("instruments");
-    for (std::size_t i = 0; i < l.SeqSize(); ++i) {
+    for (std::size_t i = 0; i < l.Size(); ++i) {
       const Node n = l.At(i);
       n.OnlyKeys({"name", "trocar_m", "shaft_radius_m", "wrist_length_m", "jaw_length_m", "jaw_radius_m", "keys", "psm"});
       datasets::InstrumentSpec t;
@@ -144,14 +139,14 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
         d.chain = datasets::ReadDvrkArmWithTool(d.arm_file, d.tool_file);
         p.Get("aim_m", &d.aim_W);
         const Node keys = p.Child("joint_keys");
-        for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+        for (std::size_t k = 0; k < keys.Size(); ++k) {
           const Node kn = keys.At(k);
           kn.OnlyKeys({"t_s", "q", "jaw_opening_rad"});
           if (!kn.Has("t_s") || !kn.Has("q")) kn.Fail("needs t_s and q");
           datasets::JointKey key;
           kn.Get("t_s", &key.t_s);
           const Node q = kn.Child("q");
-          for (std::size_t qi = 0; qi < q.SeqSize(); ++qi) key.q.push_back(q.At(qi).Number());
+          for (std::size_t qi = 0; qi < q.Size(); ++qi) key.q.push_back(q.At(qi).Number());
           kn.Get("jaw_opening_rad", &key.jaw_opening_rad);
           d.keys.push_back(key);
         }
@@ -165,7 +160,7 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
       n.Get("jaw_radius_m", &t.jaw_radius_m);
       if (!t.psm) {
         const Node keys = n.Child("keys");
-        for (std::size_t k = 0; k < keys.SeqSize(); ++k) {
+        for (std::size_t k = 0; k < keys.Size(); ++k) {
           const Node kn = keys.At(k);
           kn.OnlyKeys({"t_s", "tip_m", "jaw_opening_rad"});
           if (!kn.Has("t_s") || !kn.Has("tip_m")) kn.Fail("needs t_s and tip_m");
@@ -194,16 +189,15 @@ datasets::Scenario ParseScenario(const std::string& text, const std::string& sou
     e.Get("noise_levels", &s.endoscope.noise_levels);
   }
   if (top.Has("task")) ReadTask(top.Child("task"), &s.task);
-  try {
-    s.Validate();
-  } catch (const InputError& e) {
-    throw InputError(source + ": " + e.what());
-  }
+  top.Checked([&] { s.Validate(); });
   return s;
 }
 
+}  // namespace
+
 datasets::Scenario LoadScenario(const std::filesystem::path& path) {
-  return ParseScenario(ReadText(path, "scenario"), path.string(), path.parent_path());
+  const datasets::InputDocument doc = datasets::LoadYamlInput(path);
+  return ReadScenario(Node(doc), path.parent_path());
 }
 
 namespace {

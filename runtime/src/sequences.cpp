@@ -40,11 +40,11 @@ std::unique_ptr<datasets::StereoSequence> OpenAnySequence(const std::filesystem:
   }
   if (opener) return opener(path, options, topics);
   if (ext == ".bag") {
-    throw InputError(path.string() + ": a ROS bag, but this trocar was built without its ROS component "
+    throw ConfigError(path.string() + ": a ROS bag, but this trocar was built without its ROS component "
                      "(TROCAR_WITH_ROS; scripts/setup installs Debian's ROS packages)");
   }
   if (!topics.left.empty() || !topics.right.empty()) {
-    throw InputError(path.string() + ": --left-topic/--right-topic apply to ROS bags only");
+    throw ConfigError(path.string() + ": --left-topic/--right-topic apply to ROS bags only");
   }
   return datasets::OpenSequence(path, options);
 }

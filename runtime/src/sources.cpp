@@ -41,7 +41,7 @@ SequenceSource::SequenceSource(Opener open, const SequenceSourceOptions& options
     datasets::StereoFrame f;
     if (Next(&f)) pending_.push_back(std::move(f));
   }
-  if (pending_.empty()) throw InputError(what_ + ": no readable frame");
+  if (pending_.empty()) throw ConfigError(what_ + ": no readable frame");
   t0_ = pending_.front().stamp_s;
   replay_offset_ = -t0_;
   switch (options_.mode) {

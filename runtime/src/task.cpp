@@ -43,7 +43,7 @@ CommandedTask DeriveTask(const fs::path& sequence, int working_width, const Ster
     }
   }
   if (static_cast<int>(pts.size()) < kMinGoalPoints) {
-    throw InputError(f0.source + ": " + std::to_string(pts.size()) +
+    throw ConfigError(f0.source + ": " + std::to_string(pts.size()) +
                      " depth points in the central 20 % of the first frame, too few to place the default goal; "
                      "give the task with --task");
   }

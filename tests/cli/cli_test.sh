@@ -40,7 +40,7 @@ check modulate_unknown_key 2 'obstacles\[0\]\.raduis: unknown key' stderr -- mod
 echo '{"rcm":[0,0,0],"tip":[0,0,0.1],"desired_tip_velocity":[0,"x",0]}' >"$tmp/type.json"
 check modulate_wrong_type 2 'desired_tip_velocity\[1\]: expected a number' stderr -- modulate "$tmp/type.json"
 echo '{"rcm":[0,0,0],"tip":[0,0,0.1],"desired_tip_velocity":[0,0,0],"params":{"rho":0}}' >"$tmp/param.json"
-check modulate_bad_param 2 'reactivity_rho=0' stderr -- modulate "$tmp/param.json"
+check modulate_bad_param 2 'param.json: params: DsParams.reactivity_rho = 0: must be > 0' stderr -- modulate "$tmp/param.json"
 echo '{"rcm":[0,0,0],"tip":[0,0,0],"desired_tip_velocity":[0,0,0]}' >"$tmp/rcm.json"
 check modulate_tip_at_rcm 2 '"status":"invalid_input"' stdout -- modulate "$tmp/rcm.json"
 # trocar dtr on the Appro scene (docs/dtr.md)
@@ -77,9 +77,9 @@ if [[ -f $geb ]]; then
     --rcm 0,0,1 --axis 0,0,-1 --out "$out/bad2.tiff"
   check depthmap_rcm_occupied 2 'inside an occupied voxel' stderr -- depthmap --map "$geb" \
     --rcm 2.2,-3.08,-0.12 --axis 0,0,-1 --out "$out/bad3.tiff"
-  check depthmap_zero_axis 2 'axis must be non-zero' stderr -- depthmap --map "$geb" \
+  check depthmap_zero_axis 2 'DepthMapSpec.axis_W = \[0 0 0\]: must be finite and non-zero' stderr -- depthmap --map "$geb" \
     --rcm 0,0,1 --axis 0,0,0 --out "$out/bad4.tiff"
-  check depthmap_zero_cells 2 'n_phi=0' stderr -- depthmap --map "$geb" \
+  check depthmap_zero_cells 2 'DepthMapSpec.n_phi = 0: must be in' stderr -- depthmap --map "$geb" \
     --rcm 0,0,1 --axis 0,0,-1 --n-phi 0 --out "$out/bad5.tiff"
   if ls "$out" | grep -q bad; then echo "FAIL depthmap left output behind on bad input"; fail=1
   else echo "ok   depthmap_no_output_on_bad_input"; fi
@@ -146,7 +146,7 @@ check demo_missing_arm 2 'nope.json' stderr -- demo --arm "$tmp/nope.json" --out
 [[ ! -e $tmp/demo3 ]] && echo "ok   demo_bad_input_writes_nothing" || { echo "FAIL demo left $tmp/demo3"; fail=1; }
 # Task files: the shipped one runs; a bad one is exit 2 naming the file and the key, nothing written.
 check demo_task_file 1 'did not complete: final state' stderr -- demo --task "$data/../../datasets/tasks/bladder_pushing.yaml" --max-duration 0.6 --out "$tmp/demo4"
-printf 'goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\npush_depth_m: .nan\n' >"$tmp/bad_task.yaml"
+printf 'goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\npush_depth_m: 0.06\n' >"$tmp/bad_task.yaml"
 check demo_bad_task_file 2 'bad_task.yaml: push_depth_m: must be in' stderr -- demo --task "$tmp/bad_task.yaml" --out "$tmp/demo5"
 [[ ! -e $tmp/demo5 ]] && echo "ok   demo_bad_task_writes_nothing" || { echo "FAIL demo left $tmp/demo5"; fail=1; }
 # Run lengths out of range are refused, not ignored (shared bad-inputs: -1, NaN).
@@ -223,7 +223,7 @@ if [[ -s $tmp/rec.bag ]]; then
 fi
 for d in .nan .inf -1 0; do
   printf 'source: {kind: simulated}\nduration_s: %s\nout: %s\n' "$d" "$tmp/online/dur_out" > "$tmp/online/dur.yaml"
-  check "online_duration_$d" 2 'duration_s: .*must be in \[0.01, 86400\] s' stderr -- online --config "$tmp/online/dur.yaml"
+  check "online_duration_$d" 2 'dur.yaml: duration_s: (expected a finite number|.*must be in \[0.01, 86400\] s)' stderr -- online --config "$tmp/online/dur.yaml"
 done
 [[ ! -e $tmp/online/dur_out ]] && echo "ok   online_bad_duration_writes_nothing" || { echo "FAIL online left $tmp/online/dur_out"; fail=1; }
 printf 'source: {kind: replay}\n' > "$tmp/online/bad1.yaml"

@@ -50,7 +50,7 @@ TEST(Scheduler, StopsWhenAskedAndCountsOverruns) {
   EXPECT_EQ(runs, 5);
   EXPECT_EQ(s.stats()[0].misses, 5);
   EXPECT_GE(s.stats()[0].Percentile(0.5), 3000.0);
-  EXPECT_THROW(s.AddLoop("bad", 0.0, [](double) {}), InputError);
+  EXPECT_THROW(s.AddLoop("bad", 0.0, [](double) {}), ConfigError);
 }
 
 TEST(Scheduler, SourceDrivenLoopMissesOnlyTheInputsItLoses) {

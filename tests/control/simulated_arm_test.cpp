@@ -284,10 +284,10 @@ TEST(SimulatedRcmArm, BadConstructionIsAnInputError) {
   SimulatedRcmArmParams p = PsmParams();
   std::vector<double> q = Zero(p);
   q[2] = 1.0;  // past the insertion limit
-  EXPECT_THROW(SimulatedRcmArm(p, q, 0.0), InputError);
-  EXPECT_THROW(SimulatedRcmArm(p, std::vector<double>(2, 0.0), 0.0), InputError);
+  EXPECT_THROW(SimulatedRcmArm(p, q, 0.0), ConfigError);
+  EXPECT_THROW(SimulatedRcmArm(p, std::vector<double>(2, 0.0), 0.0), ConfigError);
   p.max_revolute_speed = 0.0;
-  EXPECT_THROW(SimulatedRcmArm(p, Zero(p), 0.0), InputError);
+  EXPECT_THROW(SimulatedRcmArm(p, Zero(p), 0.0), ConfigError);
 }
 
 }  // namespace

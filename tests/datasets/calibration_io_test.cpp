@@ -50,7 +50,7 @@ void ExpectError(const std::string& yaml, const std::string& fragment) {
   try {
     (void)ReadStereoCalibration(path);
     ADD_FAILURE() << "no error for: " << yaml;
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("bad.yaml"), std::string::npos) << e.what();
   }
@@ -81,7 +81,7 @@ TEST(CalibrationIo, ErrorsNameTheFileAndTheKey) {
               "T: baseline 4.1");
   ExpectError("K1: " + kK + "D1: " + kD + "K2: " + kK + "D2: " + kD + "R: " + kR + "T: " + kT31 + "length_unit: inch\n",
               "length_unit");
-  EXPECT_THROW((void)ReadStereoCalibration(TempDir() / "missing.yaml"), InputError);
+  EXPECT_THROW((void)ReadStereoCalibration(TempDir() / "missing.yaml"), ConfigError);
 }
 
 }  // namespace

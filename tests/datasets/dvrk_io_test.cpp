@@ -67,7 +67,7 @@ TEST(DvrkIo, ErrorsNameTheFileAndTheKey) {
     try {
       (void)ReadDvrkArmWithTool(arm, tool);
       ADD_FAILURE() << "no error, expected " << needle;
-    } catch (const InputError& e) {
+    } catch (const ConfigError& e) {
       EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
     }
   };

@@ -167,18 +167,18 @@ TEST(Sequence, MissingCalibrationEmptySequenceAndUnknownPathsAreInputErrors) {
   try {
     (void)OpenSequence(kScared);
     ADD_FAILURE() << "no error";
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("no calibration found"), std::string::npos) << e.what();
   }
   const fs::path empty = FreshDir("empty");
   fs::create_directories(empty / "left");
   fs::create_directories(empty / "right");
-  EXPECT_THROW((void)OpenSequence(empty), InputError);
-  EXPECT_THROW((void)OpenSequence(FreshDir("nothing")), InputError);
-  EXPECT_THROW((void)OpenSequence(empty / "nope.mp4"), InputError);
+  EXPECT_THROW((void)OpenSequence(empty), ConfigError);
+  EXPECT_THROW((void)OpenSequence(FreshDir("nothing")), ConfigError);
+  EXPECT_THROW((void)OpenSequence(empty / "nope.mp4"), ConfigError);
   std::ofstream(FreshDir("badjson") / "sequence.json") << "{\"format\": 3";
   EXPECT_THROW((void)OpenSequence(fs::temp_directory_path() / ("trocar_seq_" + std::to_string(::getpid())) / "badjson"),
-               InputError);
+               ConfigError);
 }
 
 }  // namespace

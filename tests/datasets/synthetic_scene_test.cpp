@@ -291,11 +291,11 @@ TEST(SyntheticScene, PsmJointKeysOutsideTheLimitsNameTheJoint) {
   try {
     sc.Validate();
     ADD_FAILURE() << "no error";
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("joint_keys[0]: insertion = 0.3"), std::string::npos) << e.what();
   }
   sc.instruments[1].psm->keys[0].q = {0, 0, 0.1};
-  EXPECT_THROW(sc.Validate(), InputError);
+  EXPECT_THROW(sc.Validate(), ConfigError);
 }
 
 TEST(SyntheticScene, InvalidScenariosNameTheField) {
@@ -304,15 +304,15 @@ TEST(SyntheticScene, InvalidScenariosNameTheField) {
   try {
     SyntheticRenderer r(s);
     ADD_FAILURE();
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("commanded_instrument 'nobody'"), std::string::npos) << e.what();
   }
   s = DefaultScenario();
   s.instruments[0].keys[1].t_s = -1.0;
-  EXPECT_THROW(SyntheticRenderer{s}, InputError);
+  EXPECT_THROW(SyntheticRenderer{s}, ConfigError);
   s = DefaultScenario();
   s.organs[0].radii_m.x() = 0.0;
-  EXPECT_THROW(SyntheticRenderer{s}, InputError);
+  EXPECT_THROW(SyntheticRenderer{s}, ConfigError);
 }
 
 }  // namespace

@@ -167,10 +167,10 @@ TEST(PclCloud, IsOrganisedAndCarriesPointsAndColour) {
 }
 
 TEST(Segmentation, BadInputIsAnInputError) {
-  EXPECT_THROW((void)Segmenter().Segment(cv::Mat(4, 4, CV_32FC3), cv::Mat(4, 5, CV_8UC3)), InputError);
+  EXPECT_THROW((void)Segmenter().Segment(cv::Mat(4, 4, CV_32FC3), cv::Mat(4, 5, CV_8UC3)), ConfigError);
   SegmentationParams p;
   p.max_radius_m = p.min_radius_m;
-  EXPECT_THROW(Segmenter{p}, InputError);
+  EXPECT_THROW(Segmenter{p}, ConfigError);
 }
 
 }  // namespace

@@ -48,12 +48,12 @@ TEST(StereoCalibration, TooFewBoardsAndBadSpecsAreNamed) {
   try {
     (void)CalibrateStereo(pairs, {9, 6, 0.025});
     ADD_FAILURE() << "two pairs accepted";
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("found in 2 pairs; at least 3"), std::string::npos) << e.what();
   }
-  EXPECT_THROW((void)CalibrateStereo(pairs, {1, 6, 0.025}), InputError);
-  EXPECT_THROW((void)CalibrateStereo(pairs, {9, 6, -1.0}), InputError);
-  EXPECT_THROW((void)CalibrateStereo(pairs, {9, 6, NAN}), InputError);
+  EXPECT_THROW((void)CalibrateStereo(pairs, {1, 6, 0.025}), ConfigError);
+  EXPECT_THROW((void)CalibrateStereo(pairs, {9, 6, -1.0}), ConfigError);
+  EXPECT_THROW((void)CalibrateStereo(pairs, {9, 6, NAN}), ConfigError);
 }
 
 }  // namespace

@@ -176,10 +176,10 @@ TEST(StereoDepthInput, WrongImageSizeForTheCalibrationIsAnInputError) {
   StereoDepth depth(s.calib);
   cv::Mat small;
   cv::resize(s.right, small, cv::Size(640, 512));
-  EXPECT_THROW((void)depth.Process(s.left, small), InputError);
+  EXPECT_THROW((void)depth.Process(s.left, small), ConfigError);
   StereoCalibration no_size = s.calib;
   no_size.width = no_size.height = 0;
-  EXPECT_THROW(StereoDepth{no_size}, InputError);
+  EXPECT_THROW(StereoDepth{no_size}, ConfigError);
 }
 
 }  // namespace

@@ -143,13 +143,13 @@ TEST(StereoMatcherOcclusion, RejectsTheBackgroundHiddenBehindAForegroundStep) {
 }
 
 TEST(StereoMatcherInput, MismatchedImagesAndBadParamsThrowInputError) {
-  EXPECT_THROW((void)StereoMatcher().Compute(cv::Mat(10, 20, CV_8U), cv::Mat(10, 21, CV_8U)), InputError);
+  EXPECT_THROW((void)StereoMatcher().Compute(cv::Mat(10, 20, CV_8U), cv::Mat(10, 21, CV_8U)), ConfigError);
   StereoMatcherParams even;
   even.block_size = 4;
-  EXPECT_THROW(StereoMatcher{even}, InputError);
+  EXPECT_THROW(StereoMatcher{even}, ConfigError);
   StereoMatcherParams wls_without_lr;
   wls_without_lr.wls = true;
-  EXPECT_THROW(StereoMatcher{wls_without_lr}, InputError);
+  EXPECT_THROW(StereoMatcher{wls_without_lr}, ConfigError);
 }
 
 }  // namespace

@@ -272,18 +272,18 @@ TEST(DsModulator, InvalidInputIsDefined) {
 TEST(DsModulator, RejectsBadParams) {
   DsParams p;
   p.reactivity_rho = 0.0;
-  EXPECT_THROW(DsModulator{p}, Error);
+  EXPECT_THROW(DsModulator{p}, ConfigError);
   p = DsParams{};
   p.barrier_rate = 1.5;
   try {
     DsModulator{p};
     FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("barrier_rate=1.5"), std::string::npos) << e.what();
+  } catch (const ConfigError& e) {  // the one configuration error: field, value, requirement
+    EXPECT_STREQ(e.what(), "DsParams.barrier_rate = 1.5: must be in (0, 1]");
   }
   p = DsParams{};
   p.escape_speed_mps = 1.0;  // above max_tip_speed_mps
-  EXPECT_THROW(DsModulator{p}, Error);
+  EXPECT_THROW(DsModulator{p}, ConfigError);
 }
 
 // Property: no heap allocation in Update after MakeOutput(), with 5 obstacles and the barrier.

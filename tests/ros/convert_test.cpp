@@ -137,13 +137,13 @@ TEST(RosConvert, CameraInfoPairGivesBackTheCalibration) {
   sensor_msgs::CameraInfo l, r;
   ToCameraInfo(RandomCalibration(&rng), "left", "right", &l, &r);
   r.width = 320;
-  EXPECT_THROW(FromCameraInfo(l, r), InputError);
+  EXPECT_THROW(FromCameraInfo(l, r), ConfigError);
   r.width = l.width;
   r.P[3] = 0.0;
   try {
     (void)FromCameraInfo(l, r);
     ADD_FAILURE() << "no baseline accepted";
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("baseline"), std::string::npos) << e.what();
   }
 }
@@ -233,7 +233,7 @@ TEST(RosBag, PairsByStampAndNamesWhatItCannotRead) {
   try {
     (void)OpenRosbagSequence(bag, wrong);
     ADD_FAILURE();
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("/nope"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("cam.bag"), std::string::npos) << e.what();
   }
@@ -246,10 +246,10 @@ TEST(RosBag, PairsByStampAndNamesWhatItCannotRead) {
   try {
     (void)OpenRosbagSequence(no_info);
     ADD_FAILURE();
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("CameraInfo"), std::string::npos) << e.what();
   }
-  EXPECT_THROW((void)OpenRosbagSequence(dir / "missing.bag"), InputError);
+  EXPECT_THROW((void)OpenRosbagSequence(dir / "missing.bag"), ConfigError);
   fs::remove_all(dir);
 }
 
@@ -315,7 +315,7 @@ TEST(RosBag, RunOutputsReadBackFromTheOutputBag) {
   try {
     (void)WriteOutputBag(dir, dir / "bad.bag");
     ADD_FAILURE();
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("fsm_transitions.csv"), std::string::npos) << e.what();
   }
   EXPECT_FALSE(fs::exists(dir / "bad.bag"));
@@ -374,7 +374,7 @@ TEST(RosConvert, TrackMarkersWithAPartMissingAreNamed) {
   EXPECT_FALSE(FromTrackMarkers(m, "instruments", &back, &problem));
   EXPECT_NE(problem.find("instruments/12"), std::string::npos) << problem;
   t.id = -1;
-  EXPECT_THROW(TrackMarkers({t}, "world", 1.0, "instruments"), InputError);
+  EXPECT_THROW(TrackMarkers({t}, "world", 1.0, "instruments"), ConfigError);
 }
 
 // The tissue map's message against OctoMap itself: a tree of 2,000 seeded random hits and misses

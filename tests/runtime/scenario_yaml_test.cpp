@@ -50,14 +50,14 @@ void ExpectError(const std::string& yaml, const std::string& fragment) {
   try {
     (void)ParseScenario(yaml, "s.yaml");
     ADD_FAILURE() << "no error for " << yaml;
-  } catch (const InputError& e) {
+  } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
   }
 }
 
 TEST(ScenarioYaml, ErrorsNameTheKey) {
   ExpectError("nme: x\n", "s.yaml: nme: unknown key");
-  ExpectError("fps: fast\n", "s.yaml: fps: expected a number, got 'fast'");
+  ExpectError("fps: fast\n", "s.yaml: fps: expected a number, got string \"fast\"");
   ExpectError("organs:\n  - {name: a, centre_m: [0, 0]}\n", "organs[0].centre_m: expected [x, y, z]");
   ExpectError("instruments:\n  - {name: t, trocar_m: [0, 0, 0.1], keys: [{t_s: 0}]}\n", "instruments[0].keys[0]: needs t_s and tip_m");
   ExpectError("instruments:\n  - {name: t, keys: []}\n", "instruments[0].trocar_m: missing");
@@ -101,7 +101,7 @@ TEST(ScenarioYaml, PsmDrivenInstruments) {
     try {
       (void)ParseScenario(text, "s.yaml", dvrk);
       ADD_FAILURE() << "no error for " << text;
-    } catch (const InputError& e) {
+    } catch (const ConfigError& e) {
       EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
     }
   };
@@ -167,14 +167,16 @@ TEST(TaskYaml, BadTasksNameTheFileTheKeyAndTheValue) {
   const std::vector<Case> cases = {
       {"goal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "t.yaml: goal_m: missing"},
       {ok + "bogus: 1\n", "t.yaml: bogus: unknown key"},
-      {ok + "push_depth_m: .nan\n", "push_depth_m: must be in [0, 0.05] m"},
+      {ok + "push_depth_m: .nan\n", "t.yaml: push_depth_m: expected a finite number, got nan"},
+      {ok + "push_depth_m: 0.06\n", "push_depth_m: must be in [0, 0.05] m"},
       {ok + "push_depth_m: -0.001\n", "push_depth_m"},
       {ok + "hold_s: 1e308\n", "hold_s: must be in [0, 600] s"},
       {ok + "appro_s: 0\n", "appro_s: must be in [0.1, 600] s"},
       {ok + "depart_s: .inf\n", "depart_s"},
       {ok + "roll_rad: 1e9\n", "roll_rad: must be within"},
       {ok + "arm: PSM2\n", "arm: must be an absolute ROS namespace"},
-      {"goal_m: [0.01, .nan, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: must be finite"},
+      {"goal_m: [0.01, .nan, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "t.yaml: goal_m[1]: expected a finite number"},
+      {"goal_m: [0.01, 0.02, 2]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: must be finite and within 1 m"},
       {"goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, 0]\nsafe_m: [0, 0, 0.05]\n", "goal_normal: must be a non-zero vector"},
       {"goal_m: [0.01, 0.02]\ngoal_normal: [0, 0, 1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: expected [x, y, z]"},
       {"goal_m: [0.01, 0.02, 0.1\n", "t.yaml: not valid YAML"},
@@ -183,7 +185,7 @@ TEST(TaskYaml, BadTasksNameTheFileTheKeyAndTheValue) {
     try {
       (void)ParseTask(c.yaml, "t.yaml");
       ADD_FAILURE() << "accepted: " << c.yaml;
-    } catch (const InputError& e) {
+    } catch (const ConfigError& e) {
       EXPECT_NE(std::string(e.what()).find(c.want), std::string::npos) << e.what() << "\nwanted: " << c.want;
     }
   }

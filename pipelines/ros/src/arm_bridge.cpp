@@ -53,7 +53,7 @@ RosArmPort::RosArmPort(const ArmBridgeParams& params) : params_(params), impl_(s
   m.model = std::make_unique<control::SimulatedRcmArm>(params.model, q0, 0.0);
   const std::string ns = params.ns;
   if (params.verb != "interpolate_cp" && params.verb != "servo_cp") {
-    throw InputError("arm bridge: verb '" + params.verb + "' is neither interpolate_cp nor servo_cp");
+    throw ConfigError("arm bridge: verb '" + params.verb + "' is neither interpolate_cp nor servo_cp");
   }
   if (params.command) m.servo = m.nh.advertise<geometry_msgs::PoseStamped>(ns + "/" + params.verb, 1);
   m.cp_sub = m.nh.subscribe<geometry_msgs::PoseStamped>(

@@ -11,12 +11,12 @@
 namespace trocar::roslink {
 
 /// Opens `out` for writing at `path` (the temporary file of the bag `named`, see
-/// datasets::TemporaryPathFor). Throws InputError naming `named` when rosbag cannot.
+/// datasets::TemporaryPathFor). Throws ConfigError naming `named` when rosbag cannot.
 inline void OpenBagForWriting(rosbag::Bag* out, const std::filesystem::path& path, const std::filesystem::path& named) {
   try {
     out->open(path.string(), rosbag::bagmode::Write);
   } catch (const std::exception& e) {
-    throw InputError(named.string() + ": cannot write (" + e.what() + ")");
+    throw ConfigError(named.string() + ": cannot write (" + e.what() + ")");
   }
 }
 

@@ -118,7 +118,7 @@ sensor_msgs::Image ToImage(const cv::Mat& m, const std::string& frame_id, double
     case CV_8UC1: im.encoding = "mono8"; break;
     case CV_16UC1: im.encoding = "mono16"; break;
     case CV_32FC1: im.encoding = "32FC1"; break;
-    default: throw InputError("ToImage: unsupported OpenCV type " + std::to_string(m.type()));
+    default: throw ConfigError("ToImage: unsupported OpenCV type " + std::to_string(m.type()));
   }
   im.height = static_cast<std::uint32_t>(m.rows);
   im.width = static_cast<std::uint32_t>(m.cols);
@@ -217,7 +217,7 @@ void ToCameraInfo(const StereoCalibration& c, const std::string& left_frame, con
 }
 
 StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sensor_msgs::CameraInfo& right) {
-  const auto fail = [](const std::string& what) { throw InputError("camera_info: " + what); };
+  const auto fail = [](const std::string& what) { throw ConfigError("camera_info: " + what); };
   if (left.width == 0 || left.height == 0) fail("left width/height are 0 (an uncalibrated camera)");
   if (left.width != right.width || left.height != right.height) {
     fail("left is " + std::to_string(left.width) + "x" + std::to_string(left.height) + ", right " +
@@ -269,7 +269,7 @@ visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::Instrume
   clear.action = visualization_msgs::Marker::DELETEALL;
   out.markers.push_back(clear);
   for (const mapping::InstrumentTrack& t : tracks) {
-    if (t.id < 0) throw InputError("instrument markers: track id " + std::to_string(t.id) + " is negative");
+    if (t.id < 0) throw ConfigError("instrument markers: track id " + std::to_string(t.id) + " is negative");
     const Vec3 d = t.tip_W - t.rcm_W;
     const double len = d.norm();
     visualization_msgs::Marker m;

@@ -32,7 +32,7 @@ sensor_msgs::JointState ToJointState(const control::JointState& q, const std::ve
 bool FromJointState(const sensor_msgs::JointState& m, control::JointState* q, std::string* problem);
 
 /// An image message of a CV_8UC3 (bgr8), CV_8UC1 (mono8), CV_16UC1 (mono16) or CV_32FC1 (32FC1)
-/// matrix. Throws trocar::InputError for another type.
+/// matrix. Throws trocar::ConfigError for another type.
 sensor_msgs::Image ToImage(const cv::Mat& m, const std::string& frame_id, double stamp_s);
 /// The image as 8-bit BGR (bgr8, rgb8, bgra8, rgba8, mono8; bayer is not decoded), or empty with
 /// `problem` naming the encoding or the size mismatch.
@@ -50,7 +50,7 @@ void ToCameraInfo(const StereoCalibration& c, const std::string& left_frame, con
                   sensor_msgs::CameraInfo* left, sensor_msgs::CameraInfo* right);
 /// The stereo calibration back from a CameraInfo pair: intrinsics from K and D, extrinsics from
 /// the rectification (x_right = R_r^T R_l x_left + R_r^T T', T' = (P_r[0,3] / P_r[0,0],
-/// P_r[1,3] / P_r[1,1], 0)). Throws trocar::InputError naming the field for an empty or
+/// P_r[1,3] / P_r[1,1], 0)). Throws trocar::ConfigError naming the field for an empty or
 /// inconsistent pair (sizes differ, no baseline, a distortion count OpenCV does not take).
 StereoCalibration FromCameraInfo(const sensor_msgs::CameraInfo& left, const sensor_msgs::CameraInfo& right);
 

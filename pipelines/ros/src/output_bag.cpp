@@ -1,7 +1,6 @@
 #include "output_bag.hpp"
 
 #include <geometry_msgs/PoseStamped.h>
-#include <nlohmann/json.hpp>
 #include <rosbag/bag.h>
 #include <std_msgs/String.h>
 
@@ -17,6 +16,7 @@
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
+#include "trocar/datasets/key_reader.hpp"
 
 namespace trocar::roslink {
 namespace {
@@ -52,7 +52,7 @@ std::vector<std::vector<std::string>> ReadCsv(const fs::path& p, std::size_t min
     if (line.empty()) continue;
     rows.push_back(SplitCsv(line));
     if (rows.back().size() < min_columns) {
-      throw InputError(p.string() + ": line " + std::to_string(n) + " has " + std::to_string(rows.back().size()) +
+      throw ConfigError(p.string() + ": line " + std::to_string(n) + " has " + std::to_string(rows.back().size()) +
                        " columns, expected " + std::to_string(min_columns));
     }
   }
@@ -66,14 +66,9 @@ double Num(const std::string& s, const fs::path& p) {
     if (k == s.size()) return v;
   } catch (const std::exception&) {
   }
-  throw InputError(p.string() + ": '" + s + "' is not a number");
+  throw ConfigError(p.string() + ": '" + s + "' is not a number");
 }
 
-Vec3 V(const nlohmann::json& j, const char* key, const fs::path& p) {
-  const auto it = j.find(key);
-  if (it == j.end() || !it->is_array() || it->size() != 3) throw InputError(p.string() + ": " + key + ": expected [x, y, z]");
-  return {(*it)[0].get<double>(), (*it)[1].get<double>(), (*it)[2].get<double>()};
-}
 
 }  // namespace
 
@@ -92,30 +87,25 @@ OutputBagCounts WriteOutputBag(const fs::path& run_dir, const fs::path& bag, dou
     std::sort(frames.begin(), frames.end());
     for (const fs::path& d : frames) {
       const fs::path fj = d / "frame.json";
-      nlohmann::json j;
-      try {
-        std::ifstream f(fj);
-        j = nlohmann::json::parse(f);
-      } catch (const std::exception& e) {
-        throw InputError(fj.string() + ": " + e.what());
-      }
-      if (!j.contains("stamp_s") || !j["stamp_s"].is_number()) throw InputError(fj.string() + ": stamp_s: expected a number");
-      const double t = t0_s + j["stamp_s"].get<double>();
+      const datasets::InputDocument doc = datasets::LoadJsonInput(fj);
+      const datasets::KeyNode j(doc);
+      const double t = t0_s + j["stamp_s"].Number();
       ++n.frames;
       for (const char* name : {"depth.tiff", "rcm_depth_map.tiff"}) {
         if (!fs::exists(d / name)) continue;
         const cv::Mat m = cv::imread((d / name).string(), cv::IMREAD_UNCHANGED);
-        if (m.empty() || m.type() != CV_32FC1) throw InputError((d / name).string() + ": not a float TIFF");
+        if (m.empty() || m.type() != CV_32FC1) throw ConfigError((d / name).string() + ": not a float TIFF");
         const bool depth = std::string(name) == "depth.tiff";
         out.write(depth ? "/trocar/depth" : "/trocar/rcm_depth_map", ros::Time(t),
                   ToImage(m, depth ? "endoscope_left" : "rcm", t));
         if (depth) ++n.depth;
       }
       std::vector<Capsule> caps;
-      if (j.contains("tracks")) {
-        for (const auto& tr : j["tracks"]) {
-          if (!tr.contains("radius_m") || !tr["radius_m"].is_number()) throw InputError(fj.string() + ": tracks[].radius_m: expected a number");
-          caps.push_back({{V(tr, "rcm_W", fj), V(tr, "tip_W", fj)}, tr["radius_m"].get<double>()});
+      if (j.Has("tracks")) {
+        const datasets::KeyNode tracks = j["tracks"];
+        for (std::size_t i = 0; i < tracks.Size(); ++i) {
+          const datasets::KeyNode tr = tracks.At(i);
+          caps.push_back({{tr["rcm_W"].Vector3(), tr["tip_W"].Vector3()}, tr["radius_m"].Number()});
         }
       }
       out.write("/trocar/instruments", ros::Time(t), CapsuleMarkers(caps, "world", t, "instruments"));

@@ -23,7 +23,7 @@ struct OutputBagCounts {
 ///   /trocar/paths           visualization_msgs/MarkerArray, both paths as line strips (once, at the end)
 ///   /trocar/fsm_state       std_msgs/String "FROM -> TO: reason" per transition (fsm_transitions.csv)
 /// Files a run did not write are left out. Written to a temporary file and renamed. Throws
-/// trocar::InputError naming the file for a malformed one.
+/// trocar::ConfigError naming the file for a malformed one.
 OutputBagCounts WriteOutputBag(const std::filesystem::path& run_dir, const std::filesystem::path& bag, double t0_s = 1.0);
 
 }  // namespace trocar::roslink

@@ -62,7 +62,7 @@ int main(int argc, char** argv) {
     pn.param<std::string>("ns", ap.ns, ap.ns);
     pn.param<std::string>("record", record, record);
     pn.param("working_width", width, width);
-    if (width < 64) throw trocar::InputError("~working_width=" + std::to_string(width) + " must be >= 64 px");
+    if (width < 64) throw trocar::ConfigError("~working_width=" + std::to_string(width) + " must be >= 64 px");
     const Vec3 none = Vec3::Constant(NAN);
     const Vec3 trocar_W = rl::VecParam(pn, "trocar", rl::ScenarioTrocar());
     const Vec3 goal_W = rl::VecParam(pn, "goal", rl::ScenarioGoal());
@@ -126,7 +126,7 @@ int main(int argc, char** argv) {
     if (!record.empty()) {
       const std::filesystem::path p(record);
       if (p.has_parent_path() && !std::filesystem::is_directory(p.parent_path())) {
-        throw trocar::InputError("~record: " + record + ": its folder does not exist");
+        throw trocar::ConfigError("~record: " + record + ": its folder does not exist");
       }
       bag_tmp = trocar::datasets::TemporaryPathFor(p);
       bag.emplace();

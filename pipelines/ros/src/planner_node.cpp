@@ -91,11 +91,11 @@ int main(int argc, char** argv) {
     pn.param("timeout", p.timeout_s, p.timeout_s);
     pn.param("wait", wait, wait);
     pn.param("max_duration", max_duration, max_duration);
-    if (!(p.timeout_s > 0.0)) throw trocar::InputError("~timeout must be > 0");
+    if (!(p.timeout_s > 0.0)) throw trocar::ConfigError("~timeout must be > 0");
     if (world_mode != "topics" && world_mode != "in_process") {
-      throw trocar::InputError("~world: '" + world_mode + "' is neither topics nor in_process");
+      throw trocar::ConfigError("~world: '" + world_mode + "' is neither topics nor in_process");
     }
-    if (action && !task_file.empty()) throw trocar::InputError("~task: a serving node (~action) takes its tasks as goals");
+    if (action && !task_file.empty()) throw trocar::ConfigError("~task: a serving node (~action) takes its tasks as goals");
     // The arm's model (limits, base frame): the built-in scenario's PSM, as trocar_sim_psm_node
     // and a dVRK console set up for it use.
     const trocar::Vec3 none = trocar::Vec3::Constant(NAN);

@@ -13,7 +13,7 @@ namespace trocar::roslink {
 /// base at the trocar turned towards the goal, its tip first at `tip0_W`. For the nodes, which
 /// are C++17 (ROS 1) and so cannot include the closed loop's C++20 headers. A non-finite vector
 /// takes the built-in scenario's value (its commanded instrument's trocar and first tip, its
-/// task goal). Throws InputError naming `who`.
+/// task goal). Throws ConfigError naming `who`.
 std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, const std::string& tool_file,
                                                   Vec3 trocar_W, Vec3 goal_W, Vec3 tip0_W, double latency_s,
                                                   const std::string& who);
@@ -46,7 +46,7 @@ struct PlannerRunSummary {
 PlannerRunSummary RunPlannerLoop(control::ArmPort* arm, const std::string& out_dir, double max_duration_s,
                                  const std::string& task_file = "", const TaskRunCallbacks& callbacks = {});
 
-/// The arm namespace a task file names (its `arm`); throws InputError naming the file and key.
+/// The arm namespace a task file names (its `arm`); throws ConfigError naming the file and key.
 std::string TaskArm(const std::string& task_file);
 
 /// The built-in scenario's commanded trocar, task goal and left-camera pose (W).

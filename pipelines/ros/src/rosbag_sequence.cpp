@@ -45,7 +45,7 @@ struct Image {
 class RosbagSequence final : public datasets::StereoSequence {
  public:
   RosbagSequence(const fs::path& path, const RosbagOptions& o) : path_(path), o_(o) {
-    const auto fail = [&](const std::string& what) { throw InputError(path.string() + ": " + what); };
+    const auto fail = [&](const std::string& what) { throw ConfigError(path.string() + ": " + what); };
     std::error_code ec;
     if (!fs::is_regular_file(path, ec)) fail("no such bag file");
     try {
@@ -118,7 +118,7 @@ class RosbagSequence final : public datasets::StereoSequence {
       if (!l || !r) fail("CameraInfo topics " + li + " and " + ri + " hold no message");
       try {
         calib_ = FromCameraInfo(*l, *r);
-      } catch (const InputError& e) {
+      } catch (const ConfigError& e) {
         fail(std::string(e.what()) + " (topics " + li + ", " + ri + ")");
       }
     }

@@ -30,7 +30,7 @@ struct RosbagOptions {
 /// several do (trocar rectifies itself); the CameraInfo topics beside them (same namespace). Each
 /// left image is one frame: kFrame when a right image pairs with it (stamps within the
 /// tolerance), kSkipped naming its stamp otherwise. Stamps are seconds from the first left image's
-/// header stamp (the bag time where headers carry none). Throws trocar::InputError naming the bag
+/// header stamp (the bag time where headers carry none). Throws trocar::ConfigError naming the bag
 /// and the topic for an unreadable bag, missing or ambiguous topics, or no calibration.
 std::unique_ptr<datasets::StereoSequence> OpenRosbagSequence(const std::filesystem::path& bag,
                                                              const RosbagOptions& options = {});

@@ -44,7 +44,7 @@ int main(int argc, char** argv) {
     pn.param<std::string>("ns", ap.ns, ap.ns);
     pn.param<std::string>("out", out, out);
     pn.param("width", width, width);
-    if (width < 64) throw trocar::InputError("~width=" + std::to_string(width) + " must be >= 64 px");
+    if (width < 64) throw trocar::ConfigError("~width=" + std::to_string(width) + " must be >= 64 px");
     rl::SimEndoscopeModel camera(width);
     const trocar::Vec3 none = trocar::Vec3::Constant(NAN);
     ap.model = rl::MakePsm(rl::DefaultArmFile(), rl::DefaultToolFile(), none, none, none, 0.02, "trocar_sim_endoscope")

@@ -40,7 +40,7 @@ int main(int argc, char** argv) {
     double latency = 0.02, rate = 100.0;
     pn.param("latency", latency, latency);
     pn.param("rate", rate, rate);
-    if (!(rate > 0.0) || !(latency >= 0.0)) throw trocar::InputError("~rate must be > 0 and ~latency >= 0");
+    if (!(rate > 0.0) || !(latency >= 0.0)) throw trocar::ConfigError("~rate must be > 0 and ~latency >= 0");
     auto arm = trocar::roslink::MakePsm(arm_file, tool_file, VecParam(pn, "trocar", none), VecParam(pn, "goal", none),
                                         VecParam(pn, "tip0", none), latency, "trocar_sim_psm");
     const trocar::Pose3 T_base_W = arm->params().T_W_base.inverse();
@@ -78,7 +78,7 @@ int main(int argc, char** argv) {
     bool homed = true;
     pn.param<std::string>("state", state, state);
     pn.param("homed", homed, homed);
-    if (state != "ENABLED" && state != "DISABLED") throw trocar::InputError("~state: '" + state + "' is neither ENABLED nor DISABLED");
+    if (state != "ENABLED" && state != "DISABLED") throw trocar::ConfigError("~state: '" + state + "' is neither ENABLED nor DISABLED");
     arm->SetOperatingState(state == "ENABLED" ? trocar::control::OperatingState::kEnabled
                                               : trocar::control::OperatingState::kDisabled, homed);
     crtk_msgs::operating_state st;

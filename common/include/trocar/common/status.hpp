@@ -26,11 +26,17 @@ class Error : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-/// Bad input data: a missing, unreadable or malformed file, or a bad key or value in it. The
-/// message names the file and the key or value; the trocar command maps it to exit code 2.
-class InputError : public Error {
+/// The one error for bad configuration or input: a library's Params field out of its range, a
+/// missing, unreadable or malformed file, or a bad key or value in it. The message names the field
+/// or the file and key path, and the value ("DsParams.reactivity_rho = -1: must be > 0 and finite",
+/// "scene.json: obstacles[1].radius: expected a number, got string"). The trocar command maps it to
+/// exit code 2 in one place (pipelines/src/main.cpp); any other Error is a failure (exit 1).
+class ConfigError : public Error {
  public:
-  using Error::Error;
+  explicit ConfigError(const std::string& message) : Error(message) {}
+  /// "field = value: requirement".
+  ConfigError(std::string_view field, std::string_view value, std::string_view requirement)
+      : Error(std::string(field) + " = " + std::string(value) + ": " + std::string(requirement)) {}
 };
 
 }  // namespace trocar

@@ -87,7 +87,7 @@ struct SimulatedRcmArmParams {
 /// every verb takes it briefly); allocation-free after construction.
 class SimulatedRcmArm final : public ArmPort {
  public:
-  /// Throws trocar::InputError for a chain with fewer joints than the positioning ones, more than
+  /// Throws trocar::ConfigError for a chain with fewer joints than the positioning ones, more than
   /// kMaxArmJoints, or non-positive limits.
   SimulatedRcmArm(const SimulatedRcmArmParams& params, const std::vector<double>& q0, double t0_s);
 

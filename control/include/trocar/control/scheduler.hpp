@@ -83,7 +83,7 @@ class Scheduler {
  public:
   using Body = std::function<void(double t_s)>;
 
-  /// Adds a loop; returns its index. Throws trocar::InputError for a non-positive period.
+  /// Adds a loop; returns its index. Throws trocar::ConfigError for a non-positive period.
   int AddLoop(std::string name, double period_s, Body body, const LoopOptions& options = {});
 
   /// Runs until `duration_s` or until stop() returns true (checked after every release in

@@ -78,7 +78,7 @@ struct TrajectorySample {
 /// ends in a status and, through the FSM, in a defined state.
 class TaskController {
  public:
-  /// Throws trocar::InputError naming the parameter for an invalid one.
+  /// Throws trocar::ConfigError naming the parameter for an invalid one.
   TaskController(const TaskControllerParams& params, ArmPort* arm, const WorldMailbox* world);
 
   /// Requests the start of the task (Idle → Appro at the next StepGlobal).

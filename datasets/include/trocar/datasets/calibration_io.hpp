@@ -14,7 +14,7 @@ namespace trocar::datasets {
 /// `length_unit` says "m"; they are returned in metres. The image size is read from
 /// `image_width`/`image_height` or from SCARED's `image_size` ([rows, cols]); when the file has
 /// none, width and height are 0 and the caller takes them from the images. Every error is a
-/// trocar::InputError naming the file and the key: missing key, wrong shape, a camera matrix that
+/// trocar::ConfigError naming the file and the key: missing key, wrong shape, a camera matrix that
 /// is not one, an R that is not a rotation, a baseline outside [0.1 mm, 1 m].
 StereoCalibration ReadStereoCalibration(const std::filesystem::path& path);
 

@@ -12,7 +12,7 @@ namespace trocar::datasets {
 
 /// The arm's joints (e.g. kinematic_PSM.json: yaw, pitch, insertion about the RCM), then the
 /// tool's (e.g. tool_LARGE_NEEDLE_DRIVER_400006.json: roll, wrist pitch, wrist yaw), then the
-/// tool's tooltip_offset. Throws trocar::InputError naming the file and the key.
+/// tool's tooltip_offset. Throws trocar::ConfigError naming the file and the key.
 [[nodiscard]] DhChain ReadDvrkArmWithTool(const std::filesystem::path& arm_json,
                                           const std::filesystem::path& tool_json);
 

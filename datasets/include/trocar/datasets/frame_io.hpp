@@ -4,11 +4,11 @@
 
 #include <filesystem>
 
-/// Image and cloud files of stereo frames. Every read error is a trocar::InputError naming the
+/// Image and cloud files of stereo frames. Every read error is a trocar::ConfigError naming the
 /// file; every write is atomic (temporary file, then rename).
 namespace trocar::datasets {
 
-/// Reads an 8-bit image as 3-channel BGR (grey and RGBA files are converted). Throws InputError
+/// Reads an 8-bit image as 3-channel BGR (grey and RGBA files are converted). Throws ConfigError
 /// naming the file when it is missing, truncated or not an image.
 cv::Mat ReadColourImage(const std::filesystem::path& path);
 

@@ -73,14 +73,14 @@ struct OpenOptions {
 ///  - a directory with `left/` and `right/` folders of images (sorted by name, paired by order);
 ///  - a video file (.mp4, .avi, .mkv, .mov): a stacked (SCARED `data/rgb.mp4`) or side-by-side
 ///    stereo video.
-/// Throws trocar::InputError naming the path for a missing calibration, an empty sequence, or a
+/// Throws trocar::ConfigError naming the path for a missing calibration, an empty sequence, or a
 /// path that is none of these.
 std::unique_ptr<StereoSequence> OpenSequence(const std::filesystem::path& path, const OpenOptions& options = {});
 
 /// A live stereo camera: `device` is a camera index ("0") or anything cv::VideoCapture opens (a
 /// stream URL, a GStreamer pipeline), its frames packed as options.layout says; options.calibration
 /// is required. Frames are stamped on the steady clock from the first; size() is nullopt. Throws
-/// trocar::InputError naming the device when it cannot be opened.
+/// trocar::ConfigError naming the device when it cannot be opened.
 std::unique_ptr<StereoSequence> OpenStereoCamera(const std::string& device, const OpenOptions& options);
 
 /// Writes trocar's recorded format: frames under `dir/frames/`, the calibration, and

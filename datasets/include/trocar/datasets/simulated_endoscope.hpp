@@ -14,11 +14,11 @@
 namespace trocar::datasets {
 
 /// The index of the scenario's commanded instrument (task.commanded_instrument). Throws
-/// InputError naming `who` when it names none.
+/// ConfigError naming `who` when it names none.
 std::size_t CommandedIndex(const Scenario& sc, const std::string& who);
 
 /// The scenario as a closed loop renders it: the endoscope at `width` px (its height scaled), the
-/// task's goal overridden by `goal_W` if given; validated (throws InputError naming the field).
+/// task's goal overridden by `goal_W` if given; validated (throws ConfigError naming the field).
 Scenario RenderedScenario(Scenario sc, int width, const std::optional<Vec3>& goal_W = std::nullopt);
 
 /// What the simulator knows of one rendered instant (W).
@@ -36,7 +36,7 @@ struct EndoscopeTruth {
 /// size set).
 class SimulatedEndoscope {
  public:
-  /// Throws InputError when the scenario's commanded instrument names no instrument.
+  /// Throws ConfigError when the scenario's commanded instrument names no instrument.
   explicit SimulatedEndoscope(const Scenario& sc);
   struct Shot {
     StereoFrame frame;

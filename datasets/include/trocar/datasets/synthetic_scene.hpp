@@ -112,7 +112,7 @@ struct Scenario {
   EndoscopeSpec endoscope;
   TaskSpec task;
 
-  /// Throws trocar::InputError naming the field for an inconsistent scenario.
+  /// Throws trocar::ConfigError naming the field for an inconsistent scenario.
   void Validate() const;
 };
 
@@ -123,7 +123,7 @@ struct Scenario {
 [[nodiscard]] Scenario DefaultScenario();
 
 /// T_W_C of the endoscope's left camera (looking from position_W at look_at_W, image up along
-/// up_W). Throws trocar::InputError when up_W is parallel to the viewing direction.
+/// up_W). Throws trocar::ConfigError when up_W is parallel to the viewing direction.
 [[nodiscard]] Pose3 EndoscopePose(const EndoscopeSpec& endoscope);
 
 /// The pose of every instrument at time t from its scripted keys (frame W). A straight

@@ -9,6 +9,11 @@
 namespace trocar::mapping {
 
 /// The grid of an RCM spherical depth map (DESIGN.md, "RCM spherical depth map"). Directions are
+/// Grid bounds of a depth map (a 1°/720-column map is 180 × 720 = 129,600 cells; these bounds only
+/// keep a typo from allocating gigabytes).
+inline constexpr int kMaxDepthMapSide = 65536;
+inline constexpr long long kMaxDepthMapCells = 16777216;
+
 /// u(θ, φ) = R · [sinθ cosφ, sinθ sinφ, cosθ] in the RCM frame R of the trocar, with cell centres
 /// θ_i = (i + ½) θ_max / n_theta and φ_j = (j + ½) 2π / n_phi.
 struct DepthMapSpec {
@@ -20,7 +25,7 @@ struct DepthMapSpec {
   double r_tool_m = 0.0;                ///< Instrument radius: the cylinder swept along each ray.
   double r_max_m = 0.3;                 ///< Depth reported where the ray is free up to it.
 
-  /// Throws trocar::Error naming the first bad field and its value.
+  /// Throws trocar::ConfigError naming the first bad field and its value.
   void Validate() const;
 };
 

@@ -5,6 +5,7 @@
 #include <memory>
 #include <optional>
 #include <span>
+#include <string_view>
 #include <vector>
 
 #include "trocar/common/types.hpp"
@@ -107,9 +108,10 @@ class TissueMap {
                                                    double max_range_m) const;
 
   /// OctoMap's own formats: binary `.bt` (maximum-likelihood occupancy) and full `.ot`.
-  /// Read throws trocar::Error when the stream does not hold a readable OcTree.
-  static TissueMap ReadBinary(std::istream& in);
-  static TissueMap ReadFull(std::istream& in);
+  /// Read throws trocar::ConfigError "<source>: not a readable ..." when the stream does not hold a
+  /// readable OcTree (`source` names it: a file's path).
+  static TissueMap ReadBinary(std::istream& in, std::string_view source = "stream");
+  static TissueMap ReadFull(std::istream& in, std::string_view source = "stream");
   /// Reads a full `.ot` into a map with `params` (the file holds the log-odds and the resolution,
   /// not the sensor model): how a resumed run gets back the map it saved. Throws trocar::Error
   /// when the stream is unreadable or its resolution is not params.resolution_m.

@@ -14,7 +14,7 @@ namespace trocar::perception {
 
 /// The organised PCL cloud (XYZRGB, frame C, metres, NaN where unknown) of a depth frame's
 /// `points_C` (CV_32FC3) and `colour` (CV_8UC3 BGR): width × height as the images. Throws
-/// trocar::InputError for mismatched inputs.
+/// trocar::ConfigError for mismatched inputs.
 void ToPclCloud(const cv::Mat& points_C, const cv::Mat& colour, pcl::PointCloud<pcl::PointXYZRGB>* cloud);
 
 }  // namespace trocar::perception

@@ -26,7 +26,7 @@ struct StereoCalibrationResult {
 /// Calibrates a stereo pair from views of a chessboard (BGR or grey, all of one size): corners
 /// found (adaptive threshold, normalised) and refined to sub-pixel in both views of each pair,
 /// each camera calibrated alone, then the pair with those intrinsics as the initial guess.
-/// Throws InputError naming what is wrong: the board found in fewer than 3 pairs, views of
+/// Throws ConfigError naming what is wrong: the board found in fewer than 3 pairs, views of
 /// another size than the first, a bad board spec.
 StereoCalibrationResult CalibrateStereo(const std::vector<std::pair<cv::Mat, cv::Mat>>& pairs, const ChessboardSpec& board);
 

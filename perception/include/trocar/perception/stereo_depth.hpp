@@ -87,10 +87,10 @@ struct SelfCheckResult {
 /// match, and triangulate back into the unrectified left camera frame C.
 class StereoDepth {
  public:
-  /// Throws trocar::InputError for an invalid calibration or params.
+  /// Throws trocar::ConfigError for an invalid calibration or params.
   StereoDepth(const StereoCalibration& calib, const StereoDepthParams& params = {});
 
-  /// Processes one full-resolution pair (8-bit BGR or grey). Throws trocar::InputError when an
+  /// Processes one full-resolution pair (8-bit BGR or grey). Throws trocar::ConfigError when an
   /// image's size differs from the calibration's.
   [[nodiscard]] DepthFrame Process(const cv::Mat& left, const cv::Mat& right);
 

@@ -57,7 +57,7 @@ struct StereoMatcherParams {
 
 /// Computes the left disparity of a rectified pair (8-bit grey or BGR, same size) as CV_32F in
 /// pixels, NaN where unknown. Pixels outside the left image's content (black rectification
-/// borders) are unknown. Throws trocar::InputError for mismatched images or invalid params.
+/// borders) are unknown. Throws trocar::ConfigError for mismatched images or invalid params.
 class StereoMatcher {
  public:
   explicit StereoMatcher(const StereoMatcherParams& params = {});

@@ -33,15 +33,15 @@ struct VerticalCorrection {
 /// the point (B/d)·(u − cx, v − cy, f) in the rectified left frame, R_C_rect() maps it to C.
 class StereoRectifier {
  public:
-  /// Throws trocar::InputError when the calibration has no image size or is degenerate.
+  /// Throws trocar::ConfigError when the calibration has no image size or is degenerate.
   StereoRectifier(const StereoCalibration& calib, const RectifierParams& params = {});
 
   /// Area-averages each full-resolution image to the working resolution and rectifies it.
-  /// Throws trocar::InputError when an image's size differs from the calibration's.
+  /// Throws trocar::ConfigError when an image's size differs from the calibration's.
   void Rectify(const cv::Mat& left, const cv::Mat& right, cv::Mat* left_rect, cv::Mat* right_rect) const;
   /// A source image area-averaged to the working resolution (unrectified; the left one is the
   /// output's colour and pixel grid). `which` names it in the error when its size differs from
-  /// the calibration's (trocar::InputError).
+  /// the calibration's (trocar::ConfigError).
   void ToWorking(const cv::Mat& image, const char* which, cv::Mat* working) const;
   /// Rectifies working-resolution images (already resized).
   void RectifyWorking(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,

@@ -48,6 +48,10 @@ struct DsParams {
   double min_lever_m = 0.001;
   /// Obstacle capacity reserved by MakeOutput(); more obstacles in one step is kInvalidInput.
   std::size_t max_obstacles = 16;
+
+  /// Throws trocar::ConfigError naming the first field out of range and its value (the modulator's
+  /// constructor calls it).
+  void Validate() const;
 };
 
 /// An obstacle of the DS layer: a capsule and how its points move.
@@ -135,7 +139,7 @@ struct DsOutput {
 /// velocity then). Never NaN, never throws, no allocation. Not thread-safe: one instance per thread.
 class DsModulator {
  public:
-  /// Validates the parameters (throws trocar::Error naming the bad one).
+  /// Validates the parameters (throws trocar::ConfigError naming the bad one and its value).
   explicit DsModulator(const DsParams& params);
 
   /// An output with room for params().max_obstacles reports.

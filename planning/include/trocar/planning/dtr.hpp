@@ -68,6 +68,10 @@ struct DtrParams {
   double emergency_horizon_s = 0.3;   ///< A predicted collision sooner than this: kEmergency.
   std::size_t max_cps = 64;           ///< Capacity reserved at construction.
   std::size_t max_obstacles = 16;     ///< Capacity reserved at construction.
+
+  /// Throws trocar::ConfigError naming the first field out of range and its value (the planner's
+  /// constructor calls it).
+  void Validate() const;
 };
 
 /// An obstacle of the global planner: a capsule and the velocities of its end points.

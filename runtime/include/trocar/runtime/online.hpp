@@ -36,7 +36,7 @@ struct OnlineConfig {
   std::filesystem::path out;          ///< Output folder
 };
 
-/// Reads the configuration; relative paths in it are taken from its folder. Throws InputError
+/// Reads the configuration; relative paths in it are taken from its folder. Throws ConfigError
 /// naming the file and the key.
 OnlineConfig LoadOnlineConfig(const std::filesystem::path& file);
 

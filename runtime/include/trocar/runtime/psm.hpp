@@ -16,7 +16,7 @@ std::filesystem::path DefaultToolFile();
 
 /// The simulated dVRK PSM of the commanded tool: its base at the trocar, turned so that the shaft
 /// at zero yaw and pitch points at the goal (the set-up joints place it so in the operating room),
-/// its tip first at `tip0_W`. Throws InputError naming `who` when that tip is outside the
+/// its tip first at `tip0_W`. Throws ConfigError naming `who` when that tip is outside the
 /// workspace.
 std::unique_ptr<control::SimulatedRcmArm> MakeSimulatedPsm(const std::filesystem::path& arm_file,
                                                            const std::filesystem::path& tool_file,

@@ -10,7 +10,7 @@
 namespace trocar::runtime {
 
 /// Reads a scenario; keys left out take the defaults of the datasets::Scenario structs.
-/// Throws trocar::InputError naming the file and the key.
+/// Throws trocar::ConfigError naming the file and the key.
 datasets::Scenario LoadScenario(const std::filesystem::path& path);
 /// Parses YAML text (for tests and the built-in scenario); `source` names it in errors.
 /// Relative file names in it (a PSM's arm and tool files) are taken from `base_dir`.

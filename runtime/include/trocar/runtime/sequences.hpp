@@ -25,7 +25,7 @@ void RegisterSequenceOpener(const std::string& extension, SequenceOpener opener)
 bool HaveSequenceOpener(const std::string& extension);
 
 /// Opens `path` with the opener registered for its extension, else datasets::OpenSequence.
-/// Throws trocar::InputError naming the path (a `.bag` without the ROS component among them;
+/// Throws trocar::ConfigError naming the path (a `.bag` without the ROS component among them;
 /// topics given for anything but a bag).
 std::unique_ptr<datasets::StereoSequence> OpenAnySequence(const std::filesystem::path& path,
                                                           const datasets::OpenOptions& options,

@@ -61,7 +61,7 @@ struct SequenceSourceOptions {
 class SequenceSource final : public FrameSource {
  public:
   using Opener = std::function<std::unique_ptr<datasets::StereoSequence>()>;
-  /// `what` names the sequence in errors. Throws InputError when no frame is readable.
+  /// `what` names the sequence in errors. Throws ConfigError when no frame is readable.
   SequenceSource(Opener open, const SequenceSourceOptions& options, std::string what);
   [[nodiscard]] const datasets::StereoFrame& first_frame() const { return pending_.front(); }
   void SetTask(const CommandedTask& task);

@@ -31,14 +31,14 @@ struct CommandedTask {
 /// The task of a scenario's commanded instrument. The tool starts at the recorded commanded
 /// instrument's tip in `f0` where that frame has it (a `trocar sim render` recording), else 4 cm
 /// inside its trocar towards the goal (a simulated run sets it to the scripted tip at t = 0).
-/// Throws InputError naming `source` when the task names no instrument.
+/// Throws ConfigError naming `source` when the task names no instrument.
 CommandedTask TaskFromScenario(const datasets::Scenario& sc, const std::string& source,
                                const datasets::StereoFrame* f0 = nullptr);
 
 /// The task of a sequence: `task_file` (a scenario YAML) if given, else the sequence's own
 /// scenario.yaml (a `trocar sim render` recording), else derived from its first frame `f0`
 /// (docs/control.md). A task file (scenario_yaml.hpp) as `task_file` replaces the task of the
-/// set-up found the same way. Throws InputError naming the file or the frame.
+/// set-up found the same way. Throws ConfigError naming the file or the frame.
 CommandedTask TaskForSequence(const std::filesystem::path& task_file, const std::filesystem::path& sequence,
                               int working_width, const StereoCalibration& calib, const datasets::StereoFrame& f0);
 
