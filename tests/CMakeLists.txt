@@ -48,12 +48,12 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::common trocar::control trocar::datasets trocar_test_support)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
-            datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp
+            datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp datasets/scenario_generator_test.cpp
     LIBS trocar::common trocar::datasets opencv_imgcodecs opencv_videoio nlohmann_json::nlohmann_json)
 
   # The runtime: its input parsers (scenario YAML) and the closed loop of `trocar demo`.
   trocar_add_unit_test(runtime_tests
-    SOURCES runtime/scenario_yaml_test.cpp runtime/closed_loop_test.cpp
+    SOURCES runtime/scenario_yaml_test.cpp runtime/closed_loop_test.cpp runtime/motion_quality_test.cpp
     LIBS trocar::common trocar::runtime trocar::control trocar::datasets)
   # scripts/check-deps rejects its broken fixture (the real tree is checked by scripts/test).
   add_test(NAME deps.check_rejects_fixture

@@ -301,6 +301,7 @@ void TaskController::StepGlobal(double t_s) noexcept {
   in.contact_depth_m = (params_.goal_W - measured).dot(normal_W_);
   in.push_depth_m = params_.push_depth_m;
   in.arm_fault = fault;
+  in.goal_distance_m = (measured - goal).norm();
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();

@@ -33,6 +33,8 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
   TROCAR_PARAM_UNLESS(positive(p.over_push_m), "TaskFsmParams.over_push_m", p.over_push_m, "must be > 0");
   TROCAR_PARAM_UNLESS(nonneg(p.hold_s), "TaskFsmParams.hold_s", p.hold_s, "must be >= 0");
   TROCAR_PARAM_UNLESS(positive(p.start_wait_s), "TaskFsmParams.start_wait_s", p.start_wait_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.stall_s), "TaskFsmParams.stall_s", p.stall_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(positive(p.progress_m), "TaskFsmParams.progress_m", p.progress_m, "must be > 0");
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
@@ -46,10 +48,13 @@ void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept 
     tr.reason[n] = '\0';
   }
   ++count_;
+  if (to != state_) replanned_ = false;
   state_ = to;
   entered_s_ = t_s;
   no_solution_since_s_ = -1.0;
   ds_emergency_since_s_ = -1.0;
+  best_distance_m_ = INFINITY;
+  progress_at_s_ = t_s;
   visited_ |= 1u << static_cast<unsigned>(to);
 }
 
@@ -101,6 +106,34 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       }
     } else {
       no_solution_since_s_ = -1.0;
+    }
+  }
+  if (IsMotionState(s) && !in.motion_done) {
+    // Progress guard: the closest approach to the phase's goal must improve by progress_m every stall_s.
+    if (in.goal_distance_m < best_distance_m_ - params_.progress_m || !std::isfinite(best_distance_m_)) {
+      best_distance_m_ = in.goal_distance_m;
+      progress_at_s_ = in.t_s;
+    } else if (in.t_s - progress_at_s_ >= params_.stall_s) {
+      char blocker[96];
+      if (std::isfinite(in.ds_gap_m)) {
+        std::snprintf(blocker, sizeof blocker, "nearest obstacle %s, %.4f m from its safety margin",
+                      in.ds_obstacle_is_tissue ? "tissue" : "an instrument", in.ds_gap_m);
+      } else if (in.dtr_status == Status::kNoSolution) {
+        std::snprintf(blocker, sizeof blocker, "global planner: control point %d blocked", in.dtr_blocked_cp);
+      } else {
+        std::snprintf(blocker, sizeof blocker, "no obstacle within the planners' reach");
+      }
+      const std::string_view name = ToString(s);
+      std::snprintf(why, sizeof why, "%s %.*s: no progress for %.1f s, %.4f m from its goal; %s",
+                    replanned_ ? "no solution in" : "re-plan", static_cast<int>(name.size()), name.data(),
+                    in.t_s - progress_at_s_, best_distance_m_, blocker);
+      if (replanned_) {
+        Enter(TaskState::kNoSolution, in.t_s, why);
+      } else {
+        Enter(s, in.t_s, why);  // the same phase, planned afresh from where the tool is
+        replanned_ = true;
+      }
+      return true;
     }
   }
   switch (s) {

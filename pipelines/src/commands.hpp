@@ -23,6 +23,7 @@ Action AddDemoCommand(CLI::App& app);
 Action AddOfflineCommand(CLI::App& app);
 Action AddOnlineCommand(CLI::App& app);
 Action AddToBagCommand(CLI::App& app);
+Action AddBenchCommand(CLI::App& app);
 
 /// Whether this trocar was built with its ROS component (reads and writes ROS bags).
 bool HaveRos();

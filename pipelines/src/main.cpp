@@ -61,6 +61,7 @@ int main(int argc, char** argv) {
   add(trocar::cli::AddOfflineCommand(app));
   add(trocar::cli::AddOnlineCommand(app));
   add(trocar::cli::AddToBagCommand(app));
+  add(trocar::cli::AddBenchCommand(app));
 
   // CLI11 reports an unknown first word as "A subcommand is required"; name it instead.
   const auto is_subcommand = [&](const std::string& word) {

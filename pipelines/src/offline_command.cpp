@@ -80,7 +80,7 @@ Action AddOfflineCommand(CLI::App& app) {
     }
 #endif
     std::cout << metrics.dump() << std::endl;
-    return kExitOk;
+    return runtime::TaskExitCode("offline", r.loop);  // 0 only when the task completed, as demo and online
   };
 }
 

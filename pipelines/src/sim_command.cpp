@@ -1,11 +1,13 @@
 // `trocar sim render [SCENARIO] --frames N --out DIR`: renders the synthetic scene into trocar's
-// recorded format; `trocar sim scenario` prints the built-in scenario as YAML.
+// recorded format; `trocar sim scenario` prints the built-in scenario as YAML; `trocar sim scenarios
+// --n N --seed S --out DIR [--base FILE]` writes N generated variants of it (datasets/scenario_generator.hpp).
 #include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <memory>
 
@@ -13,7 +15,9 @@
 #include "progress_bar.hpp"
 #include "trocar/runtime/scenario_yaml.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/scenario_generator.hpp"
 #include "trocar/datasets/sequence.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
@@ -26,7 +30,37 @@ struct SimOptions {
   std::string scenario, out;
   long frames = 100;
   double start_s = 0.0;
+  int n = 24;
+  std::uint64_t seed = 1;
+  std::string base;
 };
+
+// N generated scenes, scene_000.yaml ..., each headed by what was drawn for it; written all at once.
+int WriteScenarios(const SimOptions& o) {
+  const datasets::Scenario base = o.base.empty() ? datasets::DefaultScenario() : runtime::LoadScenario(o.base);
+  const fs::path out(o.out);
+  fs::create_directories(out);
+  std::vector<std::pair<fs::path, std::function<void(const fs::path&)>>> files;
+  nlohmann::json index = nlohmann::json::array();
+  for (int i = 0; i < o.n; ++i) {
+    const datasets::GeneratedScenario g = datasets::GenerateScenario(base, o.seed, i);
+    std::string text = "# trocar sim scenarios --seed " + std::to_string(o.seed) + ", scene " + std::to_string(i) +
+                       " of the base '" + base.name + "'. Drawn:\n";
+    for (const std::string& d : g.drawn) text += "#   " + d + "\n";
+    text += runtime::ScenarioYaml(g.scenario);
+    char name[32];
+    std::snprintf(name, sizeof name, "scene_%03d.yaml", i);
+    files.push_back({out / name, [text](const fs::path& t) {
+                       std::ofstream f(t);
+                       f << text;
+                       if (!f) throw Error(t.string() + ": write failed");
+                     }});
+    index.push_back({{"file", name}, {"name", g.scenario.name}, {"drawn", g.drawn}});
+  }
+  datasets::WriteAllOrNothing(files);
+  std::cout << nlohmann::json{{"scenes", o.n}, {"seed", o.seed}, {"out", o.out}, {"index", index}}.dump() << std::endl;
+  return kExitOk;
+}
 
 }  // namespace
 
@@ -40,11 +74,17 @@ Action AddSimCommand(CLI::App& app) {
   render->add_option("--start", o->start_s, "Time of the first frame [s]")->capture_default_str();
   render->add_option("--out", o->out, "Output directory (sequence.json, calibration.yaml, frames/)")->required();
   auto* scenario = sim->add_subcommand("scenario", "Print the built-in scenario as YAML (a template for your own)");
-  return [o, scenario] {
+  auto* scenarios = sim->add_subcommand("scenarios", "Write generated variants of a scenario (docs/datasets.md)");
+  scenarios->add_option("--n", o->n, "Number of scenes")->check(CLI::Range(1, 100000))->capture_default_str();
+  scenarios->add_option("--seed", o->seed, "Seed of the family (the same seed gives the same scenes)")->capture_default_str();
+  scenarios->add_option("--base", o->base, "Scenario to vary (default: the built-in one)");
+  scenarios->add_option("--out", o->out, "Output directory (scene_NNN.yaml)")->required();
+  return [o, scenario, scenarios] {
     if (scenario->parsed()) {
       std::cout << runtime::ScenarioYaml(datasets::DefaultScenario());
       return kExitOk;
     }
+    if (scenarios->parsed()) return WriteScenarios(*o);
     const datasets::Scenario sc = o->scenario.empty() ? datasets::DefaultScenario() : runtime::LoadScenario(o->scenario);
     datasets::SyntheticRenderer renderer(sc);
     const fs::path out(o->out);

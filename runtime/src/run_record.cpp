@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/runtime/motion_quality.hpp"
 #include "trocar/datasets/plot.hpp"
 
 namespace trocar::runtime {
@@ -56,6 +57,25 @@ std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples,
 }
 
 }  // namespace
+
+nlohmann::json MotionJson(const ClosedLoopResult& r) {
+  const Vec3 start = r.planned.empty() ? r.safe_W : r.planned.front().tip_W;
+  const MotionQuality q = MeasureMotion(r.planned, r.executed, start, r.approach_W, r.push_W, r.safe_W);
+  const auto peaks = [](const DerivativePeaks& d) {
+    return nlohmann::json{{"path_m", d.path_m}, {"peak_speed_mps", d.speed_mps},
+                          {"peak_acceleration_mps2", d.acceleration_mps2}, {"peak_jerk_mps3", d.jerk_mps3}};
+  };
+  nlohmann::json phases = nlohmann::json::object();
+  for (int s = 0; s < control::kNumTaskStates; ++s) {
+    if (q.time_in_state_s[static_cast<std::size_t>(s)] > 0.0) {
+      phases[std::string(control::ToString(static_cast<control::TaskState>(s)))] = q.time_in_state_s[static_cast<std::size_t>(s)];
+    }
+  }
+  return {{"nominal_path_m", q.nominal_path_m}, {"reference", peaks(q.reference)}, {"executed", peaks(q.executed)},
+          {"reference_path_ratio", q.reference_path_ratio}, {"executed_path_ratio", q.executed_path_ratio},
+          {"contact_peak_speed_mps", q.contact_peak_speed_mps}, {"chatter_per_s", q.chatter_per_s},
+          {"time_in_state_s", phases}};
+}
 
 int TaskExitCode(const char* command, const ClosedLoopResult& r) {
   if (r.completed) return 0;
@@ -127,6 +147,7 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   }
   m["transitions"] = tr;
   m["clearance_reference"] = r.clearance_reference;
+  m["motion"] = MotionJson(r);
   m["wall_time_s"] = r.wall_s;
   for (const auto& [key, value] : extra_metrics.items()) m[key] = value;
 

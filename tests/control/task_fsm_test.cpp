@@ -1,9 +1,12 @@
 // The task FSM's guards (paper §IV-B, Fig. 4), one by one, on hand-made inputs.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstring>
+#include <random>
 #include <string>
 
+#include "trocar/common/status.hpp"
 #include "trocar/control/task_fsm.hpp"
 
 namespace trocar::control {
@@ -196,8 +199,116 @@ TEST(TaskFsm, OverPushAndArmFaultAreZEmergency) {
 }
 
 TEST(TaskFsm, InvalidParametersAreRejected) {
-  EXPECT_THROW(TaskFsm({.perception_timeout_s = 0.0}), Error);
-  EXPECT_THROW(TaskFsm({.hold_s = -1.0}), Error);
+  EXPECT_THROW(TaskFsm({.perception_timeout_s = 0.0}), ConfigError);
+  EXPECT_THROW(TaskFsm({.hold_s = -1.0}), ConfigError);
+  EXPECT_THROW(TaskFsm({.stall_s = 0.0}), ConfigError);
+  EXPECT_THROW(TaskFsm({.progress_m = -1e-3}), ConfigError);
+}
+
+// ---- The progress guard (TaskFsmParams::stall_s, progress_m), at the FSM's 100 Hz.
+
+// An FSM in Appro at t = 0.
+TaskFsm InAppro() {
+  TaskFsm f;
+  FsmInputs in = Fresh(0.0);
+  EXPECT_TRUE(f.Evaluate(in));
+  EXPECT_EQ(f.state(), TaskState::kAppro);
+  return f;
+}
+
+// Feeds distances d(t) at 100 Hz over [t0, t1); returns the time of the first transition or NaN.
+template <typename D>
+double Feed(TaskFsm& f, double t0, double t1, D distance, FsmInputs in = Fresh(0.0)) {
+  for (int k = 0; t0 + 0.01 * k < t1; ++k) {
+    in.t_s = t0 + 0.01 * k;
+    in.goal_distance_m = distance(in.t_s);
+    if (f.Evaluate(in)) return in.t_s;
+  }
+  return NAN;
+}
+
+TEST(ProgressGuard, AStalledPhaseIsReplannedOnceThenEndsInNoSolutionNamingTheBlocker) {
+  TaskFsm f = InAppro();
+  FsmInputs in = Fresh(0.0);
+  in.ds_gap_m = 0.0001;
+  in.ds_obstacle_is_tissue = true;
+  const auto hover = [](double t) { return 0.004 + 0.0002 * std::sin(7.0 * t); };  // ±0.2 mm, never closer
+  const double replan = Feed(f, 0.0, 10.0, hover, in);
+  EXPECT_NEAR(replan, 3.0, 0.011);
+  EXPECT_EQ(f.state(), TaskState::kAppro);  // the same phase, planned afresh
+  EXPECT_EQ(f.transition(f.num_logged() - 1).from, TaskState::kAppro);
+  EXPECT_NE(LastReason(f).find("re-plan Appro: no progress for 3.0 s"), std::string::npos) << LastReason(f);
+  const double gave_up = Feed(f, replan + 0.01, 20.0, hover, in);
+  EXPECT_NEAR(gave_up - replan, 3.0, 0.021);
+  EXPECT_EQ(f.state(), TaskState::kNoSolution);
+  // (The closest approach counts afresh from the re-plan: 0.004 m ± 0.2 mm.)
+  EXPECT_NE(LastReason(f).find("no solution in Appro: no progress for 3.0 s, 0.004"), std::string::npos) << LastReason(f);
+  EXPECT_NE(LastReason(f).find("m from its goal; nearest obstacle tissue, 0.0001 m from its safety margin"),
+            std::string::npos)
+      << LastReason(f);
+}
+
+TEST(ProgressGuard, ASlowButSteadyApproachIsNotStalled) {
+  // 0.2 mm/s (0.6 mm per 3 s, above progress_m = 0.5 mm): slow, but getting there.
+  TaskFsm f = InAppro();
+  EXPECT_TRUE(std::isnan(Feed(f, 0.0, 30.0, [](double t) { return 0.01 - 0.0002 * t; })));
+  EXPECT_EQ(f.state(), TaskState::kAppro);
+  EXPECT_EQ(f.num_transitions(), 1u);
+}
+
+TEST(ProgressGuard, AReplanThatHelpsLetsThePhaseGoOnAndASecondStallEndsIt) {
+  TaskFsm f = InAppro();
+  const double replan = Feed(f, 0.0, 10.0, [](double) { return 0.005; });
+  ASSERT_EQ(f.state(), TaskState::kAppro);
+  // The re-plan gets it moving: 6 s of progress, no transition ...
+  EXPECT_TRUE(std::isnan(Feed(f, replan + 0.01, replan + 6.0, [&](double t) { return 0.005 - 0.0005 * (t - replan); })));
+  // ... then it stalls again: it was re-planned once in this phase already, so No-solution, stall_s
+  // after its last progress_m of progress (0.5 mm at 0.5 mm/s: within the last second before t1).
+  const double t1 = replan + 6.0;
+  const double gave_up = Feed(f, t1, t1 + 10.0, [](double) { return 0.002; });
+  EXPECT_GE(gave_up - t1, 2.0 - 0.011);
+  EXPECT_LE(gave_up - t1, 3.0 + 0.011);
+  EXPECT_EQ(f.state(), TaskState::kNoSolution);
+}
+
+TEST(ProgressGuard, EachMotionPhaseHasItsOwnRePlanAndUnknownDistanceIsNoStall) {
+  TaskFsm f = InAppro();
+  (void)Feed(f, 0.0, 10.0, [](double) { return 0.005; });  // Appro's re-plan used
+  FsmInputs in = Fresh(4.0);
+  in.motion_done = true;
+  EXPECT_TRUE(f.Evaluate(in));
+  ASSERT_EQ(f.state(), TaskState::kPush);
+  const double replan = Feed(f, 4.01, 20.0, [](double) { return 0.003; });  // Push: a re-plan first, not No-solution
+  EXPECT_EQ(f.state(), TaskState::kPush);
+  EXPECT_NE(LastReason(f).find("re-plan Push"), std::string::npos) << LastReason(f);
+  // No measured distance (INFINITY: no arm measurement) is not a stall.
+  EXPECT_TRUE(std::isnan(Feed(f, replan + 0.01, replan + 20.0, [](double) { return INFINITY; })));
+}
+
+// Property (seeded, 200 cases): a tip whose distance falls at least 1.2 progress_m per stall_s, with a
+// wobble below 0.3 progress_m on it, is never stopped; once it stalls it is re-planned within
+// stall_s (the wobble can make one last new closest approach within its period, 2π/13 s < 0.5 s).
+TEST(ProgressGuard, PropertyMovingNeverTripsAndStalledAlwaysDoes) {
+  std::mt19937 rng(19);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const TaskFsmParams p;
+  for (int c = 0; c < 200; ++c) {
+    TaskFsm f = InAppro();
+    const double rate = (1.2 + 5.0 * u(rng)) * p.progress_m / p.stall_s;  // m/s
+    const double d0 = 0.005 + 0.05 * u(rng);
+    const double wobble = 0.3 * p.progress_m * u(rng);  // noise below progress_m
+    const double stall_at = 1.0 + 5.0 * u(rng);
+    const double phase = 10.0 * u(rng);
+    const auto d = [&](double t) {
+      const double moving = d0 - rate * std::min(t, stall_at);
+      return moving + wobble * std::sin(13.0 * t + phase);
+    };
+    const double tripped = Feed(f, 0.0, stall_at + 2.0 * p.stall_s, d);
+    ASSERT_FALSE(std::isnan(tripped)) << "case " << c;
+    EXPECT_GT(tripped, stall_at) << "case " << c << ": stopped while moving at " << rate << " m/s";
+    EXPECT_LE(tripped, stall_at + 0.5 + p.stall_s + 0.011) << "case " << c;
+    EXPECT_EQ(f.state(), TaskState::kAppro) << "case " << c;  // the first trip re-plans
+  }
 }
 
 }  // namespace

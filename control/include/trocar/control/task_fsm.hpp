@@ -32,6 +32,11 @@ inline constexpr int kNumTaskStates = 8;
   return s == TaskState::kPush || s == TaskState::kHold || s == TaskState::kRelease;
 }
 
+/// The phases that move the tool to a goal (the progress guard watches them).
+[[nodiscard]] constexpr bool IsMotionState(TaskState s) noexcept {
+  return s == TaskState::kAppro || s == TaskState::kPush || s == TaskState::kRelease || s == TaskState::kDepart;
+}
+
 /// The ground truth's accounting of tissue contact (the demo's and the simulated endoscope's): a
 /// frame belongs to the task's contact while the FSM is in a contact phase and, after a safety
 /// state interrupts one, until the tool has cleared the tissue (its true gap positive again) — the
@@ -71,6 +76,14 @@ struct TaskFsmParams {
   /// A started task leaves Idle only with a fresh map (nothing moves on a world it has not seen);
   /// no fresh map this long after the start: No-solution. > 0.
   double start_wait_s = 10.0;
+  /// Progress guard: a motion phase (Appro, Push, Release, Depart) whose measured tip has not come
+  /// `progress_m` closer to the phase's goal than it ever was for `stall_s` is re-planned once (a
+  /// self-transition, logged); stalled that long again, it ends in No-solution naming the nearest
+  /// obstacle. 3 s is longer than the planners' own waits (an instrument crossing the path blocks
+  /// it for about 1 s; no_solution_persist_s is 1 s) and far shorter than a phase. 0.5 mm per 3 s
+  /// (0.17 mm/s) is slow but moving: a tip creeping on is not stalled. > 0.
+  double stall_s = 3.0;
+  double progress_m = 0.0005;
 };
 
 /// What the guards look at, once per evaluation (the 100 Hz thread).
@@ -89,6 +102,7 @@ struct FsmInputs {
   double contact_depth_m = 0.0;    ///< Tip below the goal surface along −n (≤ 0: not touching).
   double push_depth_m = 0.0;       ///< Target contact depth of Push.
   bool arm_fault = false;          ///< The arm reports a fault or stopped answering.
+  double goal_distance_m = INFINITY;  ///< Measured tip to the current phase's goal (progress guard).
 };
 
 /// One logged transition.
@@ -98,8 +112,9 @@ struct Transition {
   std::array<char, 200> reason{};  ///< NUL-terminated.
 };
 
-/// The FSM: guards from the planners' statuses, the contact depth, the hold time and the age of
-/// the perception; every transition logged with its reason. The safety states are terminal (they
+/// The FSM: guards from the planners' statuses, the contact depth, the hold time, the age of the
+/// perception and the progress of the motion; every transition logged with its reason (a re-plan
+/// is a logged transition of a state to itself). The safety states are terminal (they
 /// wait for the operator). Depart ends the task when its motion is done (`completed()`).
 /// No allocation, never throws (the transition log has a fixed capacity; transitions beyond it
 /// are counted, not logged).
@@ -134,6 +149,9 @@ class TaskFsm {
   double no_solution_since_s_ = -1.0;
   double start_requested_s_ = -1.0;
   double ds_emergency_since_s_ = -1.0;
+  double best_distance_m_ = INFINITY;  // progress guard: the closest the tip came in this phase
+  double progress_at_s_ = 0.0;         // ... and when it last came progress_m closer
+  bool replanned_ = false;             // the phase was re-planned once already
   bool completed_ = false;
   std::uint32_t visited_ = 1u;
   std::array<Transition, kLogCapacity> log_{};

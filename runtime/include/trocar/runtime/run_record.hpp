@@ -23,6 +23,9 @@ nlohmann::json WriteRunRecord(const std::filesystem::path& dir, const ClosedLoop
 /// a timing.
 nlohmann::json QuantileSummary(std::vector<double> values);
 
+/// metrics.json's "motion" block: runtime/motion_quality.hpp's figures of the run.
+nlohmann::json MotionJson(const ClosedLoopResult& result);
+
 /// The exit code of a closed-loop job: 0 when the task completed, else 1 with
 /// the final state and its reason on stderr ("trocar demo: the task did not complete: ...").
 int TaskExitCode(const char* command, const ClosedLoopResult& result);
