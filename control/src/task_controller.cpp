@@ -33,6 +33,11 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
   TROCAR_PARAM_UNLESS(p.approach_standoff_m > p.local.ds.tool_radius_m && std::isfinite(p.approach_standoff_m),
                       "TaskControllerParams.approach_standoff_m", p.approach_standoff_m,
                       "must exceed the tool radius (local.ds.tool_radius_m)");
+  TROCAR_PARAM_UNLESS(p.approach_rod_gap_m >= 0.0 && std::isfinite(p.approach_rod_gap_m),
+                      "TaskControllerParams.approach_rod_gap_m", p.approach_rod_gap_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.max_approach_standoff_m >= p.approach_standoff_m && std::isfinite(p.max_approach_standoff_m),
+                      "TaskControllerParams.max_approach_standoff_m", p.max_approach_standoff_m,
+                      "must be >= approach_standoff_m");
   TROCAR_PARAM_UNLESS(positive(p.goal_tolerance_m), "TaskControllerParams.goal_tolerance_m", p.goal_tolerance_m,
                       "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.settle_speed_mps), "TaskControllerParams.settle_speed_mps", p.settle_speed_mps,
@@ -47,7 +52,8 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
                       p.rcm_exclusion_m, "must be >= 0");
   rcm_W_ = arm->rcm_W();
   normal_W_ = p.goal_normal_W.normalized();
-  approach_W_ = p.goal_W + p.approach_standoff_m * normal_W_;
+  standoff_m_ = p.approach_standoff_m;
+  approach_W_ = p.goal_W + standoff_m_ * normal_W_;
   push_W_ = p.goal_W - p.push_depth_m * normal_W_;
   params_.map.rcm_W = rcm_W_;
   params_.map.axis_W = (p.goal_W - rcm_W_).normalized();
@@ -109,6 +115,45 @@ Vec3 TaskController::PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept 
     case TaskState::kDepart: return params_.safe_W;
     default: return tip_ref;  // Idle and the safety states hold where they are
   }
+}
+
+bool TaskController::AdmitApproach(const WorldSnapshot& w, double from_standoff_m, Reachability* why) noexcept {
+  if (!w.scene) return true;  // nothing perceived yet: the FSM waits for a map anyway
+  const double r = params_.local.ds.tool_radius_m;
+  const double influence = params_.approach_rod_gap_m + 0.01;
+  double best_gap = -INFINITY, best_from_rcm = 0.0, best_standoff = 0.0;
+  for (double standoff = std::max(params_.approach_standoff_m, from_standoff_m);
+       standoff <= params_.max_approach_standoff_m + 1e-9; standoff += 0.001) {
+    const Vec3 approach = params_.goal_W + standoff * normal_W_;
+    const Vec3 d = approach - rcm_W_;
+    const double len = d.norm();
+    if (!(len > params_.rcm_exclusion_m)) break;
+    const Vec3 from = rcm_W_ + d * (params_.rcm_exclusion_m / len);
+    const std::optional<mapping::TissueDistance> td = w.scene->DistanceToTissue({{from, approach}, r}, influence);
+    if (!td || td->distance_m >= params_.approach_rod_gap_m) {
+      standoff_m_ = standoff;
+      approach_W_ = approach;
+      return true;
+    }
+    if (td->distance_m > best_gap) {
+      best_gap = td->distance_m;
+      best_from_rcm = (td->axis_point_W - rcm_W_).norm();
+      best_standoff = standoff;
+    }
+  }
+  if (!std::isfinite(best_gap)) {
+    std::snprintf(why->reason.data(), why->reason.size(), "approach pose not admissible: already at its bound, %.0f mm above the goal",
+                  1e3 * params_.max_approach_standoff_m);
+    why->ok = false;
+    return false;
+  }
+  std::snprintf(why->reason.data(), why->reason.size(),
+                "approach pose not admissible up to %.0f mm above the goal: at best (%.0f mm) tissue %.1f mm from the "
+                "rod %.0f mm from the RCM, needs %.1f mm",
+                1e3 * params_.max_approach_standoff_m, 1e3 * best_standoff, 1e3 * best_gap, 1e3 * best_from_rcm,
+                1e3 * params_.approach_rod_gap_m);
+  why->ok = false;
+  return false;
 }
 
 void TaskController::StepMaps(double t_s) noexcept {
@@ -278,6 +323,9 @@ void TaskController::StepGlobal(double t_s) noexcept {
                     : os == OperatingState::kDisabled ? "operating_state DISABLED (enable it on the console)"
                                                       : "enabled but not homed (home it on the console)");
     }
+    // The approach pose admissible for the local planner against what perception sees (a fresh map).
+    const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+    if (w && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s) AdmitApproach(*w, 0.0, &in.goals);
     // Every goal of the task must be reachable before it starts (paper: No solution otherwise).
     const char* names[3] = {"approach pose", "push point", "safe pose"};
     const Vec3 goals[3] = {approach_W_, push_W_, params_.safe_W};
@@ -305,6 +353,18 @@ void TaskController::StepGlobal(double t_s) noexcept {
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
+    if (s == TaskState::kAppro && fsm_.state() == TaskState::kAppro) {
+      // A re-plan of the approach: the tool could not settle at its approach pose, and the map has
+      // seen more since the start (and the tissue breathes). The pose backs off 2 mm at least and
+      // until it is admissible on the newest map.
+      const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+      Reachability why;
+      if (w && !AdmitApproach(*w, standoff_m_ + 0.002, &why)) {
+        char reason[200];
+        std::snprintf(reason, sizeof reason, "re-plan of Appro: %.160s", why.reason.data());
+        fsm_.Enter(TaskState::kNoSolution, t_s, reason);
+      }
+    }
     EnterPhase(fsm_.state(), t_s, ref.tip_W);
     std::lock_guard<PiMutex> lock(mu_);
     command_phase_seen_ = command_.phase;

@@ -44,12 +44,6 @@ double EllipsoidDistance(const OrganSpec& o, const Vec3& q) {
   return (u.norm() - 1.0) * o.radii_m.minCoeff();
 }
 
-double ClearanceToOrgans(const Scenario& s, const Vec3& q) {
-  double d = INFINITY;
-  for (const OrganSpec& o : s.organs) d = std::min(d, EllipsoidDistance(o, q));
-  return d;
-}
-
 // Pushes a point out of every organ to `clearance` from its surface (along the ellipsoid's radial).
 Vec3 Outside(const Scenario& s, Vec3 q, double clearance) {
   for (int it = 0; it < 4; ++it) {
@@ -143,13 +137,20 @@ GeneratedScenario GenerateScenario(const Scenario& base, std::uint64_t seed, int
     const Vec3 u(std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi), std::cos(theta));
     const Vec3 goal = organ.centre_W + organ.radii_m.cwiseProduct(u);
     const Vec3 normal = u.cwiseQuotient(organ.radii_m).normalized();  // ∇ of the implicit form
-    const Vec3 approach = goal + p.approach_standoff_m * normal;
     const Vec3 shaft = (goal - trocar).normalized();
     if (-shaft.dot(normal) < std::cos(p.max_shaft_to_normal_rad)) continue;
-    bool clear = true;
-    for (int k = 0; k <= 40 && clear; ++k) {
-      const Vec3 q = trocar + (approach - trocar) * (k / 40.0);
-      clear = ClearanceToOrgans(s, q) > p.rod_clearance_m + commanded->shaft_radius_m;
+    bool clear = false;
+    for (double standoff = p.approach_standoff_m; standoff <= p.max_approach_standoff_m + 1e-9 && !clear; standoff += 0.002) {
+      const Vec3 approach = goal + standoff * normal;
+      clear = true;
+      for (int k = 0; k <= 60 && clear; ++k) {
+        const Vec3 q = trocar + (approach - trocar) * (k / 60.0);
+        if ((q - trocar).norm() < 0.015) continue;  // the cannula
+        for (const OrganSpec& o : s.organs) {
+          const double need = p.rod_gap_m + commanded->shaft_radius_m + o.bumps_m + o.breathing_m;
+          if (EllipsoidDistance(o, q) < need) clear = false;
+        }
+      }
     }
     if (!clear) continue;
     s.task.goal_W = goal;
@@ -197,43 +198,53 @@ GeneratedScenario GenerateScenario(const Scenario& base, std::uint64_t seed, int
     const double v = draw.U(0.02, v_max);
     std::vector<std::pair<double, Vec3>> pts = {{0.0, rest}};
     if (behaviour == 0) {
-      // Crosses the approach path at t_c, then drifts back across the depart path.
+      // Crosses the approach path at t_c and goes back to rest; later drifts back across the depart path.
       const double t_c = draw.U(1.8, 4.0), along = draw.U(0.3, 0.7), half = draw.U(0.02, 0.035);
       const Vec3 m = s.task.safe_W + along * path + draw.U(-0.004, 0.004) * Vec3::UnitZ();
       const double side = draw.U() < 0.5 ? -1.0 : 1.0;
       pts.push_back({std::max(0.5, t_c - half / v - 1.0), m - side * half * across});
       pts.push_back({t_c, m});
       pts.push_back({t_c + half / v, m + side * half * across});
+      pts.push_back({t_c + half / v + 2.0, rest});
       const double t_d = draw.U(t_release_end + 1.0, t_release_end + 4.0), along2 = draw.U(0.3, 0.7);
       const Vec3 m2 = approach - along2 * path;
       const double v2 = draw.U(0.005, 0.03);
+      pts.push_back({t_d - half / v2 - 2.0, rest});
       pts.push_back({t_d - half / v2, m2 + side * half * across});
       pts.push_back({t_d + half / v2, m2 - side * half * across});
       g.drawn.push_back(t->name + Fmt(" crosses the approach path at %.1f s (%.1f cm/s) and the depart path at %.1f s (%.1f cm/s)",
                                       t_c, 100 * v, t_d, 100 * v2));
     } else if (behaviour == 1) {
-      // Follows the approach path at an offset, then the depart path back.
-      const double offset = draw.U(0.015, 0.025);
+      // Follows the approach path at an offset and leaves before the push; later follows the
+      // depart path on the same side.
+      const double offset = draw.U(0.02, 0.03);
       const Vec3 side = offset * across;
-      for (int k = 0; k <= 4; ++k) pts.push_back({t_appro + s.task.appro_s * k / 4.0, s.task.safe_W + path * (k / 4.0) + side});
+      for (int k = 0; k <= 3; ++k) pts.push_back({t_appro + s.task.appro_s * k / 4.0, s.task.safe_W + path * (k / 4.0) + side});
+      pts.push_back({t_appro + s.task.appro_s + 1.0, rest});
       const double t0 = t_release_end;
-      for (int k = 0; k <= 4; ++k) pts.push_back({t0 + s.task.depart_s * k / 4.0, approach - path * (k / 4.0) - side});
+      pts.push_back({t0 - 1.0, rest});
+      for (int k = 1; k <= 4; ++k) pts.push_back({t0 + s.task.depart_s * k / 4.0, approach - path * (k / 4.0) + side});
       g.drawn.push_back(t->name + Fmt(" follows the approach and depart paths %.1f cm to the side", 100 * offset));
     } else {
-      // Lingers beside the approach pose through Push, Hold and Release, drifting slowly towards the
-      // tool's shaft (into it, if nothing gives way) and back.
-      const double gap = draw.U(0.012, 0.02), drift = draw.U(0.003, 0.01);
+      // Lingers beside the approach pose through Push, Hold and Release; in half the scenes it
+      // drifts slowly towards the tool's shaft (into it, if nothing gives way) and back.
+      const double gap = draw.U(0.015, 0.025), drift = draw.U(0.003, 0.01);
+      const bool drifts = draw.U() < 0.5;
       const Vec3 shaft_dir = (approach - commanded->trocar_W).normalized();
       const Vec3 side = Across(shaft_dir, draw);
       const Vec3 near = approach + draw.U(-0.01, 0.005) * shaft_dir;
-      const double t0 = t_push - 1.0, t_drift = draw.U(t_push, t_release_end - 3.0);
+      const double t0 = t_push - 0.5, t_drift = draw.U(t_push + 0.5, t_release_end - 3.0);
       pts.push_back({t0, near + (gap + 0.02) * side});
       pts.push_back({t_drift, near + gap * side});
-      pts.push_back({t_drift + gap / drift, near});
-      pts.push_back({t_drift + gap / drift + 1.0, near + gap * side});
-      pts.push_back({t_drift + gap / drift + 3.0, rest});
-      g.drawn.push_back(t->name + Fmt(" lingers %.1f cm beside the approach pose, drifting into the shaft at %.1f cm/s from %.1f s",
-                                      100 * gap, 100 * drift, t_drift));
+      if (drifts) {
+        pts.push_back({t_drift + gap / drift, near});
+        pts.push_back({t_drift + gap / drift + 1.0, near + gap * side});
+      } else {
+        pts.push_back({t_release_end, near + gap * side});
+      }
+      pts.push_back({pts.back().first + 3.0, rest});
+      g.drawn.push_back(t->name + Fmt(" lingers %.1f cm beside the approach pose from %.1f s", 100 * gap, t0) +
+                        (drifts ? Fmt(", drifting into the shaft at %.1f cm/s from %.1f s", 100 * drift, t_drift) : std::string()));
     }
     pts.push_back({std::max(t_end, pts.back().first + 1.0), rest});
     t->keys = Keys(s, pts, v_max, t->keys.empty() ? 0.2 : t->keys.front().jaw_opening_rad);

@@ -148,6 +148,9 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   m["transitions"] = tr;
   m["clearance_reference"] = r.clearance_reference;
   m["motion"] = MotionJson(r);
+  const auto v3 = [](const Vec3& v) { return json::array({v.x(), v.y(), v.z()}); };
+  m["task_poses_m"] = {{"goal", v3(r.goal_W)}, {"approach", v3(r.approach_W)}, {"push", v3(r.push_W)},
+                       {"safe", v3(r.safe_W)}, {"approach_standoff", (r.approach_W - r.goal_W).norm()}};
   m["wall_time_s"] = r.wall_s;
   for (const auto& [key, value] : extra_metrics.items()) m[key] = value;
 

@@ -44,9 +44,10 @@ void ReadTask(const Node& t, datasets::TaskSpec* task) {
   if (t.Has("roll_rad")) task->roll_rad = t.Child("roll_rad").Number();
   // Physical ranges: a goal inside the abdomen's reach (|x| < 1 m in W), a push of at most 5 cm,
   // phases of 0.1 s to 10 min, a hold of at most 10 min.
-  const auto vec = [&](const char* key, const Vec3& v, bool unit) {
-    if (!v.allFinite() || v.norm() > 1.0) t.Child(key).Fail("must be finite and within 1 m of W's origin");
-    if (unit && !(v.norm() > 1e-9)) t.Child(key).Fail("must be a non-zero vector");
+  // (A direction is normalised where it is used: any finite, non-zero length will do.)
+  const auto vec = [&](const char* key, const Vec3& v, bool direction) {
+    if (direction && !(v.allFinite() && v.norm() > 1e-9 && v.norm() < 1e6)) t.Child(key).Fail("must be a finite, non-zero vector");
+    if (!direction && (!v.allFinite() || v.norm() > 1.0)) t.Child(key).Fail("must be finite and within 1 m of W's origin");
   };
   vec("goal_m", task->goal_W, false);
   vec("goal_normal", task->goal_normal_W, true);

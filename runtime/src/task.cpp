@@ -133,6 +133,10 @@ control::TaskControllerParams TaskParamsFor(const CommandedTask& task, double ma
   // The map's cubes enclose the measured surface, so its faces lie up to one voxel in front of it:
   // the approach pose keeps the safety margin, 6 mm of slack (breathing, stereo noise) and a voxel.
   p.approach_standoff_m = task.shaft_radius_m + p.local.ds.safety_margin_m + 0.006 + map_resolution_m;
+  // The whole rod at the approach pose keeps the same gap from the tissue as the tip does (a slanted
+  // rod over a convex organ passes closer to it than the tip): else the pose backs off, up to 3 cm.
+  p.approach_rod_gap_m = p.approach_standoff_m - task.shaft_radius_m;
+  p.max_approach_standoff_m = 0.03;
   // The 20 Hz map of the tool's RCM: 60° about the direction to the goal at 2° × 3° (3,600 rays
   // with the swept cylinder of the shaft radius: well inside the 50 ms of its thread).
   p.map.theta_max_rad = 60.0 * M_PI / 180.0;

@@ -21,7 +21,7 @@ struct Rig {
 };
 
 // A 6 × 6 cm floor of 1 mm voxels at z ∈ [−1, 0] mm; the RCM 12 cm above it.
-std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp) {
+std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<mapping::VoxelBox>& extra = {}) {
   auto rig = std::make_unique<Rig>();
   const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
   SimulatedRcmArmParams p;
@@ -45,6 +45,7 @@ std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp) {
   for (int i = -30; i < 30; ++i) {
     for (int j = -30; j < 30; ++j) voxels.push_back({Vec3((i + 0.5) * 1e-3, (j + 0.5) * 1e-3, -0.5e-3), 1e-3});
   }
+  voxels.insert(voxels.end(), extra.begin(), extra.end());
   rig->scene = std::make_shared<mapping::RaycastScene>(mapping::RaycastSceneParams{.view_origin_W = rcm});
   rig->scene->SetVoxels(voxels);
   rig->scene->Commit();
@@ -96,6 +97,67 @@ TEST(TaskController, RunsTheTaskWithoutAllocatingInTheControlThreads) {
   EXPECT_GT(min_gap, 0.0025);
   for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kRelease, TaskState::kDepart}) {
     EXPECT_LT(task.phase_goal_error_m(s), 0.001) << ToString(s);
+  }
+}
+
+// Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,
+// sampled every 0.1 mm along the rod with exact point-to-box distances (error ≤ 0.05 mm).
+double RodGap(const Vec3& a, const Vec3& b, double radius, const std::vector<mapping::VoxelBox>& boxes) {
+  double best = INFINITY;
+  const int n = static_cast<int>(std::ceil((b - a).norm() / 1e-4));
+  for (int k = 0; k <= n; ++k) {
+    const Vec3 q = a + (b - a) * (static_cast<double>(k) / n);
+    for (const mapping::VoxelBox& v : boxes) {
+      const Vec3 d = ((q - v.centre_W).cwiseAbs() - Vec3::Constant(v.size_m / 2)).cwiseMax(0.0);
+      best = std::min(best, d.norm());
+    }
+  }
+  return best - radius;
+}
+
+// A ridge of tissue under the rod behind the tip: the approach pose backs off along the normal to
+// the lowest standoff (1 mm steps) at which the whole rod keeps approach_rod_gap_m (checked against
+// the oracle: admissible there, not 1 mm lower); a ridge no standoff clears is No-solution naming it.
+TEST(TaskController, TheApproachPoseBacksOffUntilTheRodIsAdmissible) {
+  double previous_standoff = 0.0;
+  for (const double ridge_top : {0.0, 0.008, 0.013, 0.06}) {
+    std::vector<mapping::VoxelBox> ridge;
+    for (int i = 8; i < 14; ++i) {
+      for (int j = -10; j < -4; ++j) {
+        for (int k = 0; k * 1e-3 < ridge_top; ++k) ridge.push_back({Vec3((i + 0.5) * 1e-3, (j + 0.5) * 1e-3, (k + 0.5) * 1e-3), 1e-3});
+      }
+    }
+    auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0, ridge);
+    TaskController& task = *rig->task;
+    const TaskControllerParams& p = task.params();
+    task.StepMaps(0.0);
+    task.Start();
+    task.StepGlobal(0.0);
+    const Vec3 rcm = rig->arm->rcm_W();
+    const auto gap_at = [&](double standoff) {
+      const Vec3 approach = p.goal_W + standoff * p.goal_normal_W.normalized();
+      const Vec3 from = rcm + (approach - rcm).normalized() * p.rcm_exclusion_m;
+      return RodGap(from, approach, p.local.ds.tool_radius_m, ridge);
+    };
+    if (ridge_top > 0.05) {
+      EXPECT_EQ(task.state(), TaskState::kNoSolution);
+      const std::string reason = task.fsm().transition(task.fsm().num_logged() - 1).reason.data();
+      EXPECT_NE(reason.find("approach pose not admissible up to 30 mm above the goal"), std::string::npos) << reason;
+      continue;
+    }
+    ASSERT_EQ(task.state(), TaskState::kAppro) << ridge_top;
+    const double standoff = (task.approach_W() - p.goal_W).norm();
+    EXPECT_GE(gap_at(standoff), p.approach_rod_gap_m - 1e-4) << "ridge " << ridge_top;
+    if (standoff > p.approach_standoff_m + 1e-9) {
+      EXPECT_LT(gap_at(standoff - 0.001), p.approach_rod_gap_m + 1e-4) << "ridge " << ridge_top << ": not the lowest";
+    }
+    // No ridge: the configured standoff; a higher ridge: a higher pose.
+    if (ridge_top == 0.0) {
+      EXPECT_NEAR(standoff, p.approach_standoff_m, 1e-12);
+    } else {
+      EXPECT_GT(standoff, previous_standoff) << "ridge " << ridge_top;
+    }
+    previous_standoff = standoff;
   }
 }
 

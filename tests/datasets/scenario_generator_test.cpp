@@ -27,8 +27,8 @@ TEST(ScenarioGenerator, TheSameSeedAndIndexGiveTheSameScene) {
 }
 
 // Property over 300 scenes of 3 seeds: valid; the goal on the target organ's (scaled, moved)
-// surface within 30° of its top with the outward normal; the commanded rod from its trocar to the
-// approach pose outside every organ; the safe pose 1 cm out of every organ; no other instrument's
+// surface within 30° of its top with the outward normal; the commanded rod from its trocar to an
+// approach pose within the closed loop's standoff bound outside every organ; the safe pose 1 cm out of every organ; no other instrument's
 // tip faster than 8 cm/s; what was drawn is listed.
 TEST(ScenarioGenerator, PropertyScenesAreValidAndWithinTheirRanges) {
   const Scenario base = DefaultScenario();
@@ -45,18 +45,29 @@ TEST(ScenarioGenerator, PropertyScenesAreValidAndWithinTheirRanges) {
       EXPECT_LE(std::acos(std::clamp(u.z(), -1.0, 1.0)), p.goal_max_off_top_rad + 1e-9);
       EXPECT_NEAR(s.task.goal_normal_W.norm(), 1.0, 1e-12);
       EXPECT_GT(s.task.goal_normal_W.dot(s.task.goal_W - o.centre_W), 0.0);  // outward
-      const Vec3 approach = s.task.goal_W + p.approach_standoff_m * s.task.goal_normal_W;
       const InstrumentSpec* commanded = nullptr;
       for (const InstrumentSpec& t : s.instruments) {
         if (t.name == s.task.commanded_instrument) commanded = &t;
       }
       ASSERT_NE(commanded, nullptr);
-      for (int k = 0; k <= 100; ++k) {
-        const Vec3 q = commanded->trocar_W + (approach - commanded->trocar_W) * (k / 100.0);
-        for (const OrganSpec& x : s.organs) {
-          EXPECT_GT(((q - x.centre_W).cwiseQuotient(x.radii_m)).norm(), 1.0) << "rod inside " << x.name;
+      // Some approach standoff within the closed loop's bound puts the whole rod beyond the cannula
+      // outside every organ by more than the tool's radius (exact ellipsoid test: scaled radii).
+      bool reachable = false;
+      for (double standoff = p.approach_standoff_m; standoff <= p.max_approach_standoff_m + 1e-9 && !reachable;
+           standoff += 0.001) {
+        const Vec3 approach = s.task.goal_W + standoff * s.task.goal_normal_W;
+        bool outside = true;
+        for (int k = 0; k <= 100 && outside; ++k) {
+          const Vec3 q = commanded->trocar_W + (approach - commanded->trocar_W) * (k / 100.0);
+          if ((q - commanded->trocar_W).norm() < 0.015) continue;
+          for (const OrganSpec& x : s.organs) {
+            const Vec3 grown = x.radii_m + Vec3::Constant(commanded->shaft_radius_m);
+            outside = outside && ((q - x.centre_W).cwiseQuotient(grown)).norm() > 1.0;
+          }
         }
+        reachable = outside;
       }
+      EXPECT_TRUE(reachable) << "seed " << seed << " scene " << i;
       for (const OrganSpec& x : s.organs) {
         EXPECT_GT(((s.task.safe_W - x.centre_W).cwiseQuotient(x.radii_m)).norm(), 1.0);
       }

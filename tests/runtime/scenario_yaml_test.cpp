@@ -161,6 +161,9 @@ TEST(TaskYaml, RoundTripsOverRandomTasksAndIsTheScenarioBlock) {
 TEST(TaskYaml, BadTasksNameTheFileTheKeyAndTheValue) {
   const std::string ok = "goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n";
   EXPECT_NO_THROW(ParseTask(ok, "t.yaml"));
+  // A unit normal written with rounding (|n| a hair above 1) is a normal, not a position out of range.
+  EXPECT_NO_THROW(ParseTask("goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0.1112926131699, -0.0361755297751, 0.9931290375874]\n"
+                            "safe_m: [0, 0, 0.05]\n", "t.yaml"));
   struct Case {
     std::string yaml, want;
   };
@@ -177,7 +180,7 @@ TEST(TaskYaml, BadTasksNameTheFileTheKeyAndTheValue) {
       {ok + "arm: PSM2\n", "arm: must be an absolute ROS namespace"},
       {"goal_m: [0.01, .nan, 0.1]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "t.yaml: goal_m[1]: expected a finite number"},
       {"goal_m: [0.01, 0.02, 2]\ngoal_normal: [0, 0, -1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: must be finite and within 1 m"},
-      {"goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, 0]\nsafe_m: [0, 0, 0.05]\n", "goal_normal: must be a non-zero vector"},
+      {"goal_m: [0.01, 0.02, 0.1]\ngoal_normal: [0, 0, 0]\nsafe_m: [0, 0, 0.05]\n", "goal_normal: must be a finite, non-zero vector"},
       {"goal_m: [0.01, 0.02]\ngoal_normal: [0, 0, 1]\nsafe_m: [0, 0, 0.05]\n", "goal_m: expected [x, y, z]"},
       {"goal_m: [0.01, 0.02, 0.1\n", "t.yaml: not valid YAML"},
   };

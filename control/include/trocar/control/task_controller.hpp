@@ -28,6 +28,13 @@ struct TaskControllerParams {
   /// Appro ends this far above the goal along the normal (out of contact; Push closes it). The
   /// rod keeps `approach_standoff_m − tool radius` from the goal's surface there. > tool radius.
   double approach_standoff_m = 0.012;
+  /// The approach pose must be admissible for the local planner: at it, the whole rod beyond the
+  /// cannula keeps this surface gap from the perceived tissue (Γ > 1 with the margins, and the
+  /// slack the standoff keeps at the tip; the rod is slanted, so its tissue gap can be smaller than
+  /// the tip's). Where it does not, the pose backs off along the normal in 1 mm steps up to
+  /// max_approach_standoff_m; none admissible: No-solution naming the tissue that blocks it. ≥ 0.
+  double approach_rod_gap_m = 0.009;
+  double max_approach_standoff_m = 0.03;
   /// The tool's roll about its shaft in every set-point [rad], from the RCM frame's x axis
   /// (DESIGN.md); unset: the measured roll is held.
   std::optional<double> roll_rad;
@@ -107,7 +114,8 @@ class TaskController {
   [[nodiscard]] std::shared_ptr<const mapping::DepthMap> depth_map() const;
   /// The DTR's current and original CPs, copied (for reports; allocates).
   void ControlPoints(std::vector<Vec3>* cps, std::vector<Vec3>* original) const;
-  /// The phase goals: approach pose, push point, safe pose.
+  /// The phase goals: approach pose (backed off along the normal if the configured one is not
+  /// admissible; final once Appro has started), push point, safe pose.
   [[nodiscard]] Vec3 approach_W() const noexcept { return approach_W_; }
   [[nodiscard]] Vec3 push_W() const noexcept { return push_W_; }
   [[nodiscard]] const TaskControllerParams& params() const noexcept { return params_; }
@@ -137,6 +145,10 @@ class TaskController {
   void EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) noexcept;
   void UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept;
   void GatherObstacles(const WorldSnapshot& w, double t_s) noexcept;
+  /// Backs the approach pose off along the normal until the rod there keeps approach_rod_gap_m from
+  /// the perceived tissue; false (why says what blocks it) when no standoff up to the bound does.
+  /// The search starts at `from_standoff_m` (at least approach_standoff_m).
+  bool AdmitApproach(const WorldSnapshot& w, double from_standoff_m, Reachability* why) noexcept;
   /// The goal of a state's motion (`tip_ref` for the states that hold still).
   Vec3 PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept;
 
@@ -144,6 +156,7 @@ class TaskController {
   ArmPort* arm_;
   const WorldMailbox* world_;
   Vec3 rcm_W_, normal_W_, approach_W_, push_W_;
+  double standoff_m_ = 0.0;  // the approach pose's standoff (StepGlobal's own)
   std::atomic<bool> start_{false};
   std::atomic<bool> abort_{false};
   std::atomic<bool> aborted_{false};  // the FSM took the abort (StepArm then holds)

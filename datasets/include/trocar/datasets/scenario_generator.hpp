@@ -23,14 +23,18 @@ struct ScenarioGeneratorParams {
   double period_min_s = 3.0, period_max_s = 6.0;      ///< Breathing period.
   double instrument_max_speed_mps = 0.08;  ///< The other instruments' tips never move faster.
   double two_instruments_probability = 0.3;
-  /// The commanded tool's rod from its trocar to the approach pose keeps this from every organ
-  /// (a goal it cannot reach straight through its trocar is drawn again). The approach pose is
-  /// approach_standoff_m above the goal (TaskControllerParams: 12 mm).
-  double rod_clearance_m = 0.006;
+  /// The commanded tool's rod from its trocar to the approach pose keeps this surface gap from every
+  /// organ's mean surface plus that organ's relief and breathing amplitude (a goal it cannot reach
+  /// straight through its trocar is drawn again). The approach pose lies approach_standoff_m above
+  /// the goal or, where the rod is too close to an organ there, higher, up to
+  /// max_approach_standoff_m: the closed loop's own rule (TaskControllerParams::approach_rod_gap_m,
+  /// runtime's TaskParamsFor: the DS margin 2 mm + 6 mm of slack + a 2 mm voxel).
+  double rod_gap_m = 0.010;
+  double approach_standoff_m = 0.014;
+  double max_approach_standoff_m = 0.03;
   /// The shaft (trocar → goal) arrives at most this far off the surface normal (the default
   /// scenario's goal: 68°; beyond about 80° the push would slide along the surface).
   double max_shaft_to_normal_rad = 1.3963;
-  double approach_standoff_m = 0.012;
 };
 
 /// One generated scene and what was drawn for it (one line each, for the file's header).
