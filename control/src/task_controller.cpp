@@ -38,6 +38,12 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
   TROCAR_PARAM_UNLESS(p.max_approach_standoff_m >= p.approach_standoff_m && std::isfinite(p.max_approach_standoff_m),
                       "TaskControllerParams.max_approach_standoff_m", p.max_approach_standoff_m,
                       "must be >= approach_standoff_m");
+  TROCAR_PARAM_UNLESS(positive(p.free_speed_mps) && p.free_speed_mps <= p.local.ds.max_tip_speed_mps,
+                      "TaskControllerParams.free_speed_mps", p.free_speed_mps, "must be in (0, local.ds.max_tip_speed_mps]");
+  TROCAR_PARAM_UNLESS(positive(p.contact_speed_mps) && p.contact_speed_mps <= p.free_speed_mps,
+                      "TaskControllerParams.contact_speed_mps", p.contact_speed_mps, "must be in (0, free_speed_mps]");
+  TROCAR_PARAM_UNLESS(p.near_tissue_m >= 0.0 && std::isfinite(p.near_tissue_m), "TaskControllerParams.near_tissue_m",
+                      p.near_tissue_m, "must be >= 0");
   TROCAR_PARAM_UNLESS(positive(p.goal_tolerance_m), "TaskControllerParams.goal_tolerance_m", p.goal_tolerance_m,
                       "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.settle_speed_mps), "TaskControllerParams.settle_speed_mps", p.settle_speed_mps,
@@ -323,18 +329,25 @@ void TaskController::StepGlobal(double t_s) noexcept {
                     : os == OperatingState::kDisabled ? "operating_state DISABLED (enable it on the console)"
                                                       : "enabled but not homed (home it on the console)");
     }
-    // The approach pose admissible for the local planner against what perception sees (a fresh map).
-    const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
-    if (w && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s) AdmitApproach(*w, 0.0, &in.goals);
-    // Every goal of the task must be reachable before it starts (paper: No solution otherwise).
+    // Every goal of the task must be reachable before it starts (paper: No solution otherwise), and
+    // the approach pose admissible for the local planner against what perception sees (a fresh
+    // map), backed off along the normal if need be (then reachable again).
     const char* names[3] = {"approach pose", "push point", "safe pose"};
-    const Vec3 goals[3] = {approach_W_, push_W_, params_.safe_W};
-    for (int g = 0; g < 3 && in.goals.ok; ++g) {
-      const Reachability r = arm_->Reachable(goals[g]);
-      if (!r.ok) {
-        in.goals.ok = false;
-        std::snprintf(in.goals.reason.data(), in.goals.reason.size(), "%s: %.140s", names[g], r.reason.data());
+    const auto reachable = [&] {
+      const Vec3 goals[3] = {approach_W_, push_W_, params_.safe_W};
+      for (int g = 0; g < 3 && in.goals.ok; ++g) {
+        const Reachability r = arm_->Reachable(goals[g]);
+        if (!r.ok) {
+          in.goals.ok = false;
+          std::snprintf(in.goals.reason.data(), in.goals.reason.size(), "%s: %.140s", names[g], r.reason.data());
+        }
       }
+    };
+    reachable();
+    const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+    if (in.goals.ok && w && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s &&
+        AdmitApproach(*w, 0.0, &in.goals) && standoff_m_ > params_.approach_standoff_m) {
+      reachable();
     }
   }
   const Vec3 goal = PhaseGoal(s, ref.tip_W);
@@ -396,6 +409,7 @@ void TaskController::StepLocal(double t_s) noexcept {
   if (c.phase != local_phase_) {
     local_phase_ = c.phase;
     if (c.mode == Mode::kSpline || c.mode == Mode::kStraight) local_.Reset(t_s, local_tip_, Vec3::Zero(), c.target);
+    local_.SetSpeedLimit(IsContactState(c.state) ? params_.contact_speed_mps : params_.free_speed_mps);
     // In contact (Push, Hold, Release) the push depth bounds the tip, evasions included.
     if (IsContactState(c.state)) {
       local_.SetDepthLimit(params_.goal_W, normal_W_, params_.push_depth_m);
@@ -429,6 +443,12 @@ void TaskController::StepLocal(double t_s) noexcept {
           const Vec3 from = len > params_.rcm_exclusion_m ? Vec3(rcm_W_ + d * (params_.rcm_exclusion_m / len)) : local_tip_;
           const Capsule rod{{from, local_tip_}, 0.0};
           const std::optional<mapping::TissueDistance> td = w->scene->DistanceToTissue(rod, params_.tissue_influence_m);
+          // Near the tissue the contact speed: the limit falls linearly from the free speed at
+          // near_tissue_m of gap to the contact speed at half of it.
+          const double gap = td ? td->distance_m - params_.local.ds.tool_radius_m : INFINITY;  // (rod of radius 0)
+          const double h = params_.near_tissue_m;
+          const double f = h > 0.0 ? std::clamp((gap - 0.5 * h) / (0.5 * h), 0.0, 1.0) : 1.0;
+          local_.SetSpeedLimit(params_.contact_speed_mps + f * (params_.free_speed_mps - params_.contact_speed_mps));
           if (td) {
             planning::DsObstacle& o = ds_obstacles_[n_obs++];
             o.capsule = {{td->tissue_point_W, td->tissue_point_W}, 0.0};

@@ -64,7 +64,8 @@ json TaskJson(const CommandedTask& t) {
           {"tip0_W", V(t.tip0_W)}, {"shaft_radius_m", t.shaft_radius_m}, {"commanded_label", t.commanded_label},
           {"goal_W", V(k.goal_W)}, {"goal_normal_W", V(k.goal_normal_W)}, {"push_depth_m", k.push_depth_m},
           {"hold_s", k.hold_s}, {"safe_W", V(k.safe_W)}, {"appro_s", k.appro_s}, {"push_s", k.push_s},
-          {"release_s", k.release_s}, {"depart_s", k.depart_s}};
+          {"release_s", k.release_s}, {"depart_s", k.depart_s}, {"free_speed_mps", k.free_speed_mps},
+          {"contact_speed_mps", k.contact_speed_mps}};
 }
 
 CommandedTask TaskFromJson(const datasets::KeyNode& j) {
@@ -85,6 +86,8 @@ CommandedTask TaskFromJson(const datasets::KeyNode& j) {
   t.task.push_s = j["push_s"].Number();
   t.task.release_s = j["release_s"].Number();
   t.task.depart_s = j["depart_s"].Number();
+  t.task.free_speed_mps = j.Number("free_speed_mps", t.task.free_speed_mps);  // (runs before the limits)
+  t.task.contact_speed_mps = j.Number("contact_speed_mps", t.task.contact_speed_mps);
   return t;
 }
 

@@ -28,7 +28,7 @@ datasets::OrganSpec ReadOrgan(const Node& n) {
 // The task schema, shared by task files and a scenario's `task:` block.
 void ReadTask(const Node& t, datasets::TaskSpec* task) {
   t.OnlyKeys({"commanded_instrument", "arm", "target_organ", "goal_m", "goal_normal", "push_depth_m", "hold_s",
-              "safe_m", "appro_s", "push_s", "release_s", "depart_s", "roll_rad"});
+              "safe_m", "appro_s", "push_s", "release_s", "depart_s", "roll_rad", "free_speed_mps", "contact_speed_mps"});
   t.Get("commanded_instrument", &task->commanded_instrument);
   t.Get("arm", &task->arm);
   t.Get("target_organ", &task->target_organ);
@@ -42,6 +42,12 @@ void ReadTask(const Node& t, datasets::TaskSpec* task) {
   t.Get("release_s", &task->release_s);
   t.Get("depart_s", &task->depart_s);
   if (t.Has("roll_rad")) task->roll_rad = t.Child("roll_rad").Number();
+  t.Get("free_speed_mps", &task->free_speed_mps);
+  t.Get("contact_speed_mps", &task->contact_speed_mps);
+  // Up to the DS layer's own bound (0.25 m/s); contact no faster than free space.
+  if (!(task->free_speed_mps > 0.0 && task->free_speed_mps <= 0.25)) t.Child("free_speed_mps").Fail("must be in (0, 0.25] m/s");
+  if (!(task->contact_speed_mps > 0.0 && task->contact_speed_mps <= task->free_speed_mps))
+    t.Child("contact_speed_mps").Fail("must be in (0, free_speed_mps] m/s");
   // Physical ranges: a goal inside the abdomen's reach (|x| < 1 m in W), a push of at most 5 cm,
   // phases of 0.1 s to 10 min, a hold of at most 10 min.
   // (A direction is normalised where it is used: any finite, non-zero length will do.)
@@ -217,6 +223,8 @@ void EmitTask(YAML::Emitter& e, const datasets::TaskSpec& t) {
   e << YAML::Key << "appro_s" << YAML::Value << t.appro_s << YAML::Key << "push_s" << YAML::Value << t.push_s
     << YAML::Key << "release_s" << YAML::Value << t.release_s << YAML::Key << "depart_s" << YAML::Value << t.depart_s;
   if (t.roll_rad) e << YAML::Key << "roll_rad" << YAML::Value << *t.roll_rad;
+  e << YAML::Key << "free_speed_mps" << YAML::Value << t.free_speed_mps << YAML::Key << "contact_speed_mps" << YAML::Value
+    << t.contact_speed_mps;
 }
 
 void EmitOrgan(YAML::Emitter& e, const datasets::OrganSpec& o) {

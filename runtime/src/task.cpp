@@ -128,6 +128,8 @@ control::TaskControllerParams TaskParamsFor(const CommandedTask& task, double ma
   p.depart_s = t.depart_s;
   p.fsm.hold_s = t.hold_s;
   p.roll_rad = t.roll_rad;
+  p.free_speed_mps = t.free_speed_mps;
+  p.contact_speed_mps = t.contact_speed_mps;
   p.local.ds.tool_radius_m = task.shaft_radius_m;
   p.dtr.tool_radius_m = task.shaft_radius_m;
   // The map's cubes enclose the measured surface, so its faces lie up to one voxel in front of it:

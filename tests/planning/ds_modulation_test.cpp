@@ -286,6 +286,50 @@ TEST(DsModulator, RejectsBadParams) {
   EXPECT_THROW(DsModulator{p}, ConfigError);
 }
 
+// Property (seeded, 500 random steps): with a phase's lower speed limit set, no output is faster
+// than it unless the safety filter had to give way to an obstacle (filter_active, or an escape at
+// escape_speed_mps), and never faster than max_tip_speed_mps.
+TEST(DsModulator, ASetSpeedLimitBoundsEveryOutput) {
+  DsParams p;
+  DsModulator ds(p);
+  ds.SetSpeedLimit(0.02);
+  EXPECT_DOUBLE_EQ(ds.speed_limit(), 0.02);
+  ds.SetSpeedLimit(1.0);  // never above the modulator's own bound
+  EXPECT_DOUBLE_EQ(ds.speed_limit(), p.max_tip_speed_mps);
+  ds.SetSpeedLimit(0.02);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  DsOutput out = ds.MakeOutput();
+  int emergencies = 0, given_way = 0;
+  for (int k = 0; k < 500; ++k) {
+    const Vec3 rcm(0, 0, 0.1);
+    const Vec3 tip(0.02 * u(rng), 0.02 * u(rng), 0.02 + 0.01 * u(rng));
+    // An obstacle near the rod, sometimes inside the margin, sometimes moving at up to 8 cm/s.
+    const Vec3 c = tip + Vec3(0.008 * u(rng), 0.008 * u(rng), 0.03 * u(rng));
+    DsObstacle o;
+    o.capsule = {{c, c + Vec3(0.01, 0, 0)}, 0.003};
+    o.motion = DsObstacle::Motion::kEndpoints;
+    o.velocity_a = o.velocity_b = 0.08 * Vec3(u(rng), u(rng), u(rng)).normalized() * std::abs(u(rng));
+    const std::array<DsObstacle, 1> obs = {o};
+    DsInput in;
+    in.rcm = rcm;
+    in.tip = tip;
+    in.desired_tip_velocity = 0.3 * Vec3(u(rng), u(rng), u(rng));
+    in.obstacles = obs;
+    in.dt_s = 0.005;
+    const Status s = ds.Update(in, &out);
+    emergencies += s == Status::kEmergency;
+    ASSERT_LE(out.tip_velocity.norm(), p.max_tip_speed_mps + 1e-12);
+    if (!out.filter_active && s != Status::kEmergency) {
+      ASSERT_LE(out.tip_velocity.norm(), 0.02 + 1e-12) << "step " << k << " status " << ToString(s);
+    } else {
+      ++given_way;
+    }
+  }
+  EXPECT_GT(emergencies, 10);  // the escapes were exercised
+  EXPECT_GT(given_way, 10);
+}
+
 // Property: no heap allocation in Update after MakeOutput(), with 5 obstacles and the barrier.
 TEST(DsModulator, NoAllocationAfterWarmUp) {
   const DsModulator ds(DsParams{});

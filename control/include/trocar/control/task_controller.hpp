@@ -34,6 +34,13 @@ struct TaskControllerParams {
   /// the tip's). Where it does not, the pose backs off along the normal in 1 mm steps up to
   /// max_approach_standoff_m; none admissible: No-solution naming the tissue that blocks it. ≥ 0.
   double approach_rod_gap_m = 0.009;
+  /// Speed limits of the reference [m/s] (the DS layer's output bound, DsModulator::SetSpeedLimit):
+  /// free space, and contact (Push, Hold, Release); in Appro and Depart the limit falls linearly
+  /// from free_speed_mps at near_tissue_m of the rod's tissue gap to contact_speed_mps at half of it.
+  /// 0 < contact ≤ free ≤ local.ds.max_tip_speed_mps.
+  double free_speed_mps = 0.10;
+  double contact_speed_mps = 0.02;
+  double near_tissue_m = 0.01;
   double max_approach_standoff_m = 0.03;
   /// The tool's roll about its shaft in every set-point [rad], from the RCM frame's x axis
   /// (DESIGN.md); unset: the measured roll is held.

@@ -148,9 +148,19 @@ class DsModulator {
   [[nodiscard]] Status Update(const DsInput& input, DsOutput* output) const noexcept;
 
   [[nodiscard]] const DsParams& params() const { return params_; }
+  /// Lowers (or restores) the bound on the modulated velocity for the steps that follow, within
+  /// (0, params().max_tip_speed_mps]: a phase's limit (the task's contact speed in Push, Hold and
+  /// Release). The safety filter and the escape are not bound by it (only by max_tip_speed_mps):
+  /// an obstacle closing faster than the phase's limit is still given way to. Not thread-safe, no
+  /// allocation.
+  void SetSpeedLimit(double max_tip_speed_mps) noexcept {
+    if (max_tip_speed_mps > 0.0) limit_mps_ = std::min(max_tip_speed_mps, params_.max_tip_speed_mps);
+  }
+  [[nodiscard]] double speed_limit() const noexcept { return limit_mps_; }
 
  private:
   DsParams params_;
+  double limit_mps_ = 0.0;  // the current output speed bound (set from params_ at construction)
 };
 
 }  // namespace trocar::planning

@@ -56,6 +56,8 @@ class LocalPlanner {
   void SetDepthLimit(const Vec3& surface_point, const Vec3& outward_normal, double max_depth_m) noexcept;
   void ClearDepthLimit() noexcept { depth_limit_ = false; }
 
+  /// The DS layer's output speed bound from now on (DsModulator::SetSpeedLimit).
+  void SetSpeedLimit(double max_tip_speed_mps) noexcept { ds_.SetSpeedLimit(max_tip_speed_mps); }
   [[nodiscard]] DsOutput MakeOutput() const { return ds_.MakeOutput(); }
   [[nodiscard]] double time_s() const { return t_; }
   [[nodiscard]] const Vec3& tip() const { return tip_; }
