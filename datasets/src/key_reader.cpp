@@ -14,6 +14,8 @@
 namespace trocar::datasets {
 namespace {
 
+constexpr int kMaxDepth = 64;  // trocar's inputs are a few levels deep
+
 std::string ReadText(const std::filesystem::path& path) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) throw ConfigError(path.string() + ": is a folder, expected a file");
@@ -58,7 +60,10 @@ nlohmann::json ResolvePlain(const std::string& s) {
 
 nlohmann::json FromYaml(const YAML::Node& n, const std::string& file, const std::string& path, int depth) {
   // A bound on nesting: trocar's inputs are a few levels deep; a deeply nested file is malformed.
-  if (depth > 64) throw ConfigError(file + ": " + (path.empty() ? "(top level)" : path) + ": nested deeper than 64 levels");
+  if (depth > kMaxDepth) {
+    throw ConfigError(file + ": " + (path.empty() ? "(top level)" : path) + ": nested deeper than " +
+                      std::to_string(kMaxDepth) + " levels");
+  }
   switch (n.Type()) {
     case YAML::NodeType::Undefined:
     case YAML::NodeType::Null:
@@ -109,8 +114,13 @@ std::string Joined(std::initializer_list<std::string_view> names) {
 InputDocument ParseJsonInput(const std::string& text, std::string file) {
   InputDocument doc{std::move(file), {}, {}};
   try {
-    // Comments are allowed: the dVRK's kinematics files carry them.
-    doc.root = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/true, /*ignore_comments=*/true);
+    // Comments are allowed: the dVRK's kinematics files carry them. Nesting is bounded as in YAML
+    // (a 100,000-deep array would overflow the stack when the tree is destroyed).
+    const nlohmann::json::parser_callback_t bound = [&doc](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+      if (depth > kMaxDepth) throw ConfigError(doc.file + ": nested deeper than " + std::to_string(kMaxDepth) + " levels");
+      return true;
+    };
+    doc.root = nlohmann::json::parse(text, bound, /*allow_exceptions=*/true, /*ignore_comments=*/true);
   } catch (const nlohmann::json::exception& e) {
     throw ConfigError(doc.file + ": not valid JSON: " + e.what());
   }
@@ -220,6 +230,17 @@ bool KeyNode::Bool() const {
 Vec3 KeyNode::Vector3() const {
   if (!j_->is_array() || j_->size() != 3) Fail("expected [x, y, z], " + Got());
   return {At(0).Number(), At(1).Number(), At(2).Number()};
+}
+
+Vec3 KeyNode::Vector3(double max_norm) const {
+  const Vec3 v = Vector3();
+  const double norm = v.stableNorm();  // (1e308 squared is inf)
+  if (!(norm <= max_norm)) {
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "norm %.6g exceeds %.6g", norm, max_norm);
+    Fail(buf);
+  }
+  return v;
 }
 
 Pose3 KeyNode::Pose() const {

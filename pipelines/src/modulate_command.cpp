@@ -48,21 +48,25 @@ planning::DsParams LoadDsParams(const KeyNode& n) {
   return p;
 }
 
+// Bounds of a scene's numbers: positions within 10 m of the origin, speeds up to 10 m/s (a surgical
+// scene is centimetres across; beyond these the geometry is meaningless, not merely large).
+constexpr double kMaxPositionM = 10.0, kMaxSpeedMps = 10.0;
+
 planning::DsObstacle LoadObstacle(const KeyNode& n) {
   planning::DsObstacle o;
   if (n.Has("rcm")) {  // a laparoscopic instrument pivoting about its own trocar
     n.OnlyKeys({"rcm", "tip", "radius", "tip_velocity"});
     o.motion = planning::DsObstacle::Motion::kPivot;
-    o.capsule.axis = {n["rcm"].Vector3(), n["tip"].Vector3()};
-    o.velocity_b = n.Has("tip_velocity") ? n["tip_velocity"].Vector3() : Vec3::Zero();
+    o.capsule.axis = {n["rcm"].Vector3(kMaxPositionM), n["tip"].Vector3(kMaxPositionM)};
+    o.velocity_b = n.Has("tip_velocity") ? n["tip_velocity"].Vector3(kMaxSpeedMps) : Vec3::Zero();
   } else {  // a capsule whose end points move with given velocities (zero: static)
     n.OnlyKeys({"a", "b", "radius", "velocity_a", "velocity_b"});
-    o.capsule.axis = {n["a"].Vector3(), n.Has("b") ? n["b"].Vector3() : n["a"].Vector3()};
-    o.velocity_a = n.Has("velocity_a") ? n["velocity_a"].Vector3() : Vec3::Zero();
-    o.velocity_b = n.Has("velocity_b") ? n["velocity_b"].Vector3() : o.velocity_a;
+    o.capsule.axis = {n["a"].Vector3(kMaxPositionM), n.Has("b") ? n["b"].Vector3(kMaxPositionM) : n["a"].Vector3(kMaxPositionM)};
+    o.velocity_a = n.Has("velocity_a") ? n["velocity_a"].Vector3(kMaxSpeedMps) : Vec3::Zero();
+    o.velocity_b = n.Has("velocity_b") ? n["velocity_b"].Vector3(kMaxSpeedMps) : o.velocity_a;
   }
   o.capsule.radius_m = n["radius"].Number();
-  if (o.capsule.radius_m < 0.0) n["radius"].Fail("must be ≥ 0");
+  if (!(o.capsule.radius_m >= 0.0 && o.capsule.radius_m <= kMaxPositionM)) n["radius"].Fail("must be in [0, 10] m");
   return o;
 }
 
@@ -98,10 +102,11 @@ Action AddModulateCommand(CLI::App& app) {
     root.Child("params").Checked([&] { params.Validate(); });
     const planning::DsModulator ds(params);
     planning::DsInput in;
-    in.rcm = root["rcm"].Vector3();
-    in.tip = root["tip"].Vector3();
-    in.desired_tip_velocity = root["desired_tip_velocity"].Vector3();
+    in.rcm = root["rcm"].Vector3(kMaxPositionM);
+    in.tip = root["tip"].Vector3(kMaxPositionM);
+    in.desired_tip_velocity = root["desired_tip_velocity"].Vector3(kMaxSpeedMps);
     in.dt_s = root.Number("dt", in.dt_s);
+    if (!(in.dt_s > 0.0 && in.dt_s <= 1.0)) root["dt"].Fail("must be in (0, 1] s");
     in.obstacles = obstacles;
     planning::DsOutput out = ds.MakeOutput();
     const Status status = ds.Update(in, &out);
@@ -134,7 +139,13 @@ Action AddModulateCommand(CLI::App& app) {
                                 {"modulated", r.modulated}});
     }
     std::cout << j.dump(*pretty ? 2 : -1) << "\n";
-    return status == Status::kInvalidInput ? kExitUsage : kExitOk;
+    if (status == Status::kInvalidInput) {
+      // The DS step's domain (docs/modulate.md): the tip at the RCM, or more obstacles than it holds.
+      std::cerr << "trocar modulate: error: " << file << ": the DS step refused its input (invalid_input: the tip at the "
+                   "RCM, or an input outside its domain)\n";
+      return kExitUsage;
+    }
+    return kExitOk;
   };
 }
 

@@ -43,6 +43,14 @@ echo '{"rcm":[0,0,0],"tip":[0,0,0.1],"desired_tip_velocity":[0,0,0],"params":{"r
 check modulate_bad_param 2 'param.json: params: DsParams.reactivity_rho = 0: must be > 0' stderr -- modulate "$tmp/param.json"
 echo '{"rcm":[0,0,0],"tip":[0,0,0],"desired_tip_velocity":[0,0,0]}' >"$tmp/rcm.json"
 check modulate_tip_at_rcm 2 '"status":"invalid_input"' stdout -- modulate "$tmp/rcm.json"
+check modulate_tip_at_rcm_says_why 2 'rcm.json: the DS step refused its input' stderr -- modulate "$tmp/rcm.json"
+# Bad inputs found by fuzzing (../shared/bad-inputs, issue 22): refused with the file and key named.
+echo '{"rcm":[0,0,0],"tip":[0.01,0,0.1],"desired_tip_velocity":[0.03,0.005,0],"dt":0}' >"$tmp/dt0.json"
+check modulate_dt_zero 2 'dt0.json: dt: must be in \(0, 1\] s' stderr -- modulate "$tmp/dt0.json"
+echo '{"rcm":[0,0,0],"tip":[0.01,0,0.1],"desired_tip_velocity":[0,0,0],"obstacles":[{"rcm":[1e308,0,0],"tip":[0,0,0.05],"radius":0.004}]}' >"$tmp/far.json"
+check modulate_rcm_1e308 2 'far.json: obstacles\[0\]\.rcm: norm .* exceeds 10' stderr -- modulate "$tmp/far.json"
+python3 -c "import sys; n=100000; sys.stdout.write('{\"rcm\":' + '['*n + '0' + ']'*n + '}')" >"$tmp/deep.json"
+check modulate_deep_nesting 2 'deep.json: nested deeper than 64 levels' stderr -- modulate "$tmp/deep.json"
 # trocar dtr on the Appro scene (docs/dtr.md)
 dtr_out=$tmp/dtr
 check dtr_ok 0 '"min_clearance":0\.00[2-9]' stdout -- dtr "$data/dtr/appro.json" --out "$dtr_out"

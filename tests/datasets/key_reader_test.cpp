@@ -98,7 +98,7 @@ TEST(KeyReader, YamlPlainScalarsFollowTheCoreSchema) {
 
 TEST(KeyReader, ErrorsNameTheFileTheKeyPathAndWhatWasFound) {
   const InputDocument d = ParseYamlInput(
-      "a: {b: [1, 2.5, x, .nan, 3.0]}\nv: [1, 2]\ns: 5\nm: [1, 2]\nu: -3\n", "in.yaml");
+      "a: {b: [1, 2.5, x, .nan, 3.0]}\nv: [1, 2]\ns: 5\nm: [1, 2]\nu: -3\nfar: [1e308, 0, 0]\n", "in.yaml");
   const KeyNode r(d);
   EXPECT_EQ(ErrorOf([&] { (void)r["a"]["b"].At(2).Number(); }), "in.yaml: a.b[2]: expected a number, got string \"x\"");
   EXPECT_EQ(ErrorOf([&] { (void)r["a"]["b"].At(3).Number(); }), "in.yaml: a.b[3]: expected a finite number, got nan");
@@ -109,7 +109,8 @@ TEST(KeyReader, ErrorsNameTheFileTheKeyPathAndWhatWasFound) {
   EXPECT_EQ(ErrorOf([&] { (void)r["v"].Vector3(); }), "in.yaml: v: expected [x, y, z], got array");
   EXPECT_EQ(ErrorOf([&] { (void)r["s"].String(); }), "in.yaml: s: expected a string, got number 5");
   EXPECT_EQ(ErrorOf([&] { (void)r["u"].Unsigned(); }), "in.yaml: u: expected a non-negative integer, got number -3");
-  EXPECT_EQ(ErrorOf([&] { r.OnlyKeys({"a", "v", "s", "u"}); }), "in.yaml: m: unknown key (allowed: a, v, s, u)");
+  EXPECT_EQ(ErrorOf([&] { r.OnlyKeys({"a", "v", "s", "u", "far"}); }), "in.yaml: m: unknown key (allowed: a, v, s, u, far)");
+  EXPECT_EQ(ErrorOf([&] { (void)r["far"].Vector3(10.0); }), "in.yaml: far: norm 1e+308 exceeds 10");
   EXPECT_EQ(ErrorOf([&] { r.Child("nope").Fail("missing (needed for x)"); }), "in.yaml: nope: missing (needed for x)");
   int i = 7;
   EXPECT_EQ(ErrorOf([&] { r.Get("s", &i); }), "(no error)");
@@ -127,6 +128,10 @@ TEST(KeyReader, BadDocumentsAreRefusedWithTheFileNamed) {
   for (int i = 0; i < 100; ++i) deep += "[";
   EXPECT_NE(ErrorOf([&] { (void)ParseYamlInput(deep + "1" + std::string(100, ']'), "deep.yaml"); }).find("nested deeper than 64"),
             std::string::npos);
+  // 100,000 levels of JSON (a fuzzed scene that crashed the reader's caller): refused while parsing.
+  const std::string very_deep = "{\"rcm\":" + std::string(100000, '[') + "0" + std::string(100000, ']') + "}";
+  EXPECT_EQ(ErrorOf([&] { (void)ParseJsonInput(very_deep, "deep.json"); }), "deep.json: nested deeper than 64 levels");
+  EXPECT_NO_THROW((void)ParseJsonInput(std::string(64, '[') + std::string(64, ']'), "ok.json"));
   EXPECT_NE(ErrorOf([] { (void)LoadJsonInput("/nonexistent/x.json"); }).find("/nonexistent/x.json: cannot open"),
             std::string::npos);
   EXPECT_NE(ErrorOf([] { (void)LoadYamlInput("/tmp"); }).find("/tmp: is a folder"), std::string::npos);

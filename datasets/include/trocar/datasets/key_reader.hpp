@@ -60,6 +60,9 @@ class KeyNode {
   [[nodiscard]] std::string String() const;
   [[nodiscard]] bool Bool() const;
   [[nodiscard]] Vec3 Vector3() const;  ///< [x, y, z], finite.
+  /// [x, y, z], finite, of norm at most `max_norm` (a position within a bound of the origin, a
+  /// bounded velocity: 1e308 is a number, not a place).
+  [[nodiscard]] Vec3 Vector3(double max_norm) const;
   [[nodiscard]] Pose3 Pose() const;    ///< 16 finite numbers, row-major 4 × 4, last row [0 0 0 1].
 
   [[nodiscard]] double Number(std::string_view key, double fallback) const;
