@@ -368,14 +368,16 @@ void TaskController::StepGlobal(double t_s) noexcept {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
     if (s == TaskState::kAppro && fsm_.state() == TaskState::kAppro) {
       // A re-plan of the approach: the tool could not settle at its approach pose, and the map has
-      // seen more since the start (and the tissue breathes). The pose backs off 2 mm at least and
-      // until it is admissible on the newest map.
+      // seen more since the start (and the tissue breathes). The pose backs off to the lowest one at
+      // least 2 mm higher that is admissible on the newest map; none: it stays (the guard's second
+      // stall ends the phase, naming what blocks it).
       const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+      const double standoff = standoff_m_;
+      const Vec3 approach = approach_W_;
       Reachability why;
-      if (w && !AdmitApproach(*w, standoff_m_ + 0.002, &why)) {
-        char reason[200];
-        std::snprintf(reason, sizeof reason, "re-plan of Appro: %.160s", why.reason.data());
-        fsm_.Enter(TaskState::kNoSolution, t_s, reason);
+      if (w && !AdmitApproach(*w, standoff + 0.002, &why)) {
+        standoff_m_ = standoff;
+        approach_W_ = approach;
       }
     }
     EnterPhase(fsm_.state(), t_s, ref.tip_W);

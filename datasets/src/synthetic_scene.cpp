@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <sstream>
 #include <cstdint>
 #include <cstring>
 #include <limits>
@@ -329,16 +330,37 @@ void NoisyQuantise(const float level[3][16], const std::uint32_t pixel[16], std:
 
 void Scenario::Validate() const {
   auto fail = [](const std::string& what) { throw ConfigError("scenario: " + what); };
-  if (!(fps > 0)) fail("fps must be positive");
-  if (!(breathing_period_s > 0)) fail("breathing_period_s must be positive");
-  if (endoscope.width < 16 || endoscope.height < 16) fail("endoscope.width/height must be at least 16");
-  if (!(endoscope.baseline_m > 0) || !(endoscope.focal_px_at_1280 > 0)) fail("endoscope.baseline_m and focal_px_at_1280 must be positive");
+  // Physical ranges (a laparoscopic scene: centimetres across, an endoscope's camera): beyond them
+  // the renderer's numbers overflow (a light power of 1e308 crashed it) or a frame takes gigabytes.
+  const auto range = [&](double v, double lo, double hi, const std::string& key, const char* unit) {
+    if (!(v >= lo && v <= hi)) {
+      std::ostringstream os;
+      os << key << " = " << v << ": must be in [" << lo << ", " << hi << "]" << unit;
+      fail(os.str());
+    }
+  };
+  range(fps, 0.1, 1000.0, "fps", " Hz");
+  range(breathing_period_s, 0.1, 600.0, "breathing_period_s", " s");
+  range(endoscope.width, 16, 8192, "endoscope.width", " px");
+  range(endoscope.height, 16, 8192, "endoscope.height", " px");
+  range(endoscope.baseline_m, 1e-4, 0.1, "endoscope.baseline_m", " m");
+  range(endoscope.focal_px_at_1280, 10.0, 1e5, "endoscope.focal_px_at_1280", " px");
+  range(endoscope.light_power, 1e-3, 100.0, "endoscope.light_power", "");
+  range(endoscope.noise_levels, 0.0, 255.0, "endoscope.noise_levels", " levels");
+  if (!endoscope.position_W.allFinite() || endoscope.position_W.norm() > 1.0) fail("endoscope.position_m must be within 1 m of W's origin");
+  if (!endoscope.look_at_W.allFinite() || endoscope.look_at_W.norm() > 1.0) fail("endoscope.look_at_m must be within 1 m of W's origin");
   for (const OrganSpec* o : [&] {
          std::vector<const OrganSpec*> v{&wall};
          for (const auto& x : organs) v.push_back(&x);
          return v;
-       }())
-    if (!(o->radii_m.minCoeff() > 0)) fail("organ '" + o->name + "': radii must be positive");
+       }()) {
+    const std::string who = "organ '" + o->name + "': ";
+    if (!(o->radii_m.minCoeff() > 0) || !(o->radii_m.maxCoeff() <= 1.0)) fail(who + "radii must be in (0, 1] m");
+    if (!o->centre_W.allFinite() || o->centre_W.norm() > 1.0) fail(who + "centre_m must be within 1 m of W's origin");
+    if (!(o->albedo.minCoeff() >= 0.0 && o->albedo.maxCoeff() <= 1.0)) fail(who + "albedo must be in [0, 1]");
+    range(o->bumps_m, 0.0, 0.05, who + "bumps_m", " m");
+    range(o->breathing_m, 0.0, 0.05, who + "breathing_m", " m");
+  }
   if (organs.size() > 60) fail("at most 60 organs");
   if (instruments.size() > 8) fail("at most 8 instruments");
   for (const auto& t : instruments) {
@@ -365,6 +387,11 @@ void Scenario::Validate() const {
     }
     for (std::size_t k = 1; k < t.keys.size(); ++k)
       if (!(t.keys[k].t_s > t.keys[k - 1].t_s)) fail("instrument '" + t.name + "': key times must increase");
+    if (!t.trocar_W.allFinite() || t.trocar_W.norm() > 1.0) fail("instrument '" + t.name + "': trocar_m must be within 1 m of W's origin");
+    for (const InstrumentKey& k : t.keys) {
+      if (!k.tip_W.allFinite() || k.tip_W.norm() > 1.0 || !std::isfinite(k.t_s) || std::abs(k.t_s) > 1e6)
+        fail("instrument '" + t.name + "': key tips must lie within 1 m of W's origin, times within 1e6 s");
+    }
     if (!(t.shaft_radius_m > 0) || !(t.jaw_radius_m > 0) || !(t.jaw_length_m > 0) || !(t.wrist_length_m >= 0))
       fail("instrument '" + t.name + "': radii and lengths must be positive");
   }

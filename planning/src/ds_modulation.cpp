@@ -306,12 +306,8 @@ Status DsModulator::Update(const DsInput& in, DsOutput* out) const noexcept {
       const Vec3 a = ratio * nj + (1.0 - ratio) * nj.dot(u) * u;
       const double buffer =
           P.barrier_buffer_m + P.barrier_headway_s * rep.obstacle_point_velocity.norm();
-      // Closing: at most barrier_rate of the remaining gap per step. Inside the buffer: back out at
-      // barrier_rate of the intrusion per step but no faster than escape_speed_mps (on top of the
-      // obstacle's own approach): a recovery of 100 × the intrusion per second made the reference
-      // jump from rest to the speed limit in one 5 ms step.
-      const double recovery = std::min(-P.barrier_rate * (rep.gap_m - buffer) / in.dt_s, P.escape_speed_mps);
-      const double b = nj.dot(rep.obstacle_point_velocity) + recovery;
+      const double b = nj.dot(rep.obstacle_point_velocity) -
+                       P.barrier_rate * (rep.gap_m - buffer) / in.dt_s;
       if (b <= -a.norm() * P.max_tip_speed_mps) continue;  // cannot bind within the speed limit
       const double sl = a.dot(out->tip_velocity) - b;
       if (n < kMaxRelevant) {

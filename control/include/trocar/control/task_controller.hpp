@@ -38,7 +38,7 @@ struct TaskControllerParams {
   /// free space, and contact (Push, Hold, Release); in Appro and Depart the limit falls linearly
   /// from free_speed_mps at near_tissue_m of the rod's tissue gap to contact_speed_mps at half of it.
   /// 0 < contact ≤ free ≤ local.ds.max_tip_speed_mps.
-  double free_speed_mps = 0.10;
+  double free_speed_mps = 0.25;
   double contact_speed_mps = 0.02;
   double near_tissue_m = 0.01;
   double max_approach_standoff_m = 0.03;

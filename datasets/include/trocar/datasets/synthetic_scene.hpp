@@ -98,7 +98,7 @@ struct TaskSpec {
   double appro_s = 6.0, push_s = 2.0, release_s = 2.0, depart_s = 6.0;
   /// Speed limits of the 200 Hz reference [m/s]: in free space (Appro, Depart), and in contact (Push,
   /// Hold, Release) and within 1 cm of the tissue (docs/control.md).
-  double free_speed_mps = 0.10, contact_speed_mps = 0.02;
+  double free_speed_mps = 0.25, contact_speed_mps = 0.02;
   /// The tool's roll about its shaft in every set-point [rad] (from the RCM frame's x axis);
   /// unset: the arm's measured roll is held.
   std::optional<double> roll_rad;
