@@ -365,26 +365,21 @@ void TaskController::StepGlobal(double t_s) noexcept {
   in.goal_distance_m = (measured - goal).norm();
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
-    if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
+    if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = in.goal_distance_m;
     if (s == TaskState::kAppro && fsm_.state() == TaskState::kAppro) {
       // A re-plan of the approach: the tool could not settle at its approach pose, and the map has
       // seen more since the start (and the tissue breathes). The pose backs off to the lowest one at
-      // least 2 mm higher that is admissible on the newest map; none: it stays (the guard's second
-      // stall ends the phase, naming what blocks it).
+      // least 2 mm higher that is admissible on the newest map; none: AdmitApproach leaves it where
+      // it is (the guard's second stall ends the phase, naming what blocks it).
       const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
-      const double standoff = standoff_m_;
-      const Vec3 approach = approach_W_;
-      Reachability why;
-      if (w && !AdmitApproach(*w, standoff + 0.002, &why)) {
-        standoff_m_ = standoff;
-        approach_W_ = approach;
-      }
+      Reachability ignored;
+      if (w) (void)AdmitApproach(*w, standoff_m_ + 0.002, &ignored);
     }
     EnterPhase(fsm_.state(), t_s, ref.tip_W);
     std::lock_guard<PiMutex> lock(mu_);
     command_phase_seen_ = command_.phase;
   } else if (!was_completed && fsm_.completed()) {
-    phase_error_[static_cast<std::size_t>(s)] = (measured - goal).norm();
+    phase_error_[static_cast<std::size_t>(s)] = in.goal_distance_m;
     dtr_active_ = false;
     std::lock_guard<PiMutex> lock(mu_);
     completed_flag_ = true;

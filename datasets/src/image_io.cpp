@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <fstream>
 #include <system_error>
 
 #include "trocar/common/assert.hpp"
@@ -71,6 +72,14 @@ std::filesystem::path TemporaryPathFor(const std::filesystem::path& target) {
   name.append(target.stem().string()).append(".tmp").append(target.extension().string());
   tmp.replace_filename(name);
   return tmp;
+}
+
+std::function<void(const std::filesystem::path&)> TextFile(std::string content) {
+  return [content = std::move(content)](const std::filesystem::path& p) {
+    std::ofstream f(p, std::ios::binary);
+    f << content;
+    if (!f) throw Error(p.string() + ": cannot write");
+  };
 }
 
 void WriteAllOrNothing(

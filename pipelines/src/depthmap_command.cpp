@@ -14,6 +14,7 @@
 #include "commands.hpp"
 #include "trocar/common/status.hpp"
 #include "scene_io.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
 #include "trocar/mapping/tissue_map.hpp"
@@ -139,11 +140,7 @@ Action AddDepthmapCommand(CLI::App& app) {
         {{out, [&](const fs::path& p) {
             datasets::WriteFloatTiff(p, dm->rows(), dm->cols(), dm->data());
           }},
-         {json_path, [&](const fs::path& p) {
-            std::ofstream f(p);
-            f << side.dump(2) << "\n";
-            if (!f) throw Error(p.string() + ": cannot write");
-          }},
+         {json_path, datasets::TextFile(side.dump(2) + "\n")},
          {png_path, [&](const fs::path& p) {
             datasets::WriteColourPng(p, dm->rows(), dm->cols(), dm->data(), 0.0f,
                                      static_cast<float>(spec.r_max_m));

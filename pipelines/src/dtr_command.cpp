@@ -13,6 +13,7 @@
 #include "commands.hpp"
 #include "trocar/datasets/key_reader.hpp"
 #include "scene_io.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/plot.hpp"
 #include "trocar/planning/dtr.hpp"
@@ -228,18 +229,11 @@ Action AddDtrCommand(CLI::App& app) {
                                                  {"emergency", counts[3]}}}};
     const fs::path out(*out_dir);
     fs::create_directories(out);
-    const auto text = [](const std::string& content) {
-      return [content](const fs::path& p) {
-        std::ofstream f(p);
-        f << content;
-        if (!f) throw Error(p.string() + ": cannot write");
-      };
-    };
     datasets::WriteAllOrNothing(
-        {{out / "cps.csv", text(cps_csv.str())},
-         {out / "tool.csv", text(tool_csv.str())},
-         {out / "spline.csv", text(spline_csv.str())},
-         {out / "summary.json", text(summary.dump(2) + "\n")},
+        {{out / "cps.csv", datasets::TextFile(cps_csv.str())},
+         {out / "tool.csv", datasets::TextFile(tool_csv.str())},
+         {out / "spline.csv", datasets::TextFile(spline_csv.str())},
+         {out / "summary.json", datasets::TextFile(summary.dump(2) + "\n")},
          {out / "trajectories_xz.png", [&](const fs::path& p) {
             datasets::WritePlotPng(p, project(0), "DTR: initial (grey), reconfigured (red), tool (blue)",
                                    "x [m]", "z [m]");

@@ -6,7 +6,6 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <functional>
 #include <iostream>
 #include <memory>
@@ -50,11 +49,7 @@ int WriteScenarios(const SimOptions& o) {
     text += runtime::ScenarioYaml(g.scenario);
     char name[32];
     std::snprintf(name, sizeof name, "scene_%03d.yaml", i);
-    files.push_back({out / name, [text](const fs::path& t) {
-                       std::ofstream f(t);
-                       f << text;
-                       if (!f) throw Error(t.string() + ": write failed");
-                     }});
+    files.push_back({out / name, datasets::TextFile(text)});
     index.push_back({{"file", name}, {"name", g.scenario.name}, {"drawn", g.drawn}});
   }
   datasets::WriteAllOrNothing(files);
@@ -89,11 +84,7 @@ Action AddSimCommand(CLI::App& app) {
     datasets::SyntheticRenderer renderer(sc);
     const fs::path out(o->out);
     datasets::RecordingWriter writer(out, renderer.calibration());
-    datasets::WriteAllOrNothing({{out / "scenario.yaml", [&](const fs::path& t) {
-                                    std::ofstream f(t);
-                                    f << runtime::ScenarioYaml(sc);
-                                    if (!f) throw Error(t.string() + ": write failed");
-                                  }}});
+    datasets::WriteAllOrNothing({{out / "scenario.yaml", datasets::TextFile(runtime::ScenarioYaml(sc))}});
     ProgressBar progress("frames");
     const auto t0 = std::chrono::steady_clock::now();
     double render_ms = 0.0;

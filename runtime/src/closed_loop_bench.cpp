@@ -10,7 +10,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <map>
 #include <sstream>
 #include <thread>
@@ -19,6 +18,7 @@
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/key_reader.hpp"
 #include "trocar/datasets/plot.hpp"
+#include "trocar/runtime/run_record.hpp"
 
 extern char** environ;
 
@@ -42,11 +42,12 @@ std::string Text(double v, int precision = 4) {
   return b;
 }
 
+// The nearest-rank quantile of the finite values (NaN when there are none).
 double Quantile(std::vector<double> v, double q) {
   v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
   if (v.empty()) return NAN;
   std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(std::lround(q * static_cast<double>(v.size() - 1)))];
+  return NearestRank(v, q);
 }
 
 }  // namespace
@@ -97,7 +98,7 @@ SceneRow ReadSceneRow(const std::string& scene, int exit_code, const fs::path& m
 }
 
 json RowJson(const SceneRow& r) {
-  const auto f = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  const auto f = FiniteOrNull;
   return {{"scene", r.scene},
           {"name", r.name},
           {"exit_code", r.exit_code},
@@ -215,7 +216,7 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     ref_speed.push_back(r.reference_peak_speed_mps);
   }
   const auto dist = [](const std::vector<double>& v) {
-    const auto f = [](double x) { return std::isfinite(x) ? json(x) : json(nullptr); };
+    const auto f = FiniteOrNull;
     return json{{"min", f(Quantile(v, 0.0))}, {"p10", f(Quantile(v, 0.1))}, {"median", f(Quantile(v, 0.5))},
                 {"p90", f(Quantile(v, 0.9))}, {"max", f(Quantile(v, 1.0))}};
   };
@@ -327,17 +328,10 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     html += "<h2>" + title + "</h2><img src=\"" + std::string(fig.file) + "\">\n";
   }
   html += "<h2>Scenes</h2><pre>" + md.str() + "</pre>\n";
-  const auto text = [](std::string content) {
-    return [content = std::move(content)](const fs::path& p) {
-      std::ofstream f(p);
-      f << content;
-      if (!f) throw Error(p.string() + ": cannot write");
-    };
-  };
-  files.push_back({out / "results.csv", text(csv.str())});
-  files.push_back({out / "results.md", text(md.str())});
-  files.push_back({out / "summary.json", text(summary.dump(2) + "\n")});
-  files.push_back({out / "report.html", text(html)});
+  files.push_back({out / "results.csv", datasets::TextFile(csv.str())});
+  files.push_back({out / "results.md", datasets::TextFile(md.str())});
+  files.push_back({out / "summary.json", datasets::TextFile(summary.dump(2) + "\n")});
+  files.push_back({out / "report.html", datasets::TextFile(html)});
   fs::create_directories(out);
   datasets::WriteAllOrNothing(files);
   return summary;

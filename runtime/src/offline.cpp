@@ -15,6 +15,7 @@
 #include "trocar/runtime/sources.hpp"
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/frame_io.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/key_reader.hpp"
 #include "trocar/datasets/sequence.hpp"
@@ -117,13 +118,7 @@ mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   return t;
 }
 
-void WriteText(const fs::path& p, const std::string& text) {
-  datasets::WriteAllOrNothing({{p, [&](const fs::path& tmp) {
-                                  std::ofstream f(tmp, std::ios::binary);
-                                  f << text;
-                                  if (!f) throw Error(tmp.string() + ": cannot write");
-                                }}});
-}
+void WriteText(const fs::path& p, const std::string& text) { datasets::WriteAllOrNothing({{p, datasets::TextFile(text)}}); }
 
 void WriteCheckpoint(const fs::path& state_dir, long frame, const control::WorldModelState& s) {
   const std::string map_name = "map_" + FrameName(frame) + ".ot";

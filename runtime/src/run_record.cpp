@@ -7,6 +7,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/runtime/motion_quality.hpp"
 #include "trocar/datasets/plot.hpp"
@@ -17,14 +18,6 @@ namespace {
 namespace fs = std::filesystem;
 using Writer = std::function<void(const fs::path&)>;
 
-Writer Text(std::string content) {
-  return [content = std::move(content)](const fs::path& p) {
-    std::ofstream f(p, std::ios::binary);
-    f << content;
-    if (!f) throw Error(p.string() + ": cannot write");
-  };
-}
-
 std::string Num(double v) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.9g", v);
@@ -32,8 +25,6 @@ std::string Num(double v) {
 }
 
 std::string Xyz(const Vec3& v) { return Num(v.x()) + "," + Num(v.y()) + "," + Num(v.z()); }
-
-nlohmann::json Finite(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 std::string Html(const std::string& s) {
   std::string o;
@@ -88,9 +79,15 @@ int TaskExitCode(const char* command, const ClosedLoopResult& r) {
 std::string PlannedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.planned, "status"); }
 std::string ExecutedCsv(const ClosedLoopResult& r) { return TrajectoryCsv(r.executed, "command"); }
 
+nlohmann::json FiniteOrNull(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
+
+double NearestRank(const std::vector<double>& sorted, double q) {
+  return sorted[static_cast<std::size_t>(q * static_cast<double>(sorted.size() - 1) + 0.5)];
+}
+
 nlohmann::json QuantileSummary(std::vector<double> v) {
   std::sort(v.begin(), v.end());
-  const auto q = [&](double p) { return v.empty() ? 0.0 : v[static_cast<std::size_t>(p * (v.size() - 1) + 0.5)]; };
+  const auto q = [&](double p) { return v.empty() ? 0.0 : NearestRank(v, p); };
   return nlohmann::json{{"p50", q(0.5)}, {"p90", q(0.9)}, {"max", q(1.0)}};
 }
 
@@ -105,10 +102,10 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   m["states_visited"] = visited;
   m["final_state"] = std::string(control::ToString(r.final_state));
   m["completed"] = r.completed;
-  m["min_clearance_m"] = {{"instruments", Finite(r.min_clearance_instruments_m)},
-                          {"tissue", Finite(r.min_clearance_tissue_free_m)},
-                          {"tissue_in_contact_phases", Finite(r.min_clearance_tissue_contact_m)}};
-  m["goal_error_m"] = Finite(r.goal_error_m);
+  m["min_clearance_m"] = {{"instruments", FiniteOrNull(r.min_clearance_instruments_m)},
+                          {"tissue", FiniteOrNull(r.min_clearance_tissue_free_m)},
+                          {"tissue_in_contact_phases", FiniteOrNull(r.min_clearance_tissue_contact_m)}};
+  m["goal_error_m"] = FiniteOrNull(r.goal_error_m);
   json pe = json::object();
   for (const auto& [name, e] : r.phase_errors) pe[name] = e;
   m["phase_goal_error_m"] = pe;
@@ -213,7 +210,7 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
       datasets::WriteColourPng(p, dm.rows(), dm.cols(), dm.data(), 0.0f, static_cast<float>(dm.spec().r_max_m));
     });
   }
-  out.emplace_back(dir / "tissue_map.bt", Text(r.tissue_map_bt));
+  out.emplace_back(dir / "tissue_map.bt", datasets::TextFile(r.tissue_map_bt));
   std::string imgs;
   for (std::size_t i = 0; i < r.kept_frames.size(); ++i) {
     char name[64];
@@ -226,11 +223,11 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
     imgs += "<figure><img src=\"" + std::string(name) + "\" width=\"320\"><figcaption>t = " + Num(r.kept_frames[i].first) +
             " s</figcaption></figure>\n";
   }
-  out.emplace_back(dir / "trajectory_planned.csv", Text(PlannedCsv(r)));
-  out.emplace_back(dir / "trajectory_executed.csv", Text(ExecutedCsv(r)));
-  out.emplace_back(dir / "frames.csv", Text(frames));
-  out.emplace_back(dir / "fsm_transitions.csv", Text(fsm));
-  out.emplace_back(dir / "metrics.json", Text(m.dump(2) + "\n"));
+  out.emplace_back(dir / "trajectory_planned.csv", datasets::TextFile(PlannedCsv(r)));
+  out.emplace_back(dir / "trajectory_executed.csv", datasets::TextFile(ExecutedCsv(r)));
+  out.emplace_back(dir / "frames.csv", datasets::TextFile(frames));
+  out.emplace_back(dir / "fsm_transitions.csv", datasets::TextFile(fsm));
+  out.emplace_back(dir / "metrics.json", datasets::TextFile(m.dump(2) + "\n"));
 
   std::ostringstream h;
   h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(r.name)
@@ -258,7 +255,7 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
        "<h2>Path</h2>\n<img src=\"path_xz.png\">\n";
   if (r.last_depth_map) h << "<h2>Last RCM depth map</h2>\n<img src=\"depth_map.png\" width=\"720\">\n";
   h << "<h2>Frames with overlays (instruments tinted blue)</h2>\n" << imgs << "</body></html>\n";
-  out.emplace_back(dir / "report.html", Text(h.str()));
+  out.emplace_back(dir / "report.html", datasets::TextFile(h.str()));
 
   fs::create_directories(dir / "frames");
   datasets::WriteAllOrNothing(out);

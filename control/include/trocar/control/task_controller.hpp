@@ -153,7 +153,8 @@ class TaskController {
   void UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept;
   void GatherObstacles(const WorldSnapshot& w, double t_s) noexcept;
   /// Backs the approach pose off along the normal until the rod there keeps approach_rod_gap_m from
-  /// the perceived tissue; false (why says what blocks it) when no standoff up to the bound does.
+  /// the perceived tissue; false (why says what blocks it, the pose left as it was) when no standoff
+  /// up to the bound does.
   /// The search starts at `from_standoff_m` (at least approach_standoff_m).
   bool AdmitApproach(const WorldSnapshot& w, double from_standoff_m, Reachability* why) noexcept;
   /// The goal of a state's motion (`tip_ref` for the states that hold still).

@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <functional>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -20,5 +21,9 @@ std::filesystem::path TemporaryPathFor(const std::filesystem::path& target);
 void WriteAllOrNothing(
     const std::vector<std::pair<std::filesystem::path,
                                 std::function<void(const std::filesystem::path&)>>>& outputs);
+
+/// A writer for WriteAllOrNothing that writes `content` as it is (text: CSV, JSON, YAML, HTML);
+/// throws trocar::Error "PATH: cannot write" when the stream fails (a full disk).
+std::function<void(const std::filesystem::path&)> TextFile(std::string content);
 
 }  // namespace trocar::datasets

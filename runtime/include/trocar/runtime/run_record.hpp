@@ -23,6 +23,13 @@ nlohmann::json WriteRunRecord(const std::filesystem::path& dir, const ClosedLoop
 /// a timing.
 nlohmann::json QuantileSummary(std::vector<double> values);
 
+/// The nearest-rank q-quantile (q in [0, 1]) of `sorted` (ascending, not empty): metrics.json's and
+/// the closed-loop suite's one definition.
+double NearestRank(const std::vector<double>& sorted, double q);
+
+/// A number for JSON: itself when finite, null otherwise (JSON has no NaN or infinity).
+nlohmann::json FiniteOrNull(double v);
+
 /// metrics.json's "motion" block: runtime/motion_quality.hpp's figures of the run.
 nlohmann::json MotionJson(const ClosedLoopResult& result);
 
