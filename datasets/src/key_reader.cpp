@@ -8,8 +8,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <limits>
-#include <regex>
+#include <cctype>
 #include <sstream>
+#include <string_view>
 
 namespace trocar::datasets {
 namespace {
@@ -28,19 +29,38 @@ std::string ReadText(const std::filesystem::path& path) {
 }
 
 // YAML 1.2 core schema (https://yaml.org/spec/1.2.2/#1032-tag-resolution) for a plain scalar.
+// Hand-written matchers of its regular expressions (std::regex trips GCC 12's -Wmaybe-uninitialized
+// in the sanitizer build, and is slow).
+bool AllOf(std::string_view s, int (*is)(int)) {
+  return !s.empty() && std::all_of(s.begin(), s.end(), [is](char c) { return is(static_cast<unsigned char>(c)) != 0; });
+}
+std::string_view Unsigned(std::string_view s) { return !s.empty() && (s[0] == '-' || s[0] == '+') ? s.substr(1) : s; }
+int IsOctal(int c) { return c >= '0' && c <= '7'; }
+// [-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?
+bool IsFloat(std::string_view s) {
+  s = Unsigned(s);
+  std::size_t i = 0, int_digits = 0, frac_digits = 0;
+  while (i < s.size() && std::isdigit(static_cast<unsigned char>(s[i]))) ++i, ++int_digits;
+  if (i < s.size() && s[i] == '.') {
+    ++i;
+    while (i < s.size() && std::isdigit(static_cast<unsigned char>(s[i]))) ++i, ++frac_digits;
+  }
+  if (int_digits == 0 && frac_digits == 0) return false;
+  if (i < s.size() && (s[i] == 'e' || s[i] == 'E')) {
+    ++i;
+    if (i < s.size() && (s[i] == '-' || s[i] == '+')) ++i;
+    return AllOf(s.substr(i), std::isdigit);
+  }
+  return i == s.size();
+}
+bool OneOf(std::string_view s, std::initializer_list<std::string_view> words) {
+  return std::find(words.begin(), words.end(), s) != words.end();
+}
+
 nlohmann::json ResolvePlain(const std::string& s) {
-  static const std::regex kNull("null|Null|NULL|~|");
-  static const std::regex kTrue("true|True|TRUE");
-  static const std::regex kFalse("false|False|FALSE");
-  static const std::regex kInt("[-+]?[0-9]+");
-  static const std::regex kOct("0o[0-7]+");
-  static const std::regex kHex("0x[0-9a-fA-F]+");
-  static const std::regex kFloat("[-+]?(\\.[0-9]+|[0-9]+(\\.[0-9]*)?)([eE][-+]?[0-9]+)?");
-  static const std::regex kInf("[-+]?(\\.inf|\\.Inf|\\.INF)");
-  static const std::regex kNan("\\.nan|\\.NaN|\\.NAN");
-  if (std::regex_match(s, kNull)) return nullptr;
-  if (std::regex_match(s, kTrue)) return true;
-  if (std::regex_match(s, kFalse)) return false;
+  if (OneOf(s, {"", "~", "null", "Null", "NULL"})) return nullptr;
+  if (OneOf(s, {"true", "True", "TRUE"})) return true;
+  if (OneOf(s, {"false", "False", "FALSE"})) return false;
   const auto integer = [&](const char* text, int base) -> nlohmann::json {
     errno = 0;
     char* end = nullptr;
@@ -48,13 +68,15 @@ nlohmann::json ResolvePlain(const std::string& s) {
     if (errno == ERANGE) return std::strtod(s.c_str(), nullptr);  // beyond 64 bits: a float
     return v;
   };
-  if (std::regex_match(s, kInt)) return integer(s.c_str(), 10);
-  if (std::regex_match(s, kOct)) return integer(s.c_str() + 2, 8);
-  if (std::regex_match(s, kHex)) return integer(s.c_str() + 2, 16);
-  if (std::regex_match(s, kFloat)) return std::strtod(s.c_str(), nullptr);  // 1e999 → inf
-  if (std::regex_match(s, kInf)) return s[0] == '-' ? -std::numeric_limits<double>::infinity()
-                                                    : std::numeric_limits<double>::infinity();
-  if (std::regex_match(s, kNan)) return std::numeric_limits<double>::quiet_NaN();
+  const std::string_view v(s);
+  if (AllOf(Unsigned(v), std::isdigit)) return integer(s.c_str(), 10);
+  if (v.starts_with("0o") && AllOf(v.substr(2), IsOctal)) return integer(s.c_str() + 2, 8);
+  if (v.starts_with("0x") && AllOf(v.substr(2), std::isxdigit)) return integer(s.c_str() + 2, 16);
+  if (IsFloat(v)) return std::strtod(s.c_str(), nullptr);  // 1e999 → inf
+  if (OneOf(Unsigned(v), {".inf", ".Inf", ".INF"})) {
+    return v[0] == '-' ? -std::numeric_limits<double>::infinity() : std::numeric_limits<double>::infinity();
+  }
+  if (OneOf(v, {".nan", ".NaN", ".NAN"})) return std::numeric_limits<double>::quiet_NaN();
   return s;
 }
 
