@@ -178,7 +178,7 @@ GeneratedScenario GenerateScenario(const Scenario& base, std::uint64_t seed, int
     extra.name = "second_surgeon";
     const Vec3 dir = Vec3(0.25, 0.85, 0.45).normalized();
     extra.trocar_W = s.wall.centre_W + s.wall.radii_m.cwiseProduct(dir);
-    s.instruments.push_back(extra);
+    s.instruments.push_back(extra);  // reallocates: `commanded` dangles from here on (use `trocar`)
     others.clear();
     for (InstrumentSpec& t : s.instruments) {
       if (t.name != s.task.commanded_instrument && !t.psm) others.push_back(&t);
@@ -230,7 +230,7 @@ GeneratedScenario GenerateScenario(const Scenario& base, std::uint64_t seed, int
       // drifts slowly towards the tool's shaft (into it, if nothing gives way) and back.
       const double gap = draw.U(0.015, 0.025), drift = draw.U(0.003, 0.01);
       const bool drifts = draw.U() < 0.5;
-      const Vec3 shaft_dir = (approach - commanded->trocar_W).normalized();
+      const Vec3 shaft_dir = (approach - trocar).normalized();
       const Vec3 side = Across(shaft_dir, draw);
       const Vec3 near = approach + draw.U(-0.01, 0.005) * shaft_dir;
       const double t0 = t_push - 0.5, t_drift = draw.U(t_push + 0.5, t_release_end - 3.0);
