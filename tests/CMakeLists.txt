@@ -26,7 +26,7 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::common trocar_test_support)
   trocar_add_unit_test(planning_tests
     SOURCES planning/hermite_test.cpp planning/ds_modulation_test.cpp planning/closed_loop_test.cpp
-            planning/dtr_test.cpp lib/alloc_counter.cpp
+            planning/dtr_test.cpp planning/jerk_limited_filter_test.cpp lib/alloc_counter.cpp
     LIBS trocar::common trocar::mapping trocar::planning trocar_test_support)
   trocar_add_unit_test(mapping_tests
     SOURCES mapping/depth_map_test.cpp mapping/raycast_scene_test.cpp mapping/tissue_map_test.cpp
