@@ -22,10 +22,17 @@ std::string ReadText(const std::filesystem::path& path) {
   if (std::filesystem::is_directory(path, ec)) throw ConfigError(path.string() + ": is a folder, expected a file");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ConfigError(path.string() + ": cannot open");
-  std::ostringstream ss;
-  ss << in.rdbuf();
+  // Bounded: trocar's JSON and YAML inputs are kilobytes (a scenario with its keyframes, a task);
+  // a device or a runaway file (/dev/zero) is refused instead of read until memory runs out.
+  constexpr std::size_t kMaxBytes = std::size_t{64} << 20;
+  std::string text;
+  char buf[1 << 16];
+  while (in.read(buf, sizeof buf) || in.gcount() > 0) {
+    text.append(buf, static_cast<std::size_t>(in.gcount()));
+    if (text.size() > kMaxBytes) throw ConfigError(path.string() + ": larger than 64 MiB: not a trocar input file");
+  }
   if (in.bad()) throw ConfigError(path.string() + ": cannot read");
-  return ss.str();
+  return text;
 }
 
 // YAML 1.2 core schema (https://yaml.org/spec/1.2.2/#1032-tag-resolution) for a plain scalar.

@@ -65,21 +65,25 @@ DtrScene LoadDtrScene(const std::string& file) {
   root.OnlyKeys({"description", "rcm", "start", "start_direction", "goal", "duration", "dt",
                  "trajectory_time", "params", "obstacles"});
   DtrScene s;
-  s.rcm = root["rcm"].Vector3();
-  s.start = root["start"].Vector3();
-  s.start_direction = root.Has("start_direction") ? root["start_direction"].Vector3() : Vec3::Zero();
+  // Positions within 10 m of W's origin (an abdomen is 0.3 m across; beyond, distances square to
+  // infinity), at most 10 min simulated in at most 10⁶ steps of at least 0.1 ms.
+  constexpr double kMaxNorm = 10.0;
+  s.rcm = root["rcm"].Vector3(kMaxNorm);
+  s.start = root["start"].Vector3(kMaxNorm);
+  s.start_direction = root.Has("start_direction") ? root["start_direction"].Vector3(kMaxNorm) : Vec3::Zero();
   const KeyNode g = root["goal"];
   g.OnlyKeys({"position", "arrival_direction", "on_surface"});
-  s.goal.position_W = g["position"].Vector3();
-  s.goal.arrival_direction_W = g["arrival_direction"].Vector3();
+  s.goal.position_W = g["position"].Vector3(kMaxNorm);
+  s.goal.arrival_direction_W = g["arrival_direction"].Vector3(kMaxNorm);
   s.goal.on_surface = g.Bool("on_surface", true);
   if (s.goal.arrival_direction_W.norm() == 0.0) g["arrival_direction"].Fail("must be non-zero");
   s.duration_s = root.Number("duration", s.duration_s);
   s.dt_s = root.Number("dt", s.dt_s);
   s.trajectory_time_s = root.Number("trajectory_time", s.trajectory_time_s);
-  if (!(s.dt_s > 0.0)) root["dt"].Fail("must be > 0");
-  if (!(s.duration_s > 0.0)) root["duration"].Fail("must be > 0");
-  if (!(s.trajectory_time_s > 0.0)) root["trajectory_time"].Fail("must be > 0");
+  if (!(s.dt_s >= 1e-4 && s.dt_s <= 1.0)) root["dt"].Fail("must be in [0.0001, 1] s");
+  if (!(s.duration_s > 0.0 && s.duration_s <= 600.0)) root["duration"].Fail("must be in (0, 600] s");
+  if (!(s.duration_s / s.dt_s <= 1e6)) root["duration"].Fail("needs more than 10^6 steps of dt: shorten it or raise dt");
+  if (!(s.trajectory_time_s > 0.0 && s.trajectory_time_s <= 600.0)) root["trajectory_time"].Fail("must be in (0, 600] s");
   if (root.Has("params")) {
     const KeyNode p = root["params"];
     p.OnlyKeys({"cp_spacing", "tool_radius", "safety_margin", "influence", "k_repulsion", "k_origin",
@@ -97,13 +101,15 @@ DtrScene LoadDtrScene(const std::string& file) {
   }
   if (root.Has("obstacles")) {
     const KeyNode list = root["obstacles"];
+    if (list.Size() > s.params.max_obstacles)
+      list.Fail("has " + std::to_string(list.Size()) + " obstacles; the planner takes at most " + std::to_string(s.params.max_obstacles));
     for (std::size_t i = 0; i < list.Size(); ++i) {
       const KeyNode o = list.At(i);
       Scripted sc;
       const std::string type = o["type"].String();
       if (type == "capsule") {
         o.OnlyKeys({"type", "a", "b", "radius"});
-        sc.capsule = {{o["a"].Vector3(), o["b"].Vector3()}, o["radius"].Number()};
+        sc.capsule = {{o["a"].Vector3(kMaxNorm), o["b"].Vector3(kMaxNorm)}, o["radius"].Number()};
       } else if (type == "instrument") {
         o.OnlyKeys({"type", "rcm", "radius", "keyframes"});
         const KeyNode keys = o["keyframes"];
@@ -111,15 +117,15 @@ DtrScene LoadDtrScene(const std::string& file) {
         for (std::size_t k = 0; k < keys.Size(); ++k) {
           const KeyNode key = keys.At(k);
           key.OnlyKeys({"t", "tip"});
-          sc.keys.emplace_back(key["t"].Number(), key["tip"].Vector3());
+          sc.keys.emplace_back(key["t"].Number(), key["tip"].Vector3(kMaxNorm));
           if (k > 0 && !(sc.keys[k].first > sc.keys[k - 1].first)) key["t"].Fail("times must increase");
         }
         sc.instrument = true;
-        sc.capsule = {{o["rcm"].Vector3(), sc.keys.front().second}, o["radius"].Number()};
+        sc.capsule = {{o["rcm"].Vector3(kMaxNorm), sc.keys.front().second}, o["radius"].Number()};
       } else {
         o["type"].Fail("unknown obstacle type '" + type + "' (capsule, instrument)");
       }
-      if (sc.capsule.radius_m < 0.0) o["radius"].Fail("must be >= 0");
+      if (!(sc.capsule.radius_m >= 0.0 && sc.capsule.radius_m <= 1.0)) o["radius"].Fail("must be in [0, 1] m");
       s.obstacles.push_back(sc);
     }
   }

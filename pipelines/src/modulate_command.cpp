@@ -1,9 +1,6 @@
 // `trocar modulate`: one DS modulation step from a JSON scene, all quantities of eqs. (4)–(18)
 // printed as JSON, for comparison with other DS implementations. Format: docs/modulate.md.
-#include <fstream>
 #include <iostream>
-#include <iterator>
-#include <sstream>
 #include <vector>
 
 #include "commands.hpp"
@@ -14,17 +11,6 @@ namespace trocar::cli {
 
 using datasets::KeyNode;
 namespace {
-
-std::string ReadAll(const std::string& path) {
-  if (path == "-") {
-    return {std::istreambuf_iterator<char>(std::cin), std::istreambuf_iterator<char>()};
-  }
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw ConfigError(path + ": cannot open for reading");
-  std::ostringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
 
 planning::DsParams LoadDsParams(const KeyNode& n) {
   n.OnlyKeys({"rho", "safety_margin", "tool_radius", "tail_effect", "max_tip_speed",
@@ -88,7 +74,8 @@ Action AddModulateCommand(CLI::App& app) {
   cmd->add_flag("--pretty", *pretty, "Indent the output");
   return [input, pretty] {
     const std::string& file = *input;
-    const datasets::InputDocument doc = datasets::ParseJsonInput(ReadAll(file), file);
+    // (Standard input through its device: the same bounded read as a file.)
+    const datasets::InputDocument doc = datasets::LoadJsonInput(file == "-" ? "/dev/stdin" : file);
     const KeyNode root(doc);
     root.OnlyKeys({"rcm", "tip", "desired_tip_velocity", "dt", "params", "obstacles"});
     planning::DsParams params;

@@ -61,6 +61,25 @@ echo '{"rcm":[0,0,0],"start":[0,0,0.1],"goal":{"position":[0,0,0.1],"arrival_dir
 check dtr_start_is_goal 2 'cannot plan' stderr -- dtr "$tmp/same.json" --out "$tmp/dtr_bad"
 echo '{"rcm":[0,0,0],"start":[0,0,0.08],"goal":{"position":[0,0,0.1],"arrival_direction":[0,0,1]},"obstacles":[{"type":"blob"}]}' >"$tmp/type.json"
 check dtr_bad_obstacle 2 'obstacles\[0\]\.type: unknown obstacle type' stderr -- dtr "$tmp/type.json" --out "$tmp/dtr_bad"
+# The shared bad inputs' dtr cases (issue 22): refused, naming the key, instead of exit 0 with NaN
+# tips, invalid steps or a negative step count; a device is not read until memory runs out.
+python3 - "$tmp" <<'PY'
+import json, sys
+base = {"rcm": [0, 0, 0], "start": [0, 0, 0.08], "goal": {"position": [0, 0.02, 0.1], "arrival_direction": [0, 0, 1]}}
+def put(name, **kw):
+    d = json.loads(json.dumps(base)); d.update(kw)
+    json.dump(d, open(f"{sys.argv[1]}/{name}.json", "w"))
+put("obs17", obstacles=[{"type": "capsule", "a": [0.05, 0, 0.05], "b": [0.05, 0.01, 0.05], "radius": 0.004}] * 17)
+put("dur1e9", duration=1e9)
+put("dt1e-7", dt=1e-7)
+put("start1e308", start=[1e308, 0, 0])
+PY
+check dtr_17_obstacles 2 'obs17.json: obstacles: has 17 obstacles; the planner takes at most 16' stderr -- dtr "$tmp/obs17.json" --out "$tmp/dtr_bad"
+check dtr_duration_1e9 2 'dur1e9.json: duration: must be in \(0, 600\] s' stderr -- dtr "$tmp/dur1e9.json" --out "$tmp/dtr_bad"
+check dtr_dt_1e-7 2 'dt1e-7.json: dt: must be in \[0.0001, 1\] s' stderr -- dtr "$tmp/dt1e-7.json" --out "$tmp/dtr_bad"
+check dtr_start_1e308 2 'start1e308.json: start: norm .* exceeds 10' stderr -- dtr "$tmp/start1e308.json" --out "$tmp/dtr_bad"
+check dtr_dev_zero 2 '/dev/zero: larger than 64 MiB' stderr -- dtr /dev/zero --out "$tmp/dtr_bad"
+check modulate_dev_zero 2 "/dev/zero: larger than 64 MiB" stderr -- modulate /dev/zero
 [[ ! -e $tmp/dtr_bad ]] && echo "ok   dtr_no_output_on_bad_input" || { echo "FAIL dtr wrote output on bad input"; fail=1; }
 
 # trocar depthmap on the real OctoMap geb079.bt (shared data; skipped when absent)

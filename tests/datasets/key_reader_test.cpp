@@ -135,6 +135,8 @@ TEST(KeyReader, BadDocumentsAreRefusedWithTheFileNamed) {
   EXPECT_NE(ErrorOf([] { (void)LoadJsonInput("/nonexistent/x.json"); }).find("/nonexistent/x.json: cannot open"),
             std::string::npos);
   EXPECT_NE(ErrorOf([] { (void)LoadYamlInput("/tmp"); }).find("/tmp: is a folder"), std::string::npos);
+  // A device that never ends is refused after 64 MiB, not read until memory runs out.
+  EXPECT_EQ(ErrorOf([] { (void)LoadJsonInput("/dev/zero"); }), "/dev/zero: larger than 64 MiB: not a trocar input file");
   EXPECT_EQ(ParseJsonInput("// the dVRK's files carry comments\n{\"a\": /* one */ 1}", "c.json").root["a"], 1);
 }
 
