@@ -5,6 +5,8 @@
 
 #include <cmath>
 #include <istream>
+#include <iterator>
+#include <sstream>
 #include <ostream>
 #include <string>
 
@@ -328,10 +330,54 @@ std::optional<Vec3> TissueMap::CastRayOctomap(const Vec3& origin, const Vec3& di
   return std::nullopt;
 }
 
+namespace {
+
+// The .bt header (OctoMap's format: a first comment line, then `id`, `size`, `res` and `data`
+// lines): checked here, because OcTree::readBinary accepts another tree type's id with a warning,
+// reads a header size of 0 as an empty map whatever data follows, and takes any resolution.
+void CheckBinaryHeader(const std::string& bytes, std::string_view source) {
+  const std::string src(source);
+  std::istringstream hs(bytes);
+  std::string line;
+  if (!std::getline(hs, line) || line.rfind("# Octomap OcTree binary file", 0) != 0) {
+    throw ConfigError(src + ": not a binary OctoMap (.bt) file (its first line is not \"# Octomap OcTree binary file\")");
+  }
+  std::string id;
+  long long size = -1;
+  double res = NAN;
+  bool data = false;
+  while (!data && std::getline(hs, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string key;
+    ls >> key;
+    if (key == "id") ls >> id;
+    else if (key == "size") ls >> size;
+    else if (key == "res") ls >> res;
+    else if (key == "data") data = true;
+  }
+  if (!data) throw ConfigError(src + ": .bt header without a `data` line (truncated?)");
+  if (id != "OcTree") throw ConfigError(src + ": id '" + id + "': trocar reads OcTree .bt files only");
+  if (!(res >= 1e-4 && res <= 10.0)) {
+    throw ConfigError(src + ": res " + ::trocar::internal::ValueText(res) + ": must be in [0.0001, 10] m");
+  }
+  const auto remaining = static_cast<long long>(bytes.size()) - static_cast<long long>(hs.tellg());
+  if (size < 0) throw ConfigError(src + ": .bt header without a valid `size`");
+  if (size == 0 && remaining > 0) {
+    throw ConfigError(src + ": size 0 in the header but " + std::to_string(remaining) + " bytes of tree data follow");
+  }
+}
+
+}  // namespace
+
 TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
+  CheckBinaryHeader(bytes, source);
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
-  if (!in.good() || !impl->tree->readBinary(in)) {
+  std::istringstream body(bytes);
+  if (!impl->tree->readBinary(body)) {
     throw ConfigError(std::string(source) + ": not a readable binary OctoMap (.bt) stream");
   }
   impl->params.resolution_m = impl->tree->getResolution();

@@ -107,6 +107,39 @@ TEST(TissueMap, RoundTripsBothFormats) {
   EXPECT_THROW(TissueMap::ReadFull(garbage2), Error);
 }
 
+// A .bt whose header lies is refused with the stream and the header field named (OctoMap's own
+// reader takes another tree type's id, a size of 0 with data after it, and any resolution).
+TEST(TissueMap, BinaryHeadersAreChecked) {
+  TissueMap map;
+  map.Integrate(PlaneCloud(0.0705), {}, Vec3::Zero());
+  std::stringstream bt;
+  map.WriteBinary(bt);
+  const std::string good = bt.str();
+  const auto replaced = [&](const std::string& from, const std::string& to) {
+    std::string s = good;
+    const std::size_t at = s.find(from);
+    EXPECT_NE(at, std::string::npos) << from;
+    return s.replace(at, from.size(), to);
+  };
+  const auto error = [](const std::string& bytes) -> std::string {
+    std::istringstream in(bytes);
+    try {
+      (void)TissueMap::ReadBinary(in, "m.bt");
+    } catch (const ConfigError& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  std::string size_line = good.substr(good.find("\nsize ") + 1);
+  size_line = size_line.substr(0, size_line.find('\n'));
+  EXPECT_EQ(error(replaced("id OcTree", "id Bogus")), "m.bt: id 'Bogus': trocar reads OcTree .bt files only");
+  EXPECT_EQ(error(replaced("res 0.001", "res 1e+300")), "m.bt: res 1e+300: must be in [0.0001, 10] m");
+  EXPECT_NE(error(replaced(size_line, "size 0")).find("m.bt: size 0 in the header but"), std::string::npos);
+  EXPECT_NE(error(good.substr(0, good.find("data"))).find("m.bt: .bt header without a `data` line"), std::string::npos);
+  std::istringstream ok(good);
+  EXPECT_EQ(TissueMap::ReadBinary(ok, "m.bt").NumOccupiedLeaves(), map.NumOccupiedLeaves());
+}
+
 // A full .ot read with the sensor model continues exactly as the map it was written from: the
 // same voxels flip on the same next frames (two-hit threshold, clamping), whatever the file lacks.
 TEST(TissueMap, FullReadWithParamsContinuesAsTheOriginal) {
