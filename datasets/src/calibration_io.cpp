@@ -2,9 +2,11 @@
 
 #include <opencv2/core.hpp>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <sstream>
+#include <utility>
 
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/image_io.hpp"
@@ -63,13 +65,21 @@ CameraIntrinsics ReadCamera(const cv::FileStorage& fs, const std::filesystem::pa
   CameraIntrinsics cam;
   cam.K = ToMat3(K);
   const bool upper = cam.K(1, 0) == 0.0 && cam.K(2, 0) == 0.0 && cam.K(2, 1) == 0.0 && cam.K(2, 2) == 1.0;
-  if (!upper || !(cam.K(0, 0) > 0.0) || !(cam.K(1, 1) > 0.0))
+  if (!upper || !(cam.K(0, 0) > 0.0) || !(cam.K(1, 1) > 0.0) || !cam.K.allFinite())
     Fail(path, key, "not a camera matrix (expected [fx s cx; 0 fy cy; 0 0 1] with fx, fy > 0)");
+  if (cam.K(0, 0) > 1e5 || cam.K(1, 1) > 1e5)
+    Fail(path, key, "focal length " + std::to_string(std::max(cam.K(0, 0), cam.K(1, 1))) + " px beyond 10^5 px");
   const cv::Mat D = ReadMatrix(fs, path, {d_key}, &key);
   const int n = D.rows * D.cols;
   if (std::min(D.rows, D.cols) != 1 || (n != 4 && n != 5 && n != 8 && n != 12 && n != 14))
     Fail(path, key, "expected a 1xN or Nx1 distortion vector with N in {4, 5, 8, 12, 14}, got " + Shape(D));
   cam.distortion.assign(D.begin<double>(), D.end<double>());
+  // OpenCV's models stay within a few units for real lenses (the rational model's k4–k6 reach
+  // tens); 10^3 bounds them far above that, below where remapping diverges.
+  for (std::size_t i = 0; i < cam.distortion.size(); ++i) {
+    if (!(std::abs(cam.distortion[i]) <= 1e3))
+      Fail(path, d_key, "coefficient " + std::to_string(i) + " = " + std::to_string(cam.distortion[i]) + " is outside [-1000, 1000]");
+  }
   return cam;
 }
 
@@ -123,6 +133,16 @@ StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
   }
   if (calib.width < 0 || calib.height < 0 || (calib.width == 0) != (calib.height == 0))
     Fail(path, "image size", "invalid image size " + std::to_string(calib.width) + "x" + std::to_string(calib.height));
+  if (calib.width > 65536 || calib.height > 65536)
+    Fail(path, "image size", "image size " + std::to_string(calib.width) + "x" + std::to_string(calib.height) + " beyond 65536 px");
+  // The principal point lies in the image (a real lens's within a few per cent of its centre).
+  for (const auto& [cam, name] : {std::pair{&calib.left, "K1"}, std::pair{&calib.right, "K2"}}) {
+    if (calib.width > 0 && !(cam->K(0, 2) >= 0.0 && cam->K(0, 2) <= calib.width && cam->K(1, 2) >= 0.0 &&
+                             cam->K(1, 2) <= calib.height)) {
+      Fail(path, name, "principal point (" + std::to_string(cam->K(0, 2)) + ", " + std::to_string(cam->K(1, 2)) +
+                           ") outside the " + std::to_string(calib.width) + "x" + std::to_string(calib.height) + " image");
+    }
+  }
   return calib;
 }
 

@@ -40,6 +40,13 @@ StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams
       rectifier_(calib, params.rectifier),
       d_min_(rectifier_.focal_px() * rectifier_.baseline_m() / params.max_depth_m),
       d_max_(rectifier_.focal_px() * rectifier_.baseline_m() / params.min_depth_m) {
+  // The nearest depth sets the disparity search: beyond the image's width there is nothing to
+  // match (and SGBM's cost volume, width × height × disparities, grows without bound).
+  const int width = rectifier_.working_size().width;
+  TROCAR_PARAM_UNLESS(d_max_ <= width, "StereoDepthParams.min_depth_m", params.min_depth_m,
+                      "gives disparities up to " + std::to_string(static_cast<long long>(std::min(d_max_, 1e15))) +
+                          " px, beyond the working image's " + std::to_string(width) + " px: must be >= " +
+                          std::to_string(rectifier_.focal_px() * rectifier_.baseline_m() / width) + " m");
   matcher_ = StereoMatcher(WithRange(params_.matcher, d_min_, d_max_));
   const cv::Size ws = rectifier_.working_size();
   rays_C_.create(ws, CV_32FC3);

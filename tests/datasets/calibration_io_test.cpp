@@ -82,6 +82,19 @@ TEST(CalibrationIo, ErrorsNameTheFileAndTheKey) {
   ExpectError("K1: " + kK + "D1: " + kD + "K2: " + kK + "D2: " + kD + "R: " + kR + "T: " + kT31 + "length_unit: inch\n",
               "length_unit");
   EXPECT_THROW((void)ReadStereoCalibration(TempDir() / "missing.yaml"), ConfigError);
+  // Implausible values (the shared bad inputs: cx = 10^6, distortion 10^10) that made the
+  // rectification allocate gigabytes or abort inside OpenCV.
+  const std::string rest = "K2: " + kK + "D2: " + kD + "R: " + kR + "T: " + kT31;
+  const std::string size = "image_width: 640\nimage_height: 480\n";
+  std::string far_cx = kK;
+  far_cx.replace(far_cx.find("320."), 4, "1e6");
+  ExpectError("K1: " + far_cx + "D1: " + kD + rest + size, "K1: principal point (1000000.000000, 240.000000) outside the 640x480 image");
+  std::string huge_d = kD;
+  huge_d.replace(huge_d.find("0., 0., 0., 0., 0."), 18, "1e10, 0., 0., 0., 0.");
+  ExpectError("K1: " + kK + "D1: " + huge_d + rest, "D1: coefficient 0 = 10000000000.000000 is outside [-1000, 1000]");
+  std::string long_f = kK;
+  long_f.replace(long_f.find("1000., 0., 320."), 15, "1e7, 0., 320.");
+  ExpectError("K1: " + long_f + "D1: " + kD + rest, "K1: focal length");
 }
 
 }  // namespace

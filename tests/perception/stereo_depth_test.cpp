@@ -59,6 +59,24 @@ TEST(StereoDepthScared, RectifiedResidualAndDensity) {
   EXPECT_LT(z[z.size() / 2], 0.25);
 }
 
+// A nearest depth whose disparity exceeds the working image (the shared bad input --min-depth 1e-6,
+// which allocated 24 GB of SGBM cost volume) is a ConfigError naming the field and the bound:
+// f·B / width, from the calibration (f of the working image, the SCARED pair's 4.14 mm baseline).
+TEST(StereoDepthScared, ANearestDepthBeyondTheImageIsRefused) {
+  const ScaredPair& s = Scared();
+  StereoDepthParams p;
+  p.min_depth_m = 1e-6;
+  try {
+    StereoDepth depth(s.calib, p);
+    FAIL() << "accepted min_depth_m = 1e-6";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("StereoDepthParams.min_depth_m = 1e-06: gives disparities up to"), std::string::npos)
+        << e.what();
+  }
+  const StereoDepth ok(s.calib);  // the default 35 mm searches well inside the image
+  EXPECT_LT(ok.max_disparity_px(), ok.rectifier().working_size().width);
+}
+
 TEST(StereoDepthScared, PointsReprojectOntoTheirUnrectifiedLeftPixels) {
   // Independent of the rectification: OpenCV's projectPoints through the left camera's own
   // intrinsics and distortion must land each point on the pixel it was reported at.
