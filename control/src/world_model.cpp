@@ -1,5 +1,6 @@
 #include "trocar/control/world_model.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -21,15 +22,46 @@ double CapsuleGap(const Capsule& c, const Vec3& p) {
 
 }  // namespace
 
+bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
+                        const WorldModelParams& p, std::span<const Vec3> tracked_tips_W) noexcept {
+  const Vec3 u = d.dir_W.normalized();
+  const auto angle_to = [&](const Segment& axis) {
+    return std::acos(std::clamp(std::abs(u.dot((axis.b - axis.a).normalized())), 0.0, 1.0));
+  };
+  // The larger of the two visible ends' distances from an axis: the whole visible segment lies
+  // within it (a segment's distance from a line is largest at an end).
+  const auto ends_within = [&](const Segment& axis) {
+    return std::max(CapsuleGap({axis, 0.0}, d.tip_W), CapsuleGap({axis, 0.0}, d.base_W));
+  };
+  const double near = ends_within(commanded_rod_W.axis);
+  // Overlaps the rod, and no other instrument's track is where it was seen (an instrument that
+  // drifts into the shaft must not vanish into the commanded tool).
+  const bool tracked_there = std::any_of(tracked_tips_W.begin(), tracked_tips_W.end(), [&](const Vec3& t) {
+    return (t - d.tip_W).norm() <= p.commanded_distance_m || (t - d.base_W).norm() <= p.commanded_distance_m;
+  });
+  if (near <= commanded_rod_W.radius_m + d.radius_m + p.commanded_overlap_tolerance_m && !tracked_there) return true;
+  if (near <= p.commanded_distance_m + commanded_rod_W.radius_m && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) return true;
+  if (p.commanded_trocar_W) {
+    const Vec3 to_trocar = *p.commanded_trocar_W - d.base_W;
+    const double along = -to_trocar.dot(u);  // behind the base
+    if (along > 0.0 && (to_trocar + along * u).norm() <= p.commanded_trocar_distance_m + along * std::tan(p.commanded_trocar_angle_rad))
+      return true;
+  }
+  for (const Capsule& k : known_W) {
+    if (ends_within(k.axis) <= p.commanded_distance_m + k.radius_m && angle_to(k.axis) <= p.commanded_angle_rad) return true;
+  }
+  return false;
+}
+
 WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const WorldModelParams& p)
     : params_(p), T_W_C_(T_W_C), depth_(calib, p.depth), segmenter_(p.segmentation), rcm_tracker_(p.rcm_tracker),
       map_(p.map), scene_(p.scene), tracks_(p.tracks) {
   if (!(p.commanded_distance_m > 0.0) || !(p.commanded_angle_rad > 0.0) || !(p.unseen_shaft_m >= 0.0) ||
-      !(p.instrument_clearance_m >= 0.0) || p.instrument_dilation_px < 0 ||
+      !(p.instrument_clearance_m >= 0.0) || !(p.commanded_overlap_tolerance_m >= 0.0) || p.instrument_dilation_px < 0 ||
       !(p.max_depth_spread > 0.0) || !(p.commanded_trocar_distance_m > 0.0) ||
       !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2)) {
-    throw ConfigError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m and "
-                     "instrument_clearance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2)");
+    throw ConfigError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m, "
+                     "instrument_clearance_m and commanded_overlap_tolerance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2)");
   }
 }
 
@@ -102,32 +134,15 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
 
   // Instruments: the commanded tool is recognised by its known rod and dropped; the others are
   // tracked (their trocars from the axes over frames).
-  const Vec3 rod_dir = (commanded_rod_W.axis.b - commanded_rod_W.axis.a).normalized();
   std::vector<perception::InstrumentDetection> others;
   std::vector<Capsule> exclusion{{commanded_rod_W.axis, commanded_rod_W.radius_m}};
   exclusion.insert(exclusion.end(), known_W.begin(), known_W.end());
+  tracked_tips_.clear();
+  for (const mapping::InstrumentTrack& t : tracks_.tracks()) tracked_tips_.push_back(t.tip_W);
   for (const perception::InstrumentDetection& d : seg_.instruments) {
-    const Vec3 tip = T_W_C_ * d.tip_C, base = T_W_C_ * d.base_C;
-    const Vec3 dir = T_W_C_.linear() * d.axis_dir_C;
-    const double near = std::max(CapsuleGap({commanded_rod_W.axis, 0.0}, tip), CapsuleGap({commanded_rod_W.axis, 0.0}, base));
-    const double angle = std::acos(std::clamp(std::abs(dir.dot(rod_dir)), 0.0, 1.0));
     ++rep.instruments_detected;
-    bool through_trocar = false;
-    if (params_.commanded_trocar_W) {
-      const Vec3 to_trocar = *params_.commanded_trocar_W - base;
-      const Vec3 u = dir.normalized();
-      const double along = -to_trocar.dot(u);  // behind the base
-      through_trocar = along > 0.0 && (to_trocar + along * u).norm() <=
-                                          params_.commanded_trocar_distance_m + along * std::tan(params_.commanded_trocar_angle_rad);
-    }
-    bool known = false;
-    for (const Capsule& k : known_W) {
-      const double gap = std::max(CapsuleGap({k.axis, 0.0}, tip), CapsuleGap({k.axis, 0.0}, base));
-      const double a = std::acos(std::clamp(std::abs(dir.normalized().dot((k.axis.b - k.axis.a).normalized())), 0.0, 1.0));
-      known = known || (gap <= params_.commanded_distance_m + k.radius_m && a <= params_.commanded_angle_rad);
-    }
-    if (through_trocar || known ||
-        (near <= params_.commanded_distance_m + commanded_rod_W.radius_m && angle <= params_.commanded_angle_rad)) {
+    const ShaftSighting seen{T_W_C_ * d.tip_C, T_W_C_ * d.base_C, T_W_C_.linear() * d.axis_dir_C, d.radius_m};
+    if (IsCommandedOrKnown(seen, commanded_rod_W, known_W, params_, tracked_tips_)) {
       ++rep.commanded_detected;
       continue;
     }

@@ -5,6 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <random>
+
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
@@ -99,6 +102,82 @@ TEST(WorldModel, RecognisesTheCommandedToolByItsTrocar) {
   }
   EXPECT_GE(detected, 6);  // the surgeon's instrument is in most frames
   EXPECT_EQ(dropped, detected);
+}
+
+}  // namespace
+}  // namespace trocar::control
+
+namespace trocar::control {
+namespace {
+
+// Distance from p to segment ab, by dense sampling (the oracle of the classification test).
+double SampledDistance(const Segment& s, const Vec3& p) {
+  double best = INFINITY;
+  for (int i = 0; i <= 2000; ++i) best = std::min(best, (s.a + (s.b - s.a) * (i / 2000.0) - p).norm());
+  return best;
+}
+
+// Case (property, 3,000 seeded random sightings around random rods): a sighting whose whole
+// visible axis lies within contact distance of the commanded rod (r_cmd + r_det + tolerance,
+// measured by sampling the sighting) is the commanded tool whatever its fitted direction (up to
+// 0.5 rad off); one lying alongside within commanded_distance_m but more than commanded_angle_rad
+// off, farther than contact, is another instrument; so is one with an end beyond
+// commanded_distance_m + r_cmd.
+// An overlapping sighting where another instrument's track ends stays another instrument.
+TEST(WorldModel, ASightingOverlappingTheCommandedRodIsTheCommandedTool) {
+  std::mt19937 rng(4242);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), u01(0.0, 1.0);
+  const WorldModelParams p;
+  int overlap = 0, beside = 0, far = 0;
+  for (int i = 0; i < 3000; ++i) {
+    const Vec3 rcm(0.1 * unit(rng), 0.1 * unit(rng), 0.1);
+    const Vec3 tip = rcm + Vec3(0.05 * unit(rng), 0.05 * unit(rng), -0.12 - 0.04 * u01(rng));
+    const Capsule rod{{rcm, tip}, 0.0025};
+    const Vec3 u = (tip - rcm).normalized();
+    const Vec3 across = u.unitOrthogonal();
+    const Vec3 across2 = u.cross(across);
+    const double r_det = 0.002 + 0.002 * u01(rng);
+    const double contact = rod.radius_m + r_det + p.commanded_overlap_tolerance_m;
+    // A visible piece of 1.5–5 cm ending 0–3 cm behind the tip, tilted about its middle.
+    const double len = 0.015 + 0.035 * u01(rng), back = 0.03 * u01(rng);
+    const Vec3 mid = tip - (back + 0.5 * len) * u;
+    const int kind = i % 3;
+    const double tilt = kind == 1 ? p.commanded_angle_rad + 0.02 + 0.3 * u01(rng) : 0.5 * u01(rng);
+    const double phi = 2 * M_PI * u01(rng);
+    const Vec3 side = std::cos(phi) * across + std::sin(phi) * across2;
+    const Vec3 dir = (std::cos(tilt) * u + std::sin(tilt) * side.cross(u).normalized()).normalized();
+    double offset = 0.0;
+    if (kind == 0) offset = std::max(0.0, contact - 0.5 * len * std::sin(tilt)) * u01(rng);  // the ends stay within contact
+    if (kind == 1) offset = contact + 0.001 + (p.commanded_distance_m - contact) * u01(rng);
+    if (kind == 2) offset = p.commanded_distance_m + rod.radius_m + 0.001 + 0.02 * u01(rng);
+    const Vec3 c = mid + offset * side;
+    const ShaftSighting s{c + 0.5 * len * dir, c - 0.5 * len * dir, dir, r_det};
+    const double d_tip = SampledDistance(rod.axis, s.tip_W), d_base = SampledDistance(rod.axis, s.base_W);
+    const double worst = std::max(d_tip, d_base);
+    const bool commanded = IsCommandedOrKnown(s, rod, {}, p);
+    SCOPED_TRACE(testing::Message() << "case " << i << " kind " << kind << " worst " << worst << " tilt " << tilt);
+    if (worst <= contact - 1e-6) {
+      ++overlap;
+      EXPECT_TRUE(commanded);
+      // ... unless another instrument's track ends there: one drifting into the shaft stays an
+      // obstacle (unless it also lies along the rod, where the angle test takes it for the tool).
+      const Vec3 track_tip = s.tip_W + 0.5 * p.commanded_distance_m * side;
+      if (tilt > p.commanded_angle_rad) {
+        EXPECT_FALSE(IsCommandedOrKnown(s, rod, {}, p, std::span<const Vec3>(&track_tip, 1)));
+      }
+    } else if (kind == 1 && worst > contact + 1e-6 && tilt > p.commanded_angle_rad) {
+      // Beside the tool, its axis measurably not the tool's: the angle to the rod is the tilt,
+      // whatever the offset (the offset is perpendicular to both).
+      ++beside;
+      EXPECT_FALSE(commanded);
+    } else if (worst > p.commanded_distance_m + rod.radius_m + 1e-6) {
+      ++far;
+      EXPECT_FALSE(commanded);
+    }
+  }
+  EXPECT_GT(overlap, 500);
+  EXPECT_GT(beside, 300);
+  EXPECT_GT(far, 500);
 }
 
 }  // namespace

@@ -32,6 +32,13 @@ struct WorldModelParams {
   /// obstacle. > 0.
   double commanded_distance_m = 0.012;
   double commanded_angle_rad = 0.2;
+  /// Whatever its fitted direction, a detected shaft whose visible axis (both ends) lies within
+  /// the contact distance of the commanded rod — the two radii plus this depth tolerance — is the
+  /// commanded tool: two solid shafts cannot overlap, and the axis fitted to a partly visible or
+  /// tissue-merged shaft can be off by 0.25–0.3 rad (measured in the bladder scenario), which the
+  /// angle test above would take for a second instrument touching the tool. 2 mm: the stereo depth
+  /// error on a shaft at 3–8 cm (a quarter pixel of disparity at the fast profile). ≥ 0.
+  double commanded_overlap_tolerance_m = 0.002;
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
@@ -85,6 +92,24 @@ struct WorldModelReport {
   int commanded_detected = 0;  ///< Detections recognised as the commanded tool (dropped).
   std::vector<int> expired_tracks;
 };
+
+/// A detected shaft in W: its visible ends, axis direction and radius.
+struct ShaftSighting {
+  Vec3 tip_W = Vec3::Zero();
+  Vec3 base_W = Vec3::Zero();
+  Vec3 dir_W = Vec3::UnitZ();
+  double radius_m = 0.0;
+};
+
+/// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
+/// poses come from their own arms) rather than another instrument to avoid: it overlaps the
+/// commanded rod (WorldModelParams::commanded_overlap_tolerance_m) where no other instrument's
+/// track (`tracked_tips_W`, their last tips) lies within commanded_distance_m, or lies along it
+/// (commanded_distance_m and commanded_angle_rad), or its axis passes through the commanded
+/// trocar, or it lies along a known instrument.
+[[nodiscard]] bool IsCommandedOrKnown(const ShaftSighting& seen, const Capsule& commanded_rod_W,
+                                      std::span<const Capsule> known_W, const WorldModelParams& params,
+                                      std::span<const Vec3> tracked_tips_W = {}) noexcept;
 
 /// The perception–mapping front end of the loop (DESIGN.md's data flow): a stereo pair → depth
 /// (StereoDepth) → instruments and tissue (Segmenter) → the tissue map (TissueMap, instrument
@@ -141,6 +166,7 @@ class WorldModel {
   std::vector<Vec3> points_W_;
   std::vector<mapping::PointLabel> labels_;
   std::vector<mapping::VoxelChange> changes_;
+  std::vector<Vec3> tracked_tips_;
   std::mutex check_mu_;  // the self-check hand-over
   bool want_check_job_ = false;
   std::optional<perception::SelfCheckJob> check_job_;
