@@ -35,6 +35,10 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
   TROCAR_PARAM_UNLESS(positive(p.start_wait_s), "TaskFsmParams.start_wait_s", p.start_wait_s, "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.stall_s), "TaskFsmParams.stall_s", p.stall_s, "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.progress_m), "TaskFsmParams.progress_m", p.progress_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.appro_tissue_accept_m >= 0.0 && std::isfinite(p.appro_tissue_accept_m),
+                      "TaskFsmParams.appro_tissue_accept_m", p.appro_tissue_accept_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(p.tissue_hold_gap_m >= 0.0 && std::isfinite(p.tissue_hold_gap_m), "TaskFsmParams.tissue_hold_gap_m",
+                      p.tissue_hold_gap_m, "must be >= 0 and finite");
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
@@ -113,6 +117,13 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
     if (in.goal_distance_m < best_distance_m_ - params_.progress_m || !std::isfinite(best_distance_m_)) {
       best_distance_m_ = in.goal_distance_m;
       progress_at_s_ = in.t_s;
+    } else if (in.t_s - progress_at_s_ >= params_.stall_s && s == TaskState::kAppro &&
+               best_distance_m_ <= params_.appro_tissue_accept_m && in.ds_obstacle_is_tissue &&
+               in.ds_gap_m <= params_.tissue_hold_gap_m) {
+      std::snprintf(why, sizeof why, "approach pose reached within %.4f m: the tissue's safety margin holds the tool (gap %.4f m)",
+                    best_distance_m_, in.ds_gap_m);
+      Enter(TaskState::kPush, in.t_s, why);
+      return true;
     } else if (in.t_s - progress_at_s_ >= params_.stall_s) {
       char blocker[96];
       if (std::isfinite(in.ds_gap_m)) {

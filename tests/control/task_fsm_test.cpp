@@ -248,6 +248,37 @@ TEST(ProgressGuard, AStalledPhaseIsReplannedOnceThenEndsInNoSolutionNamingTheBlo
       << LastReason(f);
 }
 
+// Appro held by the tissue's margin close to its pose (TaskFsmParams::appro_tissue_accept_m): a
+// stall within 2 mm with tissue as the blocker at its margin starts Push; the same stall with an
+// instrument as the blocker, or 2.5 mm away, or the tissue 2 mm off its margin, is a re-plan.
+TEST(ProgressGuard, AnApproachHeldOffByTheTissueCloseToItsPoseStartsThePush) {
+  const TaskFsmParams p;
+  struct Case {
+    double distance_m;
+    bool tissue;
+    double gap_m;
+    TaskState expected;
+  };
+  const Case cases[] = {{0.0006, true, 0.0001, TaskState::kPush},
+                        {0.0019, true, 0.0009, TaskState::kPush},
+                        {0.0006, false, 0.0001, TaskState::kAppro},
+                        {0.0025, true, 0.0001, TaskState::kAppro},
+                        {0.0006, true, 0.002, TaskState::kAppro}};
+  for (const Case& c : cases) {
+    TaskFsm f = InAppro();
+    FsmInputs in = Fresh(0.0);
+    in.ds_gap_m = c.gap_m;
+    in.ds_obstacle_is_tissue = c.tissue;
+    const double at = Feed(f, 0.0, 10.0, [&](double) { return c.distance_m; }, in);
+    SCOPED_TRACE(testing::Message() << "distance " << c.distance_m << " tissue " << c.tissue << " gap " << c.gap_m);
+    EXPECT_NEAR(at, p.stall_s, 0.011);
+    EXPECT_EQ(f.state(), c.expected) << LastReason(f);
+    if (c.expected == TaskState::kPush) {
+      EXPECT_NE(LastReason(f).find("approach pose reached within 0.00"), std::string::npos) << LastReason(f);
+    }
+  }
+}
+
 TEST(ProgressGuard, ASlowButSteadyApproachIsNotStalled) {
   // 0.2 mm/s (0.6 mm per 3 s, above progress_m = 0.5 mm): slow, but getting there.
   TaskFsm f = InAppro();

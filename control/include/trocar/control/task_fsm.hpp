@@ -84,6 +84,16 @@ struct TaskFsmParams {
   /// (0.17 mm/s) is slow but moving: a tip creeping on is not stalled. > 0.
   double stall_s = 3.0;
   double progress_m = 0.0005;
+  /// An Appro stalled within this of the approach pose because the tissue's safety margin holds
+  /// the tool (the local planner's most critical obstacle is tissue, within tissue_hold_gap_m of
+  /// its margin) has reached its pose as closely as the tissue allows: Push starts from there
+  /// (its target, the push depth below the goal surface, is unchanged; the tissue is no obstacle
+  /// in Push) instead of a re-plan that backs the pose off. The tissue breathes and the map's
+  /// voxels lie up to one voxel in front of the surface, so an admissible pose can still sit a
+  /// fraction of a millimetre inside the margin; 2 mm is a quarter of the approach standoff's
+  /// slack. ≥ 0 (0: never).
+  double appro_tissue_accept_m = 0.002;
+  double tissue_hold_gap_m = 0.001;
 };
 
 /// What the guards look at, once per evaluation (the 100 Hz thread).
