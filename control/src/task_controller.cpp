@@ -44,6 +44,8 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
                       "TaskControllerParams.contact_speed_mps", p.contact_speed_mps, "must be in (0, free_speed_mps]");
   TROCAR_PARAM_UNLESS(p.near_tissue_m >= 0.0 && std::isfinite(p.near_tissue_m), "TaskControllerParams.near_tissue_m",
                       p.near_tissue_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.approach_decel_mps2), "TaskControllerParams.approach_decel_mps2", p.approach_decel_mps2,
+                      "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.goal_tolerance_m), "TaskControllerParams.goal_tolerance_m", p.goal_tolerance_m,
                       "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.settle_speed_mps), "TaskControllerParams.settle_speed_mps", p.settle_speed_mps,
@@ -390,6 +392,11 @@ void TaskController::StepGlobal(double t_s) noexcept {
   if (dtr_active_) UpdateGlobalPlan(t_s, ref.tip_W);
 }
 
+double ApproachSpeedLimit(double tissue_gap_m, const TaskControllerParams& p) noexcept {
+  const double brake = std::max(tissue_gap_m - 0.5 * p.near_tissue_m, 0.0), v_c = p.contact_speed_mps;
+  return std::min(p.free_speed_mps, std::sqrt(v_c * v_c + 2.0 * p.approach_decel_mps2 * brake));
+}
+
 void TaskController::StepLocal(double t_s) noexcept {
   Command c;
   std::size_t n_obs;
@@ -415,8 +422,11 @@ void TaskController::StepLocal(double t_s) noexcept {
     }
   }
   switch (c.mode) {
-    case Mode::kStill: break;
+    case Mode::kStill:
+      local_.Stop();  // the reference holds: shaping restarts from rest
+      break;
     case Mode::kRetract: {
+      local_.Stop();
       // Z-emergency: along the tool axis towards the RCM, never past retract_distance_m from it.
       const Vec3 d = local_tip_ - rcm_W_;
       const double len = d.norm();
@@ -440,12 +450,9 @@ void TaskController::StepLocal(double t_s) noexcept {
           const Vec3 from = len > params_.rcm_exclusion_m ? Vec3(rcm_W_ + d * (params_.rcm_exclusion_m / len)) : local_tip_;
           const Capsule rod{{from, local_tip_}, 0.0};
           const std::optional<mapping::TissueDistance> td = w->scene->DistanceToTissue(rod, params_.tissue_influence_m);
-          // Near the tissue the contact speed: the limit falls linearly from the free speed at
-          // near_tissue_m of gap to the contact speed at half of it.
+          // Near the tissue the contact speed, and a braking curve to it (TaskControllerParams).
           const double gap = td ? td->distance_m - params_.local.ds.tool_radius_m : INFINITY;  // (rod of radius 0)
-          const double h = params_.near_tissue_m;
-          const double f = h > 0.0 ? std::clamp((gap - 0.5 * h) / (0.5 * h), 0.0, 1.0) : 1.0;
-          local_.SetSpeedLimit(params_.contact_speed_mps + f * (params_.free_speed_mps - params_.contact_speed_mps));
+          local_.SetSpeedLimit(ApproachSpeedLimit(gap, params_));
           if (td) {
             planning::DsObstacle& o = ds_obstacles_[n_obs++];
             o.capsule = {{td->tissue_point_W, td->tissue_point_W}, 0.0};

@@ -144,6 +144,23 @@ DsOutput DsModulator::MakeOutput() const {
 }
 
 Status DsModulator::Update(const DsInput& in, DsOutput* out) const noexcept {
+  const Vec3 v_before = in.shaper ? in.shaper->velocity() : Vec3::Zero();
+  const Status status = Modulate(in, out);
+  out->shaping_overridden = false;
+  if (in.shaper) {
+    // The shaper follows what was output: its own velocity, or a safety override of it.
+    if (status == Status::kInvalidInput) {
+      in.shaper->Reset(Vec3::Zero());
+      out->shaping_overridden = true;
+    } else if (out->tip_velocity != in.shaper->velocity()) {
+      in.shaper->Override(out->tip_velocity, v_before, in.dt_s);
+      out->shaping_overridden = true;
+    }
+  }
+  return status;
+}
+
+Status DsModulator::Modulate(const DsInput& in, DsOutput* out) const noexcept {
   const DsParams& P = params_;
   out->tip_velocity.setZero();
   out->next_tip = in.tip;
@@ -292,6 +309,8 @@ Status DsModulator::Update(const DsInput& in, DsOutput* out) const noexcept {
     out->tip_velocity *= limit_mps_ / speed;
     out->speed_limited = true;
   }
+  // Reference shaping (DsInput::shaper): bounded acceleration and jerk, before the barrier.
+  if (in.shaper) out->tip_velocity = in.shaper->Step(out->tip_velocity, in.dt_s);
 
   // Discrete barrier: ḣ_j = a_j·v − n_j·ṗ^{o,j} ≥ −κ (h_j − h_buffer) / dt, with a_j = J_jᵀ n_j and
   // J_j the map of eq. (6) from the tip velocity to the velocity of the rod point at s_j.

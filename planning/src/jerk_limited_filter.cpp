@@ -34,8 +34,9 @@ void JerkLimitedFilter::Reset(const Vec3& velocity, const Vec3& acceleration) no
 
 void JerkLimitedFilter::Override(const Vec3& imposed_velocity, const Vec3& velocity_before, double dt_s) noexcept {
   if (!(dt_s > 0.0) || !imposed_velocity.allFinite() || !velocity_before.allFinite()) return;
-  a_ = ClipNorm((imposed_velocity - velocity_before) / dt_s, limits_.max_acceleration_mps2);
-  v_ = imposed_velocity;
+  const Vec3 dv = ClipNorm(imposed_velocity - velocity_before, limits_.max_acceleration_mps2 * dt_s);
+  v_ = velocity_before + dv;
+  a_ = dv / dt_s;
 }
 
 Vec3 JerkLimitedFilter::Step(const Vec3& target_velocity, double dt_s) noexcept {

@@ -8,6 +8,7 @@
 namespace trocar::planning {
 
 LocalPlanner::LocalPlanner(const LocalPlannerParams& params) : params_(params), ds_(params.ds) {
+  if (params.jerk_limits) shaper_.emplace(*params.jerk_limits);
   TROCAR_PARAM_UNLESS(params.min_segment_duration_s > 0.0 && std::isfinite(params.min_segment_duration_s),
                       "LocalPlannerParams.min_segment_duration_s", params.min_segment_duration_s, "must be > 0");
 }
@@ -40,6 +41,8 @@ Status LocalPlanner::Step(const Vec3& rcm, std::span<const DsObstacle> obstacles
   in.desired_tip_velocity = segment_.Velocity(t_);
   in.obstacles = obstacles;
   in.dt_s = dt_s;
+  in.shaper = shaper_ ? &*shaper_ : nullptr;
+  const Vec3 v_before = shaper_ ? shaper_->velocity() : Vec3::Zero();
   const Status status = ds_.Update(in, out);
   if (status == Status::kInvalidInput) return status;
   const Vec3 nominal_next = segment_.Velocity(t_ + dt_s);
@@ -47,7 +50,10 @@ Status LocalPlanner::Step(const Vec3& rcm, std::span<const DsObstacle> obstacles
   tip_ = out->next_tip;
   if (depth_limit_) {
     const double depth = (limit_point_ - tip_).dot(limit_normal_);
-    if (depth > limit_depth_m_) tip_ += (depth - limit_depth_m_) * limit_normal_;
+    if (depth > limit_depth_m_) {
+      tip_ += (depth - limit_depth_m_) * limit_normal_;
+      if (shaper_) shaper_->Override((tip_ - in.tip) / dt_s, v_before, dt_s);  // the velocity that was realised
+    }
   }
   Rebuild(nominal_next);
   return status;

@@ -66,7 +66,9 @@ json TaskJson(const CommandedTask& t) {
           {"goal_W", V(k.goal_W)}, {"goal_normal_W", V(k.goal_normal_W)}, {"push_depth_m", k.push_depth_m},
           {"hold_s", k.hold_s}, {"safe_W", V(k.safe_W)}, {"appro_s", k.appro_s}, {"push_s", k.push_s},
           {"release_s", k.release_s}, {"depart_s", k.depart_s}, {"free_speed_mps", k.free_speed_mps},
-          {"contact_speed_mps", k.contact_speed_mps}};
+          {"contact_speed_mps", k.contact_speed_mps},
+          {"max_acceleration_mps2", k.max_acceleration_mps2 ? json(*k.max_acceleration_mps2) : json(nullptr)},
+          {"max_jerk_mps3", k.max_jerk_mps3 ? json(*k.max_jerk_mps3) : json(nullptr)}};
 }
 
 CommandedTask TaskFromJson(const datasets::KeyNode& j) {
@@ -89,6 +91,8 @@ CommandedTask TaskFromJson(const datasets::KeyNode& j) {
   t.task.depart_s = j["depart_s"].Number();
   t.task.free_speed_mps = j.Number("free_speed_mps", t.task.free_speed_mps);  // (runs before the limits)
   t.task.contact_speed_mps = j.Number("contact_speed_mps", t.task.contact_speed_mps);
+  if (j.Has("max_acceleration_mps2")) t.task.max_acceleration_mps2 = j["max_acceleration_mps2"].Number();
+  if (j.Has("max_jerk_mps3")) t.task.max_jerk_mps3 = j["max_jerk_mps3"].Number();
   return t;
 }
 

@@ -28,7 +28,8 @@ datasets::OrganSpec ReadOrgan(const Node& n) {
 // The task schema, shared by task files and a scenario's `task:` block.
 void ReadTask(const Node& t, datasets::TaskSpec* task) {
   t.OnlyKeys({"commanded_instrument", "arm", "target_organ", "goal_m", "goal_normal", "push_depth_m", "hold_s",
-              "safe_m", "appro_s", "push_s", "release_s", "depart_s", "roll_rad", "free_speed_mps", "contact_speed_mps"});
+              "safe_m", "appro_s", "push_s", "release_s", "depart_s", "roll_rad", "free_speed_mps", "contact_speed_mps",
+              "max_acceleration_mps2", "max_jerk_mps3"});
   t.Get("commanded_instrument", &task->commanded_instrument);
   t.Get("arm", &task->arm);
   t.Get("target_organ", &task->target_organ);
@@ -44,6 +45,16 @@ void ReadTask(const Node& t, datasets::TaskSpec* task) {
   if (t.Has("roll_rad")) task->roll_rad = t.Child("roll_rad").Number();
   t.Get("free_speed_mps", &task->free_speed_mps);
   t.Get("contact_speed_mps", &task->contact_speed_mps);
+  // Reference shaping: both bounds or neither; an arm's are of the order of 1 m/s² and 10 m/s³.
+  if (t.Has("max_acceleration_mps2") != t.Has("max_jerk_mps3"))
+    t.Child(t.Has("max_jerk_mps3") ? "max_jerk_mps3" : "max_acceleration_mps2").Fail("needs max_acceleration_mps2 and max_jerk_mps3 together");
+  if (t.Has("max_acceleration_mps2")) {
+    task->max_acceleration_mps2 = t.Child("max_acceleration_mps2").Number();
+    task->max_jerk_mps3 = t.Child("max_jerk_mps3").Number();
+    if (!(*task->max_acceleration_mps2 > 0.0 && *task->max_acceleration_mps2 <= 100.0))
+      t.Child("max_acceleration_mps2").Fail("must be in (0, 100] m/s^2");
+    if (!(*task->max_jerk_mps3 > 0.0 && *task->max_jerk_mps3 <= 1e4)) t.Child("max_jerk_mps3").Fail("must be in (0, 10000] m/s^3");
+  }
   // Up to the DS layer's own bound (0.25 m/s); contact no faster than free space.
   if (!(task->free_speed_mps > 0.0 && task->free_speed_mps <= 0.25)) t.Child("free_speed_mps").Fail("must be in (0, 0.25] m/s");
   if (!(task->contact_speed_mps > 0.0 && task->contact_speed_mps <= task->free_speed_mps))
@@ -225,6 +236,10 @@ void EmitTask(YAML::Emitter& e, const datasets::TaskSpec& t) {
   if (t.roll_rad) e << YAML::Key << "roll_rad" << YAML::Value << *t.roll_rad;
   e << YAML::Key << "free_speed_mps" << YAML::Value << t.free_speed_mps << YAML::Key << "contact_speed_mps" << YAML::Value
     << t.contact_speed_mps;
+  if (t.max_acceleration_mps2 && t.max_jerk_mps3) {
+    e << YAML::Key << "max_acceleration_mps2" << YAML::Value << *t.max_acceleration_mps2 << YAML::Key << "max_jerk_mps3"
+      << YAML::Value << *t.max_jerk_mps3;
+  }
 }
 
 void EmitOrgan(YAML::Emitter& e, const datasets::OrganSpec& o) {

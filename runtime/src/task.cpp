@@ -11,6 +11,7 @@
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/simulated_endoscope.hpp"
 #include "trocar/perception/stereo_depth.hpp"
+#include "trocar/planning/jerk_limited_filter.hpp"
 #include "trocar/runtime/scenario_yaml.hpp"
 
 namespace trocar::runtime {
@@ -130,6 +131,8 @@ control::TaskControllerParams TaskParamsFor(const CommandedTask& task, double ma
   p.roll_rad = t.roll_rad;
   p.free_speed_mps = t.free_speed_mps;
   p.contact_speed_mps = t.contact_speed_mps;
+  p.local.jerk_limits.reset();
+  if (t.max_acceleration_mps2 && t.max_jerk_mps3) p.local.jerk_limits = planning::JerkLimits{*t.max_acceleration_mps2, *t.max_jerk_mps3};
   p.local.ds.tool_radius_m = task.shaft_radius_m;
   p.dtr.tool_radius_m = task.shaft_radius_m;
   // The map's cubes enclose the measured surface, so its faces lie up to one voxel in front of it:

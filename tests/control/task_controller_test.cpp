@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <memory>
+#include <optional>
 
 #include "alloc_counter.hpp"
 #include "trocar/common/rcm.hpp"
@@ -21,7 +22,8 @@ struct Rig {
 };
 
 // A 6 × 6 cm floor of 1 mm voxels at z ∈ [−1, 0] mm; the RCM 12 cm above it.
-std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<mapping::VoxelBox>& extra = {}) {
+std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<mapping::VoxelBox>& extra = {},
+                             std::optional<planning::JerkLimits> shaping = std::nullopt) {
   auto rig = std::make_unique<Rig>();
   const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
   SimulatedRcmArmParams p;
@@ -65,12 +67,18 @@ std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<m
   tp.map.theta_max_rad = 1.0;
   tp.map.n_theta = 20;
   tp.map.n_phi = 60;
+  tp.local.jerk_limits = shaping;
   rig->task = std::make_unique<TaskController>(tp, rig->arm.get(), &rig->world);
   return rig;
 }
 
-TEST(TaskController, RunsTheTaskWithoutAllocatingInTheControlThreads) {
-  auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+// With and without the jerk-limited shaping of the reference (task keys max_acceleration_mps2,
+// max_jerk_mps3).
+class TaskControllerRun : public testing::TestWithParam<bool> {};
+
+TEST_P(TaskControllerRun, RunsTheTaskWithoutAllocatingInTheControlThreads) {
+  auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0, {},
+                     GetParam() ? std::optional<planning::JerkLimits>(planning::JerkLimits{1.0, 10.0}) : std::nullopt);
   TaskController& task = *rig->task;
   task.StepMaps(0.0);
   task.Start();
@@ -99,6 +107,9 @@ TEST(TaskController, RunsTheTaskWithoutAllocatingInTheControlThreads) {
     EXPECT_LT(task.phase_goal_error_m(s), 0.001) << ToString(s);
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(Shaping, TaskControllerRun, testing::Bool(),
+                         [](const testing::TestParamInfo<bool>& i) { return i.param ? "JerkLimited" : "Unshaped"; });
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,
 // sampled every 0.1 mm along the rod with exact point-to-box distances (error ≤ 0.05 mm).
@@ -297,6 +308,32 @@ TEST(TaskController, ArmNotEnabledOrNotHomedRefusesTheTaskAndIsSentNothing) {
     EXPECT_NE(why.find("arm not ready"), std::string::npos) << why;
     EXPECT_NE(why.find(c.reason), std::string::npos) << why;
     EXPECT_TRUE(arm.sent.empty()) << c.reason << ": " << arm.sent.size() << " set-points sent";
+  }
+}
+
+// The approach speed limit is a braking curve: the contact speed within near_tissue_m / 2, and
+// beyond it v² − v_c² = 2 a (gap − near_tissue_m / 2), so that braking along the gap at exactly
+// approach_decel_mps2 stays on it (checked over a fine grid of gaps against that identity and
+// against the bounds), the free speed from the analytic gap on, and with no tissue in reach.
+TEST(TaskController, TheApproachSpeedLimitIsABrakingCurve) {
+  TaskControllerParams p;
+  p.free_speed_mps = 0.2;
+  const double h = 0.5 * p.near_tissue_m, a = p.approach_decel_mps2, vc = p.contact_speed_mps;
+  const double g_free = h + (p.free_speed_mps * p.free_speed_mps - vc * vc) / (2 * a);
+  EXPECT_EQ(ApproachSpeedLimit(0.0, p), vc);
+  EXPECT_EQ(ApproachSpeedLimit(h, p), vc);
+  EXPECT_EQ(ApproachSpeedLimit(INFINITY, p), p.free_speed_mps);
+  EXPECT_NEAR(ApproachSpeedLimit(g_free, p), p.free_speed_mps, 1e-12);
+  double prev = 0.0;
+  for (double g = -0.01; g <= 0.1; g += 1e-4) {
+    const double v = ApproachSpeedLimit(g, p);
+    EXPECT_GE(v, prev - 1e-15) << g;  // never faster closer to the tissue
+    EXPECT_GE(v, vc);
+    EXPECT_LE(v, p.free_speed_mps);
+    if (g > h && g < g_free) {
+      EXPECT_NEAR(v * v - vc * vc, 2 * a * (g - h), 1e-12) << g;
+    }
+    prev = v;
   }
 }
 

@@ -34,6 +34,7 @@ bool StraightPathFree(const test::DsScene& s, const Vec3& from, const Vec3& to,
 
 TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
   LocalPlannerParams params;
+  params.jerk_limits = JerkLimits{1.0, 10.0};  // with the reference shaping (the barrier overrides it)
   const std::size_t n_scenes = static_cast<std::size_t>(test::EnvOr("TROCAR_DS_SCENES", 1000));
   test::DsSceneGenerator gen(test::Seed() + 99, params.ds);
   LocalPlanner planner(params);
@@ -42,12 +43,15 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
   obstacles.reserve(8);
 
   std::size_t collisions = 0, emergencies = 0, filter_steps = 0, reach_checked = 0, missed = 0;
-  std::size_t modulated_steps = 0;
+  std::size_t modulated_steps = 0, overridden_steps = 0, total_steps = 0;
+  double max_shaped_acc = 0.0;
   double min_gamma_all = INFINITY, max_speed = 0.0;
   for (std::size_t scene_i = 0; scene_i < n_scenes; ++scene_i) {
     const test::DsScene s = gen.Next();
     planner.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
-    Vec3 tip_at_stop = s.start;
+    planner.Stop();  // each scene starts at rest
+    Vec3 tip_at_stop = s.start, v_prev = Vec3::Zero();
+    bool prev_overridden = false;
     bool collided = false;
     for (int step = 0; step < kSteps; ++step) {
       const double t = step * kDt;
@@ -55,9 +59,19 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
       obstacles.clear();
       for (const auto& o : s.obstacles) obstacles.push_back(o.At(t));
       const Status status = planner.Step(s.rcm, obstacles, kDt, &out);
+      ++total_steps;
       ASSERT_NE(status, Status::kInvalidInput) << "scene " << scene_i << " step " << step;
       if (status == Status::kEmergency) ++emergencies;
       if (out.filter_active) ++filter_steps;
+      // The reference's acceleration stays within the shaper's bound between two steps the
+      // barrier or the escape did not override (the safety filter is not bound by it).
+      if (out.shaping_overridden) {
+        ++overridden_steps;
+      } else if (!prev_overridden) {
+        max_shaped_acc = std::max(max_shaped_acc, (out.tip_velocity - v_prev).norm() / kDt);
+      }
+      prev_overridden = out.shaping_overridden;
+      v_prev = out.tip_velocity;
       if (out.closest_obstacle >= 0 && out.obstacles[static_cast<std::size_t>(out.closest_obstacle)].modulated) {
         ++modulated_steps;
       }
@@ -84,12 +98,16 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
     }
   }
   std::printf("[closed loop] scenes=%zu collisions=%zu min Γ=%.6f emergencies=%zu "
-              "barrier steps=%zu modulated steps=%zu reach checked=%zu missed=%zu max speed=%.4f\n",
+              "barrier steps=%zu modulated steps=%zu reach checked=%zu missed=%zu max speed=%.4f "
+              "shaping overridden in %zu of %zu steps, max shaped acceleration %.4f m/s^2\n",
               n_scenes, collisions, min_gamma_all, emergencies, filter_steps, modulated_steps,
-              reach_checked, missed, max_speed);
+              reach_checked, missed, max_speed, overridden_steps, total_steps, max_shaped_acc);
   EXPECT_EQ(collisions, 0u);
   EXPECT_EQ(missed, 0u);
   EXPECT_LE(max_speed, params.ds.max_tip_speed_mps * (1 + 1e-12));
+  ASSERT_TRUE(params.jerk_limits);
+  EXPECT_LE(max_shaped_acc, params.jerk_limits->max_acceleration_mps2 * (1 + 1e-9));
+  EXPECT_LE(overridden_steps, filter_steps + emergencies);  // only the safety layer overrides it
   // The scenes must exercise what they test.
   EXPECT_GT(modulated_steps, n_scenes * 10);
   EXPECT_GT(reach_checked, n_scenes / 3);

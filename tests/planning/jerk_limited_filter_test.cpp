@@ -143,8 +143,8 @@ TEST(JerkLimitedFilter, StoppingDistanceIsTheAnalyticOne) {
   EXPECT_NEAR(x, v0 * 0.35 / 2, v0 * dt);
 }
 
-// Case: bad input leaves the state as it was; bad limits name the field; Override re-seeds the
-// acceleration within its bound; a step allocates nothing.
+// Case: bad input leaves the state as it was; bad limits name the field; Override follows the
+// imposed velocity within the acceleration bound; a step allocates nothing.
 TEST(JerkLimitedFilter, BadInputOverrideAndNoAllocation) {
   JerkLimitedFilter f({1.0, 10.0});
   f.Reset(Vec3(0.1, 0, 0), Vec3(0.5, 0, 0));
@@ -153,9 +153,11 @@ TEST(JerkLimitedFilter, BadInputOverrideAndNoAllocation) {
   f.Step(Vec3::Zero(), -1.0);
   EXPECT_EQ(f.velocity(), Vec3(0.1, 0, 0));
   EXPECT_EQ(f.acceleration(), Vec3(0.5, 0, 0));
-  f.Override(Vec3(0.2, 0, 0), Vec3(0.1, 0, 0), 0.005);  // 20 m/s² imposed
-  EXPECT_EQ(f.velocity(), Vec3(0.2, 0, 0));
-  EXPECT_NEAR(f.acceleration().x(), 1.0, 1e-15);
+  f.Override(Vec3(0.2, 0, 0), Vec3(0.1, 0, 0), 0.005);  // 20 m/s² imposed: followed at 1 m/s²
+  EXPECT_NEAR(f.velocity().x(), 0.105, 1e-15);
+  EXPECT_NEAR(f.acceleration().x(), 1.0, 1e-12);
+  f.Override(Vec3(0.1051, 0, 0), Vec3(0.105, 0, 0), 0.005);  // within the bound: taken as it is
+  EXPECT_NEAR(f.velocity().x(), 0.1051, 1e-15);
   try {
     JerkLimitedFilter bad({1.0, -2.0});
     FAIL() << "accepted a negative jerk bound";

@@ -64,6 +64,21 @@ TEST(ScenarioYaml, ErrorsNameTheKey) {
   ExpectError("task: {commanded_instrument: ghost}\n", "commanded_instrument 'ghost' is not an instrument");
   ExpectError("endoscope: {width: 12.5}\n", "endoscope.width: expected an integer");
   ExpectError("a: [\n", "not valid YAML");
+  ExpectError("task: {max_jerk_mps3: 10}\n", "task.max_jerk_mps3: needs max_acceleration_mps2 and max_jerk_mps3 together");
+  ExpectError("task: {max_acceleration_mps2: 0, max_jerk_mps3: 10}\n", "task.max_acceleration_mps2: must be in (0, 100]");
+}
+
+// The reference-shaping keys: absent by default, both round-trip through the writer.
+TEST(ScenarioYaml, ReferenceShapingKeys) {
+  datasets::Scenario s = datasets::DefaultScenario();
+  EXPECT_FALSE(s.task.max_acceleration_mps2);
+  EXPECT_FALSE(ParseScenario(ScenarioYaml(s), "x").task.max_jerk_mps3);
+  s.task.max_acceleration_mps2 = 1.5;
+  s.task.max_jerk_mps3 = 12.0;
+  const datasets::Scenario back = ParseScenario(ScenarioYaml(s), "x");
+  ASSERT_TRUE(back.task.max_acceleration_mps2 && back.task.max_jerk_mps3);
+  EXPECT_EQ(*back.task.max_acceleration_mps2, 1.5);
+  EXPECT_EQ(*back.task.max_jerk_mps3, 12.0);
 }
 
 // An instrument held by the dVRK PSM: the arm and tool files relative to the scenario's folder,

@@ -35,12 +35,17 @@ struct TaskControllerParams {
   /// max_approach_standoff_m; none admissible: No-solution naming the tissue that blocks it. ≥ 0.
   double approach_rod_gap_m = 0.009;
   /// Speed limits of the reference [m/s] (the DS layer's output bound, DsModulator::SetSpeedLimit):
-  /// free space, and contact (Push, Hold, Release); in Appro and Depart the limit falls linearly
-  /// from free_speed_mps at near_tissue_m of the rod's tissue gap to contact_speed_mps at half of it.
-  /// 0 < contact ≤ free ≤ local.ds.max_tip_speed_mps.
+  /// free space, and contact (Push, Hold, Release); in Appro and Depart the contact speed holds
+  /// within near_tissue_m / 2 of the rod's tissue gap, and beyond it the limit is the speed from
+  /// which the tool brakes to the contact speed at approach_decel_mps2 by then:
+  /// v = min(free, √(v_contact² + 2 a (gap − near_tissue_m / 2))) (a braking curve: the limit
+  /// falls no faster along the path than the reference can follow at that deceleration).
+  /// 0 < contact ≤ free ≤ local.ds.max_tip_speed_mps; approach_decel_mps2 > 0 (with jerk-limited
+  /// shaping, below its acceleration bound: half of it leaves the jerk ramps their time).
   double free_speed_mps = 0.25;
   double contact_speed_mps = 0.02;
   double near_tissue_m = 0.01;
+  double approach_decel_mps2 = 0.5;
   double max_approach_standoff_m = 0.03;
   /// The tool's roll about its shaft in every set-point [rad], from the RCM frame's x axis
   /// (DESIGN.md); unset: the measured roll is held.
@@ -68,6 +73,11 @@ struct TaskControllerParams {
   /// (never allocates) beyond it.
   std::size_t max_samples = 200 * 120;
 };
+
+/// The reference's speed limit in Appro and Depart at a rod-to-tissue gap (TaskControllerParams:
+/// the contact speed within near_tissue_m / 2, a braking curve beyond, the free speed at most;
+/// an infinite gap gives the free speed).
+[[nodiscard]] double ApproachSpeedLimit(double tissue_gap_m, const TaskControllerParams& params) noexcept;
 
 /// One 200 Hz sample of the planned (reference) tip, and the arm's measured tip at 20 Hz.
 struct TrajectorySample {

@@ -99,6 +99,9 @@ struct TaskSpec {
   /// Speed limits of the 200 Hz reference [m/s]: in free space (Appro, Depart), and in contact (Push,
   /// Hold, Release) and within 1 cm of the tissue (docs/control.md).
   double free_speed_mps = 0.25, contact_speed_mps = 0.02;
+  /// Jerk-limited shaping of the 200 Hz reference (planning::JerkLimits, docs/control.md): both
+  /// bounds or neither [m/s², m/s³]; unset: no shaping.
+  std::optional<double> max_acceleration_mps2, max_jerk_mps3;
   /// The tool's roll about its shaft in every set-point [rad] (from the RCM frame's x axis);
   /// unset: the arm's measured roll is held.
   std::optional<double> roll_rad;

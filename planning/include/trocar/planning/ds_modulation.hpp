@@ -7,6 +7,7 @@
 #include "trocar/common/segment.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/common/types.hpp"
+#include "trocar/planning/jerk_limited_filter.hpp"
 
 namespace trocar::planning {
 
@@ -75,6 +76,13 @@ struct DsInput {
   std::span<const DsObstacle> obstacles;     ///< Capsules; tissue enters as its closest point
                                              ///< (a zero-length, zero-radius capsule).
   double dt_s = 0.005;                       ///< Step (200 Hz).
+  /// Optional reference shaping (its state is the caller's): the modulated, speed-limited velocity
+  /// is passed through this jerk-limited filter before the barrier, so the reference's acceleration
+  /// and jerk stay within the filter's bounds. The barrier and the escape are not bound by it (a
+  /// safety override): whatever the step outputs other than the filter's own velocity is fed back to
+  /// it (JerkLimitedFilter::Override: followed within its acceleration bound); an invalid input
+  /// resets it to rest.
+  JerkLimitedFilter* shaper = nullptr;
 };
 
 /// Per-obstacle quantities of eqs. (7)–(18), for diagnostics and for comparing implementations.
@@ -106,6 +114,7 @@ struct DsOutput {
   Mat3 modulation = Mat3::Identity();                ///< M̄, eq. (13).
   bool filter_active = false;  ///< The barrier changed the modulated velocity this step.
   bool speed_limited = false;  ///< The tip speed was clipped to max_tip_speed_mps.
+  bool shaping_overridden = false;  ///< A shaper was given and the output is not its velocity.
   std::vector<DsObstacleReport> obstacles;  ///< One per input obstacle, in input order.
 };
 
@@ -159,6 +168,8 @@ class DsModulator {
   [[nodiscard]] double speed_limit() const noexcept { return limit_mps_; }
 
  private:
+  [[nodiscard]] Status Modulate(const DsInput& input, DsOutput* output) const noexcept;
+
   DsParams params_;
   double limit_mps_ = 0.0;  // the current output speed bound (set from params_ at construction)
 };

@@ -42,9 +42,12 @@ class JerkLimitedFilter {
   Vec3 Step(const Vec3& target_velocity, double dt_s) noexcept;
   /// Sets the state (e.g. at rest, or after something else decided the velocity).
   void Reset(const Vec3& velocity, const Vec3& acceleration = Vec3::Zero()) noexcept;
-  /// Re-seeds the state from a velocity that was imposed over the last step instead of the
-  /// filter's own (a safety override): v ← v_imposed, a ← (v_imposed − v_before) / dt clipped to
-  /// the acceleration bound, v_before the velocity before that step.
+  /// Something else decided the velocity over the last step (a safety override of the filter's
+  /// output): the state follows the imposed velocity within the acceleration bound,
+  /// v ← v_before + clip(v_imposed − v_before, A dt), a ← (v − v_before) / dt, v_before the
+  /// velocity before that step. Not all the way: a brief override (a barrier step, an escape)
+  /// leaves a bounded trace in the reference, instead of a fast state the filter must then brake
+  /// from over centimetres; the override itself is re-imposed by its owner at every step it binds.
   void Override(const Vec3& imposed_velocity, const Vec3& velocity_before, double dt_s) noexcept;
 
   [[nodiscard]] const Vec3& velocity() const noexcept { return v_; }

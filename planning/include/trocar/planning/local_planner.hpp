@@ -1,5 +1,6 @@
 #pragma once
 
+#include <optional>
 #include <span>
 
 #include "trocar/common/status.hpp"
@@ -21,6 +22,9 @@ struct LocalPlannerParams {
   /// the segment still ends this far in the future, so a tip that was held up by an obstacle
   /// approaches at bounded speed instead of an ever-steeper one. > 0.
   double min_segment_duration_s = 0.5;
+  /// The reference's acceleration and jerk bounds (DsInput::shaper: applied to the modulated
+  /// velocity before the barrier, which may override them to stay safe). Unset: no shaping.
+  std::optional<JerkLimits> jerk_limits;
 };
 
 /// The local planner of paper §III at its 200 Hz rate: the desired tip velocity from the current
@@ -56,6 +60,14 @@ class LocalPlanner {
   void SetDepthLimit(const Vec3& surface_point, const Vec3& outward_normal, double max_depth_m) noexcept;
   void ClearDepthLimit() noexcept { depth_limit_ = false; }
 
+  /// The reference is at rest (its holder kept it still): the shaper starts from zero velocity and
+  /// acceleration at the next Step.
+  void Stop() noexcept {
+    if (shaper_) shaper_->Reset(Vec3::Zero());
+  }
+  /// The shaper's state (null without jerk limits).
+  [[nodiscard]] const JerkLimitedFilter* shaper() const noexcept { return shaper_ ? &*shaper_ : nullptr; }
+
   /// The DS layer's output speed bound from now on (DsModulator::SetSpeedLimit).
   void SetSpeedLimit(double max_tip_speed_mps) noexcept { ds_.SetSpeedLimit(max_tip_speed_mps); }
   [[nodiscard]] DsOutput MakeOutput() const { return ds_.MakeOutput(); }
@@ -69,6 +81,7 @@ class LocalPlanner {
 
   LocalPlannerParams params_;
   DsModulator ds_;
+  std::optional<JerkLimitedFilter> shaper_;
   double t_ = 0.0;
   Vec3 tip_ = Vec3::Zero();
   ControlPointTarget target_;
