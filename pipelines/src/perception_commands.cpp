@@ -9,6 +9,8 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "commands.hpp"
 #include "trocar/common/status.hpp"
@@ -103,6 +105,22 @@ fs::path Sibling(const fs::path& p, const std::string& ext) {
   return s.replace_extension(ext);
 }
 
+// An output that is one of the inputs is refused before anything runs (depth --out X.tiff wrote
+// its preview over the left image X.png and its sidecar over the calibration X.json).
+void RefuseOverwritingInputs(const std::vector<fs::path>& outputs, const StereoOptions& o) {
+  const std::pair<const std::string*, const char*> inputs[] = {{&o.left, "--left"}, {&o.right, "--right"}, {&o.calib, "--calib"}};
+  for (const fs::path& out : outputs) {
+    std::error_code ec;
+    const fs::path a = fs::weakly_canonical(out, ec);
+    for (const auto& [in, option] : inputs) {
+      if (in->empty()) continue;
+      std::error_code ec2;
+      if (!ec && a == fs::weakly_canonical(*in, ec2) && !ec2)
+        throw ConfigError(out.string() + ": would overwrite the input " + *in + " (" + option + "): choose another --out");
+    }
+  }
+}
+
 void WriteFloatTiffMat(const fs::path& path, const cv::Mat& m) {
   datasets::WriteFloatTiff(path, m.rows, m.cols, std::span<const float>(m.ptr<float>(0), m.total()));
 }
@@ -151,6 +169,7 @@ Action AddDepthCommand(CLI::App& app) {
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif")
       throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
+    RefuseOverwritingInputs({out, Sibling(out, ".ply"), Sibling(out, ".png"), Sibling(out, ".json")}, *o);
     DepthRunner runner(*o);
     const perception::DepthFrame f = runner.Run(o->left, o->right);
     json line = DepthJson(f);
@@ -220,6 +239,8 @@ namespace {
 void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* runner,
                   perception::RcmTracker* tracker) {
   const StereoOptions* o = &frame;  // the frame's own inputs
+  RefuseOverwritingInputs({out, fs::path(out).replace_extension(".preview.png"), Sibling(out, ".ply"), Sibling(out, ".json")},
+                          frame);
   const perception::DepthFrame f = runner->Run(o->left, o->right);
   const perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
   const std::vector<int> tracks = tracker->Add(s.instruments);

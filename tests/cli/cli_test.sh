@@ -100,7 +100,7 @@ if [[ -f $geb ]]; then
   check depthmap_missing_map 2 'nope.bt: cannot open' stderr -- depthmap --map "$tmp/nope.bt" \
     --rcm 0,0,1 --axis 0,0,-1 --out "$out/bad1.tiff"
   echo garbage >"$tmp/corrupt.bt"
-  check depthmap_corrupt_map 2 'corrupt.bt: .*not a readable' stderr -- depthmap --map "$tmp/corrupt.bt" \
+  check depthmap_corrupt_map 2 'corrupt.bt: not a (readable )?binary OctoMap' stderr -- depthmap --map "$tmp/corrupt.bt" \
     --rcm 0,0,1 --axis 0,0,-1 --out "$out/bad2.tiff"
   check depthmap_rcm_occupied 2 'inside an occupied voxel' stderr -- depthmap --map "$geb" \
     --rcm 2.2,-3.08,-0.12 --axis 0,0,-1 --out "$out/bad3.tiff"
@@ -127,6 +127,11 @@ if [[ -f $scared/Left_Image.png ]]; then
   check segment_sequence 0 '^\{"rcm_estimates":\[' stdout -- segment --left "$L" "$L" --right "$R" "$R" --calib "$C" --out "$pout/seq.png"
   [[ -s $pout/seq_000001.png ]] && echo "ok   segment_sequence_frames" || { echo "FAIL segment did not write seq_000001.png"; fail=1; }
   check segment_count_mismatch 2 '--left has 2 images but --right has 1' stderr -- segment --left "$L" "$L" --right "$R" --calib "$C" --out "$pout/bad6.png"
+  # An output beside an input of the same name would overwrite it (shared bad input depth_clobbers_input).
+  cp "$L" "$pout/X.png"; cp "$C" "$pout/X.json"; sum_before=$(md5sum "$pout/X.png" "$pout/X.json")
+  check depth_refuses_to_clobber_inputs 2 'X.png: would overwrite the input .*X.png \(--left\)' stderr -- depth --left "$pout/X.png" --right "$R" --calib "$pout/X.json" --out "$pout/X.tiff"
+  [[ $(md5sum "$pout/X.png" "$pout/X.json") == "$sum_before" ]] && echo "ok   depth_inputs_untouched" || { echo "FAIL depth changed its inputs"; fail=1; }
+  check segment_refuses_to_clobber_inputs 2 'X.json: would overwrite the input .*X.json \(--calib\)' stderr -- segment --left "$L" --right "$R" --calib "$pout/X.json" --out "$pout/X.png"
   check depth_missing_image 2 'nope.png: image not found' stderr -- depth --left "$pout/nope.png" --right "$R" --calib "$C" --out "$pout/bad1.tiff"
   head -c 5000 "$L" >"$pout/truncated.png"
   check depth_truncated_image 2 'truncated.png: unreadable or truncated' stderr -- depth --left "$pout/truncated.png" --right "$R" --calib "$C" --out "$pout/bad2.tiff"
