@@ -9,7 +9,9 @@
 namespace trocar::mapping {
 
 void DepthMapSpec::Validate() const {
-  TROCAR_PARAM_UNLESS(rcm_W.allFinite(), "DepthMapSpec.rcm_W", rcm_W, "must be finite");
+  // Embree casts in single precision: beyond 10^5 m an origin has lost centimetres, and a ray from
+  // 1e308 is not a number to it (its assertion aborted the process).
+  TROCAR_PARAM_UNLESS(rcm_W.allFinite() && rcm_W.norm() <= 1e5, "DepthMapSpec.rcm_W", rcm_W, "must be finite, within 1e5 m");
   TROCAR_PARAM_UNLESS(axis_W.allFinite() && axis_W.norm() > 0.0, "DepthMapSpec.axis_W", axis_W,
                       "must be finite and non-zero");
   TROCAR_PARAM_UNLESS(theta_max_rad > 0.0 && theta_max_rad <= std::numbers::pi, "DepthMapSpec.theta_max_rad",
@@ -21,8 +23,7 @@ void DepthMapSpec::Validate() const {
                       static_cast<long long>(n_theta) * n_phi, "must be at most 16777216 cells (64 MiB of ranges)");
   TROCAR_PARAM_UNLESS(r_tool_m >= 0.0 && std::isfinite(r_tool_m), "DepthMapSpec.r_tool_m", r_tool_m,
                       "must be >= 0 and finite");
-  TROCAR_PARAM_UNLESS(r_max_m > 0.0 && std::isfinite(r_max_m), "DepthMapSpec.r_max_m", r_max_m,
-                      "must be > 0 and finite");
+  TROCAR_PARAM_UNLESS(r_max_m > 0.0 && r_max_m <= 1e5, "DepthMapSpec.r_max_m", r_max_m, "must be in (0, 1e5] m");
 }
 
 namespace {

@@ -2,9 +2,33 @@
 
 #include <CLI/CLI.hpp>
 
+#include <cmath>
 #include <functional>
+#include <sstream>
+#include <string>
 
 namespace trocar::cli {
+
+/// An option's value must be a finite number in [lo, hi] (CLI11's PositiveNumber lets NaN through
+/// and prints its range as 309 digits): "--latency: nan: must be a finite number in [0, 10]".
+inline CLI::Validator FiniteIn(double lo, double hi) {
+  return CLI::Validator(
+      [lo, hi](std::string& text) -> std::string {
+        double v = 0.0;
+        try {
+          std::size_t used = 0;
+          v = std::stod(text, &used);
+          if (used != text.size()) return text + ": not a number";
+        } catch (const std::exception&) {
+          return text + ": not a number";
+        }
+        if (std::isfinite(v) && v >= lo && v <= hi) return {};
+        std::ostringstream os;
+        os << text << ": must be a finite number in [" << lo << ", " << hi << "]";
+        return os.str();
+      },
+      "", "FiniteIn");
+}
 
 /// A subcommand's action, run after a successful parse; returns the process exit code.
 using Action = std::function<int()>;

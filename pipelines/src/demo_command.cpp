@@ -43,13 +43,13 @@ Action AddDemoCommand(CLI::App& app) {
       ->check(CLI::IsMember({"sim", "wall"}))->capture_default_str();
   cmd->add_option("--arm", o->arm, "dVRK arm kinematics (JSON)")->capture_default_str();
   cmd->add_option("--tool", o->tool, "dVRK tool kinematics (JSON)")->capture_default_str();
-  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(FiniteIn(16, 8192))->capture_default_str();
   cmd->add_option("--render-width", o->render_width,
                   "Width the endoscope is rendered at [px] (default: the working width)")
-      ->check(CLI::PositiveNumber);
-  cmd->add_option("--map-resolution", o->map_resolution_m, "Tissue map voxel edge [m]")->check(CLI::PositiveNumber)
+      ->check(FiniteIn(16, 8192));
+  cmd->add_option("--map-resolution", o->map_resolution_m, "Tissue map voxel edge [m]")->check(FiniteIn(1e-4, 0.1))
       ->capture_default_str();
-  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
+  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(FiniteIn(0, 10))->capture_default_str();
   cmd->add_option("--max-duration", o->max_duration_s, "Stop after this long [s] (default: when the task ends)")
       ->check(CLI::Validator(
           [](std::string& v) -> std::string {

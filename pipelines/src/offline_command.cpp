@@ -40,14 +40,14 @@ Action AddOfflineCommand(CLI::App& app) {
                   "(default: the recording's scenario.yaml, else derived from the first frame)");
   cmd->add_option("--arm", *arm, "dVRK arm kinematics (JSON)")->capture_default_str();
   cmd->add_option("--tool", *tool, "dVRK tool kinematics (JSON)")->capture_default_str();
-  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(CLI::PositiveNumber)
+  cmd->add_option("--working-width", o->working_width, "Stereo matching width [px]")->check(FiniteIn(16, 8192))
       ->capture_default_str();
-  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(CLI::NonNegativeNumber)->capture_default_str();
+  cmd->add_option("--latency", o->latency_s, "Arm command latency [s]")->check(FiniteIn(0, 10))->capture_default_str();
   cmd->add_option("--overlay-every", o->overlay_every, "Keep a frame with overlays every N frames (0: none)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(FiniteIn(0, 1e6))->capture_default_str();
   cmd->add_option("--checkpoint-every", o->checkpoint_every,
                   "Save the front end's state every N frames (a resumed run redoes at most N - 1)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(FiniteIn(1, 1e6))->capture_default_str();
   cmd->add_option("--max-frames", o->max_frames, "Read at most N frames (default: all)");
   cmd->add_flag("--restart", o->restart, "Discard an earlier run in --out instead of resuming it");
   cmd->add_option("--left-topic", o->left_topic, "ROS bag: the left image topic (default: detected)");

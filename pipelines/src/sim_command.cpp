@@ -65,8 +65,8 @@ Action AddSimCommand(CLI::App& app) {
   auto o = std::make_shared<SimOptions>();
   auto* render = sim->add_subcommand("render", "Render a scenario into trocar's recorded format");
   render->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
-  render->add_option("--frames", o->frames, "Frames to render")->check(CLI::PositiveNumber)->capture_default_str();
-  render->add_option("--start", o->start_s, "Time of the first frame [s]")->capture_default_str();
+  render->add_option("--frames", o->frames, "Frames to render")->check(FiniteIn(1, 1e7))->capture_default_str();
+  render->add_option("--start", o->start_s, "Time of the first frame [s]")->check(FiniteIn(0, 1e6))->capture_default_str();
   render->add_option("--out", o->out, "Output directory (sequence.json, calibration.yaml, frames/)")->required();
   auto* scenario = sim->add_subcommand("scenario", "Print the built-in scenario as YAML (a template for your own)");
   auto* scenarios = sim->add_subcommand("scenarios", "Write generated variants of a scenario (docs/datasets.md)");

@@ -78,6 +78,12 @@ check dtr_17_obstacles 2 'obs17.json: obstacles: has 17 obstacles; the planner t
 check dtr_duration_1e9 2 'dur1e9.json: duration: must be in \(0, 600\] s' stderr -- dtr "$tmp/dur1e9.json" --out "$tmp/dtr_bad"
 check dtr_dt_1e-7 2 'dt1e-7.json: dt: must be in \[0.0001, 1\] s' stderr -- dtr "$tmp/dt1e-7.json" --out "$tmp/dtr_bad"
 check dtr_start_1e308 2 'start1e308.json: start: norm .* exceeds 10' stderr -- dtr "$tmp/start1e308.json" --out "$tmp/dtr_bad"
+# Option values: NaN and out-of-range numbers are refused readably (CLI11's PositiveNumber let NaN
+# through and printed its range as 309 digits).
+check sim_render_start_nan 2 '--start: nan: must be a finite number in \[0, 1e\+06\]' stderr -- sim render --frames 2 --start nan --out "$tmp/render_nan"
+[[ ! -e $tmp/render_nan ]] && echo "ok   sim_render_nan_wrote_nothing" || { echo "FAIL sim render wrote output for --start nan"; fail=1; }
+check demo_latency_nan 2 '--latency: nan: must be a finite number in \[0, 10\]' stderr -- demo --latency nan --out "$tmp/demo_nan"
+check sim_render_frames_zero 2 '--frames: 0: must be a finite number in \[1, 1e\+07\]' stderr -- sim render --frames 0 --out "$tmp/render_0"
 check dtr_dev_zero 2 '/dev/zero: larger than 64 MiB' stderr -- dtr /dev/zero --out "$tmp/dtr_bad"
 check modulate_dev_zero 2 "/dev/zero: larger than 64 MiB" stderr -- modulate /dev/zero
 [[ ! -e $tmp/dtr_bad ]] && echo "ok   dtr_no_output_on_bad_input" || { echo "FAIL dtr wrote output on bad input"; fail=1; }
@@ -106,6 +112,10 @@ if [[ -f $geb ]]; then
     --rcm 2.2,-3.08,-0.12 --axis 0,0,-1 --out "$out/bad3.tiff"
   check depthmap_zero_axis 2 'DepthMapSpec.axis_W = \[0 0 0\]: must be finite and non-zero' stderr -- depthmap --map "$geb" \
     --rcm 0,0,1 --axis 0,0,0 --out "$out/bad4.tiff"
+  check depthmap_rcm_1e308 2 'DepthMapSpec.rcm_W = .*must be finite, within 1e5 m' stderr -- depthmap --map "$geb" \
+    --rcm 1e308,0,1 --axis 0,0,-1 --out "$out/far.tiff"
+  check depthmap_repeat_zero 2 '--repeat: 0: must be a finite number in \[1, 1e\+06\]' stderr -- depthmap --map "$geb" \
+    --rcm 0,0,1 --axis 0,0,-1 --repeat 0 --out "$out/r0.tiff"
   check depthmap_zero_cells 2 'DepthMapSpec.n_phi = 0: must be in' stderr -- depthmap --map "$geb" \
     --rcm 0,0,1 --axis 0,0,-1 --n-phi 0 --out "$out/bad5.tiff"
   if ls "$out" | grep -q bad; then echo "FAIL depthmap left output behind on bad input"; fail=1
