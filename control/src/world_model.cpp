@@ -23,7 +23,7 @@ double CapsuleGap(const Capsule& c, const Vec3& p) {
 }  // namespace
 
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
-                        const WorldModelParams& p, std::span<const Vec3> tracked_tips_W) noexcept {
+                        const WorldModelParams& p, std::span<const mapping::InstrumentTrack> tracks) noexcept {
   const Vec3 u = d.dir_W.normalized();
   const auto angle_to = [&](const Segment& axis) {
     return std::acos(std::clamp(std::abs(u.dot((axis.b - axis.a).normalized())), 0.0, 1.0));
@@ -36,8 +36,8 @@ bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, 
   const double near = ends_within(commanded_rod_W.axis);
   // Overlaps the rod, and no other instrument's track is where it was seen (an instrument that
   // drifts into the shaft must not vanish into the commanded tool).
-  const bool tracked_there = std::any_of(tracked_tips_W.begin(), tracked_tips_W.end(), [&](const Vec3& t) {
-    return (t - d.tip_W).norm() <= p.commanded_distance_m || (t - d.base_W).norm() <= p.commanded_distance_m;
+  const bool tracked_there = std::any_of(tracks.begin(), tracks.end(), [&](const mapping::InstrumentTrack& t) {
+    return (t.tip_W - d.tip_W).norm() <= p.commanded_distance_m || (t.tip_W - d.base_W).norm() <= p.commanded_distance_m;
   });
   if (near <= commanded_rod_W.radius_m + d.radius_m + p.commanded_overlap_tolerance_m && !tracked_there) return true;
   if (near <= p.commanded_distance_m + commanded_rod_W.radius_m && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) return true;
@@ -137,12 +137,10 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
   std::vector<perception::InstrumentDetection> others;
   std::vector<Capsule> exclusion{{commanded_rod_W.axis, commanded_rod_W.radius_m}};
   exclusion.insert(exclusion.end(), known_W.begin(), known_W.end());
-  tracked_tips_.clear();
-  for (const mapping::InstrumentTrack& t : tracks_.tracks()) tracked_tips_.push_back(t.tip_W);
   for (const perception::InstrumentDetection& d : seg_.instruments) {
     ++rep.instruments_detected;
     const ShaftSighting seen{T_W_C_ * d.tip_C, T_W_C_ * d.base_C, T_W_C_.linear() * d.axis_dir_C, d.radius_m};
-    if (IsCommandedOrKnown(seen, commanded_rod_W, known_W, params_, tracked_tips_)) {
+    if (IsCommandedOrKnown(seen, commanded_rod_W, known_W, params_, tracks_.tracks())) {
       ++rep.commanded_detected;
       continue;
     }

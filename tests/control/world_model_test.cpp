@@ -161,9 +161,10 @@ TEST(WorldModel, ASightingOverlappingTheCommandedRodIsTheCommandedTool) {
       EXPECT_TRUE(commanded);
       // ... unless another instrument's track ends there: one drifting into the shaft stays an
       // obstacle (unless it also lies along the rod, where the angle test takes it for the tool).
-      const Vec3 track_tip = s.tip_W + 0.5 * p.commanded_distance_m * side;
+      mapping::InstrumentTrack track;
+      track.tip_W = s.tip_W + 0.5 * p.commanded_distance_m * side;
       if (tilt > p.commanded_angle_rad) {
-        EXPECT_FALSE(IsCommandedOrKnown(s, rod, {}, p, std::span<const Vec3>(&track_tip, 1)));
+        EXPECT_FALSE(IsCommandedOrKnown(s, rod, {}, p, std::span<const mapping::InstrumentTrack>(&track, 1)));
       }
     } else if (kind == 1 && worst > contact + 1e-6 && tilt > p.commanded_angle_rad) {
       // Beside the tool, its axis measurably not the tool's: the angle to the rod is the tilt,

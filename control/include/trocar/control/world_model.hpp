@@ -104,12 +104,12 @@ struct ShaftSighting {
 /// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
 /// poses come from their own arms) rather than another instrument to avoid: it overlaps the
 /// commanded rod (WorldModelParams::commanded_overlap_tolerance_m) where no other instrument's
-/// track (`tracked_tips_W`, their last tips) lies within commanded_distance_m, or lies along it
+/// track (`tracks`: its last tip) lies within commanded_distance_m, or lies along it
 /// (commanded_distance_m and commanded_angle_rad), or its axis passes through the commanded
 /// trocar, or it lies along a known instrument.
 [[nodiscard]] bool IsCommandedOrKnown(const ShaftSighting& seen, const Capsule& commanded_rod_W,
                                       std::span<const Capsule> known_W, const WorldModelParams& params,
-                                      std::span<const Vec3> tracked_tips_W = {}) noexcept;
+                                      std::span<const mapping::InstrumentTrack> tracks = {}) noexcept;
 
 /// The perception–mapping front end of the loop (DESIGN.md's data flow): a stereo pair → depth
 /// (StereoDepth) → instruments and tissue (Segmenter) → the tissue map (TissueMap, instrument
@@ -166,7 +166,6 @@ class WorldModel {
   std::vector<Vec3> points_W_;
   std::vector<mapping::PointLabel> labels_;
   std::vector<mapping::VoxelChange> changes_;
-  std::vector<Vec3> tracked_tips_;
   std::mutex check_mu_;  // the self-check hand-over
   bool want_check_job_ = false;
   std::optional<perception::SelfCheckJob> check_job_;
