@@ -1,6 +1,6 @@
 # trocar::datasets: readers and writers of images, calibrations and sequences (OpenCV); no algorithms.
 trocar_add_module(datasets
-  SOURCES src/image_io.cpp src/plot.cpp src/calibration_io.cpp src/frame_io.cpp src/sequence.cpp src/dvrk_io.cpp
+  SOURCES src/all_or_nothing.cpp src/image_io.cpp src/plot.cpp src/calibration_io.cpp src/frame_io.cpp src/sequence.cpp src/dvrk_io.cpp
           src/synthetic_scene.cpp src/default_scenario.cpp src/simulated_endoscope.cpp src/key_reader.cpp
           src/scenario_generator.cpp
   PUBLIC_DEPS trocar::common opencv_core nlohmann_json::nlohmann_json

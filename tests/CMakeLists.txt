@@ -67,6 +67,12 @@ if(TROCAR_BUILD_TESTS)
                      ${CMAKE_CURRENT_SOURCE_DIR}/data)
     set_tests_properties(cli.trocar_command PROPERTIES LABELS integration
                          ENVIRONMENT TROCAR_SHARED_DATA=${TROCAR_SHARED_DATA})
+    # Every reproduction of the shared bad inputs (issue 22), replayed from the project root.
+    add_test(NAME cli.bad_inputs
+             COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_inputs_test.sh $<TARGET_FILE:trocar>
+                     ${TROCAR_SHARED_DATA} ${CMAKE_CURRENT_SOURCE_DIR}/data/bad_inputs
+             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+    set_tests_properties(cli.bad_inputs PROPERTIES LABELS integration TIMEOUT 900)
   endif()
 
   # The depth-map regression suite, as users run it; and a swapped golden must fail it.

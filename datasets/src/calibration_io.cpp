@@ -157,9 +157,11 @@ void WriteStereoCalibration(const std::filesystem::path& path, const StereoCalib
   auto dist = [](const CameraIntrinsics& cam) {
     return cv::Mat(cam.distortion, true).reshape(1, 1);
   };
+  // Formatted in memory (the format from the extension), then written checked: FileStorage itself
+  // does not report a failed write, and a full disk left a 0-byte calibration.
   WriteAllOrNothing({{path, [&](const std::filesystem::path& tmp) {
-    cv::FileStorage fs(tmp.string(), cv::FileStorage::WRITE);
-    if (!fs.isOpened()) throw Error(path.string() + ": cannot open for writing");
+    cv::FileStorage fs(path.extension().string(), cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
+    if (!fs.isOpened()) throw Error(path.string() + ": cannot format a calibration as " + path.extension().string());
     fs << "image_width" << calib.width << "image_height" << calib.height;
     fs << "K1" << to_cv(calib.left.K) << "D1" << dist(calib.left);
     fs << "K2" << to_cv(calib.right.K) << "D2" << dist(calib.right);
@@ -168,7 +170,7 @@ void WriteStereoCalibration(const std::filesystem::path& path, const StereoCalib
                        calib.t_right_left_m.y() * 1e3, calib.t_right_left_m.z() * 1e3);
     fs << "T" << T << "length_unit" << "mm";
     if (rms_reprojection_px >= 0.0) fs << "rms_reprojection_px" << rms_reprojection_px;
-    fs.release();
+    WriteFileChecked(tmp, fs.releaseAndGetString());
   }}});
 }
 

@@ -39,11 +39,29 @@ void AppendJoints(const KeyNode& root, std::vector<DhJoint>* out) {
 
 DhChain ReadDvrkArmWithTool(const std::filesystem::path& arm_json, const std::filesystem::path& tool_json) {
   std::vector<DhJoint> joints;
-  const InputDocument arm = LoadJsonInput(arm_json);
-  AppendJoints(KeyNode(arm), &joints);
+  const InputDocument arm_doc = LoadJsonInput(arm_json);
+  const KeyNode arm(arm_doc);
+  AppendJoints(arm, &joints);
+  // The PSM's remote-centre arm: yaw and pitch about the RCM, then the insertion along the shaft
+  // (the structure eqs. (4)-(6) assume). A tool file given as the arm has only revolute joints.
+  const char* const kArmTypes[] = {"revolute", "revolute", "prismatic"};
+  if (joints.size() != 3) {
+    arm["DH"]["joints"].Fail("expected the PSM arm's 3 joints (yaw, pitch, insertion), got " +
+                             std::to_string(joints.size()) + (joints.size() < 3 ? " (is this a tool file?)" : ""));
+  }
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (joints[i].prismatic != (i == 2)) {
+      arm["DH"]["joints"].At(i)["type"].Fail(std::string("expected ") + kArmTypes[i] +
+                                             (i == 2 ? " (the insertion)" : " (the arm turns about the RCM)") +
+                                             (i < 2 ? "" : "; is this a tool file?"));
+    }
+  }
   const InputDocument tool_doc = LoadJsonInput(tool_json);
   const KeyNode tool(tool_doc);
   AppendJoints(tool, &joints);
+  for (std::size_t i = 3; i < joints.size(); ++i) {
+    if (joints[i].prismatic) tool["DH"]["joints"].At(i - 3)["type"].Fail("expected revolute (a tool's joints turn)");
+  }
   Pose3 T_last_tip = Pose3::Identity();
   if (tool.Has("tooltip_offset")) {
     const KeyNode m = tool["tooltip_offset"];

@@ -6,7 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
+#include <sstream>
 #include <vector>
 
 #include "trocar/common/status.hpp"
@@ -65,16 +65,15 @@ void WritePly(const std::filesystem::path& path, const cv::Mat& points, const cv
       ++n;
     }
   }
-  WriteAllOrNothing({{path, [&](const std::filesystem::path& tmp) {
-    std::ofstream out(tmp, std::ios::binary);
-    out << "ply\nformat binary_little_endian 1.0\ncomment trocar organised cloud, frame C, metres\n"
-        << "obj_info width " << points.cols << " height " << points.rows << "\n"
-        << "element vertex " << n << "\nproperty float x\nproperty float y\nproperty float z\n"
-        << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
-        << (with_labels ? "property ushort label\n" : "") << "end_header\n";
-    out.write(body.data(), static_cast<std::streamsize>(body.size()));
-    if (!out) throw Error(path.string() + ": write failed");
-  }}});
+  std::ostringstream header;
+  header << "ply\nformat binary_little_endian 1.0\ncomment trocar organised cloud, frame C, metres\n"
+         << "obj_info width " << points.cols << " height " << points.rows << "\n"
+         << "element vertex " << n << "\nproperty float x\nproperty float y\nproperty float z\n"
+         << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+         << (with_labels ? "property ushort label\n" : "") << "end_header\n";
+  std::string bytes = header.str();
+  bytes.append(body.data(), body.size());
+  WriteAllOrNothing({{path, TextFile(std::move(bytes))}});
 }
 
 void WriteImage(const std::filesystem::path& path, const cv::Mat& image) {

@@ -5,8 +5,6 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
-#include <fstream>
-#include <system_error>
 
 #include "trocar/common/assert.hpp"
 
@@ -64,44 +62,6 @@ void WriteColourPng(const std::filesystem::path& path, int rows, int cols,
   cv::applyColorMap(grey, colour, cv::COLORMAP_TURBO);
   colour.setTo(cv::Scalar(0, 0, 0), mask == 0);
   if (!cv::imwrite(path.string(), colour)) throw Error(path.string() + ": cannot write PNG");
-}
-
-std::filesystem::path TemporaryPathFor(const std::filesystem::path& target) {
-  std::filesystem::path tmp = target;
-  std::string name(".");  // appended, not concatenated: GCC 12 warns falsely (-Wrestrict) on the latter
-  name.append(target.stem().string()).append(".tmp").append(target.extension().string());
-  tmp.replace_filename(name);
-  return tmp;
-}
-
-std::function<void(const std::filesystem::path&)> TextFile(std::string content) {
-  return [content = std::move(content)](const std::filesystem::path& p) {
-    std::ofstream f(p, std::ios::binary);
-    f << content;
-    if (!f) throw Error(p.string() + ": cannot write");
-  };
-}
-
-void WriteAllOrNothing(
-    const std::vector<std::pair<std::filesystem::path,
-                                std::function<void(const std::filesystem::path&)>>>& outputs) {
-  std::vector<std::filesystem::path> temps;
-  const auto cleanup = [&] {
-    std::error_code ec;
-    for (const auto& t : temps) std::filesystem::remove(t, ec);
-  };
-  try {
-    for (const auto& [target, write] : outputs) {
-      temps.push_back(TemporaryPathFor(target));
-      write(temps.back());
-    }
-    for (std::size_t k = 0; k < outputs.size(); ++k) {
-      std::filesystem::rename(temps[k], outputs[k].first);
-    }
-  } catch (...) {
-    cleanup();
-    throw;
-  }
 }
 
 }  // namespace trocar::datasets

@@ -180,7 +180,7 @@ void KeyNode::Fail(const std::string& what) const {
 std::string KeyNode::Got() const {
   std::string text = j_->dump();
   if (text.size() > 40) text = text.substr(0, 37) + "...";
-  return std::string("got ") + j_->type_name() + (j_->is_structured() ? "" : " " + text);
+  return std::string("got ") + j_->type_name() + (j_->is_structured() || j_->is_null() ? "" : " " + text);
 }
 
 bool KeyNode::Has(std::string_view key) const {

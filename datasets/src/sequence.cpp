@@ -397,11 +397,7 @@ void RecordingWriter::Append(const StereoFrame& f) {
   std::string index = "{\"format\":\"trocar-sequence\",\"version\":1,\"calibration\":\"calibration.yaml\",\"frames\":[\n";
   for (std::size_t i = 0; i < entries_.size(); ++i) index += (i ? ",\n" : "") + entries_[i];
   index += "\n]}\n";
-  WriteAllOrNothing({{dir_ / "sequence.json", [&](const fs::path& t) {
-                        std::ofstream o(t);
-                        o << index;
-                        if (!o) throw Error(t.string() + ": write failed");
-                      }}});
+  WriteAllOrNothing({{dir_ / "sequence.json", TextFile(std::move(index))}});
 }
 
 }  // namespace trocar::datasets

@@ -42,6 +42,7 @@ Scene LoadScene(const fs::path& file) {
   const datasets::InputDocument doc = datasets::LoadJsonInput(file.string());
   const KeyNode root(doc);
   root.OnlyKeys({"description", "obstacles", "depthmap", "tolerance"});
+  if (root.Has("description")) (void)root["description"].String();  // free text, but text
   s.tolerance_m = root.Number("tolerance", s.tolerance_m);
 
   const KeyNode dm = root["depthmap"];

@@ -65,11 +65,13 @@ DtrScene LoadDtrScene(const std::string& file) {
   root.OnlyKeys({"description", "rcm", "start", "start_direction", "goal", "duration", "dt",
                  "trajectory_time", "params", "obstacles"});
   DtrScene s;
+  if (root.Has("description")) (void)root["description"].String();  // free text, but text
   // Positions within 10 m of W's origin (an abdomen is 0.3 m across; beyond, distances square to
   // infinity), at most 10 min simulated in at most 10⁶ steps of at least 0.1 ms.
   constexpr double kMaxNorm = 10.0;
   s.rcm = root["rcm"].Vector3(kMaxNorm);
   s.start = root["start"].Vector3(kMaxNorm);
+  // [0, 0, 0] or absent: no current direction of motion, the initial cubic starts toward the goal.
   s.start_direction = root.Has("start_direction") ? root["start_direction"].Vector3(kMaxNorm) : Vec3::Zero();
   const KeyNode g = root["goal"];
   g.OnlyKeys({"position", "arrival_direction", "on_surface"});
@@ -233,8 +235,7 @@ Action AddDtrCommand(CLI::App& app) {
                               {"margin", s.params.safety_margin_m},
                               {"status_counts", {{"ok", counts[0]}, {"no_solution", counts[2]},
                                                  {"emergency", counts[3]}}}};
-    const fs::path out(*out_dir);
-    fs::create_directories(out);
+    const fs::path out(*out_dir);  // created by the writer, removed again if a file fails
     datasets::WriteAllOrNothing(
         {{out / "cps.csv", datasets::TextFile(cps_csv.str())},
          {out / "tool.csv", datasets::TextFile(tool_csv.str())},

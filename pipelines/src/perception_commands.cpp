@@ -125,11 +125,7 @@ void WriteFloatTiffMat(const fs::path& path, const cv::Mat& m) {
   datasets::WriteFloatTiff(path, m.rows, m.cols, std::span<const float>(m.ptr<float>(0), m.total()));
 }
 
-void WriteText(const fs::path& path, const std::string& text) {
-  std::ofstream out(path);
-  out << text << "\n";
-  if (!out) throw Error(path.string() + ": write failed");
-}
+void WriteText(const fs::path& path, const std::string& text) { datasets::WriteFileChecked(path, text + "\n"); }
 
 /// A colour overlay of the labels: instruments in green, organs in distinct hues.
 cv::Mat LabelPreview(const cv::Mat& labels, const cv::Mat& colour) {
@@ -154,7 +150,7 @@ cv::Mat LabelPreview(const cv::Mat& labels, const cv::Mat& colour) {
 
 /// Depth and segmentation of one pair; writes its outputs and prints its JSON line.
 void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* runner,
-                  perception::RcmTracker* tracker);
+                  perception::RcmTracker* tracker, datasets::StagedFiles* outputs);
 
 }  // namespace
 
@@ -213,6 +209,7 @@ Action AddSegmentCommand(CLI::App& app) {
                        std::to_string(rights->size()));
     perception::RcmTracker tracker;
     DepthRunner runner(*o);
+    datasets::StagedFiles outputs;  // every pair's files, renamed into place only when all succeeded
     for (std::size_t i = 0; i < lefts->size(); ++i) {
       StereoOptions frame = *o;
       frame.left = (*lefts)[i];
@@ -223,8 +220,9 @@ Action AddSegmentCommand(CLI::App& app) {
         std::snprintf(suffix, sizeof suffix, "_%06zu", i);
         frame_out.replace_filename(out.stem().string() + suffix + ".png");
       }
-      SegmentFrame(frame, frame_out, &runner, &tracker);
+      SegmentFrame(frame, frame_out, &runner, &tracker, &outputs);
     }
+    outputs.Commit();
     json rcm = json::array();
     for (const auto& t : tracker.tracks())
       rcm.push_back({{"track", t.id}, {"frames", t.points.size()}, {"valid", t.rcm.valid},
@@ -237,7 +235,7 @@ Action AddSegmentCommand(CLI::App& app) {
 namespace {
 
 void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* runner,
-                  perception::RcmTracker* tracker) {
+                  perception::RcmTracker* tracker, datasets::StagedFiles* outputs) {
   const StereoOptions* o = &frame;  // the frame's own inputs
   RefuseOverwritingInputs({out, fs::path(out).replace_extension(".preview.png"), Sibling(out, ".ply"), Sibling(out, ".json")},
                           frame);
@@ -264,12 +262,10 @@ void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* 
                         {"camera", CameraJson(f.camera)}, {"frame", line}, {"trocar", kVersionString}};
   fs::path preview = out;
   preview.replace_extension(".preview.png");
-  datasets::WriteAllOrNothing({
-      {out, [&](const fs::path& t) { datasets::WriteImage(t, s.labels); }},
-      {preview, [&](const fs::path& t) { datasets::WriteImage(t, LabelPreview(s.labels, f.colour)); }},
-      {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour, s.labels); }},
-      {Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); }},
-  });
+  outputs->Add(out, [&](const fs::path& t) { datasets::WriteImage(t, s.labels); });
+  outputs->Add(preview, [&](const fs::path& t) { datasets::WriteImage(t, LabelPreview(s.labels, f.colour)); });
+  outputs->Add(Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour, s.labels); });
+  outputs->Add(Sibling(out, ".json"), [&](const fs::path& t) { WriteText(t, sidecar.dump(2)); });
   line["left"] = o->left;
   std::cout << line.dump() << std::endl;
 }

@@ -38,7 +38,6 @@ struct SimOptions {
 int WriteScenarios(const SimOptions& o) {
   const datasets::Scenario base = o.base.empty() ? datasets::DefaultScenario() : runtime::LoadScenario(o.base);
   const fs::path out(o.out);
-  fs::create_directories(out);
   std::vector<std::pair<fs::path, std::function<void(const fs::path&)>>> files;
   nlohmann::json index = nlohmann::json::array();
   for (int i = 0; i < o.n; ++i) {
@@ -82,9 +81,10 @@ Action AddSimCommand(CLI::App& app) {
     if (scenarios->parsed()) return WriteScenarios(*o);
     const datasets::Scenario sc = o->scenario.empty() ? datasets::DefaultScenario() : runtime::LoadScenario(o->scenario);
     datasets::SyntheticRenderer renderer(sc);
-    const fs::path out(o->out);
-    datasets::RecordingWriter writer(out, renderer.calibration());
-    datasets::WriteAllOrNothing({{out / "scenario.yaml", datasets::TextFile(runtime::ScenarioYaml(sc))}});
+    // Rendered into a temporary sibling, renamed at the end: a failed render leaves nothing.
+    datasets::StagedDirectory out(o->out, "sequence.json");
+    datasets::RecordingWriter writer(out.path(), renderer.calibration());
+    datasets::WriteAllOrNothing({{out.path() / "scenario.yaml", datasets::TextFile(runtime::ScenarioYaml(sc))}});
     ProgressBar progress("frames");
     const auto t0 = std::chrono::steady_clock::now();
     double render_ms = 0.0;
@@ -96,6 +96,7 @@ Action AddSimCommand(CLI::App& app) {
       progress.Update(static_cast<double>(i + 1), static_cast<double>(o->frames));
     }
     progress.Finish();
+    out.Commit();
     const double total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::cout << nlohmann::json{{"frames", o->frames}, {"scenario", sc.name}, {"out", o->out},
                                 {"render_ms_per_frame", render_ms / o->frames}, {"total_s", total_s}}

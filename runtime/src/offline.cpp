@@ -5,9 +5,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
+#include <string_view>
 
 #include "trocar/runtime/run_record.hpp"
 #include "trocar/runtime/psm.hpp"
@@ -28,7 +30,7 @@ using nlohmann::json;
 using control::TaskState;
 
 // Version of the folder layout below; a folder of another version is not resumed.
-constexpr int kLayoutVersion = 1;
+constexpr int kLayoutVersion = 2;  // 2: maps carry their size and checksum
 
 std::string FrameName(long index) {
   char buf[32];
@@ -124,6 +126,38 @@ mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
 
 void WriteText(const fs::path& p, const std::string& text) { datasets::WriteAllOrNothing({{p, datasets::TextFile(text)}}); }
 
+// A map file's integrity record: its size and FNV-1a 64-bit hash (enough to catch a cut or changed
+// file; not a defence against tampering).
+json Integrity(std::string_view bytes) {
+  std::uint64_t h = 14695981039346656037ull;
+  for (const char c : bytes) {
+    h ^= static_cast<unsigned char>(c);
+    h *= 1099511628211ull;
+  }
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(h));
+  return {{"bytes", bytes.size()}, {"fnv1a64", hex}};
+}
+
+// The bytes of a map file, verified against the record its index wrote (`index` names that file).
+std::string ReadVerified(const fs::path& p, const datasets::KeyNode& record, const std::string& index) {
+  std::ifstream f(p, std::ios::binary);
+  if (!f) throw ConfigError(p.string() + ": missing (named by " + index + "); rerun with --restart");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  std::string bytes = ss.str();
+  const json got = Integrity(bytes);
+  const std::uint64_t want_bytes = record["bytes"].Unsigned();
+  const std::string want_hash = record["fnv1a64"].String();
+  if (got["bytes"].get<std::uint64_t>() != want_bytes || got["fnv1a64"].get<std::string>() != want_hash) {
+    throw ConfigError(p.string() + ": " + std::to_string(bytes.size()) + " bytes, hash " +
+                      got["fnv1a64"].get<std::string>() + ", but " + index + " recorded " +
+                      std::to_string(want_bytes) + " bytes, hash " + want_hash +
+                      " (cut or changed since it was written); rerun with --restart");
+  }
+  return bytes;
+}
+
 void WriteCheckpoint(const fs::path& state_dir, long frame, const control::WorldModelState& s) {
   const std::string map_name = "map_" + FrameName(frame) + ".ot";
   WriteText(state_dir / map_name, s.map_ot);
@@ -140,7 +174,8 @@ void WriteCheckpoint(const fs::path& state_dir, long frame, const control::World
   }
   json tracks = json::array();
   for (const auto& t : s.tracks) tracks.push_back(TrackJson(t));
-  const json ck = {{"last_frame", frame}, {"map", map_name}, {"depth_frames", s.depth.frames},
+  const json ck = {{"last_frame", frame}, {"map", map_name}, {"map_integrity", Integrity(s.map_ot)},
+                   {"depth_frames", s.depth.frames},
                    {"corrections", corr}, {"rcm_next_id", s.rcm_next_id}, {"rcm_tracks", rcm},
                    {"tracks", tracks}, {"version", s.version}};
   WriteText(state_dir / "checkpoint.json", ck.dump() + "\n");
@@ -167,12 +202,7 @@ Checkpoint ReadCheckpoint(const fs::path& state_dir) {
 control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const datasets::InputDocument& doc) {
   const datasets::KeyNode j(doc);
   control::WorldModelState s;
-  const fs::path map = state_dir / j["map"].String();
-  std::ifstream f(map, std::ios::binary);
-  if (!f) throw ConfigError(map.string() + ": missing (named by " + doc.file + "); rerun with --restart");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  s.map_ot = ss.str();
+  s.map_ot = ReadVerified(state_dir / j["map"].String(), j["map_integrity"], doc.file);
   s.depth.frames = static_cast<long>(j["depth_frames"].Integer());
   const datasets::KeyNode corrections = j["corrections"];
   for (std::size_t i = 0; i < corrections.Size(); ++i) {
@@ -331,7 +361,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     }
     const datasets::InputDocument frame_doc = ReadState(dir / "frame.json");
     const datasets::KeyNode fj(frame_doc);
-    std::ifstream bt(dir / "tissue_map.bt", std::ios::binary);
+    std::istringstream bt(ReadVerified(dir / "tissue_map.bt", fj["map_integrity"], frame_doc.file));
     const mapping::TissueMap m = mapping::TissueMap::ReadBinary(bt, (dir / "tissue_map.bt").string());
     auto w = std::make_shared<control::WorldSnapshot>();
     std::vector<Capsule> caps;
@@ -373,7 +403,7 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     const control::WorldModelTimings& tm = rec.perception.timings;
     json tracks = json::array();
     for (const auto& tr : w.instruments) tracks.push_back(TrackJson(tr));
-    const json fj = {{"index", f.index}, {"stamp_s", f.stamp_s}, {"source", f.source}, {"version", w.version},
+    json fj = {{"index", f.index}, {"stamp_s", f.stamp_s}, {"source", f.source}, {"version", w.version},
                      {"timings_ms", {{"depth", tm.depth_ms}, {"segment", tm.segment_ms}, {"integrate", tm.integrate_ms},
                                      {"scene", tm.scene_ms}, {"total", tm.total_ms}}},
                      {"tissue_points", rec.perception.tissue_points}, {"voxels_flipped", rec.perception.voxels_flipped},
@@ -381,14 +411,14 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
                      {"instruments_detected", rec.perception.instruments_detected},
                      {"commanded_detected", rec.perception.commanded_detected}, {"tracks", tracks},
                      {"accuracy", acc}};
+    std::ostringstream bt;
+    world.tissue_map().WriteBinary(bt);
+    const std::string bt_bytes = bt.str();
+    fj["map_integrity"] = Integrity(bt_bytes);
     const cv::Mat& z = world.last_depth().depth_m;
     datasets::WriteFloatTiff(tmp / "depth.tiff", z.rows, z.cols, std::span<const float>(z.ptr<float>(0), z.total()));
     datasets::WriteImage(tmp / "labels.png", world.last_segmentation().labels);
-    {
-      std::ofstream bt(tmp / "tissue_map.bt", std::ios::binary);
-      world.tissue_map().WriteBinary(bt);
-      if (!bt) throw Error((tmp / "tissue_map.bt").string() + ": cannot write");
-    }
+    WriteText(tmp / "tissue_map.bt", bt_bytes);
     datasets::WriteFloatTiff(tmp / "rcm_depth_map.tiff", dm.rows(), dm.cols(), dm.data());
     datasets::WriteColourPng(tmp / "rcm_depth_map.png", dm.rows(), dm.cols(), dm.data(), 0.0f,
                              static_cast<float>(map_spec.r_max_m));

@@ -41,7 +41,11 @@ SequenceSource::SequenceSource(Opener open, const SequenceSourceOptions& options
     datasets::StereoFrame f;
     if (Next(&f)) pending_.push_back(std::move(f));
   }
-  if (pending_.empty()) throw ConfigError(what_ + ": no readable frame");
+  if (pending_.empty()) {
+    throw ConfigError(what_ + ": no readable frame" +
+                      (problems_.empty() ? std::string() : " (" + std::to_string(problems_.size()) + " skipped; the first: " +
+                                                               problems_.front() + ")"));
+  }
   t0_ = pending_.front().stamp_s;
   replay_offset_ = -t0_;
   switch (options_.mode) {
@@ -66,11 +70,25 @@ std::optional<long> SequenceSource::size() const {
 
 bool SequenceSource::Next(datasets::StereoFrame* f) {
   // Skipped frames are reported and passed over (a live camera's failed grabs are not counted).
+  // A frame of another size than the calibration's is a wrong frame, skipped and listed like a
+  // corrupt one (the rectifier would refuse it and end the run midway).
+  const StereoCalibration& calib = seq_->calibration();
+  const cv::Size expected(calib.width, calib.height);
+  const auto wrong_size = [&](std::string* problem) {
+    if (calib.width <= 0 || calib.height <= 0) return false;
+    const bool left = f->left.size() != expected;
+    if (!left && f->right.size() == expected) return false;
+    const cv::Size got = left ? f->left.size() : f->right.size();
+    *problem = f->source + ": " + (left ? "left" : "right") + " image is " + std::to_string(got.width) + "x" +
+               std::to_string(got.height) + ", the calibration is for " + std::to_string(expected.width) + "x" +
+               std::to_string(expected.height) + ": frame skipped";
+    return true;
+  };
   for (int live_tries = 0; options_.max_frames < 0 || frames_read_ < options_.max_frames;) {
     std::string problem;
     const datasets::ReadResult r = seq_->Next(f, &problem);
     if (r == datasets::ReadResult::kEnd) return false;
-    if (r == datasets::ReadResult::kSkipped) {
+    if (r == datasets::ReadResult::kSkipped || wrong_size(&problem)) {
       ++frames_skipped_;
       problems_.push_back(problem);
       if (options_.mode == SequenceMode::kLive && ++live_tries > 16) return false;

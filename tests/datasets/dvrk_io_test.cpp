@@ -5,7 +5,9 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <random>
+#include <string>
 
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
@@ -77,6 +79,15 @@ TEST(DvrkIo, ErrorsNameTheFileAndTheKey) {
          "bad.json: DH.joints[0].A: missing");
   expect(write("std.json", "{\"DH\": {\"convention\": \"standard\", \"joints\": []}}"), tool, "std.json: DH.convention");
   expect(write("trunc.json", "{\"DH\": {"), tool, "trunc.json: not valid JSON");
+  // The arm must be the PSM's remote-centre structure (revolute, revolute, prismatic) and the tool
+  // all revolute: a tool file given as the arm, or a revolute insertion, is refused.
+  expect(tool, tool, "tool_LARGE_NEEDLE_DRIVER_400006.json: DH.joints[2].type: expected prismatic");
+  std::ifstream arm_in(kDvrk / "kinematic_PSM.json");
+  std::string arm_text((std::istreambuf_iterator<char>(arm_in)), std::istreambuf_iterator<char>());
+  std::string revolute = arm_text;
+  revolute.replace(revolute.find("\"prismatic\""), 11, "\"revolute\"");
+  expect(write("rev.json", revolute.c_str()), tool, "rev.json: DH.joints[2].type: expected prismatic (the insertion)");
+  expect(kDvrk / "kinematic_PSM.json", kDvrk / "kinematic_PSM.json", "kinematic_PSM.json: DH.joints[2].type: expected revolute");
   std::filesystem::remove_all(dir);
 }
 

@@ -7,6 +7,7 @@
 #include <fstream>
 
 #include "trocar/common/status.hpp"
+#include "trocar/datasets/all_or_nothing.hpp"
 
 namespace trocar::datasets {
 namespace {
@@ -54,6 +55,70 @@ TEST(ImageIo, AllOrNothingLeavesNothingOnFailure) {
   EXPECT_TRUE(fs::exists(d / "a.tiff"));
   EXPECT_TRUE(fs::exists(d / "a.png"));
   EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 2);
+}
+
+// Folders created for the files are removed with them; errors name the target, not the temporary
+// file, and keep their kind (a ConfigError stays one: exit 2, not 1).
+TEST(ImageIo, AllOrNothingRemovesTheFoldersItMadeAndNamesTheTarget) {
+  const fs::path d = TempDir("atomic_dirs");
+  try {
+    WriteAllOrNothing({{d / "x" / "y" / "a.json", TextFile("{}")},
+                       {d / "x" / "b.json", [](const fs::path& p) { throw ConfigError(p.string() + ": refused"); }}});
+    ADD_FAILURE();
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(std::string(e.what()), (d / "x" / "b.json").string() + ": refused");
+  }
+  EXPECT_TRUE(fs::is_empty(d));
+  WriteAllOrNothing({{d / "x" / "y" / "a.json", TextFile("{}")}});
+  EXPECT_TRUE(fs::exists(d / "x" / "y" / "a.json"));
+}
+
+// A StagedFiles destroyed before Commit leaves nothing; committed, every file is in place.
+TEST(ImageIo, StagedFilesCommitOrLeaveNothing) {
+  const fs::path d = TempDir("staged_files");
+  {
+    StagedFiles stage;
+    stage.Add(d / "a.txt", TextFile("a"));
+    stage.Add(d / "b.txt", TextFile("b"));
+    EXPECT_FALSE(fs::exists(d / "a.txt"));
+  }
+  EXPECT_TRUE(fs::is_empty(d));
+  StagedFiles stage;
+  stage.Add(d / "a.txt", TextFile("a"));
+  stage.Add(d / "b.txt", TextFile("b"));
+  stage.Commit();
+  EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 2);
+}
+
+// A staged folder appears only at Commit, replaces an earlier output of the same kind (its marker
+// file present) and refuses to replace anything else.
+TEST(ImageIo, StagedDirectoryAppearsWholeAndReplacesOnlyItsOwnKind) {
+  const fs::path d = TempDir("staged_dir");
+  {
+    StagedDirectory out(d / "rec", "sequence.json");
+    WriteFileChecked(out.path() / "sequence.json", "{}");
+    EXPECT_FALSE(fs::exists(d / "rec"));
+  }
+  EXPECT_TRUE(fs::is_empty(d));
+  {
+    StagedDirectory out(d / "rec", "sequence.json");
+    WriteFileChecked(out.path() / "sequence.json", "1");
+    out.Commit();
+  }
+  {
+    StagedDirectory out(d / "rec", "sequence.json");  // replaces the earlier recording
+    WriteFileChecked(out.path() / "sequence.json", "2");
+    out.Commit();
+  }
+  EXPECT_EQ(std::distance(fs::directory_iterator(d), fs::directory_iterator()), 1);
+  std::ifstream f(d / "rec" / "sequence.json");
+  std::string text;
+  f >> text;
+  EXPECT_EQ(text, "2");
+  fs::create_directories(d / "mine");
+  WriteFileChecked(d / "mine" / "notes.txt", "keep");
+  EXPECT_THROW(StagedDirectory(d / "mine", "sequence.json"), ConfigError);
+  EXPECT_TRUE(fs::exists(d / "mine" / "notes.txt"));
 }
 
 }  // namespace
