@@ -12,6 +12,7 @@ option(TROCAR_BUILD_BENCHMARKS "Build the Google Benchmark executables" OFF)
 option(TROCAR_BUILD_PIPELINES "Build the trocar command" ON)
 option(TROCAR_WERROR "Treat compiler warnings as errors (CI)" OFF)
 option(TROCAR_SANITIZE "Build everything with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(TROCAR_FUZZ "Build the libFuzzer harnesses of the readers (clang only; use with TROCAR_SANITIZE)" OFF)
 set(TROCAR_WITH_ROS AUTO CACHE STRING "The ROS 1 component in pipelines/ros (AUTO: where Debian's ROS packages are found)")
 set_property(CACHE TROCAR_WITH_ROS PROPERTY STRINGS AUTO ON OFF)
 

@@ -27,6 +27,15 @@ if(TROCAR_SANITIZE)
   string(APPEND CMAKE_SHARED_LINKER_FLAGS " -fsanitize=address,undefined")
 endif()
 
+# Fuzzing (tests/fuzz): everything is built with libFuzzer's coverage instrumentation; only the
+# harnesses link libFuzzer itself (-fsanitize=fuzzer), so the unit tests keep their own main.
+if(TROCAR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "TROCAR_FUZZ needs clang (CXX=clang++): libFuzzer is part of clang")
+  endif()
+  string(APPEND CMAKE_CXX_FLAGS " -fsanitize=fuzzer-no-link")
+endif()
+
 # Declares the library of one top-level module: target trocar_<name>, alias trocar::<name>,
 # exported as trocar::<name>, headers under <module>/include/trocar/<name>/.
 # A module without sources yet is an INTERFACE library carrying only its dependencies.

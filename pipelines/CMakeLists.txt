@@ -1,6 +1,6 @@
 # The `trocar` command: thin subcommands composing the module libraries.
 add_executable(trocar src/main.cpp src/info_command.cpp src/modulate_command.cpp
-                      src/depthmap_command.cpp src/scene_io.cpp src/depthmap_regress_command.cpp
+                      src/depthmap_command.cpp src/depthmap_regress_command.cpp
                       src/dtr_command.cpp src/perception_commands.cpp src/sim_command.cpp src/progress_bar.cpp
                       src/demo_command.cpp src/offline_command.cpp src/bag_command.cpp src/online_command.cpp
                       src/bench_command.cpp)

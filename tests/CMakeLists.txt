@@ -73,6 +73,11 @@ if(TROCAR_BUILD_TESTS)
                      ${TROCAR_SHARED_DATA} ${CMAKE_CURRENT_SOURCE_DIR}/data/bad_inputs
              WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
     set_tests_properties(cli.bad_inputs PROPERTIES LABELS integration TIMEOUT 900)
+    # Random invocations of every subcommand (300 here; TROCAR_CLI_PROPERTY_N=1000 by hand).
+    add_test(NAME cli.property
+             COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/property_test.py $<TARGET_FILE:trocar> ${TROCAR_SHARED_DATA}
+             WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+    set_tests_properties(cli.property PROPERTIES LABELS integration TIMEOUT 1200)
   endif()
 
   # The depth-map regression suite, as users run it; and a swapped golden must fail it.
@@ -143,4 +148,37 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
                      $<TARGET_FILE:trocar> $<TARGET_FILE_DIR:trocar_planner_node> ${CMAKE_CURRENT_BINARY_DIR}/under_load 5)
     set_tests_properties(load.safe_under_cpu_starvation PROPERTIES LABELS integration TIMEOUT 1200 RUN_SERIAL TRUE)
   endif()
+endif()
+
+# ---- fuzz harnesses of the readers (tests/fuzz; docs/testing.md "Fuzzing") ----
+# Each harness is built twice: fuzz_replay_NAME (any compiler) replays its corpus as the unit test
+# fuzz.replay.NAME, and with TROCAR_FUZZ (clang) fuzz_NAME is the libFuzzer binary scripts/fuzz runs.
+function(trocar_add_fuzz_harness name)
+  cmake_parse_arguments(ARG "" "" "LIBS" ${ARGN})
+  set(src ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_${name}.cpp)
+  add_executable(fuzz_replay_${name} ${src} fuzz/replay_main.cpp)
+  trocar_target_defaults(fuzz_replay_${name})
+  target_link_libraries(fuzz_replay_${name} PRIVATE ${ARG_LIBS})
+  target_compile_definitions(fuzz_replay_${name} PRIVATE TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  add_test(NAME fuzz.replay.${name} COMMAND fuzz_replay_${name} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${name})
+  set_tests_properties(fuzz.replay.${name} PROPERTIES LABELS unit)
+  if(TROCAR_FUZZ)
+    add_executable(fuzz_${name} ${src})
+    trocar_target_defaults(fuzz_${name})
+    target_link_libraries(fuzz_${name} PRIVATE ${ARG_LIBS})
+    target_compile_definitions(fuzz_${name} PRIVATE TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+    target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
+  endif()
+endfunction()
+if(TROCAR_BUILD_TESTS)
+trocar_add_fuzz_harness(key_reader LIBS trocar::datasets nlohmann_json::nlohmann_json)
+trocar_add_fuzz_harness(calibration LIBS trocar::datasets)
+trocar_add_fuzz_harness(dvrk LIBS trocar::datasets)
+trocar_add_fuzz_harness(sequence LIBS trocar::datasets)
+trocar_add_fuzz_harness(octomap LIBS trocar::mapping)
+trocar_add_fuzz_harness(scenario LIBS trocar::runtime)
+trocar_add_fuzz_harness(task LIBS trocar::runtime)
+trocar_add_fuzz_harness(online_config LIBS trocar::runtime)
+trocar_add_fuzz_harness(scene_files LIBS trocar::runtime)
+trocar_add_fuzz_harness(checkpoint LIBS trocar::runtime)
 endif()

@@ -14,7 +14,11 @@ namespace {
 void SetReason(Reachability* r, const char* fmt, auto... args) noexcept {
   if (r == nullptr) return;
   r->ok = false;
-  std::snprintf(r->reason.data(), r->reason.size(), fmt, args...);
+  if constexpr (sizeof...(args) == 0) {
+    std::snprintf(r->reason.data(), r->reason.size(), "%s", fmt);
+  } else {
+    std::snprintf(r->reason.data(), r->reason.size(), fmt, args...);
+  }
 }
 
 }  // namespace

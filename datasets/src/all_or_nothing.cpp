@@ -46,6 +46,7 @@ void StagedFiles::Discard() noexcept {
 }
 
 void StagedFiles::Add(const fs::path& target, const std::function<void(const fs::path&)>& write) {
+  if (fs::is_directory(target)) throw ConfigError(target.string() + ": is a folder; expected the path of a file to write");
   // Missing parent folders are created, and removed again if the stage is discarded.
   std::vector<fs::path> missing;
   for (fs::path d = target.parent_path(); !d.empty() && !fs::exists(d); d = d.parent_path()) missing.push_back(d);

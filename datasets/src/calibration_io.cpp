@@ -7,6 +7,7 @@
 #include <cmath>
 #include <sstream>
 #include <utility>
+#include <vector>
 
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/image_io.hpp"
@@ -155,7 +156,10 @@ void WriteStereoCalibration(const std::filesystem::path& path, const StereoCalib
     return out;
   };
   auto dist = [](const CameraIntrinsics& cam) {
-    return cv::Mat(cam.distortion, true).reshape(1, 1);
+    // No coefficients is the distortion-free model: written as its five zeros (OpenCV has no
+    // empty matrix to write).
+    const std::vector<double> d = cam.distortion.empty() ? std::vector<double>(5, 0.0) : cam.distortion;
+    return cv::Mat(d, true).reshape(1, 1);
   };
   // Formatted in memory (the format from the extension), then written checked: FileStorage itself
   // does not report a failed write, and a full disk left a 0-byte calibration.

@@ -13,7 +13,7 @@
 
 #include "commands.hpp"
 #include "trocar/common/status.hpp"
-#include "scene_io.hpp"
+#include "trocar/runtime/scene_files.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
@@ -84,7 +84,7 @@ Action AddDepthmapCommand(CLI::App& app) {
       throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
     }
     const std::vector<Capsule> capsules = o->capsules.empty() ? std::vector<Capsule>{}
-                                                              : LoadCapsules(o->capsules);
+                                                              : runtime::LoadCapsules(o->capsules);
 
     std::vector<double> load_ms, build_ms, cast_ms;
     std::unique_ptr<mapping::DepthMap> dm;
@@ -92,7 +92,7 @@ Action AddDepthmapCommand(CLI::App& app) {
     double resolution = 0.0;
     for (int rep = 0; rep < o->repeat; ++rep) {
       const auto t0 = Clock::now();
-      const mapping::TissueMap map = LoadMap(o->map);
+      const mapping::TissueMap map = runtime::LoadMap(o->map);
       const auto t1 = Clock::now();
       if (map.IsOccupied(spec.rcm_W)) {
         throw ConfigError("--rcm " + std::to_string(spec.rcm_W.x()) + "," +

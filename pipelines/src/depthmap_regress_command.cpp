@@ -11,7 +11,7 @@
 
 #include "commands.hpp"
 #include "trocar/datasets/key_reader.hpp"
-#include "scene_io.hpp"
+#include "trocar/runtime/scene_files.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/mapping/raycast_scene.hpp"
 #include "trocar/mapping/synthetic_scenes.hpp"
@@ -63,7 +63,7 @@ Scene LoadScene(const fs::path& file) {
     if (!fs::exists(map_path)) {
       s.missing = map_path.string();
     } else {
-      s.map = std::make_unique<mapping::TissueMap>(LoadMap(map_path.string()));
+      s.map = std::make_unique<mapping::TissueMap>(runtime::LoadMap(map_path.string()));
     }
   } else if (ob.Has("synthetic")) {
     const KeyNode syn = ob["synthetic"];
@@ -81,7 +81,7 @@ Scene LoadScene(const fs::path& file) {
       syn["type"].Fail("unknown synthetic scene '" + type + "' (slab, abdomen)");
     }
   }
-  if (ob.Has("capsules")) s.capsules = ParseCapsules(ob["capsules"]);
+  if (ob.Has("capsules")) s.capsules = runtime::ParseCapsules(ob["capsules"]);
   return s;
 }
 

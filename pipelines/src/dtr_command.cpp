@@ -12,7 +12,7 @@
 
 #include "commands.hpp"
 #include "trocar/datasets/key_reader.hpp"
-#include "scene_io.hpp"
+#include "trocar/runtime/scene_files.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/datasets/plot.hpp"
@@ -20,119 +20,11 @@
 
 namespace trocar::cli {
 
-using datasets::KeyNode;
+using runtime::DtrScene;
+using runtime::LoadDtrScene;
 namespace {
 
 namespace fs = std::filesystem;
-
-// A scripted obstacle: a capsule, or an instrument through its trocar whose tip follows
-// keyframes (linear in between, held after the last).
-struct Scripted {
-  Capsule capsule;
-  bool instrument = false;
-  std::vector<std::pair<double, Vec3>> keys;  // (t, tip)
-
-  planning::DtrObstacle At(double t) const {
-    planning::DtrObstacle o{capsule, Vec3::Zero(), Vec3::Zero()};
-    if (!instrument || keys.empty()) return o;
-    Vec3 tip = keys.front().second, vel = Vec3::Zero();
-    for (std::size_t i = 0; i + 1 < keys.size(); ++i) {
-      if (t >= keys[i].first && t < keys[i + 1].first) {
-        const double f = (t - keys[i].first) / (keys[i + 1].first - keys[i].first);
-        tip = keys[i].second + f * (keys[i + 1].second - keys[i].second);
-        vel = (keys[i + 1].second - keys[i].second) / (keys[i + 1].first - keys[i].first);
-        break;
-      }
-      if (t >= keys[i + 1].first) tip = keys[i + 1].second;
-    }
-    o.capsule.axis.b = tip;
-    o.velocity_b = vel;
-    return o;
-  }
-};
-
-struct DtrScene {
-  Vec3 rcm, start, start_direction;
-  planning::TrajectoryGoal goal;
-  double duration_s = 8.0, dt_s = 0.01, trajectory_time_s = 6.0;
-  planning::DtrParams params;
-  std::vector<Scripted> obstacles;
-};
-
-DtrScene LoadDtrScene(const std::string& file) {
-  const datasets::InputDocument doc = datasets::LoadJsonInput(file);
-  const KeyNode root(doc);
-  root.OnlyKeys({"description", "rcm", "start", "start_direction", "goal", "duration", "dt",
-                 "trajectory_time", "params", "obstacles"});
-  DtrScene s;
-  if (root.Has("description")) (void)root["description"].String();  // free text, but text
-  // Positions within 10 m of W's origin (an abdomen is 0.3 m across; beyond, distances square to
-  // infinity), at most 10 min simulated in at most 10⁶ steps of at least 0.1 ms.
-  constexpr double kMaxNorm = 10.0;
-  s.rcm = root["rcm"].Vector3(kMaxNorm);
-  s.start = root["start"].Vector3(kMaxNorm);
-  // [0, 0, 0] or absent: no current direction of motion, the initial cubic starts toward the goal.
-  s.start_direction = root.Has("start_direction") ? root["start_direction"].Vector3(kMaxNorm) : Vec3::Zero();
-  const KeyNode g = root["goal"];
-  g.OnlyKeys({"position", "arrival_direction", "on_surface"});
-  s.goal.position_W = g["position"].Vector3(kMaxNorm);
-  s.goal.arrival_direction_W = g["arrival_direction"].Vector3(kMaxNorm);
-  s.goal.on_surface = g.Bool("on_surface", true);
-  if (s.goal.arrival_direction_W.norm() == 0.0) g["arrival_direction"].Fail("must be non-zero");
-  s.duration_s = root.Number("duration", s.duration_s);
-  s.dt_s = root.Number("dt", s.dt_s);
-  s.trajectory_time_s = root.Number("trajectory_time", s.trajectory_time_s);
-  if (!(s.dt_s >= 1e-4 && s.dt_s <= 1.0)) root["dt"].Fail("must be in [0.0001, 1] s");
-  if (!(s.duration_s > 0.0 && s.duration_s <= 600.0)) root["duration"].Fail("must be in (0, 600] s");
-  if (!(s.duration_s / s.dt_s <= 1e6)) root["duration"].Fail("needs more than 10^6 steps of dt: shorten it or raise dt");
-  if (!(s.trajectory_time_s > 0.0 && s.trajectory_time_s <= 600.0)) root["trajectory_time"].Fail("must be in (0, 600] s");
-  if (root.Has("params")) {
-    const KeyNode p = root["params"];
-    p.OnlyKeys({"cp_spacing", "tool_radius", "safety_margin", "influence", "k_repulsion", "k_origin",
-                "k_neighbour", "damping", "max_cp_speed"});
-    s.params.cp_spacing_m = p.Number("cp_spacing", s.params.cp_spacing_m);
-    s.params.tool_radius_m = p.Number("tool_radius", s.params.tool_radius_m);
-    s.params.safety_margin_m = p.Number("safety_margin", s.params.safety_margin_m);
-    s.params.influence_m = p.Number("influence", s.params.influence_m);
-    s.params.k_repulsion = p.Number("k_repulsion", s.params.k_repulsion);
-    s.params.k_origin = p.Number("k_origin", s.params.k_origin);
-    s.params.k_neighbour = p.Number("k_neighbour", s.params.k_neighbour);
-    s.params.damping = p.Number("damping", s.params.damping);
-    s.params.max_cp_speed_mps = p.Number("max_cp_speed", s.params.max_cp_speed_mps);
-    p.Checked([&] { s.params.Validate(); });
-  }
-  if (root.Has("obstacles")) {
-    const KeyNode list = root["obstacles"];
-    if (list.Size() > s.params.max_obstacles)
-      list.Fail("has " + std::to_string(list.Size()) + " obstacles; the planner takes at most " + std::to_string(s.params.max_obstacles));
-    for (std::size_t i = 0; i < list.Size(); ++i) {
-      const KeyNode o = list.At(i);
-      Scripted sc;
-      const std::string type = o["type"].String();
-      if (type == "capsule") {
-        o.OnlyKeys({"type", "a", "b", "radius"});
-        sc.capsule = {{o["a"].Vector3(kMaxNorm), o["b"].Vector3(kMaxNorm)}, o["radius"].Number()};
-      } else if (type == "instrument") {
-        o.OnlyKeys({"type", "rcm", "radius", "keyframes"});
-        const KeyNode keys = o["keyframes"];
-        if (keys.Size() == 0) keys.Fail("needs at least one keyframe");
-        for (std::size_t k = 0; k < keys.Size(); ++k) {
-          const KeyNode key = keys.At(k);
-          key.OnlyKeys({"t", "tip"});
-          sc.keys.emplace_back(key["t"].Number(), key["tip"].Vector3(kMaxNorm));
-          if (k > 0 && !(sc.keys[k].first > sc.keys[k - 1].first)) key["t"].Fail("times must increase");
-        }
-        sc.instrument = true;
-        sc.capsule = {{o["rcm"].Vector3(kMaxNorm), sc.keys.front().second}, o["radius"].Number()};
-      } else {
-        o["type"].Fail("unknown obstacle type '" + type + "' (capsule, instrument)");
-      }
-      if (!(sc.capsule.radius_m >= 0.0 && sc.capsule.radius_m <= 1.0)) o["radius"].Fail("must be in [0, 1] m");
-      s.obstacles.push_back(sc);
-    }
-  }
-  return s;
-}
 
 std::string Csv(const Vec3& v) {
   std::ostringstream os;

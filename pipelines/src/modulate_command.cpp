@@ -4,57 +4,12 @@
 #include <vector>
 
 #include "commands.hpp"
-#include "trocar/datasets/key_reader.hpp"
+#include "trocar/runtime/scene_files.hpp"
 #include "trocar/planning/ds_modulation.hpp"
 
 namespace trocar::cli {
 
-using datasets::KeyNode;
 namespace {
-
-planning::DsParams LoadDsParams(const KeyNode& n) {
-  n.OnlyKeys({"rho", "safety_margin", "tool_radius", "tail_effect", "max_tip_speed",
-              "safety_filter", "barrier_rate", "barrier_buffer", "barrier_headway", "escape_speed",
-              "min_lever"});
-  planning::DsParams p;
-  p.reactivity_rho = n.Number("rho", p.reactivity_rho);
-  p.safety_margin_m = n.Number("safety_margin", p.safety_margin_m);
-  p.tool_radius_m = n.Number("tool_radius", p.tool_radius_m);
-  p.tail_effect = n.Bool("tail_effect", p.tail_effect == planning::TailEffect::kOn)
-                      ? planning::TailEffect::kOn
-                      : planning::TailEffect::kOff;
-  p.max_tip_speed_mps = n.Number("max_tip_speed", p.max_tip_speed_mps);
-  p.safety_filter = n.Bool("safety_filter", true) ? planning::SafetyFilter::kOn
-                                                  : planning::SafetyFilter::kOff;
-  p.barrier_rate = n.Number("barrier_rate", p.barrier_rate);
-  p.barrier_buffer_m = n.Number("barrier_buffer", p.barrier_buffer_m);
-  p.barrier_headway_s = n.Number("barrier_headway", p.barrier_headway_s);
-  p.escape_speed_mps = n.Number("escape_speed", p.escape_speed_mps);
-  p.min_lever_m = n.Number("min_lever", p.min_lever_m);
-  return p;
-}
-
-// Bounds of a scene's numbers: positions within 10 m of the origin, speeds up to 10 m/s (a surgical
-// scene is centimetres across; beyond these the geometry is meaningless, not merely large).
-constexpr double kMaxPositionM = 10.0, kMaxSpeedMps = 10.0;
-
-planning::DsObstacle LoadObstacle(const KeyNode& n) {
-  planning::DsObstacle o;
-  if (n.Has("rcm")) {  // a laparoscopic instrument pivoting about its own trocar
-    n.OnlyKeys({"rcm", "tip", "radius", "tip_velocity"});
-    o.motion = planning::DsObstacle::Motion::kPivot;
-    o.capsule.axis = {n["rcm"].Vector3(kMaxPositionM), n["tip"].Vector3(kMaxPositionM)};
-    o.velocity_b = n.Has("tip_velocity") ? n["tip_velocity"].Vector3(kMaxSpeedMps) : Vec3::Zero();
-  } else {  // a capsule whose end points move with given velocities (zero: static)
-    n.OnlyKeys({"a", "b", "radius", "velocity_a", "velocity_b"});
-    o.capsule.axis = {n["a"].Vector3(kMaxPositionM), n.Has("b") ? n["b"].Vector3(kMaxPositionM) : n["a"].Vector3(kMaxPositionM)};
-    o.velocity_a = n.Has("velocity_a") ? n["velocity_a"].Vector3(kMaxSpeedMps) : Vec3::Zero();
-    o.velocity_b = n.Has("velocity_b") ? n["velocity_b"].Vector3(kMaxSpeedMps) : o.velocity_a;
-  }
-  o.capsule.radius_m = n["radius"].Number();
-  if (!(o.capsule.radius_m >= 0.0 && o.capsule.radius_m <= kMaxPositionM)) n["radius"].Fail("must be in [0, 10] m");
-  return o;
-}
 
 nlohmann::json ToJson(const Vec3& v) { return {v.x(), v.y(), v.z()}; }
 nlohmann::json ToJson(const Mat3& m) {
@@ -75,26 +30,10 @@ Action AddModulateCommand(CLI::App& app) {
   return [input, pretty] {
     const std::string& file = *input;
     // (Standard input through its device: the same bounded read as a file.)
-    const datasets::InputDocument doc = datasets::LoadJsonInput(file == "-" ? "/dev/stdin" : file);
-    const KeyNode root(doc);
-    root.OnlyKeys({"rcm", "tip", "desired_tip_velocity", "dt", "params", "obstacles"});
-    planning::DsParams params;
-    if (root.Has("params")) params = LoadDsParams(root["params"]);
-    std::vector<planning::DsObstacle> obstacles;
-    if (root.Has("obstacles")) {
-      const KeyNode list = root["obstacles"];
-      for (std::size_t i = 0; i < list.Size(); ++i) obstacles.push_back(LoadObstacle(list.At(i)));
-    }
-    params.max_obstacles = std::max<std::size_t>(obstacles.size(), 1);
-    root.Child("params").Checked([&] { params.Validate(); });
-    const planning::DsModulator ds(params);
-    planning::DsInput in;
-    in.rcm = root["rcm"].Vector3(kMaxPositionM);
-    in.tip = root["tip"].Vector3(kMaxPositionM);
-    in.desired_tip_velocity = root["desired_tip_velocity"].Vector3(kMaxSpeedMps);
-    in.dt_s = root.Number("dt", in.dt_s);
-    if (!(in.dt_s > 0.0 && in.dt_s <= 1.0)) root["dt"].Fail("must be in (0, 1] s");
-    in.obstacles = obstacles;
+    runtime::DsScene scene;
+    runtime::LoadDsScene(file == "-" ? "/dev/stdin" : file, &scene);
+    const planning::DsModulator ds(scene.params);
+    const planning::DsInput& in = scene.input;
     planning::DsOutput out = ds.MakeOutput();
     const Status status = ds.Update(in, &out);
 

@@ -202,7 +202,6 @@ Checkpoint ReadCheckpoint(const fs::path& state_dir) {
 control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const datasets::InputDocument& doc) {
   const datasets::KeyNode j(doc);
   control::WorldModelState s;
-  s.map_ot = ReadVerified(state_dir / j["map"].String(), j["map_integrity"], doc.file);
   s.depth.frames = static_cast<long>(j["depth_frames"].Integer());
   const datasets::KeyNode corrections = j["corrections"];
   for (std::size_t i = 0; i < corrections.Size(); ++i) {
@@ -228,6 +227,7 @@ control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const da
   }
   for (std::size_t i = 0; i < j["tracks"].Size(); ++i) s.tracks.push_back(TrackFromJson(j["tracks"].At(i)));
   s.version = j["version"].Unsigned();
+  s.map_ot = ReadVerified(state_dir / j["map"].String(), j["map_integrity"], doc.file);  // the keys first
   return s;
 }
 
@@ -262,6 +262,16 @@ json Accuracy(const datasets::StereoFrame& f, const perception::DepthFrame& d, c
   }
   return a;
 }
+
+}  // namespace
+
+control::WorldModelState ReadOfflineCheckpoint(const fs::path& state_dir) {
+  const Checkpoint ck = ReadCheckpoint(state_dir);
+  if (ck.last_frame < 0) throw ConfigError((state_dir / "checkpoint.json").string() + ": missing");
+  return StateFromCheckpoint(state_dir, ck.doc);
+}
+
+namespace {
 
 double Finite(const json& j) { return j.is_number() ? j.get<double>() : NAN; }
 

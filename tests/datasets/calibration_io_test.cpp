@@ -2,6 +2,8 @@
 
 #include <filesystem>
 #include <fstream>
+#include <string>
+#include <vector>
 
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/calibration_io.hpp"
@@ -41,6 +43,22 @@ TEST(CalibrationIo, RoundTripsThroughYamlXmlAndJson) {
     EXPECT_LT((r.R_right_left - c.R_right_left).norm(), 1e-12) << ext;
     EXPECT_LT((r.t_right_left_m - c.t_right_left_m).norm(), 1e-12) << ext;
     EXPECT_EQ(r.right.distortion, c.right.distortion) << ext;
+  }
+}
+
+// A camera without distortion coefficients (the distortion-free model) is written as its five
+// zeros and reads back as that model (found by the fuzz harness of recordings: OpenCV threw on the
+// empty matrix).
+TEST(CalibrationIo, NoDistortionIsWrittenAsFiveZeros) {
+  StereoCalibration c = ReadStereoCalibration(kScaredCalib);
+  c.left.distortion.clear();
+  c.right.distortion.clear();
+  for (const char* ext : {".yaml", ".xml", ".json"}) {
+    const auto path = TempDir() / (std::string("nodist") + ext);
+    WriteStereoCalibration(path, c, -1.0);
+    const StereoCalibration r = ReadStereoCalibration(path);
+    EXPECT_EQ(r.left.distortion, std::vector<double>(5, 0.0)) << ext;
+    EXPECT_EQ(r.right.distortion, std::vector<double>(5, 0.0)) << ext;
   }
 }
 

@@ -71,6 +71,9 @@ TEST(ImageIo, AllOrNothingRemovesTheFoldersItMadeAndNamesTheTarget) {
   EXPECT_TRUE(fs::is_empty(d));
   WriteAllOrNothing({{d / "x" / "y" / "a.json", TextFile("{}")}});
   EXPECT_TRUE(fs::exists(d / "x" / "y" / "a.json"));
+  // A folder where a file is to go is bad input (exit 2), not a failed rename.
+  EXPECT_THROW(WriteAllOrNothing({{d / "x", TextFile("{}")}}), ConfigError);
+  EXPECT_TRUE(fs::is_directory(d / "x"));
 }
 
 // A StagedFiles destroyed before Commit leaves nothing; committed, every file is in place.

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "trocar/control/world_model.hpp"
 #include "trocar/runtime/closed_loop.hpp"
 #include "trocar/runtime/task.hpp"
 #include "trocar/datasets/sequence.hpp"
@@ -51,6 +52,12 @@ OfflineResult RunOffline(const OfflineOptions& options,
                          const std::function<void(long, std::optional<long>)>& progress = {});
 
 /// Writes the run's final outputs into options.out at once; returns metrics.json's content.
+/// The front end's state from an offline run folder's `state/` (checkpoint.json and the map it
+/// names, verified by size and hash); what a rerun resumes from. Throws ConfigError naming the file
+/// and key (and "rerun with --restart") for anything missing, malformed or changed. Exposed for
+/// tests and the fuzz harness of the checkpoint reader.
+control::WorldModelState ReadOfflineCheckpoint(const std::filesystem::path& state_dir);
+
 nlohmann::json WriteOfflineOutputs(const OfflineOptions& options, const OfflineResult& result);
 
 }  // namespace trocar::runtime

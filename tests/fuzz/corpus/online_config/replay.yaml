@@ -1,0 +1,2 @@
+source: {kind: replay, sequence: rec}
+duration_s: 4
