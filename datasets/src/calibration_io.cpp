@@ -5,6 +5,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <fstream>
+#include <iterator>
+#include <string>
 #include <sstream>
 #include <utility>
 #include <vector>
@@ -31,6 +35,14 @@ cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::filesystem::path& path,
     cv::FileNode node = fs[key];
     if (node.empty()) continue;
     *used_key = key;
+    // The declared shape first: OpenCV allocates rows x cols before it reads the data, and a file
+    // of a few bytes can declare gigabytes. Every calibration matrix has at most 14 entries a row.
+    if (node.isMap()) {
+      const cv::FileNode rows = node["rows"], cols = node["cols"];
+      const auto small = [](const cv::FileNode& n) { return n.isInt() && static_cast<int>(n) >= 0 && static_cast<int>(n) <= 16; };
+      if (!rows.empty() && !small(rows)) Fail(path, key, "rows: expected an integer in [0, 16]");
+      if (!cols.empty() && !small(cols)) Fail(path, key, "cols: expected an integer in [0, 16]");
+    }
     cv::Mat m;
     try {
       node >> m;
@@ -84,16 +96,7 @@ CameraIntrinsics ReadCamera(const cv::FileStorage& fs, const std::filesystem::pa
   return cam;
 }
 
-}  // namespace
-
-StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
-  if (!std::filesystem::is_regular_file(path)) throw ConfigError(path.string() + ": calibration file not found");
-  cv::FileStorage fs;
-  try {
-    if (!fs.open(path.string(), cv::FileStorage::READ)) throw ConfigError(path.string() + ": cannot open the calibration");
-  } catch (const cv::Exception& e) {
-    throw ConfigError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.err);
-  }
+StereoCalibration ParseCalibration(const cv::FileStorage& fs, const std::filesystem::path& path) {
   StereoCalibration calib;
   calib.left = ReadCamera(fs, path, "K1", "M1", "D1");
   calib.right = ReadCamera(fs, path, "K2", "M2", "D2");
@@ -145,6 +148,43 @@ StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
     }
   }
   return calib;
+}
+
+}  // namespace
+
+StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
+  if (!std::filesystem::is_regular_file(path)) throw ConfigError(path.string() + ": calibration file not found");
+  // A calibration is a small text file (YAML, XML or JSON: a few kB). Checked before OpenCV parses
+  // it: its XML parser reads past the end of a header with NUL bytes in it (a SEGV found by the
+  // fuzz harness), and any size is read whole.
+  constexpr std::uintmax_t kMaxBytes = std::uintmax_t{1} << 20;
+  if (const std::uintmax_t n = std::filesystem::file_size(path); n > kMaxBytes) {
+    throw ConfigError(path.string() + ": " + std::to_string(n) + " bytes; a calibration file has at most 1 MiB");
+  }
+  {
+    std::ifstream in(path, std::ios::binary);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (std::size_t i = 0; i < text.size(); ++i) {
+      const auto c = static_cast<unsigned char>(text[i]);
+      if (c < 0x20 && c != '\t' && c != '\n' && c != '\r') {
+        throw ConfigError(path.string() + ": byte " + std::to_string(i) + " is control character " + std::to_string(c) +
+                          ": not a text calibration (YAML, XML or JSON)");
+      }
+    }
+  }
+  // OpenCV's FileStorage parses untrusted text: its own failures (cv::Exception, and the standard
+  // exceptions of a malformed length or count inside it) are this file's fault, named as such.
+  try {
+    cv::FileStorage fs;
+    if (!fs.open(path.string(), cv::FileStorage::READ)) throw ConfigError(path.string() + ": cannot open the calibration");
+    return ParseCalibration(fs, path);
+  } catch (const ConfigError&) {
+    throw;
+  } catch (const cv::Exception& e) {
+    throw ConfigError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.err);
+  } catch (const std::exception& e) {
+    throw ConfigError(path.string() + ": not a readable OpenCV FileStorage (YAML, XML or JSON): " + e.what());
+  }
 }
 
 void WriteStereoCalibration(const std::filesystem::path& path, const StereoCalibration& calib,

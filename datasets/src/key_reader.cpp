@@ -178,7 +178,8 @@ void KeyNode::Fail(const std::string& what) const {
 }
 
 std::string KeyNode::Got() const {
-  std::string text = j_->dump();
+  // (Invalid UTF-8 in a string is shown as U+FFFD: dump() would throw on it, inside the error.)
+  std::string text = j_->dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   if (text.size() > 40) text = text.substr(0, 37) + "...";
   return std::string("got ") + j_->type_name() + (j_->is_structured() || j_->is_null() ? "" : " " + text);
 }

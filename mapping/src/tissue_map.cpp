@@ -20,6 +20,12 @@ octomap::point3d ToOcto(const Vec3& v) {
   return {static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z())};
 }
 Vec3 FromOcto(const octomap::point3d& p) { return {p.x(), p.y(), p.z()}; }
+
+// The most finest-resolution voxels a read map may stand for. A perceived tissue surface 0.3 m
+// across at 1 mm is about 10^5 voxels, the same volume filled solid 2.7 * 10^7; 10^7 keeps every
+// real map and refuses a file of a few bytes whose pruned leaves stand for 2^48 voxels (it would
+// take hours and the memory of the machine to mirror).
+constexpr double kMaxMirroredVoxels = 1e7;
 }  // namespace
 
 struct TissueMap::Impl {
@@ -54,10 +60,21 @@ struct TissueMap::Impl {
     if (changes) changes->push_back({internal::CentreOf(v, res()), now});
   }
 
-  // Rebuilds the mirror from the tree's leaves (after a read).
-  void MirrorLeaves() {
+  // Rebuilds the mirror from the tree's leaves (after a read). A pruned occupied leaf stands for
+  // all the finest voxels inside it: a file whose leaves stand for more than kMaxMirroredVoxels is
+  // refused before any is mirrored (one leaf at the tree's root is 2^48 voxels).
+  void MirrorLeaves(std::string_view source) {
     occupied.clear();
     const double r = res();
+    double voxels = 0.0;
+    for (auto it = tree->begin_leafs(), end = tree->end_leafs(); it != end; ++it) {
+      if (tree->isNodeOccupied(*it)) voxels += std::pow(std::round(it.getSize() / r), 3.0);
+    }
+    if (voxels > kMaxMirroredVoxels) {
+      throw ConfigError(std::string(source) + ": its occupied leaves stand for " + ::trocar::internal::ValueText(voxels) +
+                        " voxels of " + ::trocar::internal::ValueText(r) + " m, more than the " +
+                        ::trocar::internal::ValueText(kMaxMirroredVoxels) + " trocar mirrors");
+    }
     for (auto it = tree->begin_leafs(), end = tree->end_leafs(); it != end; ++it) {
       if (!tree->isNodeOccupied(*it)) continue;
       const int n = static_cast<int>(std::lround(it.getSize() / r));  // finest voxels per edge
@@ -332,15 +349,17 @@ std::optional<Vec3> TissueMap::CastRayOctomap(const Vec3& origin, const Vec3& di
 
 namespace {
 
-// The .bt header (OctoMap's format: a first comment line, then `id`, `size`, `res` and `data`
-// lines): checked here, because OcTree::readBinary accepts another tree type's id with a warning,
-// reads a header size of 0 as an empty map whatever data follows, and takes any resolution.
-void CheckBinaryHeader(const std::string& bytes, std::string_view source) {
+// The header of a .bt or .ot file (OctoMap's formats: a first comment line, then `id`, `size`,
+// `res` and `data` lines): checked here, because OcTree::readBinary accepts another tree type's id
+// with a warning, reads a header size of 0 as an empty map whatever data follows, and both readers
+// take any resolution.
+void CheckHeader(const std::string& bytes, std::string_view source, const std::string& first_line,
+                 const char* ext) {
   const std::string src(source);
   std::istringstream hs(bytes);
   std::string line;
-  if (!std::getline(hs, line) || line.rfind("# Octomap OcTree binary file", 0) != 0) {
-    throw ConfigError(src + ": not a binary OctoMap (.bt) file (its first line is not \"# Octomap OcTree binary file\")");
+  if (!std::getline(hs, line) || line.rfind(first_line, 0) != 0) {
+    throw ConfigError(src + ": not an OctoMap " + ext + " file (its first line is not \"" + first_line + "\")");
   }
   std::string id;
   long long size = -1;
@@ -356,13 +375,13 @@ void CheckBinaryHeader(const std::string& bytes, std::string_view source) {
     else if (key == "res") ls >> res;
     else if (key == "data") data = true;
   }
-  if (!data) throw ConfigError(src + ": .bt header without a `data` line (truncated?)");
-  if (id != "OcTree") throw ConfigError(src + ": id '" + id + "': trocar reads OcTree .bt files only");
+  if (!data) throw ConfigError(src + ": " + ext + " header without a `data` line (truncated?)");
+  if (id != "OcTree") throw ConfigError(src + ": id '" + id + "': trocar reads OcTree " + ext + " files only");
   if (!(res >= 1e-4 && res <= 10.0)) {
     throw ConfigError(src + ": res " + ::trocar::internal::ValueText(res) + ": must be in [0.0001, 10] m");
   }
   const auto remaining = static_cast<long long>(bytes.size()) - static_cast<long long>(hs.tellg());
-  if (size < 0) throw ConfigError(src + ": .bt header without a valid `size`");
+  if (size < 0) throw ConfigError(src + ": " + ext + " header without a valid `size`");
   if (size == 0 && remaining > 0) {
     throw ConfigError(src + ": size 0 in the header but " + std::to_string(remaining) + " bytes of tree data follow");
   }
@@ -373,7 +392,7 @@ void CheckBinaryHeader(const std::string& bytes, std::string_view source) {
 TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
-  CheckBinaryHeader(bytes, source);
+  CheckHeader(bytes, source, "# Octomap OcTree binary file", ".bt");
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
   std::istringstream body(bytes);
@@ -381,19 +400,23 @@ TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
     throw ConfigError(std::string(source) + ": not a readable binary OctoMap (.bt) stream");
   }
   impl->params.resolution_m = impl->tree->getResolution();
-  impl->MirrorLeaves();
+  impl->MirrorLeaves(source);
   return TissueMap(std::move(impl));
 }
 
 TissueMap TissueMap::ReadFull(std::istream& in, std::string_view source) {
-  std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(in));
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
+  CheckHeader(bytes, source, "# Octomap OcTree file", ".ot");
+  std::istringstream body(bytes);
+  std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(body));
   auto* tree = dynamic_cast<octomap::OcTree*>(abstract.get());
   if (tree == nullptr) throw ConfigError(std::string(source) + ": not a readable OcTree (.ot) stream");
   abstract.release();
   auto impl = std::make_unique<Impl>();
   impl->tree.reset(tree);
   impl->params.resolution_m = impl->tree->getResolution();
-  impl->MirrorLeaves();
+  impl->MirrorLeaves(source);
   return TissueMap(std::move(impl));
 }
 
@@ -411,7 +434,7 @@ TissueMap TissueMap::ReadFull(std::istream& in, const TissueMapParams& params) {
   tree->setClampingThresMin(params.clamp_min);
   tree->setClampingThresMax(params.clamp_max);
   tree->setOccupancyThres(params.occupancy_threshold);
-  map.impl_->MirrorLeaves();
+  map.impl_->MirrorLeaves("the .ot stream");
   return map;
 }
 
@@ -431,7 +454,7 @@ TissueMap TissueMap::ReadBinaryData(std::istream& in, double resolution_m) {
   impl->tree = std::make_unique<octomap::OcTree>(resolution_m);
   TROCAR_THROW_UNLESS(in.good() && impl->tree->readBinaryData(in), "not a readable binary OctoMap data stream");
   impl->params.resolution_m = resolution_m;
-  impl->MirrorLeaves();
+  impl->MirrorLeaves("the binary OctoMap data stream");
   return TissueMap(std::move(impl));
 }
 

@@ -1,7 +1,10 @@
 #include "trocar/runtime/scene_files.hpp"
 
 #include <algorithm>
+#include <cstdint>
+#include <filesystem>
 #include <fstream>
+#include <system_error>
 
 #include "trocar/common/status.hpp"
 
@@ -12,6 +15,14 @@ using datasets::KeyNode;
 // ---- depth-map scenes ----
 
 mapping::TissueMap LoadMap(const std::string& path) {
+  // Maps are read whole into memory: a bound on the file, far above any tissue map (a 0.3 m
+  // volume at 1 mm, every voxel stored, is about 60 MB as .ot).
+  constexpr std::uintmax_t kMaxMapBytes = std::uintmax_t{1} << 30;
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) throw ConfigError(path + ": is a folder, not a map file");
+  if (const std::uintmax_t n = std::filesystem::file_size(path, ec); !ec && n > kMaxMapBytes) {
+    throw ConfigError(path + ": " + std::to_string(n) + " bytes, more than the 1 GiB a map file may have");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) throw ConfigError(path + ": cannot open the map for reading");
   const std::string ext = std::filesystem::path(path).extension().string();
