@@ -359,7 +359,8 @@ void CheckHeader(const std::string& bytes, std::string_view source, const std::s
   std::istringstream hs(bytes);
   std::string line;
   if (!std::getline(hs, line) || line.rfind(first_line, 0) != 0) {
-    throw ConfigError(src + ": not an OctoMap " + ext + " file (its first line is not \"" + first_line + "\")");
+    throw ConfigError(src + ": not a " + (std::string(ext) == ".bt" ? "binary OctoMap (.bt)" : "full OctoMap (.ot)") +
+                      " file (its first line is not \"" + first_line + "\")");
   }
   std::string id;
   long long size = -1;
