@@ -3,9 +3,15 @@
 #include <CLI/CLI.hpp>
 
 #include <cmath>
+#include <filesystem>
 #include <functional>
 #include <sstream>
 #include <string>
+#include <system_error>
+#include <utility>
+#include <vector>
+
+#include "trocar/common/status.hpp"
 
 namespace trocar::cli {
 
@@ -58,6 +64,24 @@ void RegisterComponents();
 extern const char* const kVersionString;
 
 /// Process exit codes shared by every subcommand.
+/// Refuses, before anything runs, an output path that is one of the command's inputs (the same
+/// file however it is spelt): `inputs` are (path, option) pairs, empty paths ignored. Throws
+/// ConfigError "OUT: would overwrite the input IN (--option): choose another --out".
+inline void RefuseOverwritingInputs(const std::vector<std::filesystem::path>& outputs,
+                                    const std::vector<std::pair<std::string, std::string>>& inputs) {
+  for (const std::filesystem::path& out : outputs) {
+    std::error_code ec;
+    const std::filesystem::path a = std::filesystem::weakly_canonical(out, ec);
+    if (ec) continue;
+    for (const auto& [in, option] : inputs) {
+      if (in.empty()) continue;
+      std::error_code ec2;
+      if (a == std::filesystem::weakly_canonical(in, ec2) && !ec2)
+        throw ConfigError(out.string() + ": would overwrite the input " + in + " (" + option + "): choose another --out");
+    }
+  }
+}
+
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;  ///< The run failed (I/O error, internal error, ...).
 /// Bad command line (unknown subcommand, bad argument) or bad input (a missing, unreadable or

@@ -83,6 +83,8 @@ Action AddDepthmapCommand(CLI::App& app) {
     if (out.extension() != ".tiff" && out.extension() != ".tif") {
       throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
     }
+    RefuseOverwritingInputs({out, fs::path(out).replace_extension(".json"), fs::path(out).replace_extension(".png")},
+                            {{o->map, "--map"}, {o->capsules, "--capsules"}});
     const std::vector<Capsule> capsules = o->capsules.empty() ? std::vector<Capsule>{}
                                                               : runtime::LoadCapsules(o->capsules);
 

@@ -108,17 +108,7 @@ fs::path Sibling(const fs::path& p, const std::string& ext) {
 // An output that is one of the inputs is refused before anything runs (depth --out X.tiff wrote
 // its preview over the left image X.png and its sidecar over the calibration X.json).
 void RefuseOverwritingInputs(const std::vector<fs::path>& outputs, const StereoOptions& o) {
-  const std::pair<const std::string*, const char*> inputs[] = {{&o.left, "--left"}, {&o.right, "--right"}, {&o.calib, "--calib"}};
-  for (const fs::path& out : outputs) {
-    std::error_code ec;
-    const fs::path a = fs::weakly_canonical(out, ec);
-    for (const auto& [in, option] : inputs) {
-      if (in->empty()) continue;
-      std::error_code ec2;
-      if (!ec && a == fs::weakly_canonical(*in, ec2) && !ec2)
-        throw ConfigError(out.string() + ": would overwrite the input " + *in + " (" + option + "): choose another --out");
-    }
-  }
+  cli::RefuseOverwritingInputs(outputs, {{o.left, "--left"}, {o.right, "--right"}, {o.calib, "--calib"}});
 }
 
 void WriteFloatTiffMat(const fs::path& path, const cv::Mat& m) {
@@ -314,6 +304,9 @@ Action AddCalibrateCommand(CLI::App& app) {
   return [o] {
     std::vector<std::pair<cv::Mat, cv::Mat>> views;
     const auto files = ReadImageList(o->list);
+    std::vector<std::pair<std::string, std::string>> inputs = {{o->list, "--list"}};
+    for (const auto& [lf, rf] : files) inputs.insert(inputs.end(), {{lf.string(), "--list"}, {rf.string(), "--list"}});
+    RefuseOverwritingInputs({fs::path(o->out)}, inputs);
     for (const auto& [lf, rf] : files) views.emplace_back(datasets::ReadColourImage(lf), datasets::ReadColourImage(rf));
     // Its ConfigError names the pair ("pair 3: image size differs ..."): pairs are counted in the list's order.
     const perception::StereoCalibrationResult r =

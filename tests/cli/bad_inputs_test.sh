@@ -115,6 +115,11 @@ sums=$(md5sum "$W/X.png" "$W/X.json")
 expect depth_clobbers_input 2 'X.png|X.json' -- \
   depth --left "$W/X.png" --right "$SC/Right_Image.png" --calib "$W/X.json" --out "$W/X.tiff"
 check depth_clobbers_input_inputs_untouched test "$(md5sum "$W/X.png" "$W/X.json")" == "$sums"
+# Found by cli.property: calibrate's --out may not be its image list or one of its images.
+cp -r "$S/opencv_stereo_calib" "$W/cal"; sums=$(md5sum "$W/cal/stereo_calib.xml")
+expect calibrate_out_is_its_list 2 'would overwrite the input .*stereo_calib.xml \(--list\)' -- \
+  calibrate --list "$W/cal/stereo_calib.xml" --out "$W/cal/stereo_calib.xml"
+check calibrate_out_is_its_list_untouched test "$(md5sum "$W/cal/stereo_calib.xml")" == "$sums"
 mkdir "$W/seg"
 expect segment_sequence_partial 2 'trunc_mid.png: unreadable or truncated' -- \
   segment --left "$SC/Left_Image.png" "$W/trunc_mid.png" --right "$SC/Right_Image.png" "$SC/Right_Image.png" \

@@ -91,6 +91,8 @@ class Pools:
         os.makedirs(os.path.join(root, "victims"))
         self.victim_png = os.path.join(root, "victims", "v.png")
         self.victim_json = os.path.join(root, "victims", "v.json")
+        self.victim_dir = os.path.join(root, "victims", "vdir")
+        os.makedirs(self.victim_dir)
         shutil.copy(self.inputs["left"], self.victim_png)
         shutil.copy(self.inputs["calib"], self.victim_json)
         self.current = 0
@@ -158,7 +160,7 @@ def draw(rng, pools, sub, name, typ):
         r = rng.random()
         if r < 0.7:
             return pools.fresh_out(rng.choice(["", ".tiff", ".png", ".yaml", ".json", ".bag"])), True
-        return rng.choice([pools.adir, pools.victim_png, pools.victim_json, ""]), False
+        return rng.choice([pools.victim_dir, pools.victim_png, pools.victim_json, ""]), False
     inp = POSITIONAL_INPUT.get((key, name)) or INPUT_OF.get(name)
     if inp or typ == "TEXT":
         r = rng.random()
