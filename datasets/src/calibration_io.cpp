@@ -171,6 +171,18 @@ StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
                           ": not a text calibration (YAML, XML or JSON)");
       }
     }
+    // OpenCV's XML parser also reads past the end of a truncated `<?xml ...` header (a SEGV the
+    // fuzz harness found): XML is given to it only with its header closed and the storage element
+    // that every OpenCV XML file has, opened and closed.
+    const std::size_t first = text.find_first_not_of(" \t\r\n");
+    if (first != std::string::npos && text[first] == '<') {
+      const bool header_ok = text.compare(first, 5, "<?xml") != 0 || text.find("?>", first) != std::string::npos;
+      const std::size_t open = text.find("<opencv_storage>");
+      if (!header_ok || open == std::string::npos || text.find("</opencv_storage>", open) == std::string::npos) {
+        throw ConfigError(path.string() + ": not an OpenCV XML file (an <?xml ...?> header if any, then "
+                          "<opencv_storage> ... </opencv_storage>)");
+      }
+    }
   }
   // OpenCV's FileStorage parses untrusted text: its own failures (cv::Exception, and the standard
   // exceptions of a malformed length or count inside it) are this file's fault, named as such.
