@@ -388,11 +388,17 @@ void CheckHeader(const std::string& bytes, std::string_view source, const std::s
   }
 }
 
+// The whole stream: both readers check the header before OctoMap parses the body.
+std::string ReadAll(std::istream& in, std::string_view source) {
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
+  return bytes;
+}
+
 }  // namespace
 
 TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
-  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
+  const std::string bytes = ReadAll(in, source);
   CheckHeader(bytes, source, "# Octomap OcTree binary file", ".bt");
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
@@ -406,8 +412,7 @@ TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
 }
 
 TissueMap TissueMap::ReadFull(std::istream& in, std::string_view source) {
-  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) throw ConfigError(std::string(source) + ": cannot read");
+  const std::string bytes = ReadAll(in, source);
   CheckHeader(bytes, source, "# Octomap OcTree file", ".ot");
   std::istringstream body(bytes);
   std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(body));
