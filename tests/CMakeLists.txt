@@ -181,4 +181,8 @@ trocar_add_fuzz_harness(task LIBS trocar::runtime)
 trocar_add_fuzz_harness(online_config LIBS trocar::runtime)
 trocar_add_fuzz_harness(scene_files LIBS trocar::runtime)
 trocar_add_fuzz_harness(checkpoint LIBS trocar::runtime)
+# The rosbag stereo reader, where the ROS component is built (scripts/fuzz configures its tree so).
+if(TROCAR_HAVE_ROS)
+  trocar_add_fuzz_harness(rosbag LIBS trocar_ros trocar::datasets)
+endif()
 endif()

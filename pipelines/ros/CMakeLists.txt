@@ -45,7 +45,7 @@ add_custom_command(OUTPUT ${_gen}/trocar_msgs/TaskAction.h ${_gen}/trocar_msgs/T
                    COMMENT "genaction + gencpp: trocar_msgs/Task.action")
 add_custom_target(trocar_ros_msgs DEPENDS ${_gen_headers})
 
-add_library(trocar_ros STATIC src/convert.cpp src/rosbag_sequence.cpp)
+add_library(trocar_ros STATIC src/convert.cpp src/rosbag_sequence.cpp src/bag_check.cpp)
 add_dependencies(trocar_ros trocar_ros_msgs)
 trocar_target_defaults(trocar_ros)
 # ROS 1's generated messages use std::allocator<void>::rebind, which C++20 removed: the sources
@@ -60,6 +60,11 @@ target_include_directories(trocar_ros SYSTEM PUBLIC ${roscpp_INCLUDE_DIRS} ${ros
                            ${TROCAR_ACTIONLIB_MSGS_INCLUDE})
 target_link_libraries(trocar_ros PUBLIC trocar::common trocar::control trocar::datasets opencv_imgproc opencv_imgcodecs opencv_calib3d
                                         ${roscpp_LIBRARIES} ${rosbag_storage_LIBRARIES} ${TROCAR_ACTIONLIB_LIBRARY} PRIVATE octomap)
+
+# The bag structure check decompresses chunks itself (bz2, and ROS's lz4 framing).
+find_library(TROCAR_ROSLZ4_LIBRARY roslz4 REQUIRED)
+find_library(TROCAR_BZ2_LIBRARY bz2 REQUIRED)
+target_link_libraries(trocar_ros PRIVATE ${TROCAR_ROSLZ4_LIBRARY} ${TROCAR_BZ2_LIBRARY})
 
 set_source_files_properties(src/arm_bridge.cpp src/output_bag.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
 target_sources(trocar_ros PRIVATE src/arm_bridge.cpp src/output_bag.cpp)

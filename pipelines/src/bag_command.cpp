@@ -19,10 +19,14 @@ Action AddToBagCommand(CLI::App& app) {
                                            "topics); needs trocar's ROS component");
   auto seq = std::make_shared<std::string>(), bag = std::make_shared<std::string>(), calib = std::make_shared<std::string>();
   auto compressed = std::make_shared<bool>(false);
+  auto chunks = std::make_shared<std::string>("none");
   cmd->add_option("sequence", *seq, "Sequence (what `trocar offline` reads)")->required();
   cmd->add_option("bag", *bag, "Output bag (written whole: a temporary file renamed)")->required();
   cmd->add_option("--calib", *calib, "Stereo calibration (default: the sequence's own)");
   cmd->add_flag("--compressed", *compressed, "sensor_msgs/CompressedImage (PNG) instead of raw images");
+  cmd->add_option("--chunk-compression", *chunks, "The bag's chunk compression (rosbag record's --bz2 / --lz4)")
+      ->check(CLI::IsMember({"none", "bz2", "lz4"}))
+      ->capture_default_str();
   return [=] {
     if (!HaveRos()) {
       throw ConfigError("to-bag: this trocar was built without its ROS component (TROCAR_WITH_ROS; scripts/setup installs "
@@ -32,7 +36,7 @@ Action AddToBagCommand(CLI::App& app) {
     datasets::OpenOptions oo;
     oo.calibration = *calib;
     auto s = runtime::OpenAnySequence(*seq, oo);
-    const long n = roslink::WriteStereoBag(s.get(), *bag, *compressed);
+    const long n = roslink::WriteStereoBag(s.get(), *bag, *compressed, 1.0, *chunks);
     std::cout << "{\"bag\": \"" << *bag << "\", \"frames\": " << n << "}" << std::endl;
 #endif
     return 0;

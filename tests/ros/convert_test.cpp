@@ -18,7 +18,9 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <set>
 #include <sstream>
 
@@ -155,18 +157,24 @@ datasets::Scenario SmallScenario() {
   return s;
 }
 
-TEST(RosBag, AStereoSequenceReadsBackPixelForPixelRawAndCompressed) {
-  const fs::path dir = TempDir("roundtrip");
+// `frames` rendered frames of SmallScenario at 20 Hz as a recording dir/rec; returns its path.
+fs::path RenderRecording(const fs::path& dir, long frames) {
   datasets::SyntheticRenderer renderer(SmallScenario());
   const fs::path rec = dir / "rec";
-  {
-    datasets::RecordingWriter w(rec, renderer.calibration());
-    for (long i = 0; i < 5; ++i) w.Append(renderer.Render(i, 0.05 * static_cast<double>(i)));
-  }
+  datasets::RecordingWriter w(rec, renderer.calibration());
+  for (long i = 0; i < frames; ++i) w.Append(renderer.Render(i, 0.05 * static_cast<double>(i)));
+  return rec;
+}
+
+TEST(RosBag, AStereoSequenceReadsBackPixelForPixelRawAndCompressed) {
+  const fs::path dir = TempDir("roundtrip");
+  const fs::path rec = RenderRecording(dir, 5);
+  for (const std::string chunks : {"none", "bz2", "lz4"}) {
   for (const bool compressed : {false, true}) {
-    const fs::path bag = dir / (compressed ? "c.bag" : "r.bag");
+    SCOPED_TRACE(chunks);
+    const fs::path bag = dir / ((compressed ? "c_" : "r_") + chunks + ".bag");
     auto src = datasets::OpenSequence(rec);
-    ASSERT_EQ(WriteStereoBag(src.get(), bag, compressed), 5);
+    ASSERT_EQ(WriteStereoBag(src.get(), bag, compressed, 1.0, chunks), 5);
     EXPECT_FALSE(fs::exists(dir / ("." + bag.stem().string() + ".tmp.bag")));  // WriteAllOrNothing's temporary
     auto a = datasets::OpenSequence(rec);
     auto b = OpenRosbagSequence(bag);
@@ -184,6 +192,69 @@ TEST(RosBag, AStereoSequenceReadsBackPixelForPixelRawAndCompressed) {
       EXPECT_EQ(cv::norm(fa.right, fb.right, cv::NORM_INF), 0.0) << i;
     }
     EXPECT_EQ(b->Next(&fb, &problem), datasets::ReadResult::kEnd);
+  }
+  }
+  fs::remove_all(dir);
+}
+
+// The structure check in front of rosbag (bag_check.hpp): a bag with any one byte changed, or cut
+// anywhere, reads or is refused with a ConfigError naming the bag; never another exception or a
+// crash (rosbag alone allocates what a corrupted length says, e.g. 2.3 GB for one flipped byte).
+TEST(RosBag, CorruptedBagsAreReadOrRefusedByName) {
+  const fs::path dir = TempDir("corrupt");
+  const fs::path rec = RenderRecording(dir, 2);
+  const auto read_all = [](const fs::path& bag) {
+    auto s = OpenRosbagSequence(bag);
+    datasets::StereoFrame f;
+    std::string problem;
+    for (int i = 0; i < 100 && s->Next(&f, &problem) != datasets::ReadResult::kEnd; ++i) {
+    }
+  };
+  for (const std::string chunks : {"none", "bz2", "lz4"}) {
+    SCOPED_TRACE(chunks);
+    const fs::path good = dir / ("good_" + chunks + ".bag");
+    auto src = datasets::OpenSequence(rec);
+    ASSERT_EQ(WriteStereoBag(src.get(), good, true, 1.0, chunks), 2);
+    ASSERT_NO_THROW(read_all(good));
+    std::ifstream in(good, std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const fs::path bad = dir / "bad.bag";
+    const auto write = [&](const std::string& b) { std::ofstream(bad, std::ios::binary).write(b.data(), static_cast<std::streamsize>(b.size())); };
+    std::mt19937 rng(20261217);
+    int refused = 0, read = 0;
+    for (int k = 0; k < 300; ++k) {
+      std::string b = bytes;
+      if (k % 3 == 0) {
+        b.resize(std::uniform_int_distribution<std::size_t>(0, bytes.size() - 1)(rng));  // cut
+      } else {  // one byte changed; in the first 4 kB (headers, lengths) two times in three
+        const std::size_t span = k % 3 == 1 ? std::min<std::size_t>(4096, bytes.size()) : bytes.size();
+        b[std::uniform_int_distribution<std::size_t>(0, span - 1)(rng)] ^=
+            static_cast<char>(std::uniform_int_distribution<int>(1, 255)(rng));
+      }
+      write(b);
+      try {
+        read_all(bad);
+        ++read;
+      } catch (const ConfigError& e) {
+        ++refused;
+        EXPECT_NE(std::string(e.what()).find("bad.bag"), std::string::npos) << e.what();
+      } catch (const std::exception& e) {
+        ADD_FAILURE() << "case " << k << ": not a ConfigError: " << e.what();
+      }
+    }
+    EXPECT_GT(refused, 100);  // every cut is refused (the index is at the end)
+    // The first record's header length set to 4 GB: refused before rosbag allocates it.
+    std::string b = bytes;
+    b[13] = b[14] = b[15] = '\xff';
+    b[16] = '\x7f';
+    write(b);
+    try {
+      read_all(bad);
+      ADD_FAILURE() << "a 2 GB record header accepted";
+    } catch (const ConfigError& e) {
+      EXPECT_NE(std::string(e.what()).find("byte 13"), std::string::npos) << e.what();
+    }
+    std::printf("[ bag corruption, %s chunks ] 300 cases: %d read, %d refused\n", chunks.c_str(), read, refused);
   }
   fs::remove_all(dir);
 }

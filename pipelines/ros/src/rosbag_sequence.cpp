@@ -5,12 +5,16 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <boost/make_shared.hpp>
+
 #include <algorithm>
 #include <cctype>
+#include <cstdint>
 #include <deque>
 #include <map>
 #include <optional>
 
+#include "bag_check.hpp"
 #include "bag_io.hpp"
 #include "convert.hpp"
 #include "trocar/common/status.hpp"
@@ -35,6 +39,73 @@ std::string Parent(const std::string& topic) {
   return k == std::string::npos || k == 0 ? std::string("/") : topic.substr(0, k);
 }
 
+// ROS 1 deserialisation sizes a vector from its length prefix before it checks that the bytes are
+// there (a flipped byte in a CameraInfo's D asks for 22 GB): each message's serialised bytes are
+// walked first, every length checked against what remains, and only then deserialised.
+class LayoutWalk {
+ public:
+  LayoutWalk(const std::uint8_t* p, std::size_t n) : p_(p), left_(n) {}
+  void Skip(std::size_t n) {
+    if (n > left_) throw ConfigError("message cut off (" + std::to_string(n) + " bytes needed, " + std::to_string(left_) + " left)");
+    p_ += n;
+    left_ -= n;
+  }
+  void Array(std::size_t element_bytes) {  // uint32 length, then the elements
+    const std::uint8_t* q = p_;
+    Skip(4);
+    const std::uint32_t n = static_cast<std::uint32_t>(q[0]) | (static_cast<std::uint32_t>(q[1]) << 8) |
+                            (static_cast<std::uint32_t>(q[2]) << 16) | (static_cast<std::uint32_t>(q[3]) << 24);
+    if (n > left_ / element_bytes) {
+      throw ConfigError("message array of " + std::to_string(n) + " elements in " + std::to_string(left_) + " bytes");
+    }
+    Skip(n * element_bytes);
+  }
+  void Header() {  // std_msgs/Header: seq, stamp, frame_id
+    Skip(4 + 8);
+    Array(1);
+  }
+  [[nodiscard]] std::size_t left() const { return left_; }
+
+ private:
+  const std::uint8_t* p_;
+  std::size_t left_;
+};
+
+void WalkLayout(LayoutWalk* w, const sensor_msgs::Image*) {
+  w->Header();
+  w->Skip(8);    // height, width
+  w->Array(1);   // encoding
+  w->Skip(1 + 4);  // is_bigendian, step
+  w->Array(1);   // data
+}
+void WalkLayout(LayoutWalk* w, const sensor_msgs::CompressedImage*) {
+  w->Header();
+  w->Array(1);  // format
+  w->Array(1);  // data
+}
+void WalkLayout(LayoutWalk* w, const sensor_msgs::CameraInfo*) {
+  w->Header();
+  w->Skip(8);   // height, width
+  w->Array(1);  // distortion_model
+  w->Array(8);  // D
+  w->Skip(8 * (9 + 9 + 12) + 8 + 4 * 4 + 1);  // K, R, P; binning x, y; roi x, y, height, width, do_rectify
+}
+
+// The message of `m` as a T, its bytes checked first; null if the bag's type is another (MD5).
+template <class T>
+boost::shared_ptr<T> Decode(const rosbag::MessageInstance& m) {
+  if (m.getMD5Sum() != ros::message_traits::MD5Sum<T>::value()) return {};
+  std::vector<std::uint8_t> bytes(m.size());
+  ros::serialization::OStream out(bytes.data(), static_cast<std::uint32_t>(bytes.size()));
+  m.write(out);
+  LayoutWalk walk(bytes.data(), bytes.size());
+  WalkLayout(&walk, static_cast<const T*>(nullptr));
+  auto msg = boost::make_shared<T>();
+  ros::serialization::IStream in(bytes.data(), static_cast<std::uint32_t>(bytes.size()));
+  ros::serialization::deserialize(in, *msg);
+  return msg;
+}
+
 // One decoded image message.
 struct Image {
   double stamp = 0.0;  // header stamp, or the bag time where the header has none
@@ -45,14 +116,23 @@ struct Image {
 class RosbagSequence final : public datasets::StereoSequence {
  public:
   RosbagSequence(const fs::path& path, const RosbagOptions& o) : path_(path), o_(o) {
-    const auto fail = [&](const std::string& what) { throw ConfigError(path.string() + ": " + what); };
     std::error_code ec;
-    if (!fs::is_regular_file(path, ec)) fail("no such bag file");
+    if (!fs::is_regular_file(path, ec)) Fail("no such bag file");
+    CheckBagStructure(path);  // rosbag trusts the file's lengths
     try {
-      bag_.open(path.string(), rosbag::bagmode::Read);
-    } catch (const std::exception& e) {
-      fail(std::string("not a readable ROS bag (") + e.what() + ")");
+      Open(o);
+    } catch (const ConfigError&) {
+      throw;
+    } catch (const std::exception& e) {  // rosbag's and ROS's own errors on what the check cannot see
+      Fail(std::string("not a readable ROS bag (") + e.what() + ")");
     }
+  }
+
+  [[noreturn]] void Fail(const std::string& what) const { throw ConfigError(path_.string() + ": " + what); }
+
+  void Open(const RosbagOptions& o) {
+    const auto fail = [this](const std::string& what) { Fail(what); };
+    bag_.open(path_.string(), rosbag::bagmode::Read);
     std::map<std::string, std::string> types;
     {
       rosbag::View all(bag_);
@@ -111,8 +191,8 @@ class RosbagSequence final : public datasets::StereoSequence {
       sensor_msgs::CameraInfo::ConstPtr l, r;
       rosbag::View v(bag_, rosbag::TopicQuery(std::vector<std::string>{li, ri}));
       for (const rosbag::MessageInstance& m : v) {
-        if (m.getTopic() == li && !l) l = m.instantiate<sensor_msgs::CameraInfo>();
-        if (m.getTopic() == ri && !r) r = m.instantiate<sensor_msgs::CameraInfo>();
+        if (m.getTopic() == li && !l) l = Decode<sensor_msgs::CameraInfo>(m);
+        if (m.getTopic() == ri && !r) r = Decode<sensor_msgs::CameraInfo>(m);
         if (l && r) break;
       }
       if (!l || !r) fail("CameraInfo topics " + li + " and " + ri + " hold no message");
@@ -135,6 +215,17 @@ class RosbagSequence final : public datasets::StereoSequence {
   }
 
   datasets::ReadResult Next(datasets::StereoFrame* frame, std::string* problem) override {
+    try {
+      return Pull(frame, problem);
+    } catch (const ConfigError&) {
+      throw;
+    } catch (const std::exception& e) {  // rosbag failing to read a chunk the structure check passed
+      Fail("cannot read past left image #" + std::to_string(next_index_) + " (" + e.what() + ")");
+    }
+  }
+
+ private:
+  datasets::ReadResult Pull(datasets::StereoFrame* frame, std::string* problem) {
     // Pull messages until the oldest left image has a right partner within the tolerance, or
     // cannot have one any more (a right image newer than it by more than the tolerance, or the
     // end of the bag).
@@ -153,14 +244,20 @@ class RosbagSequence final : public datasets::StereoSequence {
       const rosbag::MessageInstance& m = *it_;
       Image im;
       ros::Time header;
-      if (m.getDataType() == kImage) {
-        const auto msg = m.instantiate<sensor_msgs::Image>();
-        header = msg->header.stamp;
-        im.bgr = ImageToBgr(*msg, &im.problem);
-      } else {
-        const auto msg = m.instantiate<sensor_msgs::CompressedImage>();
-        header = msg->header.stamp;
-        im.bgr = CompressedToBgr(*msg, &im.problem);
+      try {
+        if (m.getDataType() == kImage) {
+          const auto msg = Decode<sensor_msgs::Image>(m);
+          if (!msg) throw ConfigError("not a " + kImage + " (its MD5 sum is " + m.getMD5Sum() + ")");
+          header = msg->header.stamp;
+          im.bgr = ImageToBgr(*msg, &im.problem);
+        } else {
+          const auto msg = Decode<sensor_msgs::CompressedImage>(m);
+          if (!msg) throw ConfigError("not a " + kCompressed + " (its MD5 sum is " + m.getMD5Sum() + ")");
+          header = msg->header.stamp;
+          im.bgr = CompressedToBgr(*msg, &im.problem);
+        }
+      } catch (const std::exception& e) {  // a message whose bytes do not decode: that image is skipped
+        im.problem = std::string("message does not decode: ") + e.what();
       }
       im.stamp = header.isZero() ? m.getTime().toSec() : header.toSec();
       (m.getTopic() == left_ ? lefts_ : rights_).push_back(std::move(im));
@@ -168,7 +265,6 @@ class RosbagSequence final : public datasets::StereoSequence {
     }
   }
 
- private:
   datasets::ReadResult Emit(bool paired, datasets::StereoFrame* frame, std::string* problem) {
     Image l = std::move(lefts_.front());
     lefts_.pop_front();
@@ -223,12 +319,18 @@ std::unique_ptr<datasets::StereoSequence> OpenRosbagSequence(const fs::path& bag
   return std::make_unique<RosbagSequence>(bag, options);
 }
 
-long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool compressed, double t0_s) {
+long WriteStereoBag(datasets::StereoSequence* seq, const fs::path& bag, bool compressed, double t0_s,
+                    const std::string& chunks) {
+  const std::map<std::string, rosbag::CompressionType> kinds = {
+      {"none", rosbag::compression::Uncompressed}, {"bz2", rosbag::compression::BZ2}, {"lz4", rosbag::compression::LZ4}};
+  const auto kind = kinds.find(chunks);
+  if (kind == kinds.end()) throw ConfigError("chunk compression '" + chunks + "': expected none, bz2 or lz4");
   long written = 0;
   // Written whole: datasets::WriteAllOrNothing removes the temporary file on any failure.
   datasets::WriteAllOrNothing({{bag, [&](const fs::path& tmp) {
     rosbag::Bag out;
     OpenBagForWriting(&out, tmp, bag);
+    out.setCompression(kind->second);
     sensor_msgs::CameraInfo li, ri;
     ToCameraInfo(seq->calibration(), "stereo_left", "stereo_right", &li, &ri);
     datasets::StereoFrame f;

@@ -39,7 +39,8 @@ std::unique_ptr<datasets::StereoSequence> OpenRosbagSequence(const std::filesyst
 /// /stereo/left/image_raw, /stereo/left/camera_info, and the same for right), stamped at
 /// `t0_s` + the frame stamps. Written to a temporary file and renamed; returns the frames written.
 /// `compressed`: sensor_msgs/CompressedImage (PNG) on .../image_raw/compressed instead.
+/// `chunks`: the bag's chunk compression ("none", "bz2" or "lz4", rosbag's three).
 long WriteStereoBag(datasets::StereoSequence* seq, const std::filesystem::path& bag, bool compressed,
-                    double t0_s = 1.0);
+                    double t0_s = 1.0, const std::string& chunks = "none");
 
 }  // namespace trocar::roslink
