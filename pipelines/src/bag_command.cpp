@@ -21,7 +21,7 @@ Action AddToBagCommand(CLI::App& app) {
   auto compressed = std::make_shared<bool>(false);
   auto chunks = std::make_shared<std::string>("none");
   cmd->add_option("sequence", *seq, "Sequence (what `trocar offline` reads)")->required();
-  cmd->add_option("bag", *bag, "Output bag (written whole: a temporary file renamed)")->required();
+  cmd->add_option("bag", *bag, "Output bag (written whole: a temporary file renamed)")->required()->check(OutputFile());
   cmd->add_option("--calib", *calib, "Stereo calibration (default: the sequence's own)");
   cmd->add_flag("--compressed", *compressed, "sensor_msgs/CompressedImage (PNG) instead of raw images");
   cmd->add_option("--chunk-compression", *chunks, "The bag's chunk compression (rosbag record's --bz2 / --lz4)")

@@ -21,7 +21,7 @@ Action AddBenchCommand(CLI::App& app) {
   auto scenes = std::make_shared<std::string>();
   auto out = std::make_shared<std::string>();
   cl->add_option("scenes", *scenes, "Folder of scenario YAML files (trocar sim scenarios writes them)")->required();
-  cl->add_option("--out", *out, "Output folder")->required();
+  cl->add_option("--out", *out, "Output folder")->required()->check(OutputFolder());
   cl->add_option("--jobs", o->jobs, "Scenes run at once (default: the cores)")->check(CLI::Range(1, 256));
   cl->add_option("--max-duration", o->max_duration_s, "Each run's limit [s] (default: demo's own)");
   return [o, scenes, out] {

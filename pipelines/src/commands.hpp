@@ -36,6 +36,31 @@ inline CLI::Validator FiniteIn(double lo, double hi) {
       "", "FiniteIn");
 }
 
+/// An output folder's path: absent (the command makes it) or a folder; an existing file is
+/// refused at parse time (exit 2) rather than after the run, when the first write fails.
+inline CLI::Validator OutputFolder() {
+  return CLI::Validator(
+      [](std::string& path) -> std::string {
+        std::error_code ec;
+        if (std::filesystem::exists(path, ec) && !std::filesystem::is_directory(path, ec)) {
+          return path + ": exists and is not a folder (this option names an output folder)";
+        }
+        return {};
+      },
+      "FOLDER", "OutputFolder");
+}
+
+/// An output file's path: absent or a file; an existing folder is refused at parse time (exit 2).
+inline CLI::Validator OutputFile() {
+  return CLI::Validator(
+      [](std::string& path) -> std::string {
+        std::error_code ec;
+        if (std::filesystem::is_directory(path, ec)) return path + ": is a folder (this option names an output file)";
+        return {};
+      },
+      "FILE", "OutputFile");
+}
+
 /// A subcommand's action, run after a successful parse; returns the process exit code.
 using Action = std::function<int()>;
 

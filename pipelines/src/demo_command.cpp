@@ -38,7 +38,9 @@ Action AddDemoCommand(CLI::App& app) {
   o->tool = runtime::DefaultToolFile().string();
   cmd->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
   cmd->add_option("--task", o->task, "Task file (YAML, docs/control.md): replaces the scenario's task");
-  cmd->add_option("--out", o->out, "Output folder (metrics.json, report.html, trajectories, maps)")->capture_default_str();
+  cmd->add_option("--out", o->out, "Output folder (metrics.json, report.html, trajectories, maps)")
+      ->capture_default_str()
+      ->check(OutputFolder());
   cmd->add_option("--clock", o->clock, "sim: simulated clock (deterministic); wall: real time")
       ->check(CLI::IsMember({"sim", "wall"}))->capture_default_str();
   cmd->add_option("--arm", o->arm, "dVRK arm kinematics (JSON)")->capture_default_str();

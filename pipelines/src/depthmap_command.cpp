@@ -65,7 +65,7 @@ Action AddDepthmapCommand(CLI::App& app) {
   cmd->add_option("--r-tool", o->r_tool, "Instrument radius [m]")->capture_default_str();
   cmd->add_option("--r-max", o->r_max, "Largest depth [m]")->capture_default_str();
   cmd->add_option("--capsules", o->capsules, "JSON file of instrument capsules");
-  cmd->add_option("--out", o->out, "Output TIFF (writes also <name>.json and <name>.png)")->required();
+  cmd->add_option("--out", o->out, "Output TIFF (writes also <name>.json and <name>.png)")->required()->check(OutputFile());
   cmd->add_flag("--stats", o->stats, "Print one JSON line of timings (medians over --repeat)");
   cmd->add_option("--repeat", o->repeat, "Repetitions for --stats")->check(FiniteIn(1, 1e6));
 

@@ -109,7 +109,8 @@ Action AddDepthmapRegressCommand(CLI::App& app) {
   cmd->add_option("--suite", o->suite, "Folder of <name>.scene.json and <name>.golden.tiff")
       ->capture_default_str();
   cmd->add_option("--out", o->out, "Folder for the difference images (<name>.diff.tiff/.png)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(OutputFolder());
   cmd->add_flag("--update-golden", o->update, "Rewrite the golden files from this build");
   return [o] {
     if (!fs::is_directory(o->suite)) throw ConfigError(o->suite + ": not a folder");

@@ -40,7 +40,7 @@ Action AddDtrCommand(CLI::App& app) {
   auto scene_file = std::make_shared<std::string>();
   auto out_dir = std::make_shared<std::string>("dtr-out");
   cmd->add_option("scene", *scene_file, "Scene JSON (docs/dtr.md)")->required();
-  cmd->add_option("--out", *out_dir, "Output folder")->capture_default_str();
+  cmd->add_option("--out", *out_dir, "Output folder")->capture_default_str()->check(OutputFolder());
   return [scene_file, out_dir] {
     const DtrScene s = LoadDtrScene(*scene_file);
     planning::DtrPlanner dtr(s.params);

@@ -33,7 +33,9 @@ Action AddOfflineCommand(CLI::App& app) {
                   "Sequence: a recording (sequence.json), a SCARED keyframe folder, left/ and right/ folders, or a "
                   "stereo video")
       ->required();
-  cmd->add_option("--out", *out, "Output folder (frames/NNNNNN/, metrics.json, report.html, ...)")->required();
+  cmd->add_option("--out", *out, "Output folder (frames/NNNNNN/, metrics.json, report.html, ...)")
+      ->required()
+      ->check(OutputFolder());
   cmd->add_option("--calib", *calib, "Stereo calibration (default: the sequence's own)");
   cmd->add_option("--task", *task,
                   "Task file (YAML), or a scenario YAML giving the endoscope pose, commanded instrument and task "

@@ -16,7 +16,7 @@ Action AddOnlineCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("online", "The live loop on the wall clock (simulated, replayed or live source)");
   auto config = std::make_shared<std::string>(), out = std::make_shared<std::string>();
   cmd->add_option("--config", *config, "Online configuration (YAML; docs/control.md)")->required();
-  cmd->add_option("--out", *out, "Output folder (default: the configuration's out, else online)");
+  cmd->add_option("--out", *out, "Output folder (default: the configuration's out, else online)")->check(OutputFolder());
   return [config, out] {
     runtime::OnlineConfig cfg = runtime::LoadOnlineConfig(*config);
     if (!out->empty()) cfg.out = *out;

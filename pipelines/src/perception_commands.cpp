@@ -150,7 +150,9 @@ Action AddDepthCommand(CLI::App& app) {
   cmd->add_option("--left", o->left, "Left image (unrectified)")->required();
   cmd->add_option("--right", o->right, "Right image (unrectified)")->required();
   AddStereoOptions(cmd, o.get());
-  cmd->add_option("--out", o->out, "Depth TIFF (metres, NaN unknown); writes also .ply, .png, .json")->required();
+  cmd->add_option("--out", o->out, "Depth TIFF (metres, NaN unknown); writes also .ply, .png, .json")
+      ->required()
+      ->check(OutputFile());
   return [o] {
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif")
@@ -190,7 +192,8 @@ Action AddSegmentCommand(CLI::App& app) {
   cmd->add_option("--out", o->out,
                   "Label image (16-bit PNG; with several pairs NAME_000000.png, ...); writes also .preview.png, "
                   ".ply, .json")
-      ->required();
+      ->required()
+      ->check(OutputFile());
   return [o, lefts, rights] {
     const fs::path out(o->out);
     if (out.extension() != ".png") throw ConfigError(o->out + ": the output must be a .png file");
@@ -300,7 +303,7 @@ Action AddCalibrateCommand(CLI::App& app) {
   cmd->add_option("--board-cols", o->board_cols, "Inner corners per row")->capture_default_str();
   cmd->add_option("--board-rows", o->board_rows, "Inner corners per column")->capture_default_str();
   cmd->add_option("--square", o->square_m, "Chessboard square side [m]")->capture_default_str();
-  cmd->add_option("--out", o->out, "Calibration to write (.yaml, .xml or .json)")->required();
+  cmd->add_option("--out", o->out, "Calibration to write (.yaml, .xml or .json)")->required()->check(OutputFile());
   return [o] {
     std::vector<std::pair<cv::Mat, cv::Mat>> views;
     const auto files = ReadImageList(o->list);

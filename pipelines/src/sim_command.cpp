@@ -66,13 +66,15 @@ Action AddSimCommand(CLI::App& app) {
   render->add_option("scenario", o->scenario, "Scenario YAML (default: the built-in bladder-pushing scenario)");
   render->add_option("--frames", o->frames, "Frames to render")->check(FiniteIn(1, 1e7))->capture_default_str();
   render->add_option("--start", o->start_s, "Time of the first frame [s]")->check(FiniteIn(0, 1e6))->capture_default_str();
-  render->add_option("--out", o->out, "Output directory (sequence.json, calibration.yaml, frames/)")->required();
+  render->add_option("--out", o->out, "Output directory (sequence.json, calibration.yaml, frames/)")
+      ->required()
+      ->check(OutputFolder());
   auto* scenario = sim->add_subcommand("scenario", "Print the built-in scenario as YAML (a template for your own)");
   auto* scenarios = sim->add_subcommand("scenarios", "Write generated variants of a scenario (docs/datasets.md)");
   scenarios->add_option("--n", o->n, "Number of scenes")->check(CLI::Range(1, 100000))->capture_default_str();
   scenarios->add_option("--seed", o->seed, "Seed of the family (the same seed gives the same scenes)")->capture_default_str();
   scenarios->add_option("--base", o->base, "Scenario to vary (default: the built-in one)");
-  scenarios->add_option("--out", o->out, "Output directory (scene_NNN.yaml)")->required();
+  scenarios->add_option("--out", o->out, "Output directory (scene_NNN.yaml)")->required()->check(OutputFolder());
   return [o, scenario, scenarios] {
     if (scenario->parsed()) {
       std::cout << runtime::ScenarioYaml(datasets::DefaultScenario());

@@ -120,6 +120,13 @@ cp -r "$S/opencv_stereo_calib" "$W/cal"; sums=$(md5sum "$W/cal/stereo_calib.xml"
 expect calibrate_out_is_its_list 2 'would overwrite the input .*stereo_calib.xml \(--list\)' -- \
   calibrate --list "$W/cal/stereo_calib.xml" --out "$W/cal/stereo_calib.xml"
 check calibrate_out_is_its_list_untouched test "$(md5sum "$W/cal/stereo_calib.xml")" == "$sums"
+# An output folder that is a file, an output file that is a folder: refused before the run.
+echo keep > "$W/a_file"
+expect regress_out_is_a_file 2 'a_file: exists and is not a folder' -- depthmap-regress --out "$W/a_file"
+expect demo_out_is_a_file 2 'a_file: exists and is not a folder' -- demo --out "$W/a_file" --max-duration 0.3
+check out_file_untouched test "$(cat "$W/a_file")" == keep
+expect depth_out_is_a_folder 2 'cal: is a folder' -- depth --left "$SC/Left_Image.png" --right "$SC/Right_Image.png" \
+  --calib "$SC/calib_ds1_kf1_test_calib.json" --out "$W/cal"
 mkdir "$W/seg"
 expect segment_sequence_partial 2 'trunc_mid.png: unreadable or truncated' -- \
   segment --left "$SC/Left_Image.png" "$W/trunc_mid.png" --right "$SC/Right_Image.png" "$SC/Right_Image.png" \
