@@ -1,5 +1,7 @@
 #include "trocar/datasets/calibration_io.hpp"
 
+#include <nlohmann/json.hpp>
+
 #include <opencv2/core.hpp>
 
 #include <algorithm>
@@ -13,8 +15,10 @@
 #include <utility>
 #include <vector>
 
+#include "trocar/common/assert.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/datasets/key_reader.hpp"
 
 namespace trocar::datasets {
 namespace {
@@ -150,6 +154,40 @@ StereoCalibration ParseCalibration(const cv::FileStorage& fs, const std::filesys
   return calib;
 }
 
+// JSON and YAML calibrations reach OpenCV only as canonical JSON: OpenCV's own YAML parser loops
+// for ever on some malformed documents (found by fuzzing: "%YAML:1.0\n---\n!x\n s: 5\nab\n-"
+// never returns), so the text is parsed by trocar's strict reader (key_reader.hpp: yaml-cpp or
+// nlohmann, nesting bounded, repeated keys refused), checked to be a map of keys as every
+// FileStorage is, its numbers finite, and written back out as JSON, which OpenCV then reads from
+// memory. A map of exactly rows, cols, dt and data is a matrix (YAML's !!opencv-matrix tag; JSON's
+// "type_id": "opencv-matrix").
+void Canonical(nlohmann::json* j, const std::string& file, const std::string& key) {
+  if (j->is_number_float() && !std::isfinite(j->get<double>())) {
+    throw ConfigError(file + ": " + key + ": " + ::trocar::internal::ValueText(j->get<double>()) + ": a calibration value must be finite");
+  }
+  if (j->is_array()) {
+    for (std::size_t i = 0; i < j->size(); ++i) Canonical(&(*j)[i], file, key + "[" + std::to_string(i) + "]");
+  }
+  if (!j->is_object()) return;
+  for (auto& [k, v] : j->items()) Canonical(&v, file, key.empty() ? k : key + "." + k);
+  const bool matrix = j->size() == 4 && j->contains("rows") && j->contains("cols") && j->contains("dt") && j->contains("data");
+  if (matrix) (*j)["type_id"] = "opencv-matrix";
+}
+
+std::string AsCanonicalJson(const std::string& text, std::size_t first, const std::filesystem::path& path) {
+  std::string body = text;
+  const bool json = first != std::string::npos && text[first] == '{';
+  // OpenCV writes its YAML directive as "%YAML:1.0", which YAML 1.2 parsers do not take: it
+  // becomes a comment (the line numbers of errors stay right).
+  if (!json && body.rfind("%YAML", 0) == 0) body[0] = '#';
+  InputDocument doc = json ? ParseJsonInput(body, path.string()) : ParseYamlInput(body, path.string());
+  if (!doc.root.is_object()) {
+    throw ConfigError(path.string() + ": not a map of calibration keys (" + (json ? "JSON" : "YAML") + ")");
+  }
+  Canonical(&doc.root, path.string(), "");
+  return doc.root.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);  // invalid UTF-8 in a key: U+FFFD
+}
+
 }  // namespace
 
 StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
@@ -161,6 +199,8 @@ StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
   if (const std::uintmax_t n = std::filesystem::file_size(path); n > kMaxBytes) {
     throw ConfigError(path.string() + ": " + std::to_string(n) + " bytes; a calibration file has at most 1 MiB");
   }
+  std::string storage;  // what OpenCV parses: the XML as it is, JSON and YAML as canonical JSON
+  int format = cv::FileStorage::FORMAT_XML;
   {
     std::ifstream in(path, std::ios::binary);
     const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -182,13 +222,19 @@ StereoCalibration ReadStereoCalibration(const std::filesystem::path& path) {
         throw ConfigError(path.string() + ": not an OpenCV XML file (an <?xml ...?> header if any, then "
                           "<opencv_storage> ... </opencv_storage>)");
       }
+      storage = text;
+    } else {
+      storage = AsCanonicalJson(text, first, path);
+      format = cv::FileStorage::FORMAT_JSON;
     }
   }
   // OpenCV's FileStorage parses untrusted text: its own failures (cv::Exception, and the standard
   // exceptions of a malformed length or count inside it) are this file's fault, named as such.
   try {
     cv::FileStorage fs;
-    if (!fs.open(path.string(), cv::FileStorage::READ)) throw ConfigError(path.string() + ": cannot open the calibration");
+    if (!fs.open(storage, cv::FileStorage::READ | cv::FileStorage::MEMORY | format)) {
+      throw ConfigError(path.string() + ": cannot open the calibration");
+    }
     return ParseCalibration(fs, path);
   } catch (const ConfigError&) {
     throw;

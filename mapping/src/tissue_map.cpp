@@ -6,6 +6,7 @@
 #include <cmath>
 #include <istream>
 #include <iterator>
+#include <array>
 #include <sstream>
 #include <ostream>
 #include <string>
@@ -26,6 +27,9 @@ Vec3 FromOcto(const octomap::point3d& p) { return {p.x(), p.y(), p.z()}; }
 // real map and refuses a file of a few bytes whose pruned leaves stand for 2^48 voxels (it would
 // take hours and the memory of the machine to mirror).
 constexpr double kMaxMirroredVoxels = 1e7;
+// Nodes of a map file (OctoMap allocates about 40 bytes per node: 2e7 is under 1 GB; the shared
+// FR-079 corridor map geb079.bt has 532 566).
+constexpr long long kMaxTreeNodes = 20000000;
 }  // namespace
 
 struct TissueMap::Impl {
@@ -353,8 +357,9 @@ namespace {
 // `res` and `data` lines): checked here, because OcTree::readBinary accepts another tree type's id
 // with a warning, reads a header size of 0 as an empty map whatever data follows, and both readers
 // take any resolution.
-void CheckHeader(const std::string& bytes, std::string_view source, const std::string& first_line,
-                 const char* ext) {
+// Returns the header's node count and where the tree data starts.
+std::pair<long long, std::size_t> CheckHeader(const std::string& bytes, std::string_view source, const std::string& first_line,
+                                              const char* ext) {
   const std::string src(source);
   std::istringstream hs(bytes);
   std::string line;
@@ -386,6 +391,77 @@ void CheckHeader(const std::string& bytes, std::string_view source, const std::s
   if (size == 0 && remaining > 0) {
     throw ConfigError(src + ": size 0 in the header but " + std::to_string(remaining) + " bytes of tree data follow");
   }
+  if (size > kMaxTreeNodes) {
+    throw ConfigError(src + ": size " + std::to_string(size) + " nodes, more than the " + std::to_string(kMaxTreeNodes) +
+                      " a map may have");
+  }
+  return {size, bytes.size() - static_cast<std::size_t>(remaining)};
+}
+
+// Walks OctoMap's tree data before OctoMap reads it, which it does without bounds: it recurses as
+// deep as the bytes say (a stack overflow for a crafted file), creates the nodes a cut stream's
+// garbage describes, and reports a size mismatch only on stderr. Binary (.bt, readBinaryNode): per
+// inner node two bytes, two bits per child (01 free leaf, 10 occupied leaf, 11 inner, 00 none);
+// full (.ot, readNodesRecurs): per node its 4-byte value and one byte of child bits. The tree has
+// 16 levels. Returns the nodes, root included; throws naming `source` when the data is cut off,
+// deeper than 16 levels, or has more than kMaxTreeNodes nodes.
+long long WalkTreeData(std::string_view data, bool binary, std::string_view source) {
+  std::size_t at = 0;
+  long long nodes = data.empty() ? 0 : 1;
+  const auto fail = [&](const std::string& what) { throw ConfigError(std::string(source) + ": tree data " + what); };
+  // (depth, inner children still to visit) per level; children are visited in order, depth first.
+  struct Level {
+    int depth;
+    std::array<bool, 8> inner;
+    int next;
+  };
+  std::vector<Level> stack;
+  const auto visit = [&](int depth) {
+    if (depth > 16) fail("deeper than OctoMap's 16 levels at byte " + std::to_string(at));
+    Level l{depth, {}, 0};
+    if (binary) {
+      if (data.size() - at < 2) fail("cut off after " + std::to_string(nodes) + " nodes");
+      for (int half = 0; half < 2; ++half) {
+        const auto bits = static_cast<unsigned char>(data[at + static_cast<std::size_t>(half)]);
+        for (int i = 0; i < 4; ++i) {
+          const unsigned code = (bits >> (2 * i)) & 3u;
+          if (code != 0) ++nodes;
+          l.inner[static_cast<std::size_t>(4 * half + i)] = code == 3u;
+        }
+      }
+      at += 2;
+    } else {
+      if (data.size() - at < 5) fail("cut off after " + std::to_string(nodes) + " nodes");
+      const auto bits = static_cast<unsigned char>(data[at + 4]);
+      for (int i = 0; i < 8; ++i) l.inner[static_cast<std::size_t>(i)] = ((bits >> i) & 1u) != 0;
+      at += 5;
+    }
+    if (nodes > kMaxTreeNodes) fail("of more than " + std::to_string(kMaxTreeNodes) + " nodes");
+    stack.push_back(l);
+  };
+  if (data.empty()) return 0;
+  visit(0);
+  while (!stack.empty()) {
+    Level& top = stack.back();
+    while (top.next < 8 && !top.inner[static_cast<std::size_t>(top.next)]) ++top.next;
+    if (top.next == 8) {
+      stack.pop_back();
+      continue;
+    }
+    ++top.next;
+    if (!binary) ++nodes;  // a full stream counts each child as it is visited
+    visit(top.depth + 1);
+  }
+  return nodes;
+}
+
+// The header's size against the data's nodes (OctoMap would print the mismatch and fail).
+void CheckTreeData(const std::string& bytes, std::pair<long long, std::size_t> header, bool binary, std::string_view source) {
+  const long long nodes = WalkTreeData(std::string_view(bytes).substr(header.second), binary, source);
+  if (nodes != header.first) {
+    throw ConfigError(std::string(source) + ": tree data of " + std::to_string(nodes) + " nodes, the header says " +
+                      std::to_string(header.first) + " (cut or changed)");
+  }
 }
 
 // The whole stream: both readers check the header before OctoMap parses the body.
@@ -395,16 +471,44 @@ std::string ReadAll(std::istream& in, std::string_view source) {
   return bytes;
 }
 
+// OctoMap's readers report on std::cerr ("Reading binary octree type OcTree" on every read,
+// "ERROR: Tree size mismatch: ..." on a bad one): captured while they run, so that a good read
+// prints nothing and a bad one's reason joins the file's error instead of a loose console line.
+class OctomapConsole {
+ public:
+  OctomapConsole() : old_(std::cerr.rdbuf(text_.rdbuf())) {}
+  ~OctomapConsole() { std::cerr.rdbuf(old_); }
+  OctomapConsole(const OctomapConsole&) = delete;
+  OctomapConsole& operator=(const OctomapConsole&) = delete;
+  // " (OctoMap: <its error lines>)", or "" when it said nothing but progress.
+  [[nodiscard]] std::string Reason() const {
+    std::string out;
+    std::istringstream lines(text_.str());
+    for (std::string line; std::getline(lines, line);) {
+      if (line.empty() || line.rfind("Reading ", 0) == 0) continue;
+      if (line.rfind("ERROR: ", 0) == 0) line.erase(0, 7);
+      out += (out.empty() ? "" : "; ") + line;
+      if (out.size() > 300) break;
+    }
+    return out.empty() ? out : " (OctoMap: " + out + ")";
+  }
+
+ private:
+  std::ostringstream text_;
+  std::streambuf* old_;
+};
+
 }  // namespace
 
 TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
   const std::string bytes = ReadAll(in, source);
-  CheckHeader(bytes, source, "# Octomap OcTree binary file", ".bt");
+  CheckTreeData(bytes, CheckHeader(bytes, source, "# Octomap OcTree binary file", ".bt"), true, source);
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(0.1);
   std::istringstream body(bytes);
+  const OctomapConsole console;
   if (!impl->tree->readBinary(body)) {
-    throw ConfigError(std::string(source) + ": not a readable binary OctoMap (.bt) stream");
+    throw ConfigError(std::string(source) + ": not a readable binary OctoMap (.bt) stream" + console.Reason());
   }
   impl->params.resolution_m = impl->tree->getResolution();
   impl->MirrorLeaves(source);
@@ -413,11 +517,12 @@ TissueMap TissueMap::ReadBinary(std::istream& in, std::string_view source) {
 
 TissueMap TissueMap::ReadFull(std::istream& in, std::string_view source) {
   const std::string bytes = ReadAll(in, source);
-  CheckHeader(bytes, source, "# Octomap OcTree file", ".ot");
+  CheckTreeData(bytes, CheckHeader(bytes, source, "# Octomap OcTree file", ".ot"), false, source);
   std::istringstream body(bytes);
+  const OctomapConsole console;
   std::unique_ptr<octomap::AbstractOcTree> abstract(octomap::AbstractOcTree::read(body));
   auto* tree = dynamic_cast<octomap::OcTree*>(abstract.get());
-  if (tree == nullptr) throw ConfigError(std::string(source) + ": not a readable OcTree (.ot) stream");
+  if (tree == nullptr) throw ConfigError(std::string(source) + ": not a readable OcTree (.ot) stream" + console.Reason());
   abstract.release();
   auto impl = std::make_unique<Impl>();
   impl->tree.reset(tree);
@@ -458,7 +563,10 @@ TissueMap TissueMap::ReadBinaryData(std::istream& in, double resolution_m) {
   TROCAR_THROW_UNLESS(resolution_m > 0.0 && std::isfinite(resolution_m), "resolution ", resolution_m, " m must be > 0");
   auto impl = std::make_unique<Impl>();
   impl->tree = std::make_unique<octomap::OcTree>(resolution_m);
-  TROCAR_THROW_UNLESS(in.good() && impl->tree->readBinaryData(in), "not a readable binary OctoMap data stream");
+  const std::string bytes = ReadAll(in, "the binary OctoMap data stream");
+  WalkTreeData(bytes, true, "the binary OctoMap data stream");
+  std::istringstream body(bytes);
+  TROCAR_THROW_UNLESS(!bytes.empty() && impl->tree->readBinaryData(body), "not a readable binary OctoMap data stream");
   impl->params.resolution_m = resolution_m;
   impl->MirrorLeaves("the binary OctoMap data stream");
   return TissueMap(std::move(impl));

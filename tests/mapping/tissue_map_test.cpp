@@ -140,6 +140,68 @@ TEST(TissueMap, BinaryHeadersAreChecked) {
   EXPECT_EQ(TissueMap::ReadBinary(ok, "m.bt").NumOccupiedLeaves(), map.NumOccupiedLeaves());
 }
 
+// The tree data is walked before OctoMap reads it (tissue_map.cpp WalkTreeData): over random
+// trees OctoMap wrote (.bt and .ot), the walk agrees with OctoMap (the file reads, nothing is
+// printed); cut anywhere in its data, a file is refused naming it, and OctoMap prints nothing
+// (it used to print "ERROR: Tree size mismatch" on stderr); a crafted stream deeper than the
+// tree's 16 levels (OctoMap would recurse as deep as the bytes say) is refused.
+TEST(TissueMap, TreeDataIsWalkedBeforeOctoMapReadsIt) {
+  std::mt19937 rng(20261217);
+  std::uniform_real_distribution<double> u(-0.05, 0.05);
+  int cuts = 0;
+  for (int k = 0; k < 20; ++k) {
+    octomap::OcTree tree(0.002 + 0.001 * (k % 4));
+    for (int i = 0; i < 300; ++i) {
+      tree.updateNode(octomap::point3d(u(rng), u(rng), u(rng)), i % 3 != 0);  // occupied and free
+    }
+    tree.updateInnerOccupancy();
+    std::stringstream bt, ot;
+    tree.writeBinaryConst(bt);
+    tree.write(ot);
+    for (const bool binary : {true, false}) {
+      const std::string good = binary ? bt.str() : ot.str();
+      const auto read = [&](const std::string& bytes) {
+        std::istringstream in(bytes);
+        if (binary) {
+          (void)TissueMap::ReadBinary(in, "m.bt");
+        } else {
+          (void)TissueMap::ReadFull(in, "m.ot");
+        }
+      };
+      testing::internal::CaptureStderr();
+      EXPECT_NO_THROW(read(good)) << k;
+      EXPECT_EQ(testing::internal::GetCapturedStderr(), "") << k;
+      const std::size_t data = good.find("\ndata\n") + 6;
+      for (int c = 0; c < 10; ++c, ++cuts) {
+        const std::size_t at = std::uniform_int_distribution<std::size_t>(data, good.size() - 1)(rng);
+        testing::internal::CaptureStderr();
+        try {
+          read(good.substr(0, at));
+          ADD_FAILURE() << "tree " << k << " cut at " << at << " of " << good.size() << " read";
+        } catch (const ConfigError& e) {
+          EXPECT_NE(std::string(e.what()).find(binary ? "m.bt: tree data" : "m.ot: tree data"), std::string::npos) << e.what();
+        }
+        EXPECT_EQ(testing::internal::GetCapturedStderr(), "") << k;
+      }
+    }
+  }
+  EXPECT_EQ(cuts, 400);
+  // Every child inner, at every level: deeper than 16 levels.
+  std::stringstream bt;
+  octomap::OcTree one(0.01);
+  one.updateNode(octomap::point3d(0, 0, 0), true);
+  one.writeBinaryConst(bt);
+  std::string deep = bt.str();
+  deep = deep.substr(0, deep.find("\ndata\n") + 6) + std::string(200, '\xff');
+  std::istringstream in(deep);
+  try {
+    (void)TissueMap::ReadBinary(in, "deep.bt");
+    ADD_FAILURE() << "a 17-level stream read";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("deeper than OctoMap's 16 levels"), std::string::npos) << e.what();
+  }
+}
+
 // A full .ot read with the sensor model continues exactly as the map it was written from: the
 // same voxels flip on the same next frames (two-hit threshold, clamping), whatever the file lacks.
 TEST(TissueMap, FullReadWithParamsContinuesAsTheOriginal) {
