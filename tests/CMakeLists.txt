@@ -8,6 +8,11 @@ add_library(trocar_test_support INTERFACE)
 target_include_directories(trocar_test_support INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/lib)
 target_link_libraries(trocar_test_support INTERFACE trocar::common fcl)
 
+# Every executable of the `unit` label (`cmake --build B --target unit_tests` builds only those,
+# as the sanitizer stage of CI does), and every libFuzzer harness.
+add_custom_target(unit_tests)
+add_custom_target(fuzz_harnesses)
+
 # A gtest executable labelled `unit`, with the project's warnings and the paths of the data.
 function(trocar_add_unit_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
@@ -17,6 +22,7 @@ function(trocar_add_unit_test name)
   target_compile_definitions(${name} PRIVATE TROCAR_SHARED_DATA="${TROCAR_SHARED_DATA}"
                              TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   gtest_discover_tests(${name} PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+  add_dependencies(unit_tests ${name})
 endfunction()
 
 if(TROCAR_BUILD_TESTS)
@@ -48,7 +54,7 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::common trocar::control trocar::datasets trocar_test_support)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
-            datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp datasets/scenario_generator_test.cpp
+            datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp datasets/scenario_generator_test.cpp datasets/charts_test.cpp
     LIBS trocar::common trocar::datasets opencv_imgcodecs opencv_videoio nlohmann_json::nlohmann_json)
 
   # The runtime: its input parsers (scenario YAML) and the closed loop of `trocar demo`.
@@ -150,6 +156,15 @@ if(TROCAR_BUILD_TESTS AND TROCAR_HAVE_ROS)
   endif()
 endif()
 
+# The HTML reports in a real browser (Debian's chromium, headless): charts drawn, no script error.
+find_program(TROCAR_CHROMIUM chromium)
+if(TROCAR_BUILD_TESTS AND TROCAR_BUILD_PIPELINES AND TROCAR_CHROMIUM)
+  add_test(NAME report.browser
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report/browser_test.sh $<TARGET_FILE:trocar>
+                   ${CMAKE_CURRENT_BINARY_DIR}/report_browser ${TROCAR_CHROMIUM})
+  set_tests_properties(report.browser PROPERTIES LABELS integration TIMEOUT 300)
+endif()
+
 # ---- fuzz harnesses of the readers (tests/fuzz; docs/testing.md "Fuzzing") ----
 # Each harness is built twice: fuzz_replay_NAME (any compiler) replays its corpus as the unit test
 # fuzz.replay.NAME, and with TROCAR_FUZZ (clang) fuzz_NAME is the libFuzzer binary scripts/fuzz runs.
@@ -162,12 +177,14 @@ function(trocar_add_fuzz_harness name)
   target_compile_definitions(fuzz_replay_${name} PRIVATE TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   add_test(NAME fuzz.replay.${name} COMMAND fuzz_replay_${name} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${name})
   set_tests_properties(fuzz.replay.${name} PROPERTIES LABELS unit)
+  add_dependencies(unit_tests fuzz_replay_${name})
   if(TROCAR_FUZZ)
     add_executable(fuzz_${name} ${src})
     trocar_target_defaults(fuzz_${name})
     target_link_libraries(fuzz_${name} PRIVATE ${ARG_LIBS})
     target_compile_definitions(fuzz_${name} PRIVATE TROCAR_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
     target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
+    add_dependencies(fuzz_harnesses fuzz_${name})
   endif()
 endfunction()
 if(TROCAR_BUILD_TESTS)

@@ -15,7 +15,7 @@
 #include "trocar/runtime/scene_files.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/image_io.hpp"
-#include "trocar/datasets/plot.hpp"
+#include "trocar/datasets/charts.hpp"
 #include "trocar/planning/dtr.hpp"
 
 namespace trocar::cli {
@@ -60,13 +60,14 @@ Action AddDtrCommand(CLI::App& app) {
     segs.reserve(s.params.max_cps);
     // 3-D polylines of the plot; projected on the x–z and y–z planes at the end.
     struct Series3 {
+      std::string label;
       std::vector<Vec3> pts;
-      std::array<unsigned char, 3> rgb;
-      int thickness;
+      std::string colour;
+      double width_px;
       bool markers, line;
     };
     std::vector<Series3> plot;
-    Series3 tool_path{{}, {40, 90, 220}, 2, false, true};
+    Series3 tool_path{"tool tip", {}, "#2a5ad8", 2, false, true};
     double min_clearance = INFINITY;
     int counts[6] = {0, 0, 0, 0, 0, 0};
     const int steps = static_cast<int>(std::ceil(s.duration_s / s.dt_s));
@@ -92,12 +93,13 @@ Action AddDtrCommand(CLI::App& app) {
       }
       if (step % std::max(1, steps / 6) == 0) {  // obstacle snapshots for the plot
         for (const auto& o : obs) {
-          plot.push_back({{o.capsule.axis.a, o.capsule.axis.b}, {30, 30, 30}, 3, false, true});
+          plot.push_back({"obstacle axis at t = " + datasets::FormatQuantity(t, datasets::Quantity::kDuration),
+                          {o.capsule.axis.a, o.capsule.axis.b}, "#333333", 3, false, true});
         }
       }
     }
     spline_csv << "t,x,y,z\n";
-    Series3 final_spline{{}, {220, 40, 40}, 2, false, true};
+    Series3 final_spline{"reconfigured trajectory", {}, "#d83a2a", 2, false, true};
     for (const auto& sg : segs) {
       for (int q = 0; q < 20; ++q) {
         const double t = sg.t0_s() + (sg.t1_s() - sg.t0_s()) * q / 20.0;
@@ -106,20 +108,28 @@ Action AddDtrCommand(CLI::App& app) {
         final_spline.pts.push_back(p);
       }
     }
-    plot.push_back({initial, {150, 150, 150}, 2, true, true});
+    plot.push_back({"initial trajectory", initial, "#999999", 2, true, true});
     plot.push_back(final_spline);
-    plot.push_back({dtr.cps(), {220, 40, 40}, 1, true, false});
+    plot.push_back({"control points", dtr.cps(), "#d83a2a", 1, true, false});
     plot.push_back(tool_path);
-    plot.push_back({{s.rcm}, {0, 150, 0}, 2, true, false});
-    const auto project = [&](int axis) {
-      std::vector<datasets::PlotSeries> out;
+    plot.push_back({"RCM (trocar)", {s.rcm}, "#1a8a1a", 2, true, false});
+    const auto project = [&](int axis) {  // in mm, seen along the other horizontal axis
+      const std::string a = axis == 0 ? "x" : "y";
+      datasets::Chart c{"trajectories_" + a + "z", "DTR trajectories in the " + a + "-z plane", a + " [mm]", "z [mm]",
+                        {}, {}, {}, true, 2000};
       for (const Series3& p3 : plot) {
-        datasets::PlotSeries p2{{}, p3.rgb, p3.thickness, p3.markers, p3.line};
-        for (const Vec3& v : p3.pts) p2.xy.emplace_back(v[axis], v.z());
-        out.push_back(p2);
+        datasets::ChartSeries p2{p3.label, {}, p3.colour, p3.line, p3.markers, false, p3.width_px};
+        for (const Vec3& v : p3.pts) p2.xy.emplace_back(1e3 * v[axis], 1e3 * v.z());
+        c.series.push_back(std::move(p2));
       }
-      return out;
+      return c;
     };
+    const std::vector<datasets::Chart> charts = {project(0), project(1)};
+    std::string html = "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar dtr</title>\n" +
+                       datasets::ChartScripts() + "</head><body style=\"font-family:sans-serif;max-width:1000px;margin:auto\">\n"
+                       "<h1>Dynamic trajectory reconfiguration</h1>\n";
+    for (const auto& c : charts) html += datasets::ChartElement(c);
+    html += "</body></html>\n";
 
     nlohmann::json summary = {{"steps", steps + 1},
                               {"cps", dtr.cps().size()},
@@ -133,14 +143,8 @@ Action AddDtrCommand(CLI::App& app) {
          {out / "tool.csv", datasets::TextFile(tool_csv.str())},
          {out / "spline.csv", datasets::TextFile(spline_csv.str())},
          {out / "summary.json", datasets::TextFile(summary.dump(2) + "\n")},
-         {out / "trajectories_xz.png", [&](const fs::path& p) {
-            datasets::WritePlotPng(p, project(0), "DTR: initial (grey), reconfigured (red), tool (blue)",
-                                   "x [m]", "z [m]");
-          }},
-         {out / "trajectories_yz.png", [&](const fs::path& p) {
-            datasets::WritePlotPng(p, project(1), "DTR: initial (grey), reconfigured (red), tool (blue)",
-                                   "y [m]", "z [m]");
-          }}});
+         {out / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts))},
+         {out / "report.html", datasets::TextFile(html)}});
     std::cout << summary.dump() << "\n";
     return kExitOk;
   };

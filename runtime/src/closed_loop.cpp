@@ -159,6 +159,7 @@ ClosedLoopResult ClosedLoop::Run(const LoopHooks& hooks) {
   res.approach_W = controller_->approach_W();
   res.push_W = controller_->push_W();
   res.safe_W = task_.task.safe_W;
+  res.safety_margin_m = controller_->params().local.ds.safety_margin_m;
   const double duration = duration_s();
   const bool wall = settings_.clock == control::ClockMode::kWall;
   if (source_ != nullptr) res.frames.reserve(static_cast<std::size_t>(duration / source_->period_s()) + 2);

@@ -17,7 +17,7 @@
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/key_reader.hpp"
-#include "trocar/datasets/plot.hpp"
+#include "trocar/datasets/charts.hpp"
 #include "trocar/runtime/run_record.hpp"
 
 extern char** environ;
@@ -300,34 +300,31 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     double scale;
   };
   const std::vector<Figure> figures = {
-      {"clearance_instruments.png", "least true gap to an instrument [mm], scenes sorted", inst, 1e3},
-      {"clearance_tissue.png", "least true gap to tissue outside contact [mm], scenes sorted", tissue, 1e3},
-      {"path_ratio.png", "executed path / nominal path, scenes sorted", exec_ratio, 1.0},
-      {"peak_acceleration.png", "peak reference acceleration [m/s^2], scenes sorted", ref_acc, 1.0},
-      {"contact_speed.png", "peak reference speed in contact [m/s], scenes sorted", contact, 1.0},
-      {"chatter.png", "reference direction reversals per second, scenes sorted", chatter, 1.0}};
+      {"clearance_instruments", "least true gap to an instrument [mm], scenes sorted", inst, 1e3},
+      {"clearance_tissue", "least true gap to tissue outside contact [mm], scenes sorted", tissue, 1e3},
+      {"path_ratio", "executed path / nominal path, scenes sorted", exec_ratio, 1.0},
+      {"peak_acceleration", "peak reference acceleration [m/s²], scenes sorted", ref_acc, 1.0},
+      {"contact_speed", "peak reference speed in contact [m/s], scenes sorted", contact, 1.0},
+      {"chatter", "reference direction reversals per second, scenes sorted", chatter, 1.0}};
   std::vector<std::pair<fs::path, std::function<void(const fs::path&)>>> files;
-  std::string html = "<!doctype html><meta charset=\"utf-8\"><title>trocar closed-loop suite</title>\n<h1>Closed-loop suite</h1>\n<pre>" +
-                     summary.dump(2) + "</pre>\n";
+  std::vector<datasets::Chart> charts;
   for (const Figure& fig : figures) {
     std::vector<double> v;
     for (double x : fig.values) {
       if (std::isfinite(x)) v.push_back(fig.scale * x);
     }
     std::sort(v.begin(), v.end());
-    datasets::PlotSeries s;
-    s.markers = true;
-    s.rgb = {30, 90, 200};
+    datasets::ChartSeries s{"scenes", {}, "#1e5ac8", true, true, false, 1.0};
     for (std::size_t i = 0; i < v.size(); ++i) s.xy.emplace_back(static_cast<double>(i + 1), v[i]);
     if (s.xy.empty()) continue;
-    if (s.xy.size() == 1) s.xy.push_back({2.0, v[0]});
-    const std::string title = fig.title;
-    files.push_back({out / fig.file, [s, title](const fs::path& p) {
-                       datasets::WritePlotPng(p, {s}, title, "scene (sorted)", "", 900, 500, false);
-                     }});
-    html += "<h2>" + title + "</h2><img src=\"" + std::string(fig.file) + "\">\n";
+    charts.push_back({fig.file, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000});
   }
-  html += "<h2>Scenes</h2><pre>" + md.str() + "</pre>\n";
+  std::string html = "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar closed-loop suite</title>\n" +
+                     datasets::ChartScripts() + "</head><body>\n<h1>Closed-loop suite</h1>\n<pre>" +
+                     datasets::HtmlEscape(summary.dump(2)) + "</pre>\n";
+  for (const auto& c : charts) html += datasets::ChartElement(c);
+  html += "<h2>Scenes</h2><pre>" + datasets::HtmlEscape(md.str()) + "</pre>\n</body></html>\n";
+  files.push_back({out / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts))});
   files.push_back({out / "results.csv", datasets::TextFile(csv.str())});
   files.push_back({out / "results.md", datasets::TextFile(md.str())});
   files.push_back({out / "summary.json", datasets::TextFile(summary.dump(2) + "\n")});

@@ -8,9 +8,9 @@
 #include <sstream>
 
 #include "trocar/datasets/all_or_nothing.hpp"
+#include "trocar/datasets/charts.hpp"
 #include "trocar/datasets/image_io.hpp"
 #include "trocar/runtime/motion_quality.hpp"
-#include "trocar/datasets/plot.hpp"
 
 namespace trocar::runtime {
 namespace {
@@ -26,16 +26,7 @@ std::string Num(double v) {
 
 std::string Xyz(const Vec3& v) { return Num(v.x()) + "," + Num(v.y()) + "," + Num(v.z()); }
 
-std::string Html(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '&') o += "&amp;";
-    else o += c;
-  }
-  return o;
-}
+std::string Html(const std::string& s) { return datasets::HtmlEscape(s); }
 
 // t, tip, FSM state and the sample's status (`status_column` names it) per sample.
 std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples, const char* status_column) {
@@ -45,6 +36,72 @@ std::string TrajectoryCsv(const std::vector<control::TrajectorySample>& samples,
          std::string(ToString(p.status)) + "\n";
   }
   return s;
+}
+
+constexpr const char* kStyle =
+    "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+    "td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}th{font-weight:normal;color:#333}"
+    "figure{display:inline-block;margin:4px}.chart{margin:8px 0}.hint{color:#666;font-size:90%}</style>\n";
+
+// The FSM's phases as bands of a time axis, from the transitions.
+std::vector<datasets::ChartBand> PhaseBands(const ClosedLoopResult& r) {
+  std::vector<datasets::ChartBand> bands;
+  const double t_end = r.frames.empty() ? (r.transitions.empty() ? 0.0 : r.transitions.back().t_s) : r.frames.back().t_s;
+  double t0 = r.frames.empty() ? 0.0 : r.frames.front().t_s;
+  std::string state = "Idle";
+  for (const auto& t : r.transitions) {
+    bands.push_back({t0, t.t_s, state, datasets::PhaseColour(state)});
+    t0 = t.t_s;
+    state = control::ToString(t.to);
+  }
+  bands.push_back({t0, std::max(t0, t_end), state, datasets::PhaseColour(state)});
+  return bands;
+}
+
+// Paper Figs. 7 and 8 and the path, in mm.
+std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
+  constexpr double kMm = 1e3;
+  const std::vector<datasets::ChartBand> bands = PhaseBands(r);
+  std::vector<datasets::Chart> charts;
+  const char* axes[3] = {"x", "y", "z"};
+  for (int a = 0; a < 3; ++a) {
+    datasets::Chart c{std::string("tip_") + axes[a], std::string("tip ") + axes[a] + " in the world frame W", "t [s]",
+                      std::string(axes[a]) + " [mm]", {}, bands, {}, false, 2000};
+    datasets::ChartSeries plan{"planned reference (200 Hz)", {}, "#999999", true, false, false, 1.0};
+    datasets::ChartSeries tool{"commanded tool's tip", {}, "#2a5ad8", true, false, false, 2.0};
+    datasets::ChartSeries other{"surgeon's instrument tip", {}, "#d83a2a", true, false, false, 2.0};
+    for (const auto& p : r.planned) plan.xy.emplace_back(p.t_s, kMm * p.tip_W[a]);
+    for (const auto& f : r.frames) {
+      tool.xy.emplace_back(f.t_s, kMm * f.tip_W[a]);
+      if (!f.other_tips_W.empty()) other.xy.emplace_back(f.t_s, kMm * f.other_tips_W[0][a]);
+    }
+    c.series = {plan, tool, other};
+    c.lines = {{kMm * r.approach_W[a], "approach", "#1a8a1a"}, {kMm * r.push_W[a], "push", "#c07000"},
+               {kMm * r.safe_W[a], "safe", "#6a4ac0"}};
+    charts.push_back(std::move(c));
+  }
+  datasets::Chart gap{"clearance", "surface gap of the commanded tool", "t [s]", "gap [mm]", {}, bands, {}, false, 2000};
+  datasets::ChartSeries inst{"to the surgeon's instrument", {}, "#d83a2a", true, false, false, 2.0};
+  datasets::ChartSeries tissue{"to tissue", {}, "#2a5ad8", true, false, false, 2.0};
+  for (const auto& f : r.frames) {
+    inst.xy.emplace_back(f.t_s, kMm * f.clearance_instruments_m);  // non-finite (none seen) dropped
+    tissue.xy.emplace_back(f.t_s, kMm * f.clearance_tissue_m);
+  }
+  gap.series = {inst, tissue};
+  gap.lines = {{kMm * r.safety_margin_m, "safety margin", "#c07000"}, {0.0, "contact", "#444444"}};
+  charts.push_back(std::move(gap));
+  datasets::Chart path{"path_xz", "tip path seen from the side (x, z in W)", "x [mm]", "z [mm]", {}, {}, {}, true, 2000};
+  datasets::ChartSeries plan{"planned reference", {}, "#999999", true, false, false, 1.0};
+  datasets::ChartSeries exec{"executed tip", {}, "#2a5ad8", true, false, false, 2.0};
+  for (const auto& p : r.planned) plan.xy.emplace_back(kMm * p.tip_W.x(), kMm * p.tip_W.z());
+  for (const auto& e : r.executed) exec.xy.emplace_back(kMm * e.tip_W.x(), kMm * e.tip_W.z());
+  datasets::ChartSeries goals{"approach, push, safe poses", {{kMm * r.approach_W.x(), kMm * r.approach_W.z()},
+                                                             {kMm * r.push_W.x(), kMm * r.push_W.z()},
+                                                             {kMm * r.safe_W.x(), kMm * r.safe_W.z()}},
+                              "#1a8a1a", false, true, false, 2.0};
+  path.series = {plan, exec, goals};
+  charts.push_back(std::move(path));
+  return charts;
 }
 
 }  // namespace
@@ -165,44 +222,10 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
            ",\"" + std::string(t.reason.data()) + "\"\n";
   }
 
-  // Plots: coordinates over time (paper Fig. 7), distances over time (Fig. 8), the path.
+  // Charts: coordinates over time (paper Fig. 7), distances over time (Fig. 8), the path; the FSM
+  // phases shaded on every time axis.
+  const std::vector<datasets::Chart> charts = RunCharts(r);
   std::vector<std::pair<fs::path, Writer>> out;
-  const std::array<unsigned char, 3> blue{40, 90, 220}, red{220, 40, 40}, grey{150, 150, 150}, green{0, 150, 0};
-  const char* axes[3] = {"x", "y", "z"};
-  for (int a = 0; a < 3; ++a) {
-    datasets::PlotSeries tool{{}, blue, 2, false, true}, obst{{}, red, 2, false, true}, plan{{}, grey, 1, false, true};
-    for (const auto& f : r.frames) {
-      tool.xy.emplace_back(f.t_s, f.tip_W[a]);
-      if (!f.other_tips_W.empty()) obst.xy.emplace_back(f.t_s, f.other_tips_W[0][a]);
-    }
-    for (std::size_t i = 0; i < r.planned.size(); i += 10) plan.xy.emplace_back(r.planned[i].t_s, r.planned[i].tip_W[a]);
-    const std::string name = std::string("tip_") + axes[a] + ".png";
-    out.emplace_back(dir / name, [=](const fs::path& p) {
-      datasets::WritePlotPng(p, {plan, obst, tool}, std::string("tool tip (blue), planned (grey), surgeon's tip (red): ") + axes[a],
-                             "t [s]", std::string(axes[a]) + " [m]", 900, 400, false);
-    });
-  }
-  {
-    datasets::PlotSeries ci{{}, red, 2, false, true}, ct{{}, blue, 2, false, true};
-    for (const auto& f : r.frames) {
-      if (std::isfinite(f.clearance_instruments_m)) ci.xy.emplace_back(f.t_s, f.clearance_instruments_m);
-      if (std::isfinite(f.clearance_tissue_m)) ct.xy.emplace_back(f.t_s, f.clearance_tissue_m);
-    }
-    datasets::PlotSeries zero{{{r.frames.empty() ? 0.0 : r.frames.front().t_s, 0.0}, {r.frames.empty() ? 1.0 : r.frames.back().t_s, 0.0}}, grey, 1, false, true};
-    out.emplace_back(dir / "clearance.png", [=](const fs::path& p) {
-      datasets::WritePlotPng(p, {zero, ci, ct}, "surface gap to the surgeon's instrument (red) and to tissue (blue)",
-                             "t [s]", "gap [m]", 900, 400, false);
-    });
-  }
-  {
-    datasets::PlotSeries plan{{}, grey, 1, false, true}, exec{{}, blue, 2, false, true};
-    for (std::size_t i = 0; i < r.planned.size(); i += 4) plan.xy.emplace_back(r.planned[i].tip_W.x(), r.planned[i].tip_W.z());
-    for (const auto& e : r.executed) exec.xy.emplace_back(e.tip_W.x(), e.tip_W.z());
-    datasets::PlotSeries goals{{{r.approach_W.x(), r.approach_W.z()}, {r.push_W.x(), r.push_W.z()}, {r.safe_W.x(), r.safe_W.z()}}, green, 2, true, false};
-    out.emplace_back(dir / "path_xz.png", [=](const fs::path& p) {
-      datasets::WritePlotPng(p, {plan, exec, goals}, "planned (grey) and executed (blue) tip path, goals (green)", "x [m]", "z [m]");
-    });
-  }
   if (r.last_depth_map) {
     const mapping::DepthMap& dm = *r.last_depth_map;
     out.emplace_back(dir / "depth_map.tiff", [&dm](const fs::path& p) { datasets::WriteFloatTiff(p, dm.rows(), dm.cols(), dm.data()); });
@@ -220,8 +243,8 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
       if (!cv::imwrite(p.string() + ".png", img)) throw Error(p.string() + ": cannot write");
       fs::rename(p.string() + ".png", p);
     });
-    imgs += "<figure><img src=\"" + std::string(name) + "\" width=\"320\"><figcaption>t = " + Num(r.kept_frames[i].first) +
-            " s</figcaption></figure>\n";
+    imgs += "<figure><img src=\"" + std::string(name) + "\" width=\"320\"><figcaption>t = " +
+            datasets::FormatQuantity(r.kept_frames[i].first, datasets::Quantity::kDuration) + "</figcaption></figure>\n";
   }
   out.emplace_back(dir / "trajectory_planned.csv", datasets::TextFile(PlannedCsv(r)));
   out.emplace_back(dir / "trajectory_executed.csv", datasets::TextFile(ExecutedCsv(r)));
@@ -229,32 +252,52 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   out.emplace_back(dir / "fsm_transitions.csv", datasets::TextFile(fsm));
   out.emplace_back(dir / "metrics.json", datasets::TextFile(m.dump(2) + "\n"));
 
+  using datasets::FormatQuantity;
+  using Q = datasets::Quantity;
   std::ostringstream h;
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(r.name)
-    << "</title><style>body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:collapse}"
-       "td,th{border:1px solid #ccc;padding:3px 8px}figure{display:inline-block;margin:4px}</style></head><body>\n";
+  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(r.name) << "</title>\n"
+    << kStyle << datasets::ChartScripts() << "</head><body>\n";
   h << "<h1>trocar closed loop: " << Html(r.name) << "</h1>\n<p>Clock: " << Html(clock)
     << ". Final state: <b>" << Html(m["final_state"].get<std::string>()) << "</b>"
     << (r.completed ? " (task completed)" : " (task not completed)") << ".</p>\n<table>\n";
-  h << "<tr><th>minimum clearance to the instruments</th><td>" << Num(r.min_clearance_instruments_m) << " m</td></tr>\n";
-  h << "<tr><th>minimum clearance to tissue (Appro, Depart)</th><td>" << Num(r.min_clearance_tissue_free_m) << " m</td></tr>\n";
-  h << "<tr><th>goal error (largest over the phases)</th><td>" << Num(r.goal_error_m) << " m</td></tr>\n";
+  const nlohmann::json& mo = m["motion"];
+  const auto row = [&h](const std::string& name, const std::string& value) {
+    h << "<tr><th>" << Html(name) << "</th><td>" << Html(value) << "</td></tr>\n";
+  };
+  row("least gap to the instruments", FormatQuantity(r.min_clearance_instruments_m, Q::kLength));
+  row("least gap to tissue (Appro, Depart)", FormatQuantity(r.min_clearance_tissue_free_m, Q::kLength));
+  row("goal error (largest over the phases)", FormatQuantity(r.goal_error_m, Q::kLength));
+  row("path: nominal / reference / executed",
+      FormatQuantity(mo["nominal_path_m"].get<double>(), Q::kLength) + " / " +
+          FormatQuantity(mo["reference"]["path_m"].get<double>(), Q::kLength) + " / " +
+          FormatQuantity(mo["executed"]["path_m"].get<double>(), Q::kLength));
+  row("reference peak speed / acceleration / jerk",
+      FormatQuantity(mo["reference"]["peak_speed_mps"].get<double>(), Q::kSpeed) + " / " +
+          FormatQuantity(mo["reference"]["peak_acceleration_mps2"].get<double>(), Q::kAcceleration) + " / " +
+          FormatQuantity(mo["reference"]["peak_jerk_mps3"].get<double>(), Q::kJerk));
   for (const auto& l : r.loops) {
-    h << "<tr><th>loop " << Html(l.name) << " (" << Num(1.0 / l.period_s) << " Hz)</th><td>" << l.runs << " runs, "
-      << l.misses << (l.best_effort ? " skipped releases (best effort)" : " deadline misses") << ", median " << Num(l.Percentile(0.5)) << " µs, p99 " << Num(l.Percentile(0.99))
-      << " µs</td></tr>\n";
+    row("loop " + l.name + " (" + FormatQuantity(1.0 / l.period_s, Q::kRatio) + " Hz)",
+        std::to_string(l.runs) + " runs, " + std::to_string(l.misses) +
+            (l.best_effort ? " skipped releases (best effort)" : " deadline misses") + ", median " +
+            FormatQuantity(l.Percentile(0.5) * 1e-6, Q::kDuration) + ", p99 " +
+            FormatQuantity(l.Percentile(0.99) * 1e-6, Q::kDuration));
   }
-  h << "</table>\n" << extra_html << "<h2>State machine</h2>\n<table><tr><th>t [s]</th><th>from</th><th>to</th><th>reason</th></tr>\n";
+  h << "</table>\n" << extra_html << "<h2>State machine</h2>\n<table><tr><th>t</th><th>from</th><th>to</th><th>reason</th></tr>\n";
   for (const auto& t : r.transitions) {
-    h << "<tr><td>" << Num(t.t_s) << "</td><td>" << control::ToString(t.from) << "</td><td>" << control::ToString(t.to)
-      << "</td><td>" << Html(t.reason.data()) << "</td></tr>\n";
+    h << "<tr><td>" << FormatQuantity(t.t_s, Q::kDuration) << "</td><td>" << control::ToString(t.from) << "</td><td>"
+      << control::ToString(t.to) << "</td><td>" << Html(t.reason.data()) << "</td></tr>\n";
   }
-  h << "</table>\n<h2>Tool tip and obstacle coordinates over time (cf. paper Fig. 7)</h2>\n"
-       "<img src=\"tip_x.png\"><img src=\"tip_y.png\"><img src=\"tip_z.png\">\n"
-       "<h2>Tool–obstacle distance over time (cf. paper Fig. 8)</h2>\n<img src=\"clearance.png\">\n"
-       "<h2>Path</h2>\n<img src=\"path_xz.png\">\n";
-  if (r.last_depth_map) h << "<h2>Last RCM depth map</h2>\n<img src=\"depth_map.png\" width=\"720\">\n";
+  h << "</table>\n<p class=\"hint\">Charts: hover for values, click a legend entry to hide its series, drag across a "
+       "chart to zoom its time axis (double-click resets). Shaded: the task's phases.</p>\n";
+  h << "<h2 id=\"fig7\">Tool tip and the surgeon's instrument over time (cf. paper Fig. 7)</h2>\n";
+  for (const auto& c : charts) {
+    if (c.id == "clearance") h << "<h2 id=\"fig8\">Distances over time (cf. paper Fig. 8)</h2>\n";
+    if (c.id == "path_xz") h << "<h2 id=\"path\">Path</h2>\n";
+    h << datasets::ChartElement(c);
+  }
+  if (r.last_depth_map) h << "<h2 id=\"depthmap\">Last RCM depth map</h2>\n<img src=\"depth_map.png\" width=\"720\">\n";
   h << "<h2>Frames with overlays (instruments tinted blue)</h2>\n" << imgs << "</body></html>\n";
+  out.emplace_back(dir / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts)));
   out.emplace_back(dir / "report.html", datasets::TextFile(h.str()));
 
   fs::create_directories(dir / "frames");

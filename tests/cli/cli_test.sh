@@ -54,7 +54,7 @@ check modulate_deep_nesting 2 'deep.json: nested deeper than 64 levels' stderr -
 # trocar dtr on the Appro scene (docs/dtr.md)
 dtr_out=$tmp/dtr
 check dtr_ok 0 '"min_clearance":0\.00[2-9]' stdout -- dtr "$data/dtr/appro.json" --out "$dtr_out"
-for f in cps.csv tool.csv spline.csv summary.json trajectories_xz.png trajectories_yz.png; do
+for f in cps.csv tool.csv spline.csv summary.json report.html report_data.js; do
   if [[ -s $dtr_out/$f ]]; then echo "ok   dtr_wrote_$f"; else echo "FAIL dtr_wrote_$f"; fail=1; fi
 done
 echo '{"rcm":[0,0,0],"start":[0,0,0.1],"goal":{"position":[0,0,0.1],"arrival_direction":[0,0,1]}}' >"$tmp/same.json"
@@ -179,7 +179,7 @@ check sim_needs_a_verb 2 'subcommand is required' stderr -- sim
 # trocar demo: one second of the closed loop writes every output (the task is not over: exit 1).
 check demo_short 1 'did not complete: final state Appro' stderr -- demo --max-duration 1 --out "$tmp/demo"
 for f in metrics.json report.html trajectory_planned.csv trajectory_executed.csv frames.csv fsm_transitions.csv \
-         tissue_map.bt depth_map.tiff depth_map.png tip_x.png clearance.png path_xz.png; do
+         tissue_map.bt depth_map.tiff depth_map.png report_data.js; do
   [[ -s $tmp/demo/$f ]] || { echo "FAIL demo did not write $f"; fail=1; }
 done
 grep -q '"states_visited"' "$tmp/demo/metrics.json" && echo "ok   demo_metrics" || { echo "FAIL demo metrics"; fail=1; }
@@ -200,7 +200,7 @@ check demo_task_unknown_instrument 2 "commanded_instrument 'nobody' is not an in
 # an interrupted run resumes from its checkpoint and ends with the same trajectories.
 frame_files="depth.tiff labels.png frame.json tissue_map.bt rcm_depth_map.tiff rcm_depth_map.png"
 run_files="metrics.json report.html trajectory_planned.csv trajectory_executed.csv frames.csv fsm_transitions.csv
-           tissue_map.bt depth_map.tiff tip_x.png clearance.png path_xz.png run.json state/checkpoint.json"
+           tissue_map.bt depth_map.tiff report_data.js run.json state/checkpoint.json"
 if [[ -f $scared/Left_Image.png ]]; then
   check offline_scared 0 '"frames_processed":1,' stdout -- offline "$scared" --calib "$scared/calib_ds1_kf1_test_calib.json" --out "$tmp/off_scared"
   for f in $run_files frames/000000/overlay.png; do [[ -s $tmp/off_scared/$f ]] || { echo "FAIL offline_scared did not write $f"; fail=1; }; done

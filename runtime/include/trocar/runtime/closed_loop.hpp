@@ -107,6 +107,7 @@ struct ClosedLoopResult {
   std::vector<std::pair<double, cv::Mat>> kept_frames;  ///< (t, left image with overlays)
   std::string tissue_map_bt;                           ///< the final map, OctoMap binary
   Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero(), goal_W = Vec3::Zero();
+  double safety_margin_m = NAN;  ///< The DS layer's margin beyond contact (the reports draw it)
   double wall_s = 0.0;
   control::RealtimeMemory realtime_memory;  ///< wall clock: what PrepareRealtimeMemory did
 };
