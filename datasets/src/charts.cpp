@@ -67,6 +67,19 @@ constexpr const char* kRenderer = R"js(
       ctx.restore();
     }
   };
+  const background = {
+    id: 'trocarImage',
+    beforeDatasetsDraw(chart, args, opts) {
+      if (!opts.img || !opts.img.complete || !opts.img.naturalWidth) return;
+      const x = chart.scales.x, y = chart.scales.y, im = opts.image;
+      const left = x.getPixelForValue(im.x0), right = x.getPixelForValue(im.x1);
+      const top = y.getPixelForValue(im.y_top), bottom = y.getPixelForValue(im.y_bottom);
+      chart.ctx.save();
+      chart.ctx.imageSmoothingEnabled = false;
+      chart.ctx.drawImage(opts.img, left, top, right - left, bottom - top);
+      chart.ctx.restore();
+    }
+  };
   function equalise(chart) {  // one data unit as long on both axes: widen the narrower range
     const a = chart.chartArea, xs = chart.scales.x, ys = chart.scales.y;
     const w = a.right - a.left, h = a.bottom - a.top;
@@ -117,14 +130,20 @@ constexpr const char* kRenderer = R"js(
           borderWidth: s.width, borderDash: s.dashed ? [6, 4] : [], fill: false, tension: 0
         };
       });
+      const im = c.image && c.image[0];
+      let img = null;
+      if (im) {
+        img = new Image();
+        img.src = im.src;
+      }
       const chart = new Chart(canvas, {
-        type: 'scatter', data: {datasets: datasets}, plugins: [phases, hlines],
+        type: 'scatter', data: {datasets: datasets}, plugins: [background, phases, hlines],
         options: {
           animation: false, responsive: true, maintainAspectRatio: false, parsing: false,
           interaction: {mode: 'nearest', intersect: false},
           plugins: {
             title: {display: true, text: c.title}, legend: {display: true},
-            trocarPhases: {bands: c.bands}, trocarLines: {lines: c.lines},
+            trocarPhases: {bands: c.bands}, trocarLines: {lines: c.lines}, trocarImage: {img: img, image: im},
             tooltip: {callbacks: {label: function (ctx) {
               return ctx.dataset.label + ': ' + fmt(ctx.parsed.x) + ', ' + fmt(ctx.parsed.y);
             }}}
@@ -138,6 +157,14 @@ constexpr const char* kRenderer = R"js(
           }
         }
       });
+      if (im) {  // the axes span the image; its first row at the top
+        const sx = chart.options.scales.x, sy = chart.options.scales.y;
+        sx.min = Math.min(im.x0, im.x1); sx.max = Math.max(im.x0, im.x1);
+        sy.min = Math.min(im.y_top, im.y_bottom); sy.max = Math.max(im.y_top, im.y_bottom);
+        sy.reverse = im.y_top < im.y_bottom;
+        chart.update('none');
+        img.onload = function () { chart.update('none'); };
+      }
       if (c.equal_scale) {
         chart.$trocarEqual = true;
         equalise(chart);
@@ -194,9 +221,22 @@ std::string ChartScripts(const std::string& data_file) {
 }
 
 std::string ChartElement(const Chart& chart) {
-  const char* height = chart.equal_scale ? "520px" : "300px";
-  return "<div class=\"chart\" style=\"position:relative;height:" + std::string(height) + "\"><canvas id=\"chart-" +
-         HtmlEscape(chart.id) + "\"></canvas></div>\n";
+  const char* height = chart.equal_scale ? "520px" : (chart.image.empty() ? "300px" : "380px");
+  std::string html = "<div class=\"chart\" style=\"position:relative;height:" + std::string(height) + "\"><canvas id=\"chart-" +
+                     HtmlEscape(chart.id) + "\"></canvas></div>\n";
+  for (const ChartColourScale& cs : chart.colour_scale) {  // a bar with its ends and middle labelled
+    std::string gradient;
+    for (const std::string& stop : cs.stops) gradient += (gradient.empty() ? "" : ",") + stop;
+    char mid[32], lo[32], hi[32];
+    std::snprintf(lo, sizeof lo, "%g", cs.min);
+    std::snprintf(mid, sizeof mid, "%g", 0.5 * (cs.min + cs.max));
+    std::snprintf(hi, sizeof hi, "%g", cs.max);
+    html += "<div class=\"colour-scale\" style=\"margin:2px 60px 12px 60px;font-size:12px\"><div style=\"height:14px;"
+            "background:linear-gradient(to right," + gradient + ")\"></div><div style=\"display:flex;"
+            "justify-content:space-between\"><span>" + lo + "</span><span>" + HtmlEscape(cs.label) + ": " + mid +
+            "</span><span>" + hi + "</span></div></div>\n";
+  }
+  return html;
 }
 
 std::string ChartDataScript(const std::vector<Chart>& charts) {
@@ -214,8 +254,12 @@ std::string ChartDataScript(const std::vector<Chart>& charts) {
     for (const ChartLine& l : c.lines) {
       if (std::isfinite(l.y)) lines.push_back({{"y", l.y}, {"label", l.label}, {"colour", l.colour}});
     }
+    json image = json::array();
+    for (const ChartImage& im : c.image) {
+      image.push_back({{"src", im.src}, {"x0", im.x0}, {"x1", im.x1}, {"y_top", im.y_top}, {"y_bottom", im.y_bottom}});
+    }
     all.push_back({{"id", c.id}, {"title", c.title}, {"x_label", c.x_label}, {"y_label", c.y_label}, {"series", series},
-                   {"bands", bands}, {"lines", lines}, {"equal_scale", c.equal_scale}});
+                   {"bands", bands}, {"lines", lines}, {"equal_scale", c.equal_scale}, {"image", image}});
   }
   std::string text = json{{"charts", all}}.dump(-1, ' ', false, json::error_handler_t::replace);
   // "</" could end the script element early were the data ever inlined.

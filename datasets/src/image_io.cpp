@@ -64,4 +64,19 @@ void WriteColourPng(const std::filesystem::path& path, int rows, int cols,
   if (!cv::imwrite(path.string(), colour)) throw Error(path.string() + ": cannot write PNG");
 }
 
+std::vector<std::string> ColourScaleStops(int n) {
+  TROCAR_THROW_UNLESS(n >= 2, "a colour scale needs 2 stops or more, not ", n);
+  cv::Mat grey(1, n, CV_8UC1), colour;
+  for (int k = 0; k < n; ++k) {  // as WriteColourPng: near is grey 255, far grey 0
+    grey.at<std::uint8_t>(0, k) = static_cast<std::uint8_t>(std::lround(255.0 * (1.0 - static_cast<double>(k) / (n - 1))));
+  }
+  cv::applyColorMap(grey, colour, cv::COLORMAP_TURBO);
+  std::vector<std::string> stops;
+  for (int k = 0; k < n; ++k) {
+    const cv::Vec3b bgr = colour.at<cv::Vec3b>(0, k);
+    stops.push_back("rgb(" + std::to_string(bgr[2]) + "," + std::to_string(bgr[1]) + "," + std::to_string(bgr[0]) + ")");
+  }
+  return stops;
+}
+
 }  // namespace trocar::datasets

@@ -116,7 +116,7 @@ Action AddDtrCommand(CLI::App& app) {
     const auto project = [&](int axis) {  // in mm, seen along the other horizontal axis
       const std::string a = axis == 0 ? "x" : "y";
       datasets::Chart c{"trajectories_" + a + "z", "DTR trajectories in the " + a + "-z plane", a + " [mm]", "z [mm]",
-                        {}, {}, {}, true, 2000};
+                        {}, {}, {}, true, 2000, {}, {}};
       for (const Series3& p3 : plot) {
         datasets::ChartSeries p2{p3.label, {}, p3.colour, p3.line, p3.markers, false, p3.width_px};
         for (const Vec3& v : p3.pts) p2.xy.emplace_back(1e3 * v[axis], 1e3 * v.z());

@@ -317,7 +317,7 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     datasets::ChartSeries s{"scenes", {}, "#1e5ac8", true, true, false, 1.0};
     for (std::size_t i = 0; i < v.size(); ++i) s.xy.emplace_back(static_cast<double>(i + 1), v[i]);
     if (s.xy.empty()) continue;
-    charts.push_back({fig.file, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000});
+    charts.push_back({fig.file, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000, {}, {}});
   }
   std::string html = "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar closed-loop suite</title>\n" +
                      datasets::ChartScripts() + "</head><body>\n<h1>Closed-loop suite</h1>\n<pre>" +

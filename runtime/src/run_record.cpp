@@ -2,6 +2,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
@@ -10,6 +11,7 @@
 #include "trocar/datasets/all_or_nothing.hpp"
 #include "trocar/datasets/charts.hpp"
 #include "trocar/datasets/image_io.hpp"
+#include "trocar/common/rcm.hpp"
 #include "trocar/runtime/motion_quality.hpp"
 
 namespace trocar::runtime {
@@ -58,6 +60,26 @@ std::vector<datasets::ChartBand> PhaseBands(const ClosedLoopResult& r) {
   return bands;
 }
 
+// The last RCM depth map (depth_map.png) on θ and φ axes in degrees, its colour scale in mm, the
+// commanded tool's last direction and the goal's marked.
+datasets::Chart DepthMapChart(const ClosedLoopResult& r) {
+  constexpr double kDeg = 180.0 / 3.14159265358979323846;
+  const mapping::DepthMap& dm = *r.last_depth_map;
+  datasets::Chart c{"depth_map", "last RCM depth map (free insertion depth per direction)", "φ [°]", "θ [°]", {}, {}, {},
+                    false, 2000, {}, {}};
+  c.image.push_back({"depth_map.png", 0.0, 360.0, 0.0, kDeg * dm.spec().theta_max_rad});
+  c.colour_scale.push_back({"free depth [mm]", 0.0, 1e3 * dm.spec().r_max_m, datasets::ColourScaleStops(11)});
+  const auto mark = [&](const std::string& label, const Vec3& p_W, const char* colour) {
+    RodConfig q;
+    if (dm.frame().TipToConfig(p_W, &q) != Status::kOk) return;
+    const double phi = std::fmod(kDeg * q.phi_rad + 360.0, 360.0);
+    c.series.push_back({label, {{phi, kDeg * q.theta_rad}}, colour, false, true, false, 3.0});
+  };
+  if (!r.executed.empty()) mark("commanded tool (last)", r.executed.back().tip_W, "#ffffff");
+  mark("goal", r.goal_W, "#00c000");
+  return c;
+}
+
 // Paper Figs. 7 and 8 and the path, in mm.
 std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
   constexpr double kMm = 1e3;
@@ -66,7 +88,7 @@ std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
   const char* axes[3] = {"x", "y", "z"};
   for (int a = 0; a < 3; ++a) {
     datasets::Chart c{std::string("tip_") + axes[a], std::string("tip ") + axes[a] + " in the world frame W", "t [s]",
-                      std::string(axes[a]) + " [mm]", {}, bands, {}, false, 2000};
+                      std::string(axes[a]) + " [mm]", {}, bands, {}, false, 2000, {}, {}};
     datasets::ChartSeries plan{"planned reference (200 Hz)", {}, "#999999", true, false, false, 1.0};
     datasets::ChartSeries tool{"commanded tool's tip", {}, "#2a5ad8", true, false, false, 2.0};
     datasets::ChartSeries other{"surgeon's instrument tip", {}, "#d83a2a", true, false, false, 2.0};
@@ -80,7 +102,7 @@ std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
                {kMm * r.safe_W[a], "safe", "#6a4ac0"}};
     charts.push_back(std::move(c));
   }
-  datasets::Chart gap{"clearance", "surface gap of the commanded tool", "t [s]", "gap [mm]", {}, bands, {}, false, 2000};
+  datasets::Chart gap{"clearance", "surface gap of the commanded tool", "t [s]", "gap [mm]", {}, bands, {}, false, 2000, {}, {}};
   datasets::ChartSeries inst{"to the surgeon's instrument", {}, "#d83a2a", true, false, false, 2.0};
   datasets::ChartSeries tissue{"to tissue", {}, "#2a5ad8", true, false, false, 2.0};
   for (const auto& f : r.frames) {
@@ -90,7 +112,7 @@ std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
   gap.series = {inst, tissue};
   gap.lines = {{kMm * r.safety_margin_m, "safety margin", "#c07000"}, {0.0, "contact", "#444444"}};
   charts.push_back(std::move(gap));
-  datasets::Chart path{"path_xz", "tip path seen from the side (x, z in W)", "x [mm]", "z [mm]", {}, {}, {}, true, 2000};
+  datasets::Chart path{"path_xz", "tip path seen from the side (x, z in W)", "x [mm]", "z [mm]", {}, {}, {}, true, 2000, {}, {}};
   datasets::ChartSeries plan{"planned reference", {}, "#999999", true, false, false, 1.0};
   datasets::ChartSeries exec{"executed tip", {}, "#2a5ad8", true, false, false, 2.0};
   for (const auto& p : r.planned) plan.xy.emplace_back(kMm * p.tip_W.x(), kMm * p.tip_W.z());
@@ -101,6 +123,7 @@ std::vector<datasets::Chart> RunCharts(const ClosedLoopResult& r) {
                               "#1a8a1a", false, true, false, 2.0};
   path.series = {plan, exec, goals};
   charts.push_back(std::move(path));
+  if (r.last_depth_map) charts.push_back(DepthMapChart(r));
   return charts;
 }
 
@@ -293,9 +316,10 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   for (const auto& c : charts) {
     if (c.id == "clearance") h << "<h2 id=\"fig8\">Distances over time (cf. paper Fig. 8)</h2>\n";
     if (c.id == "path_xz") h << "<h2 id=\"path\">Path</h2>\n";
+    if (c.id == "depth_map") h << "<h2 id=\"depthmap\">Last RCM depth map</h2>\n";
     h << datasets::ChartElement(c);
   }
-  if (r.last_depth_map) h << "<h2 id=\"depthmap\">Last RCM depth map</h2>\n<img src=\"depth_map.png\" width=\"720\">\n";
+
   h << "<h2>Frames with overlays (instruments tinted blue)</h2>\n" << imgs << "</body></html>\n";
   out.emplace_back(dir / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts)));
   out.emplace_back(dir / "report.html", datasets::TextFile(h.str()));

@@ -44,7 +44,7 @@ TEST(Charts, FormattedValuesReadBackToThreeSignificantDigits) {
 // The data file: every series decimated to the budget with its last point kept, non-finite points
 // dropped, "</" never appearing (the text could not end a script element).
 TEST(Charts, DataFileDecimatesAndDropsNonFinitePoints) {
-  Chart c{"gap", "title </script>", "t [s]", "gap [mm]", {}, {}, {{NAN, "nan line", "#000"}}, false, 100};
+  Chart c{"gap", "title </script>", "t [s]", "gap [mm]", {}, {}, {{NAN, "nan line", "#000"}}, false, 100, {}, {}};
   ChartSeries s{"s", {}, "#000", true, false, false, 1.0};
   for (int i = 0; i < 1001; ++i) s.xy.emplace_back(i, i == 500 ? INFINITY : i);
   c.series = {s};

@@ -38,6 +38,20 @@ struct ChartLine {
   std::string label, colour;
 };
 
+/// An image drawn in the chart area, spanning [x0, x1] × [y_top, y_bottom] in data units (its
+/// first row at y_top): a depth map with its axes. The axes keep to the image's span.
+struct ChartImage {
+  std::string src;  ///< URL relative to the page.
+  double x0 = 0.0, x1 = 1.0, y_top = 0.0, y_bottom = 1.0;
+};
+
+/// A colour scale shown under the chart: `stops` (CSS colours, evenly spaced) from `min` to `max`.
+struct ChartColourScale {
+  std::string label;
+  double min = 0.0, max = 1.0;
+  std::vector<std::string> stops;
+};
+
 struct Chart {
   std::string id;  ///< Unique in its page; [A-Za-z0-9_-].
   std::string title, x_label, y_label;
@@ -46,6 +60,8 @@ struct Chart {
   std::vector<ChartLine> lines;
   bool equal_scale = false;       ///< Geometry: a unit is as long on both axes.
   std::size_t max_points = 2000;  ///< Per series: every k-th point beyond this (the last kept).
+  std::vector<ChartImage> image;  ///< At most one: drawn behind the series.
+  std::vector<ChartColourScale> colour_scale;  ///< At most one.
 };
 
 /// `<script>` elements for a page's <head>: the data file (`data_file`, relative to the page),

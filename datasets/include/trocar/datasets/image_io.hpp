@@ -29,4 +29,8 @@ FloatImage ReadFloatTiff(const std::filesystem::path& path);
 void WriteColourPng(const std::filesystem::path& path, int rows, int cols, std::span<const float> data,
                     float near_value, float far_value);
 
+/// The colours WriteColourPng gives values from `near_value` to `far_value`, at `n` ≥ 2 evenly
+/// spaced values, as CSS "rgb(r,g,b)" (a report's colour scale for that image).
+std::vector<std::string> ColourScaleStops(int n);
+
 }  // namespace trocar::datasets
