@@ -14,6 +14,7 @@
 
 #include <geometry_msgs/PoseStamped.h>
 #include <rosbag/view.h>
+#include <sensor_msgs/point_cloud2_iterator.h>
 #include <std_msgs/String.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -148,6 +149,27 @@ TEST(RosConvert, CameraInfoPairGivesBackTheCalibration) {
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("baseline"), std::string::npos) << e.what();
   }
+}
+
+// The tissue cloud for RViz: seeded random points read back through ROS's own iterators equal the
+// input to float precision (7 significant digits: 1e-7 relative on 0.2 m coordinates).
+TEST(Convert, PointCloud2RoundTripsThroughRosIterators) {
+  std::mt19937 rng(20261217);
+  std::uniform_real_distribution<double> u(-0.2, 0.2);
+  std::vector<Vec3> pts(1000);
+  for (auto& p : pts) p = Vec3(u(rng), u(rng), u(rng));
+  const sensor_msgs::PointCloud2 c = ToPointCloud2(pts, "world", 3.5);
+  EXPECT_EQ(c.width * c.height, pts.size());
+  EXPECT_EQ(c.header.frame_id, "world");
+  EXPECT_NEAR(c.header.stamp.toSec(), 3.5, 1e-9);
+  sensor_msgs::PointCloud2ConstIterator<float> x(c, "x"), y(c, "y"), z(c, "z");
+  for (const Vec3& p : pts) {
+    EXPECT_NEAR(*x, p.x(), 3e-8);
+    EXPECT_NEAR(*y, p.y(), 3e-8);
+    EXPECT_NEAR(*z, p.z(), 3e-8);
+    ++x, ++y, ++z;
+  }
+  EXPECT_EQ(ToPointCloud2({}, "world", 0.0).width, 0u);
 }
 
 datasets::Scenario SmallScenario() {

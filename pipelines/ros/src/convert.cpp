@@ -1,5 +1,7 @@
 #include "convert.hpp"
 
+#include <sensor_msgs/point_cloud2_iterator.h>
+
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -354,6 +356,24 @@ bool FromTrackMarkers(const visualization_msgs::MarkerArray& arr, const std::str
     tracks->push_back(t);
   }
   return true;
+}
+
+sensor_msgs::PointCloud2 ToPointCloud2(const std::vector<Vec3>& points_W, const std::string& frame_id, double stamp_s) {
+  sensor_msgs::PointCloud2 c;
+  c.header.frame_id = frame_id;
+  c.header.stamp = Stamp(stamp_s);
+  sensor_msgs::PointCloud2Modifier mod(c);
+  mod.setPointCloud2FieldsByString(1, "xyz");
+  mod.resize(points_W.size());
+  sensor_msgs::PointCloud2Iterator<float> x(c, "x"), y(c, "y"), z(c, "z");
+  for (const Vec3& p : points_W) {
+    *x = static_cast<float>(p.x());
+    *y = static_cast<float>(p.y());
+    *z = static_cast<float>(p.z());
+    ++x, ++y, ++z;
+  }
+  c.is_dense = true;
+  return c;
 }
 
 octomap_msgs::Octomap ToOctomapMsg(const std::string& data, double resolution_m, const std::string& frame_id,

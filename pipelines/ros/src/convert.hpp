@@ -6,6 +6,7 @@
 #include <sensor_msgs/CompressedImage.h>
 #include <sensor_msgs/Image.h>
 #include <sensor_msgs/JointState.h>
+#include <sensor_msgs/PointCloud2.h>
 #include <visualization_msgs/MarkerArray.h>
 
 #include <opencv2/core.hpp>
@@ -74,6 +75,11 @@ bool FromTrackMarkers(const visualization_msgs::MarkerArray& m, const std::strin
 /// A tissue map as octomap_msgs/Octomap (the message of octomap_server and RViz's OctoMap plugin):
 /// binary = true, id "OcTree", its resolution, and OctoMap's binary stream as data
 /// (TissueMap::WriteBinaryData: the `.bt` body without its header).
+/// Points as a sensor_msgs/PointCloud2 of float32 x, y, z (unorganised: height 1), e.g. the tissue
+/// map's occupied voxel centres for RViz's stock PointCloud2 display (its OctoMap display is a
+/// plugin Debian does not package).
+sensor_msgs::PointCloud2 ToPointCloud2(const std::vector<Vec3>& points_W, const std::string& frame_id, double stamp_s);
+
 octomap_msgs::Octomap ToOctomapMsg(const std::string& binary_data, double resolution_m, const std::string& frame_id,
                                    double stamp_s);
 /// The map's binary stream and resolution back (TissueMap::ReadBinaryData reads them), from a

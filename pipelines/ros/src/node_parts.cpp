@@ -94,6 +94,7 @@ PerceptionOutput PerceptionModel::Process(const cv::Mat& left, const cv::Mat& ri
     m.world.tissue_map().WriteBinaryData(data);
     out.map_data = data.str();
     out.map_resolution_m = m.world.tissue_map().resolution_m();
+    for (const mapping::VoxelBox& v : m.world.tissue_map().OccupiedVoxels()) out.occupied_centres_W.push_back(v.centre_W);
   }
   if (with_rcm_depth_map) {
     const mapping::DepthMap dm = w->scene->ComputeDepthMap(m.spec);

@@ -51,6 +51,7 @@ struct PerceptionOutput {
   std::vector<mapping::InstrumentTrack> tracks;  ///< The instruments other than the commanded one
   std::string map_data;                          ///< The tissue map (TissueMap::WriteBinaryData) when voxels flipped; else empty
   double map_resolution_m = 0.0;
+  std::vector<Vec3> occupied_centres_W;          ///< The map's occupied finest voxels' centres, with map_data (stock RViz shows them)
   cv::Mat rcm_depth_m;                           ///< The commanded tool's RCM depth map (n_theta × n_phi, CV_32F, m)
   double total_ms = 0.0;
   int instruments_detected = 0;

@@ -7,6 +7,7 @@
 //   /trocar/rcm_depth_map  sensor_msgs/Image 32FC1 (m, the commanded tool's RCM depth map, DESIGN.md)
 //   /trocar/instruments    visualization_msgs/MarkerArray (roslink::TrackMarkers: what the planner reads)
 //   /trocar/tissue_map     octomap_msgs/Octomap, binary, latched, whenever voxels flipped
+//   /trocar/tissue_cloud   sensor_msgs/PointCloud2, its occupied voxels' centres, latched, with it
 // Private parameters: ~left, ~right (image topics; /endoscope/{left,right}/image_raw), ~ns (/PSM2),
 // ~working_width (px, 320), ~T_W_C ([x, y, z, qx, qy, qz, qw] of the left camera in W; default:
 // the built-in scenario's endoscope), ~trocar, ~goal ([x, y, z]; default: the scenario's), ~record
@@ -114,6 +115,7 @@ int main(int argc, char** argv) {
     auto dm_pub = nh.advertise<sensor_msgs::Image>("/trocar/rcm_depth_map", 2);
     auto inst_pub = nh.advertise<visualization_msgs::MarkerArray>("/trocar/instruments", 2);
     auto map_pub = nh.advertise<octomap_msgs::Octomap>("/trocar/tissue_map", 1, true);
+    auto cloud_pub = nh.advertise<sensor_msgs::PointCloud2>("/trocar/tissue_cloud", 1, true);
 
     std::unique_ptr<rl::PerceptionModel> model;
     std::mutex model_mu;  // model creation against the self-check thread
@@ -166,7 +168,10 @@ int main(int argc, char** argv) {
       const rl::PerceptionOutput out =
           model->Process(l, r, (stamp - first).toSec(), tip, dm_pub.getNumSubscribers() > 0);
       ++frames;
-      if (!out.map_data.empty()) map_pub.publish(rl::ToOctomapMsg(out.map_data, out.map_resolution_m, "world", stamp.toSec()));
+      if (!out.map_data.empty()) {
+        map_pub.publish(rl::ToOctomapMsg(out.map_data, out.map_resolution_m, "world", stamp.toSec()));
+        cloud_pub.publish(rl::ToPointCloud2(out.occupied_centres_W, "world", stamp.toSec()));
+      }
       inst_pub.publish(rl::TrackMarkers(out.tracks, "world", stamp.toSec(), "instruments"));
       if (depth_pub.getNumSubscribers() > 0) depth_pub.publish(rl::ToImage(out.depth_m, left->header.frame_id, stamp.toSec()));
       if (!out.rcm_depth_m.empty()) dm_pub.publish(rl::ToImage(out.rcm_depth_m, "rcm", stamp.toSec()));
