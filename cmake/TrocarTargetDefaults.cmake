@@ -27,13 +27,23 @@ if(TROCAR_SANITIZE)
   string(APPEND CMAKE_SHARED_LINKER_FLAGS " -fsanitize=address,undefined")
 endif()
 
-# Fuzzing (tests/fuzz): everything is built with libFuzzer's coverage instrumentation; only the
-# harnesses link libFuzzer itself (-fsanitize=fuzzer), so the unit tests keep their own main.
+# Fuzzing (tests/fuzz): the tree is built for libFuzzer (-fsanitize=fuzzer-no-link), its coverage
+# tracing restricted to the readers; only the harnesses link libFuzzer itself (-fsanitize=fuzzer),
+# so the unit tests keep their own main and run in the same tree.
 if(TROCAR_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "TROCAR_FUZZ needs clang (CXX=clang++): libFuzzer is part of clang")
   endif()
-  string(APPEND CMAKE_CXX_FLAGS " -fsanitize=fuzzer-no-link")
+  # Coverage tracing in the readers only (tests/fuzz/coverage_allow.txt, coverage_ignore.txt): the
+  # lists' hash is part of the flags, so that editing them rebuilds what they decide.
+  set(_lists ${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_allow.txt ${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_ignore.txt)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_lists})
+  file(MD5 ${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_allow.txt _allow_md5)
+  file(MD5 ${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_ignore.txt _ignore_md5)
+  string(SUBSTRING "${_allow_md5}${_ignore_md5}" 0 16 _lists_hash)
+  string(APPEND CMAKE_CXX_FLAGS " -fsanitize=fuzzer-no-link -fsanitize-coverage-allowlist=${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_allow.txt"
+                                " -fsanitize-coverage-ignorelist=${CMAKE_SOURCE_DIR}/tests/fuzz/coverage_ignore.txt"
+                                " -DTROCAR_COVERAGE_LISTS=${_lists_hash}")
 endif()
 
 # Declares the library of one top-level module: target trocar_<name>, alias trocar::<name>,

@@ -365,6 +365,8 @@ sensor_msgs::PointCloud2 ToPointCloud2(const std::vector<Vec3>& points_W, const 
   sensor_msgs::PointCloud2Modifier mod(c);
   mod.setPointCloud2FieldsByString(1, "xyz");
   mod.resize(points_W.size());
+  c.is_dense = true;
+  if (points_W.empty()) return c;  // ROS's iterators take &data.front(): undefined on an empty cloud
   sensor_msgs::PointCloud2Iterator<float> x(c, "x"), y(c, "y"), z(c, "z");
   for (const Vec3& p : points_W) {
     *x = static_cast<float>(p.x());
@@ -372,7 +374,6 @@ sensor_msgs::PointCloud2 ToPointCloud2(const std::vector<Vec3>& points_W, const 
     *z = static_cast<float>(p.z());
     ++x, ++y, ++z;
   }
-  c.is_dense = true;
   return c;
 }
 
