@@ -386,7 +386,11 @@ std::pair<long long, std::size_t> CheckHeader(const std::string& bytes, std::str
   if (!(res >= 1e-4 && res <= 10.0)) {
     throw ConfigError(src + ": res " + ::trocar::internal::ValueText(res) + ": must be in [0.0001, 10] m");
   }
-  const auto remaining = static_cast<long long>(bytes.size()) - static_cast<long long>(hs.tellg());
+  // Where the tree data starts: after the `data` line, or the end when that line ends the file
+  // (tellg is -1 once the stream is exhausted; a fuzzed header without a final newline).
+  const std::streamoff at = hs.tellg();
+  const std::size_t data_at = at < 0 ? bytes.size() : static_cast<std::size_t>(at);
+  const auto remaining = static_cast<long long>(bytes.size() - data_at);
   if (size < 0) throw ConfigError(src + ": " + ext + " header without a valid `size`");
   if (size == 0 && remaining > 0) {
     throw ConfigError(src + ": size 0 in the header but " + std::to_string(remaining) + " bytes of tree data follow");
@@ -395,7 +399,7 @@ std::pair<long long, std::size_t> CheckHeader(const std::string& bytes, std::str
     throw ConfigError(src + ": size " + std::to_string(size) + " nodes, more than the " + std::to_string(kMaxTreeNodes) +
                       " a map may have");
   }
-  return {size, bytes.size() - static_cast<std::size_t>(remaining)};
+  return {size, data_at};
 }
 
 // Walks OctoMap's tree data before OctoMap reads it, which it does without bounds: it recurses as
