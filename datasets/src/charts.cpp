@@ -2,9 +2,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdio>
+#include <string>
+#include <vector>
 
 namespace trocar::datasets {
 
@@ -220,6 +223,11 @@ std::string ChartScripts(const std::string& data_file) {
          kRenderer + "</script>\n";
 }
 
+std::string ChartPageHead(const std::string& title, const std::string& style, const std::string& data_file) {
+  return "<!doctype html><html><head><meta charset=\"utf-8\"><title>" + HtmlEscape(title) + "</title>\n" + style +
+         ChartScripts(data_file) + "</head><body>\n";
+}
+
 std::string ChartElement(const Chart& chart) {
   const char* height = chart.equal_scale ? "520px" : (chart.image.empty() ? "300px" : "380px");
   std::string html = "<div class=\"chart\" style=\"position:relative;height:" + std::string(height) + "\"><canvas id=\"chart-" +
@@ -282,6 +290,11 @@ std::string PhaseColour(const std::string& state) {
 
 std::string FormatQuantity(double v, Quantity q) {
   if (!std::isfinite(v)) return "–";
+  if (q == Quantity::kCount) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.0f", v);
+    return buf;
+  }
   struct Unit {
     const char* name;
     double scale;
@@ -293,15 +306,13 @@ std::string FormatQuantity(double v, Quantity q) {
     case Quantity::kSpeed: ladder = {{"mm/s", 1e-3}, {"m/s", 1.0}}; break;
     case Quantity::kAcceleration: ladder = {{"mm/s²", 1e-3}, {"m/s²", 1.0}}; break;
     case Quantity::kJerk: ladder = {{"mm/s³", 1e-3}, {"m/s³", 1.0}}; break;
-    case Quantity::kRatio: ladder = {{"", 1.0}}; break;
+    case Quantity::kRatio:
     case Quantity::kCount: ladder = {{"", 1.0}}; break;
   }
-  if (q == Quantity::kCount) {
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.0f", v);
-    return buf;
-  }
-  if (v == 0.0) return std::string("0") + (ladder.back().name[0] != '\0' ? std::string(" ") + ladder.back().name : "");
+  const auto with_unit = [](const std::string& number, const std::string& unit) {
+    return unit.empty() ? number : number + " " + unit;
+  };
+  if (v == 0.0) return with_unit("0", ladder.back().name);
   // Rounded to three significant digits first, then the largest unit in which that is at least 1
   // (the smallest for tiny values): 0.9997 m is "1.00 m", not "1000 mm".
   const double p = std::pow(10.0, std::floor(std::log10(std::abs(v))) - 2.0);
@@ -312,9 +323,7 @@ std::string FormatQuantity(double v, Quantity q) {
   const int decimals = std::max(0, 2 - static_cast<int>(std::floor(std::log10(std::abs(x)) + 1e-9)));
   char buf[48];
   std::snprintf(buf, sizeof buf, "%.*f", decimals, x);
-  const std::string s(buf);
-  const std::string unit = ladder[u].name;
-  return unit.empty() ? s : s + " " + unit;
+  return with_unit(buf, ladder[u].name);
 }
 
 }  // namespace trocar::datasets

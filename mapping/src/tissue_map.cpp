@@ -410,8 +410,9 @@ std::pair<long long, std::size_t> CheckHeader(const std::string& bytes, std::str
 // 16 levels. Returns the nodes, root included; throws naming `source` when the data is cut off,
 // deeper than 16 levels, or has more than kMaxTreeNodes nodes.
 long long WalkTreeData(std::string_view data, bool binary, std::string_view source) {
+  if (data.empty()) return 0;
   std::size_t at = 0;
-  long long nodes = data.empty() ? 0 : 1;
+  long long nodes = 1;  // the root
   const auto fail = [&](const std::string& what) { throw ConfigError(std::string(source) + ": tree data " + what); };
   // (depth, inner children still to visit) per level; children are visited in order, depth first.
   struct Level {
@@ -443,7 +444,6 @@ long long WalkTreeData(std::string_view data, bool binary, std::string_view sour
     if (nodes > kMaxTreeNodes) fail("of more than " + std::to_string(kMaxTreeNodes) + " nodes");
     stack.push_back(l);
   };
-  if (data.empty()) return 0;
   visit(0);
   while (!stack.empty()) {
     Level& top = stack.back();

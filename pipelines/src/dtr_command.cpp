@@ -125,8 +125,7 @@ Action AddDtrCommand(CLI::App& app) {
       return c;
     };
     const std::vector<datasets::Chart> charts = {project(0), project(1)};
-    std::string html = "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar dtr</title>\n" +
-                       datasets::ChartScripts() + "</head><body style=\"font-family:sans-serif;max-width:1000px;margin:auto\">\n"
+    std::string html = datasets::ChartPageHead("trocar dtr", "<style>body{font-family:sans-serif;max-width:1000px;margin:auto}</style>\n") +
                        "<h1>Dynamic trajectory reconfiguration</h1>\n";
     for (const auto& c : charts) html += datasets::ChartElement(c);
     html += "</body></html>\n";

@@ -294,7 +294,7 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
   }
   // Distribution plots: each figure's values over the scenes, sorted (an empirical quantile curve).
   struct Figure {
-    const char* file;
+    const char* id;  // the chart's
     const char* title;
     std::vector<double> values;
     double scale;
@@ -317,10 +317,9 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     datasets::ChartSeries s{"scenes", {}, "#1e5ac8", true, true, false, 1.0};
     for (std::size_t i = 0; i < v.size(); ++i) s.xy.emplace_back(static_cast<double>(i + 1), v[i]);
     if (s.xy.empty()) continue;
-    charts.push_back({fig.file, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000, {}, {}});
+    charts.push_back({fig.id, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000, {}, {}});
   }
-  std::string html = "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar closed-loop suite</title>\n" +
-                     datasets::ChartScripts() + "</head><body>\n<h1>Closed-loop suite</h1>\n<pre>" +
+  std::string html = datasets::ChartPageHead("trocar closed-loop suite") + "<h1>Closed-loop suite</h1>\n<pre>" +
                      datasets::HtmlEscape(summary.dump(2)) + "</pre>\n";
   for (const auto& c : charts) html += datasets::ChartElement(c);
   html += "<h2>Scenes</h2><pre>" + datasets::HtmlEscape(md.str()) + "</pre>\n</body></html>\n";

@@ -278,8 +278,7 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   using datasets::FormatQuantity;
   using Q = datasets::Quantity;
   std::ostringstream h;
-  h << "<!doctype html><html><head><meta charset=\"utf-8\"><title>trocar run: " << Html(r.name) << "</title>\n"
-    << kStyle << datasets::ChartScripts() << "</head><body>\n";
+  h << datasets::ChartPageHead("trocar run: " + r.name, kStyle);
   h << "<h1>trocar closed loop: " << Html(r.name) << "</h1>\n<p>Clock: " << Html(clock)
     << ". Final state: <b>" << Html(m["final_state"].get<std::string>()) << "</b>"
     << (r.completed ? " (task completed)" : " (task not completed)") << ".</p>\n<table>\n";
@@ -319,7 +318,6 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
     if (c.id == "depth_map") h << "<h2 id=\"depthmap\">Last RCM depth map</h2>\n";
     h << datasets::ChartElement(c);
   }
-
   h << "<h2>Frames with overlays (instruments tinted blue)</h2>\n" << imgs << "</body></html>\n";
   out.emplace_back(dir / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts)));
   out.emplace_back(dir / "report.html", datasets::TextFile(h.str()));

@@ -90,18 +90,15 @@ class Checker {
     std::uint64_t at = kVersion.size();
     std::uint64_t index_pos = 0;
     std::uint32_t conn_count = 0, chunk_count = 0;
-    std::vector<std::uint64_t> record_starts;
     std::vector<std::pair<std::uint64_t, unsigned char>> records;  // top-level (offset, op)
     std::set<std::uint32_t> chunk_messages;                        // offsets of the last chunk's records
-    std::uint32_t chunk_size = 0;
     bool after_chunk = false;
     std::vector<std::pair<std::uint64_t, std::uint32_t>> index_conns, info_conns;  // (offset, conn) to check
     std::vector<std::pair<std::uint64_t, std::uint64_t>> chunk_refs;               // (offset, chunk_pos)
     std::set<std::uint64_t> chunk_starts;
     while (at < size_) {
       const std::uint64_t start = at;
-      std::string header;
-      const Fields f = ReadRecordHeader(&at, &header);
+      const Fields f = ReadRecordHeader(&at);
       const unsigned char op = OpOf(f, start);
       const std::uint32_t data_len = U32(Read(at, 4, "data length"), 0);
       at += 4;
@@ -129,7 +126,7 @@ class Checker {
         }
         case kChunk: {
           const std::string& compression = Field(f, "compression", 0, start);
-          chunk_size = U32(Field(f, "size", 4, start), 0);
+          const std::uint32_t chunk_size = U32(Field(f, "size", 4, start), 0);
           if (chunk_size > limits_.max_chunk_bytes) {
             Fail(start, "a chunk of " + std::to_string(chunk_size) + " bytes uncompressed, more than the " +
                             std::to_string(limits_.max_chunk_bytes >> 20) + " MiB a chunk may have");
@@ -216,15 +213,15 @@ class Checker {
     return b;
   }
 
-  Fields ReadRecordHeader(std::uint64_t* at, std::string* header) {
+  Fields ReadRecordHeader(std::uint64_t* at) {
     const std::uint64_t start = *at;
     const std::uint32_t len = U32(Read(*at, 4, "record header length"), 0);
     if (len > limits_.max_header_bytes) {
       Fail(start, "a record header of " + std::to_string(len) + " bytes, more than " + std::to_string(limits_.max_header_bytes) + " bytes");
     }
-    *header = Read(*at + 4, len, "record header");
+    const std::string header = Read(*at + 4, len, "record header");
     *at += 4 + len;
-    return ParseFields(*header, start + 4);
+    return ParseFields(header, start + 4);
   }
 
   void CheckConnection(const Fields& f, std::string_view data, std::uint64_t offset) {

@@ -64,8 +64,6 @@ class LayoutWalk {
     Skip(4 + 8);
     Array(1);
   }
-  [[nodiscard]] std::size_t left() const { return left_; }
-
  private:
   const std::uint8_t* p_;
   std::size_t left_;
@@ -131,7 +129,6 @@ class RosbagSequence final : public datasets::StereoSequence {
   [[noreturn]] void Fail(const std::string& what) const { throw ConfigError(path_.string() + ": " + what); }
 
   void Open(const RosbagOptions& o) {
-    const auto fail = [this](const std::string& what) { Fail(what); };
     bag_.open(path_.string(), rosbag::bagmode::Read);
     std::map<std::string, std::string> types;
     {
@@ -141,9 +138,9 @@ class RosbagSequence final : public datasets::StereoSequence {
     const auto pick = [&](const std::string& given, const std::string& side, bool info) -> std::string {
       if (!given.empty()) {
         const auto it = types.find(given);
-        if (it == types.end()) fail("topic " + given + " is not in the bag");
+        if (it == types.end()) Fail("topic " + given + " is not in the bag");
         const bool ok = info ? it->second == kInfo : (it->second == kImage || it->second == kCompressed);
-        if (!ok) fail("topic " + given + " is " + it->second + ", not " + (info ? kInfo : kImage + " or " + kCompressed));
+        if (!ok) Fail("topic " + given + " is " + it->second + ", not " + (info ? kInfo : kImage + " or " + kCompressed));
         return given;
       }
       std::vector<std::string> found;
@@ -173,20 +170,20 @@ class RosbagSequence final : public datasets::StereoSequence {
         if (raw.size() == 1) return raw.front();
         std::string list;
         for (const auto& t : found) list += " " + t;
-        fail("several " + side + " image topics (" + list.substr(1) + "): choose one (--" + side + "-topic)");
+        Fail("several " + side + " image topics (" + list.substr(1) + "): choose one (--" + side + "-topic)");
       }
-      if (found.empty()) fail("no " + side + " image topic (sensor_msgs/Image or CompressedImage with '" + side + "' in its name)");
+      if (found.empty()) Fail("no " + side + " image topic (sensor_msgs/Image or CompressedImage with '" + side + "' in its name)");
       return found.front();
     };
     left_ = pick(o.topics.left_image, "left", false);
     right_ = pick(o.topics.right_image, "right", false);
-    if (left_ == right_) fail("left and right image topics are the same: " + left_);
+    if (left_ == right_) Fail("left and right image topics are the same: " + left_);
     if (!o.calibration.empty()) {
       calib_ = datasets::ReadStereoCalibration(o.calibration);
     } else {
       const std::string li = pick(o.topics.left_info, "left", true), ri = pick(o.topics.right_info, "right", true);
       if (li.empty() || ri.empty()) {
-        fail("no sensor_msgs/CameraInfo beside " + (li.empty() ? left_ : right_) + " (give --calib)");
+        Fail("no sensor_msgs/CameraInfo beside " + (li.empty() ? left_ : right_) + " (give --calib)");
       }
       sensor_msgs::CameraInfo::ConstPtr l, r;
       rosbag::View v(bag_, rosbag::TopicQuery(std::vector<std::string>{li, ri}));
@@ -195,16 +192,16 @@ class RosbagSequence final : public datasets::StereoSequence {
         if (m.getTopic() == ri && !r) r = Decode<sensor_msgs::CameraInfo>(m);
         if (l && r) break;
       }
-      if (!l || !r) fail("CameraInfo topics " + li + " and " + ri + " hold no message");
+      if (!l || !r) Fail("CameraInfo topics " + li + " and " + ri + " hold no message");
       try {
         calib_ = FromCameraInfo(*l, *r);
       } catch (const ConfigError& e) {
-        fail(std::string(e.what()) + " (topics " + li + ", " + ri + ")");
+        Fail(std::string(e.what()) + " (topics " + li + ", " + ri + ")");
       }
     }
     view_ = std::make_unique<rosbag::View>(bag_, rosbag::TopicQuery(std::vector<std::string>{left_, right_}));
     frames_ = static_cast<long>(rosbag::View(bag_, rosbag::TopicQuery(left_)).size());
-    if (frames_ == 0) fail("topic " + left_ + " holds no image");
+    if (frames_ == 0) Fail("topic " + left_ + " holds no image");
     it_ = view_->begin();
   }
 

@@ -68,6 +68,11 @@ struct Chart {
 /// Chart.js and the renderer.
 std::string ChartScripts(const std::string& data_file = "report_data.js");
 
+/// A report page's opening up to and including <body>: charset, `title` (escaped), `style` (a
+/// <style> element or empty) and ChartScripts(data_file).
+std::string ChartPageHead(const std::string& title, const std::string& style = "",
+                          const std::string& data_file = "report_data.js");
+
 /// The element a chart is drawn in (a canvas in a sized box), for the page's body.
 std::string ChartElement(const Chart& chart);
 
