@@ -68,6 +68,8 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
   params_.map.r_tool_m = p.local.ds.tool_radius_m;
   params_.map.Validate();
   segments_.reserve(p.dtr.max_cps);
+  shared_path_.resize(std::max<std::size_t>(p.dtr.max_cps, 2));
+  shared_approach_W_ = approach_W_;
   dtr_obstacles_.resize(p.dtr.max_obstacles);
   shared_obstacles_.resize(p.dtr.max_obstacles);
   ds_obstacles_.resize(p.local.ds.max_obstacles);
@@ -108,6 +110,16 @@ std::shared_ptr<const mapping::DepthMap> TaskController::depth_map() const {
 void TaskController::ControlPoints(std::vector<Vec3>* cps, std::vector<Vec3>* original) const {
   *cps = dtr_.cps();
   *original = dtr_.original_cps();
+}
+
+void TaskController::CurrentPlan(PlanView* view) const {
+  std::lock_guard<PiMutex> lock(mu_);
+  view->state = command_.state;
+  view->path_W.assign(shared_path_.begin(), shared_path_.begin() + static_cast<std::ptrdiff_t>(shared_path_count_));
+  view->approach_W = shared_approach_W_;
+  view->push_W = push_W_;
+  view->safe_W = params_.safe_W;
+  view->reference_tip_W = reference_.tip_W;
 }
 
 double TaskController::phase_goal_error_m(TaskState s) const noexcept {
@@ -262,6 +274,17 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   }
   std::lock_guard<PiMutex> lock(mu_);
   command_ = c;
+  shared_approach_W_ = approach_W_;
+  if (dtr_active_) {
+    shared_path_count_ = std::min(dtr_.cps().size(), shared_path_.size());
+    std::copy_n(dtr_.cps().begin(), shared_path_count_, shared_path_.begin());
+  } else if (c.mode == Mode::kStraight && s != TaskState::kHold) {
+    shared_path_[0] = tip_ref;
+    shared_path_[1] = c.target.position;
+    shared_path_count_ = 2;
+  } else {
+    shared_path_count_ = 0;
+  }
 }
 
 void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept {
@@ -285,6 +308,8 @@ void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept 
   const Vec3 v_k = k + 1 < n ? segments_[k - 1].Velocity(t_k) : Vec3::Zero();
   std::lock_guard<PiMutex> lock(mu_);
   command_.target = {t_k, dtr_.cps()[k], v_k};
+  shared_path_count_ = std::min(n, shared_path_.size());
+  std::copy_n(dtr_.cps().begin(), shared_path_count_, shared_path_.begin());
 }
 
 void TaskController::StepGlobal(double t_s) noexcept {
@@ -386,6 +411,7 @@ void TaskController::StepGlobal(double t_s) noexcept {
     std::lock_guard<PiMutex> lock(mu_);
     completed_flag_ = true;
     command_.mode = Mode::kStill;
+    shared_path_count_ = 0;
     ++command_.phase;
     command_phase_seen_ = command_.phase;
   }

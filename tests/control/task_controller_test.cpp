@@ -3,6 +3,7 @@
 // the 100 Hz, 200 Hz and arm threads allocate nothing after warm-up.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <memory>
 #include <optional>
 
@@ -110,6 +111,63 @@ TEST_P(TaskControllerRun, RunsTheTaskWithoutAllocatingInTheControlThreads) {
 
 INSTANTIATE_TEST_SUITE_P(Shaping, TaskControllerRun, testing::Bool(),
                          [](const testing::TestParamInfo<bool>& i) { return i.param ? "JerkLimited" : "Unshaped"; });
+
+// What a display reads while the loops run (CurrentPlan): in Appro and Depart the DTR's control
+// points from the reference tip (CP_0 follows it) to the phase goal, in Push and Release the straight
+// segment to it, nothing while the tip holds or once the task is done; the goals are the task's.
+TEST(TaskController, TheCurrentPlanRunsFromThePhaseStartToItsGoal) {
+  auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+  TaskController& task = *rig->task;
+  task.StepMaps(0.0);
+  task.Start();
+  const Vec3 push = Vec3(0.0, 0.0, -0.003), safe(0.025, -0.015, 0.06);
+  std::array<int, kNumTaskStates> seen{};
+  TaskState last = TaskState::kIdle;
+  Vec3 phase_start_tip = Vec3::Zero();
+  // CP_0 is the reference of the last 100 Hz step: at most 10 ms of reference motion at the DS's
+  // speed bound (0.25 m/s) behind the newest one.
+  const double cp0_tol = 0.25 * 0.010 + 1e-9;
+  TaskController::PlanView v;
+  for (int k = 0; k <= 200 * 14 && !task.finished(); ++k) {
+    const double t = k * 0.005;
+    if (k % 40 == 0) task.StepMaps(t);
+    if (k % 2 == 0) task.StepGlobal(t);
+    task.StepLocal(t);
+    if (k % 10 == 0) task.StepArm(t);
+    task.CurrentPlan(&v);
+    if (v.state != last) phase_start_tip = v.reference_tip_W;  // the reference the phase began from
+    last = v.state;
+    ++seen[static_cast<std::size_t>(v.state)];
+    EXPECT_NEAR((v.push_W - push).norm(), 0.0, 1e-12);
+    EXPECT_NEAR((v.safe_W - safe).norm(), 0.0, 1e-12);
+    const double tol = 1e-6;  // the reference moves within the step that changed the phase
+    if (task.completed()) {  // at the safe pose, still in Depart: nothing planned
+      EXPECT_TRUE(v.path_W.empty());
+      continue;
+    }
+    switch (v.state) {
+      case TaskState::kAppro:
+      case TaskState::kDepart: {
+        ASSERT_GE(v.path_W.size(), 2u);
+        const Vec3 goal = v.state == TaskState::kAppro ? v.approach_W : v.safe_W;
+        EXPECT_LT((v.path_W.back() - goal).norm(), tol) << ToString(v.state);
+        EXPECT_LT((v.path_W.front() - v.reference_tip_W).norm(), cp0_tol) << ToString(v.state);
+        break;
+      }
+      case TaskState::kPush:
+      case TaskState::kRelease:
+        ASSERT_EQ(v.path_W.size(), 2u);
+        EXPECT_LT((v.path_W.front() - phase_start_tip).norm(), tol);
+        EXPECT_LT((v.path_W.back() - (v.state == TaskState::kPush ? v.push_W : v.approach_W)).norm(), tol);
+        break;
+      default: EXPECT_TRUE(v.path_W.empty()) << ToString(v.state);
+    }
+  }
+  ASSERT_TRUE(task.completed());
+  for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kHold, TaskState::kRelease, TaskState::kDepart}) {
+    EXPECT_GT(seen[static_cast<std::size_t>(s)], 0) << ToString(s);
+  }
+}
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,
 // sampled every 0.1 mm along the rod with exact point-to-box distances (error ≤ 0.05 mm).

@@ -9,6 +9,8 @@
 #  1. Started by launch/trocar.launch, the task ends in Depart, the true clearances (instruments; tissue outside the contact phases)
 #     > 0, goal error < 2 mm; a separate process on /PSM2/interpolate_cp and servo_cp sees the
 #     set-points at >= 18 Hz, each a proper rotation whose z axis is within 2° of RCM → tip.
+#     The same process reads the planner's display (/trocar/plan): the tool in every message, a
+#     planned path in Appro, Push and Depart.
 #  2. The bag the perception node recorded of what it saw reads back through the rosbag sequence
 #     reader into `trocar offline` (its first 40 frames).
 #  3. The arm node is killed mid-task: the planner ends in Z-emergency ("arm fault") within the
@@ -64,7 +66,13 @@ except Exception as e:
 ok = p["interpolate_cp"] > 100 and p["servo_cp"] == 0 and p["rate_hz"] >= 18 and p["max_z_angle_deg"] <= 2 and p["max_det_error"] < 1e-6
 print(("ok   " if ok else "FAIL ") + "ros_setpoints_are_shaft_poses: %d interpolate_cp, %d servo_cp at %.1f Hz; z axis within %.2e deg of RCM -> tip; |det - 1| <= %.1e"
       % (p["interpolate_cp"], p["servo_cp"], p["rate_hz"], p["max_z_angle_deg"], p["max_det_error"]))
-sys.exit(0 if ok else 1)
+# The display: at 5 Hz over a task of about 20 s, every message with the tool; the plan drawn in
+# the motion phases (the DTR's control points in Appro and Depart, the straight segment in Push).
+shown = p["plan_messages"] >= 50 and p["plan_messages_with_tool"] == p["plan_messages"]
+shown = shown and {"Appro", "Push", "Depart"} <= set(p["plan_states_with_path"]) and {"Idle", "Hold"} & set(p["plan_states"])
+print(("ok   " if shown else "FAIL ") + "ros_plan_display: %d /trocar/plan messages (%d with the tool), states %s, a planned path in %s"
+      % (p["plan_messages"], p["plan_messages_with_tool"], p["plan_states"], p["plan_states_with_path"]))
+sys.exit(0 if ok and shown else 1)
 PY
 echo "run 1 (roslaunch): exit $code: $(grep -h '"final_state"' "$work/launch1.log") truth: $(cat "$work/truth1.json" 2>/dev/null)"
 python3 - "$work/run1/metrics.json" "$code" "$work/truth1.json" <<'PY' || fail=1

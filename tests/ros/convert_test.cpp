@@ -456,6 +456,73 @@ TEST(RosConvert, TrackMarkersRoundTrip) {
   }
 }
 
+// The planner's display markers over seeded random plans: the tool's cylinder spans RCM → tip
+// (its centre the midpoint, its z axis along the shaft, its length the distance), every point of
+// the plan, the goals and the trail is the input's, in order; a plan of fewer than two points has
+// no line strip; the state is the text.
+TEST(RosConvert, PlanMarkersShowTheToolItsPlanAndTheGoals) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> x(-0.2, 0.2);
+  std::uniform_int_distribution<int> count(0, 12);
+  const auto random_points = [&](int n) {
+    std::vector<Vec3> ps;
+    for (int i = 0; i < n; ++i) ps.emplace_back(x(rng), x(rng), x(rng));
+    return ps;
+  };
+  const auto same = [](const std::vector<geometry_msgs::Point>& got, const std::vector<Vec3>& want) {
+    if (got.size() != want.size()) return false;
+    for (std::size_t i = 0; i < got.size(); ++i) {
+      if ((Vec3(got[i].x, got[i].y, got[i].z) - want[i]).norm() > 1e-15) return false;
+    }
+    return true;
+  };
+  for (int k = 0; k < 300; ++k) {
+    PlanDisplay d;
+    d.state = k % 2 ? "Appro" : "Push";
+    d.rcm_W = Vec3(x(rng), x(rng), x(rng));
+    d.tip_W = Vec3(x(rng), x(rng), x(rng));
+    d.shaft_radius_m = 0.004;
+    d.reference_tip_W = Vec3(x(rng), x(rng), x(rng));
+    d.path_W = random_points(count(rng));
+    d.trail_W = random_points(count(rng));
+    d.approach_W = Vec3(x(rng), x(rng), x(rng)), d.push_W = Vec3(x(rng), x(rng), x(rng)), d.safe_W = Vec3(x(rng), x(rng), x(rng));
+    const visualization_msgs::MarkerArray m = PlanMarkers(d, "world", 3.0);
+    ASSERT_FALSE(m.markers.empty());
+    EXPECT_EQ(m.markers[0].action, visualization_msgs::Marker::DELETEALL);
+    std::map<int, const visualization_msgs::Marker*> by_id;
+    for (std::size_t i = 1; i < m.markers.size(); ++i) {
+      const visualization_msgs::Marker& mk = m.markers[i];
+      EXPECT_EQ(mk.ns, "plan");
+      EXPECT_EQ(mk.header.frame_id, "world");
+      EXPECT_EQ(mk.action, visualization_msgs::Marker::ADD);
+      EXPECT_TRUE(by_id.emplace(mk.id, &mk).second) << "duplicate id " << mk.id;
+    }
+    const visualization_msgs::Marker& tool = *by_id.at(kPlanTool);
+    EXPECT_EQ(tool.type, visualization_msgs::Marker::CYLINDER);
+    const Pose3 T = FromPose(tool.pose);
+    EXPECT_LT((T.translation() - 0.5 * (d.rcm_W + d.tip_W)).norm(), 1e-12);
+    EXPECT_LT((T.linear().col(2) - (d.tip_W - d.rcm_W).normalized()).norm(), 1e-9);
+    EXPECT_NEAR(tool.scale.z, (d.tip_W - d.rcm_W).norm(), 1e-15);
+    EXPECT_DOUBLE_EQ(tool.scale.x, 0.008);
+    EXPECT_LT((FromPose(by_id.at(kPlanTip)->pose).translation() - d.tip_W).norm(), 1e-15);
+    EXPECT_LT((FromPose(by_id.at(kPlanReference)->pose).translation() - d.reference_tip_W).norm(), 1e-15);
+    EXPECT_EQ(by_id.count(kPlanPath), d.path_W.size() >= 2 ? 1u : 0u);
+    if (d.path_W.size() >= 2) {
+      EXPECT_TRUE(same(by_id.at(kPlanPath)->points, d.path_W));
+    }
+    EXPECT_EQ(by_id.count(kPlanPathPoints), d.path_W.empty() ? 0u : 1u);
+    if (!d.path_W.empty()) {
+      EXPECT_TRUE(same(by_id.at(kPlanPathPoints)->points, d.path_W));
+    }
+    EXPECT_TRUE(same(by_id.at(kPlanGoals)->points, {d.approach_W, d.push_W, d.safe_W}));
+    EXPECT_EQ(by_id.count(kPlanTrail), d.trail_W.size() >= 2 ? 1u : 0u);
+    if (d.trail_W.size() >= 2) {
+      EXPECT_TRUE(same(by_id.at(kPlanTrail)->points, d.trail_W));
+    }
+    EXPECT_EQ(by_id.at(kPlanState)->text, d.state);
+  }
+}
+
 TEST(RosConvert, TrackMarkersWithAPartMissingAreNamed) {
   mapping::InstrumentTrack t;
   t.id = 3;

@@ -315,6 +315,64 @@ visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::Instrume
   return out;
 }
 
+namespace {
+
+geometry_msgs::Point ToPoint(const Vec3& p) {
+  geometry_msgs::Point q;
+  q.x = p.x(), q.y = p.y(), q.z = p.z();
+  return q;
+}
+
+}  // namespace
+
+visualization_msgs::MarkerArray PlanMarkers(const PlanDisplay& plan, const std::string& frame_id, double stamp_s) {
+  visualization_msgs::MarkerArray out;
+  visualization_msgs::Marker base;
+  base.header.frame_id = frame_id;
+  base.header.stamp = Stamp(stamp_s);
+  base.ns = "plan";
+  base.action = visualization_msgs::Marker::DELETEALL;
+  out.markers.push_back(base);
+  base.action = visualization_msgs::Marker::ADD;
+  base.pose = ToPose(Pose3::Identity());
+  const auto add = [&](PlanMarker id, int type, double scale, float r, float g, float b) -> visualization_msgs::Marker& {
+    visualization_msgs::Marker m = base;
+    m.id = id;
+    m.type = type;
+    m.scale.x = m.scale.y = m.scale.z = scale;
+    m.color.r = r, m.color.g = g, m.color.b = b, m.color.a = 1.0f;
+    out.markers.push_back(m);
+    return out.markers.back();
+  };
+  const Vec3 d = plan.tip_W - plan.rcm_W;
+  const double len = d.norm();
+  Pose3 T = Pose3::Identity();
+  T.translation() = 0.5 * (plan.rcm_W + plan.tip_W);
+  if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
+  visualization_msgs::Marker& tool = add(kPlanTool, visualization_msgs::Marker::CYLINDER, 2.0 * plan.shaft_radius_m, 1.0f, 0.55f, 0.1f);
+  tool.pose = ToPose(T);
+  tool.scale.z = len;
+  T = Pose3::Identity();
+  T.translation() = plan.tip_W;
+  add(kPlanTip, visualization_msgs::Marker::SPHERE, 2.0 * plan.shaft_radius_m, 1.0f, 0.55f, 0.1f).pose = ToPose(T);
+  const auto points = [](const std::vector<Vec3>& ps, visualization_msgs::Marker* m) {
+    for (const Vec3& p : ps) m->points.push_back(ToPoint(p));
+  };
+  if (plan.path_W.size() >= 2) points(plan.path_W, &add(kPlanPath, visualization_msgs::Marker::LINE_STRIP, 0.001, 0.2f, 0.9f, 0.3f));
+  if (!plan.path_W.empty()) {
+    points(plan.path_W, &add(kPlanPathPoints, visualization_msgs::Marker::SPHERE_LIST, 0.002, 0.2f, 0.9f, 0.3f));
+  }
+  points({plan.approach_W, plan.push_W, plan.safe_W}, &add(kPlanGoals, visualization_msgs::Marker::SPHERE_LIST, 0.003, 1.0f, 0.9f, 0.1f));
+  if (plan.trail_W.size() >= 2) points(plan.trail_W, &add(kPlanTrail, visualization_msgs::Marker::LINE_STRIP, 0.0006, 0.9f, 0.9f, 0.9f));
+  T.translation() = plan.reference_tip_W;
+  add(kPlanReference, visualization_msgs::Marker::SPHERE, 0.0025, 0.9f, 0.2f, 0.9f).pose = ToPose(T);
+  T.translation() = plan.tip_W + Vec3(0.0, 0.0, 0.012);
+  visualization_msgs::Marker& text = add(kPlanState, visualization_msgs::Marker::TEXT_VIEW_FACING, 0.006, 1.0f, 1.0f, 1.0f);
+  text.pose = ToPose(T);
+  text.text = plan.state;
+  return out;
+}
+
 bool FromTrackMarkers(const visualization_msgs::MarkerArray& arr, const std::string& ns,
                       std::vector<mapping::InstrumentTrack>* tracks, std::string* problem) {
   struct Parts {

@@ -19,6 +19,7 @@
 #include "trocar/common/types.hpp"
 #include "trocar/control/arm.hpp"
 #include "trocar/mapping/instrument_tracks.hpp"
+#include "psm_model.hpp"
 
 /// Conversions between trocar's vocabulary (SI units, T_A_B poses, OpenCV images) and ROS 1
 /// messages. No node, no I/O: used by the bag reader and writer, the arm bridge and the nodes.
@@ -71,6 +72,18 @@ visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::Instrume
 /// track's four markers is missing or malformed (a non-finite point, a negative radius).
 bool FromTrackMarkers(const visualization_msgs::MarkerArray& m, const std::string& ns,
                       std::vector<mapping::InstrumentTrack>* tracks, std::string* problem);
+
+/// The commanded tool and its plan as RViz markers in `frame_id` (the planner node's
+/// `/trocar/plan`), namespace "plan": a DELETEALL first, then kPlanTool (cylinder RCM → measured
+/// tip, the shaft's diameter), kPlanTip (sphere), kPlanPath (line strip through the phase's plan,
+/// when it has two points or more) and kPlanPathPoints (its points), kPlanGoals (sphere list:
+/// approach pose, push point, safe pose), kPlanTrail (line strip of the measured tip, when it has
+/// two points or more), kPlanReference (sphere at the reference tip), kPlanState (the FSM state as
+/// text above the tip).
+enum PlanMarker : int {
+  kPlanTool = 0, kPlanTip, kPlanPath, kPlanPathPoints, kPlanGoals, kPlanTrail, kPlanReference, kPlanState
+};
+visualization_msgs::MarkerArray PlanMarkers(const PlanDisplay& plan, const std::string& frame_id, double stamp_s);
 
 /// A tissue map as octomap_msgs/Octomap (the message of octomap_server and RViz's OctoMap plugin):
 /// binary = true, id "OcTree", its resolution, and OctoMap's binary stream as data

@@ -8,7 +8,9 @@
 //               /trocar/instruments (MarkerArray of tracks: each one a world snapshot);
 //   in_process  the perception–mapping front end in this process, on the built-in scenario's
 //               simulated endoscope (which renders the arm's measured tool).
-// Publishes the task state on /trocar/fsm_state (std_msgs/String, latched) when it changes.
+// Publishes the task state on /trocar/fsm_state (std_msgs/String, latched) when it changes, and
+// at 5 Hz the commanded tool, the phase's plan, the goals and the tip's trail on /trocar/plan
+// (visualization_msgs/MarkerArray, frame world, namespace "plan": roslink::PlanMarkers).
 // Ends with the run's outputs in ~out and exit 0 when the task completed, 1 in any other final
 // state (a stale or dead arm, stale perception: Z-emergency), 2 for bad input. Private
 // With ~action:=true the node serves tasks instead of running one: the actionlib action
@@ -111,6 +113,10 @@ int main(int argc, char** argv) {
       std_msgs::String m;
       m.data = s;
       state_pub.publish(m);
+    };
+    auto plan_pub = nh.advertise<visualization_msgs::MarkerArray>("/trocar/plan", 2);
+    callbacks.on_plan = [&](const rl::PlanDisplay& d) {
+      if (plan_pub.getNumSubscribers() > 0) plan_pub.publish(rl::PlanMarkers(d, "world", ros::Time::now().toSec()));
     };
     // The world's subscriptions on a spinner thread of their own (scene updates never run on a
     // planner thread).

@@ -50,19 +50,40 @@ runtime::LoopSettings PlannerSettings(double max_duration_s) {
   return s;
 }
 
+// The display of the plan and the tool (the measured tip `tip_W`), its trail grown in `view`.
+void Display(const runtime::CommandedTask& task, const control::TaskController& c, const Vec3& tip_W,
+             PlanDisplay* view, const std::function<void(const PlanDisplay&)>& show) {
+  constexpr std::size_t kTrail = 5 * 60 * 5;  // 5 min at 5 Hz
+  control::TaskController::PlanView plan;
+  c.CurrentPlan(&plan);
+  view->state = control::ToString(plan.state);
+  view->rcm_W = task.trocar_W;
+  view->tip_W = tip_W;
+  view->shaft_radius_m = task.shaft_radius_m;
+  view->reference_tip_W = plan.reference_tip_W;
+  view->path_W = std::move(plan.path_W);
+  view->approach_W = plan.approach_W, view->push_W = plan.push_W, view->safe_W = plan.safe_W;
+  if (view->trail_W.size() == kTrail) view->trail_W.erase(view->trail_W.begin());
+  view->trail_W.push_back(tip_W);
+  show(*view);
+}
+
 // The loop's hooks for a caller's callbacks: state changes, 5 Hz feedback (the phase's progress,
-// the least clearances to the perceived world in `mailbox`), and the abort poll.
+// the least clearances to the perceived world in `mailbox`) and display, and the abort poll.
 runtime::LoopHooks HooksFor(const TaskRunCallbacks& cb, const runtime::CommandedTask& task, control::ArmPort* arm,
                             control::WorldMailbox* mailbox) {
   runtime::LoopHooks h;
   if (cb.on_state) h.on_state = [cb](control::TaskState s) { cb.on_state(std::string(control::ToString(s))); };
   h.status = [cb, task, arm, mailbox, least_instruments = double{INFINITY}, least_tissue = double{INFINITY},
-              ticks = 0L](double t, control::TaskController& c) mutable {
+              ticks = 0L, view = PlanDisplay{}](double t, control::TaskController& c) mutable {
     if (cb.abort_requested && cb.abort_requested()) c.Abort();
-    if (!cb.on_feedback || ticks++ % 4 != 0) return;
+    if (ticks++ % 4 != 0 || (!cb.on_feedback && !cb.on_plan)) return;
     runtime::FrameRecord rec;
     control::CartesianState m;
-    if (arm->measured_cp(t, &m)) rec.tip_W = m.T_W_tip.translation();
+    const bool measured = arm->measured_cp(t, &m);
+    if (measured) rec.tip_W = m.T_W_tip.translation();
+    if (cb.on_plan && measured) Display(task, c, rec.tip_W, &view, cb.on_plan);
+    if (!cb.on_feedback) return;
     const std::shared_ptr<const control::WorldSnapshot> w = mailbox ? mailbox->Latest() : nullptr;
     if (w) runtime::MeasureClearances(task, nullptr, w.get(), &rec);
     least_instruments = std::min(least_instruments, rec.clearance_instruments_m);

@@ -18,6 +18,19 @@ std::unique_ptr<control::SimulatedRcmArm> MakePsm(const std::string& arm_file, c
                                                   Vec3 trocar_W, Vec3 goal_W, Vec3 tip0_W, double latency_s,
                                                   const std::string& who);
 
+/// What the planner is doing, for a display (the planner node's /trocar/plan markers), in W.
+struct PlanDisplay {
+  std::string state;
+  Vec3 rcm_W = Vec3::Zero(), tip_W = Vec3::Zero();  ///< the commanded tool: its RCM and measured tip
+  double shaft_radius_m = 0.0;
+  Vec3 reference_tip_W = Vec3::Zero();              ///< the newest 200 Hz reference
+  /// The phase's plan (control::TaskController::CurrentPlan): the DTR's control points in Appro
+  /// and Depart, the straight segment in Push and Release; empty while the tip holds still.
+  std::vector<Vec3> path_W;
+  Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero();
+  std::vector<Vec3> trail_W;  ///< the measured tip so far, 5 Hz, the newest last (at most 5 min)
+};
+
 /// What a task's caller sees of it while it runs (the planner node's /trocar/task action).
 struct TaskRunCallbacks {
   std::function<void(const std::string& state)> on_state;  ///< when the FSM's state changes
@@ -28,6 +41,8 @@ struct TaskRunCallbacks {
       on_feedback;
   /// Polled every 50 ms: true aborts the task (the arm then holds its measured pose).
   std::function<bool()> abort_requested;
+  /// Every 200 ms: the plan and the tool, for display.
+  std::function<void(const PlanDisplay&)> on_plan;
 };
 
 /// What a planner run ended in (C++17-safe: the nodes read it).

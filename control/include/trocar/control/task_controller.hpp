@@ -129,8 +129,21 @@ class TaskController {
   [[nodiscard]] const std::vector<TrajectorySample>& executed() const noexcept { return executed_; }
   /// The newest depth map (null before the first world snapshot).
   [[nodiscard]] std::shared_ptr<const mapping::DepthMap> depth_map() const;
-  /// The DTR's current and original CPs, copied (for reports; allocates).
+  /// The DTR's current and original CPs, copied (for reports; allocates). Read it when the loops
+  /// are stopped (the DTR is StepGlobal's own).
   void ControlPoints(std::vector<Vec3>* cps, std::vector<Vec3>* original) const;
+  /// What the tip is planned to do now, for display while the loops run (thread-safe; fills the
+  /// caller's vectors, so it allocates there, never in the loops).
+  struct PlanView {
+    TaskState state = TaskState::kIdle;
+    /// The global plan of the phase: the DTR's control points in Appro and Depart (reconfigured
+    /// as they run, from the tip at the phase's start to its goal), the straight segment's two
+    /// ends in Push and Release; empty while the tip holds still or retracts.
+    std::vector<Vec3> path_W;
+    Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero();  ///< the phase goals
+    Vec3 reference_tip_W = Vec3::Zero();  ///< the newest 200 Hz reference
+  };
+  void CurrentPlan(PlanView* view) const;
   /// The phase goals: approach pose (backed off along the normal if the configured one is not
   /// admissible; final once Appro has started), push point, safe pose.
   [[nodiscard]] Vec3 approach_W() const noexcept { return approach_W_; }
@@ -221,6 +234,9 @@ class TaskController {
   std::size_t shared_ds_count_ = 0;
   std::uint64_t maps_version_ = 0;
   double world_stamp_s_ = -1.0;
+  std::vector<Vec3> shared_path_;  // the plan for display (CurrentPlan), capacity dtr.max_cps
+  std::size_t shared_path_count_ = 0;
+  Vec3 shared_approach_W_ = Vec3::Zero();
 
   std::vector<TrajectorySample> planned_, executed_;
 };
