@@ -306,11 +306,12 @@ std::string FormatQuantity(double v, Quantity q) {
     case Quantity::kSpeed: ladder = {{"mm/s", 1e-3}, {"m/s", 1.0}}; break;
     case Quantity::kAcceleration: ladder = {{"mm/s²", 1e-3}, {"m/s²", 1.0}}; break;
     case Quantity::kJerk: ladder = {{"mm/s³", 1e-3}, {"m/s³", 1.0}}; break;
+    case Quantity::kRate: ladder = {{"/s", 1.0}}; break;
     case Quantity::kRatio:
     case Quantity::kCount: ladder = {{"", 1.0}}; break;
   }
   const auto with_unit = [](const std::string& number, const std::string& unit) {
-    return unit.empty() ? number : number + " " + unit;
+    return unit.empty() ? number : unit[0] == '/' ? number + unit : number + " " + unit;
   };
   if (v == 0.0) return with_unit("0", ladder.back().name);
   // Rounded to three significant digits first, then the largest unit in which that is at least 1

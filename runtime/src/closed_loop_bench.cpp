@@ -35,7 +35,8 @@ double Num(const datasets::KeyNode& n, std::string_view key) {
 // A scene that runs past this on the wall clock is killed (a hang is that scene's failure).
 constexpr double kSceneWallLimitS = 900.0;
 
-std::string Text(double v, int precision = 4) {
+// A number as text, all 17 significant digits unless told (the CSV keeps full precision); "" if not finite.
+std::string Text(double v, int precision = 17) {
   if (!std::isfinite(v)) return "";
   char b[32];
   std::snprintf(b, sizeof b, "%.*g", precision, v);
@@ -263,7 +264,10 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
         << "," << phase(r, "Appro") << "," << phase(r, "Push") << "," << phase(r, "Hold") << "," << phase(r, "Release")
         << "," << phase(r, "Depart") << "," << Text(r.wall_s) << ",\"" << reason << "\"\n";
   }
-  const auto mm = [](double v) { return std::isfinite(v) ? Text(1e3 * v, 3) : std::string("–"); };
+  // The tables for people: three significant digits in each quantity's unit (FormatQuantity); the
+  // CSV and summary.json keep full precision.
+  using datasets::FormatQuantity;
+  using Q = datasets::Quantity;
   std::ostringstream md;
   md << "# Closed-loop suite\n\n"
      << n << " scenes: " << depart << " Depart (" << Text(n > 0 ? 100.0 * depart / n : 0.0, 3) << " %), " << safety
@@ -271,26 +275,32 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
      << collisions << " with a true collision (" << instrument_collisions << " instrument, " << tissue_collisions
      << " tissue outside the contact phases).\n\n"
      << "| figure | min | p10 | median | p90 | max |\n|---|---|---|---|---|---|\n";
-  for (const char* key : {"min_clearance_instruments_m", "min_clearance_tissue_m", "executed_path_ratio",
-                          "reference_path_ratio", "reference_peak_speed_mps", "reference_peak_acceleration_mps2",
-                          "executed_peak_acceleration_mps2", "reference_peak_jerk_mps3", "executed_peak_jerk_mps3",
-                          "contact_peak_speed_mps", "chatter_per_s"}) {
+  const std::pair<const char*, Q> figure_rows[] = {
+      {"min_clearance_instruments_m", Q::kLength},       {"min_clearance_tissue_m", Q::kLength},
+      {"executed_path_ratio", Q::kRatio},                {"reference_path_ratio", Q::kRatio},
+      {"reference_peak_speed_mps", Q::kSpeed},           {"reference_peak_acceleration_mps2", Q::kAcceleration},
+      {"executed_peak_acceleration_mps2", Q::kAcceleration}, {"reference_peak_jerk_mps3", Q::kJerk},
+      {"executed_peak_jerk_mps3", Q::kJerk},             {"contact_peak_speed_mps", Q::kSpeed},
+      {"chatter_per_s", Q::kRate}};
+  for (const auto& [key, quantity] : figure_rows) {
     md << "| " << key;
     for (const char* q : {"min", "p10", "median", "p90", "max"}) {
       const json& v = summary[key][q];
-      md << " | " << (v.is_number() ? Text(v.get<double>()) : std::string("–"));
+      md << " | " << FormatQuantity(v.is_number() ? v.get<double>() : NAN, quantity);
     }
     md << " |\n";
   }
-  md << "\n| scene | final state | instr. gap [mm] | tissue gap [mm] | goal err [mm] | path × nominal (ref / exec) | "
-        "peak acc ref / exec [m/s²] | contact speed [m/s] | chatter [1/s] | reason |\n"
+  md << "\n| scene | final state | instr. gap | tissue gap | goal err | path × nominal (ref / exec) | "
+        "peak acc ref / exec | contact speed | chatter | reason |\n"
         "|---|---|---|---|---|---|---|---|---|---|\n";
   for (const SceneRow& r : rows) {
-    md << "| " << r.scene << " | " << r.final_state << " | " << mm(r.min_clearance_instruments_m) << " | "
-       << mm(r.min_clearance_tissue_m) << " | " << mm(r.goal_error_m) << " | " << Text(r.reference_path_ratio, 3) << " / "
-       << Text(r.executed_path_ratio, 3) << " | " << Text(r.reference_peak_acceleration_mps2, 3) << " / "
-       << Text(r.executed_peak_acceleration_mps2, 3) << " | " << Text(r.contact_peak_speed_mps, 3) << " | "
-       << Text(r.chatter_per_s, 3) << " | " << r.reason << " |\n";
+    md << "| " << r.scene << " | " << r.final_state << " | " << FormatQuantity(r.min_clearance_instruments_m, Q::kLength)
+       << " | " << FormatQuantity(r.min_clearance_tissue_m, Q::kLength) << " | " << FormatQuantity(r.goal_error_m, Q::kLength)
+       << " | " << FormatQuantity(r.reference_path_ratio, Q::kRatio) << " / " << FormatQuantity(r.executed_path_ratio, Q::kRatio)
+       << " | " << FormatQuantity(r.reference_peak_acceleration_mps2, Q::kAcceleration) << " / "
+       << FormatQuantity(r.executed_peak_acceleration_mps2, Q::kAcceleration) << " | "
+       << FormatQuantity(r.contact_peak_speed_mps, Q::kSpeed) << " | " << FormatQuantity(r.chatter_per_s, Q::kRate)
+       << " | " << r.reason << " |\n";
   }
   // Distribution plots: each figure's values over the scenes, sorted (an empirical quantile curve).
   struct Figure {

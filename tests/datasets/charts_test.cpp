@@ -22,6 +22,7 @@ TEST(Charts, QuantitiesAreFormattedForPeople) {
   EXPECT_EQ(FormatQuantity(57.0, Quantity::kAcceleration), "57.0 m/s²");
   EXPECT_EQ(FormatQuantity(1.93, Quantity::kRatio), "1.93");
   EXPECT_EQ(FormatQuantity(12.0, Quantity::kCount), "12");
+  EXPECT_EQ(FormatQuantity(0.34, Quantity::kRate), "0.340/s");
   EXPECT_EQ(FormatQuantity(NAN, Quantity::kLength), "–");
   EXPECT_EQ(FormatQuantity(INFINITY, Quantity::kDuration), "–");
   EXPECT_EQ(FormatQuantity(0.0, Quantity::kLength), "0 m");

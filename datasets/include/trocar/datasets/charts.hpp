@@ -82,12 +82,12 @@ std::string ChartDataScript(const std::vector<Chart>& charts);
 /// The colour of a task state's band (the same in every report).
 std::string PhaseColour(const std::string& state);
 
-enum class Quantity { kLength, kDuration, kSpeed, kAcceleration, kJerk, kRatio, kCount };
+enum class Quantity { kLength, kDuration, kSpeed, kAcceleration, kJerk, kRatio, kRate, kCount };
 
 /// A value for a table: three significant digits in the unit that suits it (lengths in µm, mm or
 /// m; durations in µs, ms or s; speeds in mm/s or m/s, ...): 0.00572155831 m → "5.72 mm",
-/// 26550.752e-6 s → "26.6 ms". Non-finite → "–". The machine-readable precision stays in
-/// metrics.json and the CSVs.
+/// 26550.752e-6 s → "26.6 ms"; a rate (events per second) as "0.340/s", a ratio and a count bare.
+/// Non-finite → "–". The machine-readable precision stays in metrics.json and the CSVs.
 std::string FormatQuantity(double value_si, Quantity q);
 
 /// `text` with <, >, & and " escaped for HTML.
