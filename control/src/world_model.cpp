@@ -5,6 +5,7 @@
 #include <cmath>
 #include <sstream>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "trocar/common/labels.hpp"
@@ -21,6 +22,58 @@ double CapsuleGap(const Capsule& c, const Vec3& p) {
 }
 
 }  // namespace
+
+RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& depth_m, const CameraIntrinsics& camera, const Pose3& T_W_C,
+                     double step_m, double tolerance_m, double lateral_m) {
+  RodVisibility v;
+  const Pose3 T_C_W = T_W_C.inverse();
+  const Vec3 a = T_C_W * rod_W.axis.a, b = T_C_W * rod_W.axis.b;
+  const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step_m)));
+  std::vector<cv::Point3d> pts;
+  pts.reserve(static_cast<std::size_t>(n) + 1);
+  for (int k = 0; k <= n; ++k) {
+    const Vec3 q = a + (b - a) * (static_cast<double>(k) / n);
+    if (q.z() > 0.01) pts.emplace_back(q.x(), q.y(), q.z());  // in front of the camera
+  }
+  if (pts.empty()) return v;
+  cv::Matx33d K;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) K(r, c) = camera.K(r, c);
+  }
+  std::vector<cv::Point2d> px;
+  cv::projectPoints(pts, cv::Vec3d::all(0.0), cv::Vec3d::all(0.0), K, camera.distortion, px);
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const int u0 = static_cast<int>(std::lround(px[i].x)), r0 = static_cast<int>(std::lround(px[i].y));
+    if (u0 < 0 || r0 < 0 || u0 >= depth_m.cols || r0 >= depth_m.rows) continue;
+    // The window the rod could cover: its radius plus the lateral tolerance, seen at its depth.
+    const int h = static_cast<int>(std::ceil(camera.K(0, 0) * (rod_W.radius_m + lateral_m) / pts[i].z));
+    const double z_rod = pts[i].z;
+    int known = 0, consistent = 0, hidden = 0;
+    for (int r = std::max(0, r0 - h); r <= std::min(depth_m.rows - 1, r0 + h); ++r) {
+      const float* row = depth_m.ptr<float>(r);
+      for (int u = std::max(0, u0 - h); u <= std::min(depth_m.cols - 1, u0 + h); ++u) {
+        const float z = row[u];
+        if (!std::isfinite(z)) continue;
+        ++known;
+        if (z < z_rod - rod_W.radius_m - tolerance_m) {
+          ++hidden;
+        } else if (z <= z_rod + rod_W.radius_m + tolerance_m) {
+          ++consistent;
+        }
+      }
+    }
+    if (known == 0) continue;
+    ++v.in_view;
+    if (consistent > 0) {
+      ++v.consistent;
+    } else if (hidden > 0) {
+      ++v.hidden;
+    } else {
+      ++v.seen_through;
+    }
+  }
+  return v;
+}
 
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
                         const WorldModelParams& p, std::span<const mapping::InstrumentTrack> tracks) noexcept {
@@ -59,9 +112,12 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
   if (!(p.commanded_distance_m > 0.0) || !(p.commanded_angle_rad > 0.0) || !(p.unseen_shaft_m >= 0.0) ||
       !(p.instrument_clearance_m >= 0.0) || !(p.commanded_overlap_tolerance_m >= 0.0) || p.instrument_dilation_px < 0 ||
       !(p.max_depth_spread > 0.0) || !(p.commanded_trocar_distance_m > 0.0) ||
-      !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2)) {
+      !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2) ||
+      !(p.seen_through_tolerance_m >= 0.0) || p.seen_through_min_samples < 1 ||
+      !(p.seen_through_fraction > 0.0 && p.seen_through_fraction <= 1.0)) {
     throw ConfigError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m, "
-                     "instrument_clearance_m and commanded_overlap_tolerance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2)");
+                     "instrument_clearance_m and commanded_overlap_tolerance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2), "
+                     "seen_through_tolerance_m >= 0, seen_through_min_samples >= 1, seen_through_fraction in (0, 1]");
   }
 }
 
@@ -89,7 +145,7 @@ WorldModelState WorldModel::ExportState() const {
   s.depth = depth_.state();
   s.rcm_tracks = rcm_tracker_.tracks();
   s.rcm_next_id = rcm_tracker_.next_id();
-  s.tracks = tracks_.tracks();
+  s.tracks = tracks_.measured();  // a lost track is predicted again from its last measurement
   s.version = version_;
   return s;
 }
@@ -140,7 +196,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
   for (const perception::InstrumentDetection& d : seg_.instruments) {
     ++rep.instruments_detected;
     const ShaftSighting seen{T_W_C_ * d.tip_C, T_W_C_ * d.base_C, T_W_C_.linear() * d.axis_dir_C, d.radius_m};
-    if (IsCommandedOrKnown(seen, commanded_rod_W, known_W, params_, tracks_.tracks())) {
+    if (IsCommandedOrKnown(seen, commanded_rod_W, known_W, params_, tracks_.measured())) {
       ++rep.commanded_detected;
       continue;
     }
@@ -159,10 +215,31 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     for (const auto& t : rcm_tracker_.tracks()) {
       if (t.id == tr.id && t.rcm.valid) tr.rcm_W = T_W_C_ * t.rcm.point;
     }
-    for (const mapping::InstrumentTrack& prev : tracks_.tracks()) {
+    for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
       if (prev.id == tr.id && stamp_s > prev.stamp_s) tr.tip_velocity_W = (tr.tip_W - prev.tip_W) / (stamp_s - prev.stamp_s);
     }
     tracks_.Update(tr);
+  }
+  // The instruments not seen: predicted and grown, until the camera sees through both where each
+  // was last measured and where it is predicted.
+  tracks_.Coast(stamp_s);
+  const auto seen_through = [&](const mapping::InstrumentTrack& t) {
+    const RodVisibility v = SeeRod({{t.rcm_W, t.tip_W}, t.radius_m}, depth_frame_.depth_m, depth_frame_.camera, T_W_C_,
+                                   0.004, params_.seen_through_tolerance_m, params_.seen_through_lateral_m);
+    return v.seen_through >= params_.seen_through_min_samples &&
+           v.seen_through >= params_.seen_through_fraction * (v.seen_through + v.consistent);
+  };
+  for (std::size_t i = tracks_.tracks().size(); i-- > 0;) {
+    const mapping::InstrumentTrack& t = tracks_.tracks()[i];
+    if (t.lost_s <= 0.0) continue;
+    ++rep.lost_tracks;
+    mapping::InstrumentTrack predicted_core = t;
+    predicted_core.radius_m = tracks_.measured()[i].radius_m;
+    if (seen_through(predicted_core) && seen_through(tracks_.measured()[i])) {
+      rep.dropped_tracks.push_back(t.id);
+      tracks_.Drop(t.id);
+      --rep.lost_tracks;
+    }
   }
   tracks_.Expire(stamp_s, &rep.expired_tracks);
   std::vector<Capsule> capsules;

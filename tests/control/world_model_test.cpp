@@ -104,6 +104,115 @@ TEST(WorldModel, RecognisesTheCommandedToolByItsTrocar) {
   EXPECT_EQ(dropped, detected);
 }
 
+// The surgeon's instrument of the bladder scenario, tracked at 20 Hz, then hidden from the
+// tracker (handed in as a known instrument, so its detections are not tracks: as when perception
+// loses it behind the commanded tool) while the camera still sees it: its track is kept, lost,
+// its capsule grown at lost_speed_mps, never dropped (the depth there is consistent with it).
+// Then the instrument is taken out of the scene (rendered without it): the camera sees the
+// tissue through where it was, and the track is dropped within a few frames.
+TEST(WorldModel, ALostInstrumentIsKeptUntilTheCameraSeesThroughIt) {
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  std::size_t surgeon = 0, commanded = 0;
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
+    (sc.instruments[i].name == sc.task.commanded_instrument ? commanded : surgeon) = i;
+  }
+  datasets::Scenario without = sc;
+  without.instruments.erase(without.instruments.begin() + static_cast<std::ptrdiff_t>(surgeon));
+  datasets::SyntheticRenderer renderer(sc), empty(without);
+  // The true rod (trocar → tip, W) of scenario instrument `i` in frame `f`.
+  const auto rod = [&](const datasets::StereoFrame& f, std::size_t i) {
+    for (const datasets::InstrumentPose& ip : f.instruments) {
+      if (ip.label == kLabelFirstInstrument + static_cast<int>(i)) {
+        return Capsule{{renderer.T_W_C() * ip.rcm_C, renderer.T_W_C() * ip.tip_C}, ip.radius_m};
+      }
+    }
+    ADD_FAILURE() << "instrument " << i << " not in frame " << f.index;
+    return FarRod();
+  };
+  const WorldModelParams wp = Params(sc);
+  WorldModel m(renderer.calibration(), renderer.T_W_C(), wp);
+  WorldMailbox mb;
+  const double t0 = 5.0, dt = 0.05;  // the surgeon's instrument in view, 1.3–1.7 cm from the commanded tip
+  int k = 0;
+  for (; k < 12; ++k) {
+    const datasets::StereoFrame f = renderer.Render(k, t0 + k * dt);
+    m.Process(f.left, f.right, f.stamp_s, rod(f, commanded), &mb);
+  }
+  ASSERT_EQ(mb.Latest()->instruments.size(), 1u) << "the surgeon's instrument is tracked";
+  const int id = mb.Latest()->instruments[0].id;
+  const double measured_radius = mb.Latest()->instruments[0].radius_m;
+  const double last_seen = mb.Latest()->instruments[0].stamp_s;
+  // Hidden from the tracker for 1 s.
+  for (int j = 0; j < 20; ++j, ++k) {
+    const double t = t0 + k * dt;
+    const datasets::StereoFrame f = renderer.Render(k, t);
+    const std::vector<Capsule> known{rod(f, surgeon)};
+    const WorldModelReport r = m.Process(f.left, f.right, t, rod(f, commanded), &mb, known);
+    ASSERT_EQ(mb.Latest()->instruments.size(), 1u) << "kept at " << t;
+    const mapping::InstrumentTrack& tr = mb.Latest()->instruments[0];
+    EXPECT_EQ(tr.id, id);
+    EXPECT_TRUE(r.dropped_tracks.empty()) << t;
+    const double unseen = t - last_seen;
+    if (unseen > wp.tracks.timeout_s) {
+      EXPECT_EQ(r.lost_tracks, 1) << t;
+      EXPECT_NEAR(tr.lost_s, unseen, 1e-9);
+      EXPECT_NEAR(tr.radius_m, measured_radius + std::min(wp.tracks.lost_speed_mps * unseen, wp.tracks.max_growth_m), 1e-9);
+    }
+  }
+  // Gone: the tissue is seen through its rod.
+  int dropped_at = -1;
+  for (int j = 0; j < 6 && dropped_at < 0; ++j, ++k) {
+    const double t = t0 + k * dt;
+    const datasets::StereoFrame f = empty.Render(k, t);
+    const WorldModelReport r = m.Process(f.left, f.right, t, rod(f, commanded < surgeon ? commanded : commanded - 1), &mb);
+    if (!r.dropped_tracks.empty()) {
+      EXPECT_EQ(r.dropped_tracks[0], id);
+      dropped_at = j;
+    }
+  }
+  EXPECT_GE(dropped_at, 0) << "never seen through";
+  EXPECT_TRUE(mb.Latest()->instruments.empty());
+}
+
+// SeeRod against a fronto-parallel plane at a known depth (pinhole and distorted cameras): a rod
+// in front of it is seen through, one in it is consistent, one behind it is hidden; points outside
+// the image or behind the camera are not counted.
+TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
+  CameraIntrinsics cam;
+  cam.K << 300.0, 0.0, 160.0, 0.0, 300.0, 128.0, 0.0, 0.0, 1.0;
+  for (const bool distorted : {false, true}) {
+    cam.distortion = distorted ? std::vector<double>{-0.2, 0.05, 0.001, -0.001, 0.0} : std::vector<double>{};
+    const cv::Mat plane(256, 320, CV_32F, cv::Scalar(0.08f));
+    const Pose3 T_W_C = Pose3::Identity();
+    // A 2 cm rod across the middle of the view, 1 mm radius; samples every 4 mm: 6 points.
+    const auto rod = [](double z) { return Capsule{{Vec3(-0.01, 0.0, z), Vec3(0.01, 0.0, z)}, 0.001}; };
+    RodVisibility v = SeeRod(rod(0.05), plane, cam, T_W_C, 0.004, 0.003, 0.0);
+    EXPECT_EQ(v.in_view, 6);
+    EXPECT_EQ(v.seen_through, 6);
+    v = SeeRod(rod(0.081), plane, cam, T_W_C, 0.004, 0.003, 0.0);
+    EXPECT_EQ(v.consistent, 6);
+    v = SeeRod(rod(0.1), plane, cam, T_W_C, 0.004, 0.003, 0.0);
+    EXPECT_EQ(v.hidden, 6);
+    // Unknown depth is not counted; nor are points behind the camera or out of the image.
+    cv::Mat holes = plane.clone();
+    holes.setTo(NAN);
+    EXPECT_EQ(SeeRod(rod(0.05), holes, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
+    EXPECT_EQ(SeeRod({{Vec3(0, 0, -0.05), Vec3(0, 0, -0.02)}, 0.001}, plane, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
+    EXPECT_EQ(SeeRod({{Vec3(1.0, 0, 0.05), Vec3(1.02, 0, 0.05)}, 0.001}, plane, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
+    // An instrument 4 mm beside the rod (a 2 mm band at the rod's depth, rows above it): within a
+    // 6 mm lateral tolerance it makes every point consistent; 10 mm beside it does not.
+    for (const double offset : {0.004, 0.010}) {
+      cv::Mat beside = plane.clone();
+      const int row = static_cast<int>(std::lround(128.0 - 300.0 * offset / 0.05));
+      beside.rowRange(row - 6, row + 7).setTo(0.05f);
+      const RodVisibility b = SeeRod(rod(0.05), beside, cam, T_W_C, 0.004, 0.003, 0.006);
+      if (!distorted) {
+        EXPECT_EQ(offset < 0.006 ? b.consistent : b.seen_through, 6) << offset;
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace trocar::control
 

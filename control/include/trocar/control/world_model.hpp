@@ -64,6 +64,19 @@ struct WorldModelParams {
   std::optional<Vec3> commanded_trocar_W;
   double commanded_trocar_distance_m = 0.01;
   double commanded_trocar_angle_rad = 0.15;
+  /// A lost track (mapping::InstrumentTracksParams: predicted and grown while unseen) is dropped
+  /// when the depth image sees through both its predicted and its last measured rod (SeeRod): at
+  /// least `seen_through_min_samples` of the rod's points (every 4 mm) see only surfaces more than
+  /// `seen_through_tolerance_m` behind the rod within its radius + `seen_through_lateral_m`
+  /// around it, and they are at least `seen_through_fraction` of the points whose depth is known
+  /// and not in front of the rod (a rod hidden behind the commanded tool or tissue stays). 3 mm:
+  /// above the stereo depth error on a shaft at 3–8 cm; 6 mm: the tracked rod's lateral error
+  /// (its fitted axis and trocar; the tip seen 9 mm from the true one in the bladder scenario,
+  /// mostly along the shaft).
+  double seen_through_tolerance_m = 0.003;
+  double seen_through_lateral_m = 0.006;
+  int seen_through_min_samples = 3;
+  double seen_through_fraction = 0.8;
 };
 
 /// What the world model carries from frame to frame, for a run that stops and resumes: the map
@@ -90,8 +103,23 @@ struct WorldModelReport {
   std::size_t chunks_rebuilt = 0;
   int instruments_detected = 0;
   int commanded_detected = 0;  ///< Detections recognised as the commanded tool (dropped).
-  std::vector<int> expired_tracks;
+  int lost_tracks = 0;         ///< Tracks unseen this frame beyond the timeout: predicted and grown.
+  std::vector<int> dropped_tracks;  ///< Lost tracks the camera saw through this frame.
+  std::vector<int> expired_tracks;  ///< Lost for longer than the tracks' drop_after_s.
 };
+
+/// How a depth image sees a rod (a capsule): each of its axis points every `step_m` in front of
+/// the camera and inside the image, over the pixels within the rod's radius + `lateral_m` of it
+/// (at its depth): consistent if one shows a surface within the radius + `tolerance_m` of the
+/// axis point's depth (something is there), else hidden if one shows a surface in front of it
+/// (nothing known), else seen through (every surface is more than that behind: the rod is not
+/// there). Points whose window has no known depth are not in view.
+struct RodVisibility {
+  int in_view = 0, seen_through = 0, consistent = 0, hidden = 0;
+};
+/// `depth_m`: CV_32F z in C (NaN unknown) on the grid of `camera` (its distortion applied).
+[[nodiscard]] RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& depth_m, const CameraIntrinsics& camera,
+                                   const Pose3& T_W_C, double step_m, double tolerance_m, double lateral_m);
 
 /// A detected shaft in W: its visible ends, axis direction and radius.
 struct ShaftSighting {
@@ -104,7 +132,7 @@ struct ShaftSighting {
 /// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
 /// poses come from their own arms) rather than another instrument to avoid: it overlaps the
 /// commanded rod (WorldModelParams::commanded_overlap_tolerance_m) where no other instrument's
-/// track (`tracks`: its last tip) lies within commanded_distance_m, or lies along it
+/// track (`tracks`: its last measured tip) lies within commanded_distance_m, or lies along it
 /// (commanded_distance_m and commanded_angle_rad), or its axis passes through the commanded
 /// trocar, or it lies along a known instrument.
 [[nodiscard]] bool IsCommandedOrKnown(const ShaftSighting& seen, const Capsule& commanded_rod_W,
@@ -117,7 +145,10 @@ struct ShaftSighting {
 /// capsules → one WorldSnapshot published for the planners. Instruments other than the commanded
 /// one become tracks: their trocar is estimated from their axes over frames (RcmTracker), the
 /// capsule runs from it to the visible tip, the tip velocity is the difference of consecutive
-/// tips. Runs in one thread (the perception loop).
+/// tips. An instrument perception loses (occluded by the commanded tool, merged with it in the
+/// segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
+/// until it is seen again or the camera sees through where it would be (SeeRod). Runs in one
+/// thread (the perception loop).
 class WorldModel {
  public:
   /// `T_W_C`: the left camera's pose (the endoscope is held still).
