@@ -23,10 +23,13 @@ double CapsuleGap(const Capsule& c, const Vec3& p) {
 
 }  // namespace
 
-RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& depth_m, const CameraIntrinsics& camera, const Pose3& T_W_C,
-                     double step_m, double tolerance_m, double lateral_m) {
+RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& points_C, const CameraIntrinsics& camera, const Pose3& T_W_C,
+                     double step_m, double tolerance_m, double lateral_m, std::span<const Capsule> ignore_W) {
   RodVisibility v;
   const Pose3 T_C_W = T_W_C.inverse();
+  std::vector<Capsule> ignore_C;
+  ignore_C.reserve(ignore_W.size());
+  for (const Capsule& c : ignore_W) ignore_C.push_back({{T_C_W * c.axis.a, T_C_W * c.axis.b}, c.radius_m + tolerance_m});
   const Vec3 a = T_C_W * rod_W.axis.a, b = T_C_W * rod_W.axis.b;
   const int n = std::max(1, static_cast<int>(std::ceil((b - a).norm() / step_m)));
   std::vector<cv::Point3d> pts;
@@ -44,16 +47,18 @@ RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& depth_m, const CameraI
   cv::projectPoints(pts, cv::Vec3d::all(0.0), cv::Vec3d::all(0.0), K, camera.distortion, px);
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const int u0 = static_cast<int>(std::lround(px[i].x)), r0 = static_cast<int>(std::lround(px[i].y));
-    if (u0 < 0 || r0 < 0 || u0 >= depth_m.cols || r0 >= depth_m.rows) continue;
+    if (u0 < 0 || r0 < 0 || u0 >= points_C.cols || r0 >= points_C.rows) continue;
     // The window the rod could cover: its radius plus the lateral tolerance, seen at its depth.
     const int h = static_cast<int>(std::ceil(camera.K(0, 0) * (rod_W.radius_m + lateral_m) / pts[i].z));
     const double z_rod = pts[i].z;
     int known = 0, consistent = 0, hidden = 0;
-    for (int r = std::max(0, r0 - h); r <= std::min(depth_m.rows - 1, r0 + h); ++r) {
-      const float* row = depth_m.ptr<float>(r);
-      for (int u = std::max(0, u0 - h); u <= std::min(depth_m.cols - 1, u0 + h); ++u) {
-        const float z = row[u];
+    for (int r = std::max(0, r0 - h); r <= std::min(points_C.rows - 1, r0 + h); ++r) {
+      const auto* row = points_C.ptr<cv::Vec3f>(r);
+      for (int u = std::max(0, u0 - h); u <= std::min(points_C.cols - 1, u0 + h); ++u) {
+        const float z = row[u][2];
         if (!std::isfinite(z)) continue;
+        const Vec3 q(row[u][0], row[u][1], z);
+        if (std::any_of(ignore_C.begin(), ignore_C.end(), [&](const Capsule& c) { return CapsuleGap(c, q) < 0.0; })) continue;
         ++known;
         if (z < z_rod - rod_W.radius_m - tolerance_m) {
           ++hidden;
@@ -224,8 +229,11 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
   // was last measured and where it is predicted.
   tracks_.Coast(stamp_s);
   const auto seen_through = [&](const mapping::InstrumentTrack& t) {
-    const RodVisibility v = SeeRod({{t.rcm_W, t.tip_W}, t.radius_m}, depth_frame_.depth_m, depth_frame_.camera, T_W_C_,
-                                   0.004, params_.seen_through_tolerance_m, params_.seen_through_lateral_m);
+    // The commanded tool's own surface says nothing of where the lost one is (two shafts cannot
+    // overlap): those pixels are skipped.
+    const RodVisibility v = SeeRod({{t.rcm_W, t.tip_W}, t.radius_m}, depth_frame_.points_C, depth_frame_.camera, T_W_C_,
+                                   0.004, params_.seen_through_tolerance_m, params_.seen_through_lateral_m,
+                                   std::span(&commanded_rod_W, 1));
     return v.seen_through >= params_.seen_through_min_samples &&
            v.seen_through >= params_.seen_through_fraction * (v.seen_through + v.consistent);
   };
@@ -233,15 +241,21 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     const mapping::InstrumentTrack& t = tracks_.tracks()[i];
     if (t.lost_s <= 0.0) continue;
     ++rep.lost_tracks;
+    // Seen again under another id (the trocar tracker re-associates a shaft only within 1 cm of
+    // its last axis): a fresh track whose tip lies inside the lost one's grown capsule is it.
+    const bool seen_again = std::any_of(tracks_.tracks().begin(), tracks_.tracks().end(), [&](const mapping::InstrumentTrack& f) {
+      return f.lost_s <= 0.0 && CapsuleGap(t.capsule(), f.tip_W) <= 0.0;
+    });
     mapping::InstrumentTrack predicted_core = t;
     predicted_core.radius_m = tracks_.measured()[i].radius_m;
-    if (seen_through(predicted_core) && seen_through(tracks_.measured()[i])) {
+    if (seen_again || (seen_through(predicted_core) && seen_through(tracks_.measured()[i]))) {
       rep.dropped_tracks.push_back(t.id);
       tracks_.Drop(t.id);
       --rep.lost_tracks;
     }
   }
   tracks_.Expire(stamp_s, &rep.expired_tracks);
+  rep.tracks = static_cast<int>(tracks_.tracks().size());
   std::vector<Capsule> capsules;
   tracks_.Capsules(&capsules);
   exclusion.insert(exclusion.end(), capsules.begin(), capsules.end());

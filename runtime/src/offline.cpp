@@ -111,7 +111,7 @@ json Fingerprint(const OfflineOptions& o) {
 
 json TrackJson(const mapping::InstrumentTrack& t) {
   return {{"id", t.id}, {"rcm_W", V(t.rcm_W)}, {"tip_W", V(t.tip_W)}, {"radius_m", t.radius_m},
-          {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}};
+          {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}, {"lost_s", t.lost_s}};
 }
 mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   mapping::InstrumentTrack t;
@@ -121,6 +121,7 @@ mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   t.radius_m = j["radius_m"].Number();
   t.tip_velocity_W = j["tip_velocity_W"].Vector3();
   t.stamp_s = j["stamp_s"].Number();
+  t.lost_s = j.Has("lost_s") ? j["lost_s"].Number() : 0.0;  // written since lost tracks are kept
   return t;
 }
 
@@ -378,6 +379,8 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
     for (std::size_t i = 0; i < fj["tracks"].Size(); ++i) {
       w->instruments.push_back(TrackFromJson(fj["tracks"].At(i)));
       caps.push_back(w->instruments.back().capsule());
+      ++rec->perception.tracks;
+      rec->perception.lost_tracks += w->instruments.back().lost_s > 0.0 ? 1 : 0;
     }
     loader.SetVoxels(m.OccupiedVoxels());
     loader.SetCapsules(caps);

@@ -232,12 +232,13 @@ nlohmann::json WriteRunRecord(const fs::path& dir, const ClosedLoopResult& r, co
   for (const auto& [key, value] : extra_metrics.items()) m[key] = value;
 
   // Per-frame records.
-  std::string frames = "t,state,tip_x,tip_y,tip_z,clearance_instruments_m,clearance_tissue_m,tissue_points,voxels_flipped,chunks_rebuilt,detected\n";
+  std::string frames = "t,state,tip_x,tip_y,tip_z,clearance_instruments_m,clearance_tissue_m,tissue_points,voxels_flipped,chunks_rebuilt,detected,tracks,lost_tracks\n";
   for (const auto& f : r.frames) {
     frames += Num(f.t_s) + "," + std::string(control::ToString(f.state)) + "," + Xyz(f.tip_W) + "," +
               Num(f.clearance_instruments_m) + "," + Num(f.clearance_tissue_m) + "," +
               std::to_string(f.perception.tissue_points) + "," + std::to_string(f.perception.voxels_flipped) + "," +
-              std::to_string(f.perception.chunks_rebuilt) + "," + std::to_string(f.perception.instruments_detected) + "\n";
+              std::to_string(f.perception.chunks_rebuilt) + "," + std::to_string(f.perception.instruments_detected) + "," +
+              std::to_string(f.perception.tracks) + "," + std::to_string(f.perception.lost_tracks) + "\n";
   }
   std::string fsm = "t,from,to,reason\n";
   for (const auto& t : r.transitions) {

@@ -180,9 +180,22 @@ TEST(WorldModel, ALostInstrumentIsKeptUntilTheCameraSeesThroughIt) {
 TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
   CameraIntrinsics cam;
   cam.K << 300.0, 0.0, 160.0, 0.0, 300.0, 128.0, 0.0, 0.0, 1.0;
+  // The organised cloud of a depth image (pinhole back-projection; SeeRod reads z and, for the
+  // ignored capsules, the point).
+  const auto cloud = [&](const cv::Mat& z) {
+    cv::Mat pts(z.size(), CV_32FC3);
+    for (int r = 0; r < z.rows; ++r) {
+      for (int u = 0; u < z.cols; ++u) {
+        const float d = z.at<float>(r, u);
+        pts.at<cv::Vec3f>(r, u) = cv::Vec3f(static_cast<float>((u - 160.0) / 300.0 * d), static_cast<float>((r - 128.0) / 300.0 * d), d);
+      }
+    }
+    return pts;
+  };
   for (const bool distorted : {false, true}) {
     cam.distortion = distorted ? std::vector<double>{-0.2, 0.05, 0.001, -0.001, 0.0} : std::vector<double>{};
-    const cv::Mat plane(256, 320, CV_32F, cv::Scalar(0.08f));
+    const cv::Mat plane_z(256, 320, CV_32F, cv::Scalar(0.08f));
+    const cv::Mat plane = cloud(plane_z);
     const Pose3 T_W_C = Pose3::Identity();
     // A 2 cm rod across the middle of the view, 1 mm radius; samples every 4 mm: 6 points.
     const auto rod = [](double z) { return Capsule{{Vec3(-0.01, 0.0, z), Vec3(0.01, 0.0, z)}, 0.001}; };
@@ -195,21 +208,27 @@ TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
     EXPECT_EQ(v.hidden, 6);
     // Unknown depth is not counted; nor are points behind the camera or out of the image.
     cv::Mat holes = plane.clone();
-    holes.setTo(NAN);
+    holes.setTo(cv::Scalar::all(NAN));
     EXPECT_EQ(SeeRod(rod(0.05), holes, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
     EXPECT_EQ(SeeRod({{Vec3(0, 0, -0.05), Vec3(0, 0, -0.02)}, 0.001}, plane, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
     EXPECT_EQ(SeeRod({{Vec3(1.0, 0, 0.05), Vec3(1.02, 0, 0.05)}, 0.001}, plane, cam, T_W_C, 0.004, 0.003, 0.0).in_view, 0);
-    // An instrument 4 mm beside the rod (a 2 mm band at the rod's depth, rows above it): within a
-    // 6 mm lateral tolerance it makes every point consistent; 10 mm beside it does not.
+    if (distorted) continue;
+    // An instrument 4 mm beside the rod (a band at the rod's depth, rows above it): within a 6 mm
+    // lateral tolerance it makes every point consistent; 10 mm beside it does not.
     for (const double offset : {0.004, 0.010}) {
-      cv::Mat beside = plane.clone();
+      cv::Mat beside_z = plane_z.clone();
       const int row = static_cast<int>(std::lround(128.0 - 300.0 * offset / 0.05));
-      beside.rowRange(row - 6, row + 7).setTo(0.05f);
-      const RodVisibility b = SeeRod(rod(0.05), beside, cam, T_W_C, 0.004, 0.003, 0.006);
-      if (!distorted) {
-        EXPECT_EQ(offset < 0.006 ? b.consistent : b.seen_through, 6) << offset;
-      }
+      beside_z.rowRange(row - 6, row + 7).setTo(0.05f);
+      const RodVisibility b = SeeRod(rod(0.05), cloud(beside_z), cam, T_W_C, 0.004, 0.003, 0.006);
+      EXPECT_EQ(offset < 0.006 ? b.consistent : b.seen_through, 6) << offset;
     }
+    // The rod's place taken by the commanded tool (a surface at the rod's depth): consistent,
+    // unless the commanded tool is ignored; then the plane behind shows through round it.
+    cv::Mat tool_z = plane_z.clone();
+    tool_z.rowRange(120, 137).setTo(0.05f);
+    const Capsule tool{{Vec3(-0.05, 0.0, 0.05), Vec3(0.05, 0.0, 0.05)}, 0.0015};
+    EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006).consistent, 6);
+    EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006, std::span(&tool, 1)).seen_through, 6);
   }
 }
 

@@ -113,6 +113,53 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
   EXPECT_GT(reach_checked, n_scenes / 3);
 }
 
+// No equilibrium short of an admissible target (issue 19): in every seeded random scene whose
+// control point is admissible once the obstacles have stopped — Γ > 1 along the whole rod there,
+// with its margins, against every obstacle — the DS loop ends within 1 mm of it after 20 s,
+// whether or not the straight path to it is free (the modulation steers round the obstacles that
+// block it; it never settles on a point short of it). Scenes whose target is inadmissible are not
+// judged here (the task controller backs such a target off, or reports No-solution).
+TEST(LocalPlannerClosedLoop, TheLoopHasNoEquilibriumShortOfAnAdmissibleTarget) {
+  LocalPlannerParams params;
+  const std::size_t n_scenes = static_cast<std::size_t>(test::EnvOr("TROCAR_DS_SCENES", 1000));
+  test::DsSceneGenerator gen(test::Seed() + 1919, params.ds);
+  LocalPlanner planner(params);
+  DsOutput out = planner.MakeOutput();
+  std::vector<DsObstacle> obstacles;
+  obstacles.reserve(8);
+  std::size_t admissible = 0, blocked_straight = 0, missed = 0;
+  double worst_miss = 0.0;
+  for (std::size_t scene_i = 0; scene_i < n_scenes; ++scene_i) {
+    const test::DsScene s = gen.Next();
+    bool target_ok = true;
+    for (const auto& o : s.obstacles) target_ok = target_ok && test::Gamma(s.rcm, s.goal, o.At(1e9), params.ds) > 1.0;
+    if (!target_ok) continue;
+    ++admissible;
+    planner.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
+    planner.Stop();
+    Vec3 tip_at_stop = s.start;
+    for (int step = 0; step < 2 * kSteps; ++step) {  // 20 s
+      const double t = step * kDt;
+      if (t <= s.last_stop_s) tip_at_stop = planner.tip();
+      obstacles.clear();
+      for (const auto& o : s.obstacles) obstacles.push_back(o.At(t));
+      ASSERT_NE(planner.Step(s.rcm, obstacles, kDt, &out), Status::kInvalidInput);
+    }
+    blocked_straight += StraightPathFree(s, tip_at_stop, s.goal, params.ds) ? 0 : 1;
+    const double miss = (planner.tip() - s.goal).norm();
+    worst_miss = std::max(worst_miss, miss);
+    if (miss > kReachTol) {
+      ++missed;
+      ADD_FAILURE() << "scene " << scene_i << ": the loop rests " << miss << " m short of an admissible control point";
+    }
+  }
+  std::printf("[no equilibrium] scenes=%zu admissible targets=%zu of which the straight path was blocked=%zu "
+              "missed=%zu worst miss=%.2e m\n", n_scenes, admissible, blocked_straight, missed, worst_miss);
+  EXPECT_EQ(missed, 0u);
+  EXPECT_GT(admissible, n_scenes / 2);
+  EXPECT_GT(blocked_straight, 0u);  // the scenes must include targets behind an obstacle
+}
+
 }  // namespace
 }  // namespace trocar::planning
 

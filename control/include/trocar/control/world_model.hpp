@@ -103,8 +103,9 @@ struct WorldModelReport {
   std::size_t chunks_rebuilt = 0;
   int instruments_detected = 0;
   int commanded_detected = 0;  ///< Detections recognised as the commanded tool (dropped).
+  int tracks = 0;              ///< Instrument tracks published (measured and lost).
   int lost_tracks = 0;         ///< Tracks unseen this frame beyond the timeout: predicted and grown.
-  std::vector<int> dropped_tracks;  ///< Lost tracks the camera saw through this frame.
+  std::vector<int> dropped_tracks;  ///< Lost tracks the camera saw through, or saw again under another id, this frame.
   std::vector<int> expired_tracks;  ///< Lost for longer than the tracks' drop_after_s.
 };
 
@@ -113,13 +114,16 @@ struct WorldModelReport {
 /// (at its depth): consistent if one shows a surface within the radius + `tolerance_m` of the
 /// axis point's depth (something is there), else hidden if one shows a surface in front of it
 /// (nothing known), else seen through (every surface is more than that behind: the rod is not
-/// there). Points whose window has no known depth are not in view.
+/// there). Points whose window has no known depth are not in view. Pixels whose point lies within
+/// `tolerance_m` of an `ignore_W` capsule (the commanded tool, whose surface says nothing of where
+/// another instrument is) are skipped.
 struct RodVisibility {
   int in_view = 0, seen_through = 0, consistent = 0, hidden = 0;
 };
-/// `depth_m`: CV_32F z in C (NaN unknown) on the grid of `camera` (its distortion applied).
-[[nodiscard]] RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& depth_m, const CameraIntrinsics& camera,
-                                   const Pose3& T_W_C, double step_m, double tolerance_m, double lateral_m);
+/// `points_C`: CV_32FC3 points in C (NaN unknown) on the grid of `camera` (its distortion applied).
+[[nodiscard]] RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& points_C, const CameraIntrinsics& camera,
+                                   const Pose3& T_W_C, double step_m, double tolerance_m, double lateral_m,
+                                   std::span<const Capsule> ignore_W = {});
 
 /// A detected shaft in W: its visible ends, axis direction and radius.
 struct ShaftSighting {
@@ -147,7 +151,8 @@ struct ShaftSighting {
 /// capsule runs from it to the visible tip, the tip velocity is the difference of consecutive
 /// tips. An instrument perception loses (occluded by the commanded tool, merged with it in the
 /// segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
-/// until it is seen again or the camera sees through where it would be (SeeRod). Runs in one
+/// until it is seen again (under its id, or as a new track whose tip lies inside its grown
+/// capsule) or the camera sees through where it would be (SeeRod). Runs in one
 /// thread (the perception loop).
 class WorldModel {
  public:
