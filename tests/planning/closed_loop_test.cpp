@@ -115,12 +115,15 @@ TEST(LocalPlannerClosedLoop, RandomScenesNeverCollideAndReachTheControlPoint) {
 
 // No equilibrium short of an admissible target (issue 19): in every seeded random scene whose
 // control point is admissible once the obstacles have stopped — Γ > 1 along the whole rod there,
-// with its margins, against every obstacle — the DS loop ends within 1 mm of it after 20 s,
-// whether or not the straight path to it is free (the modulation steers round the obstacles that
-// block it; it never settles on a point short of it). Scenes whose target is inadmissible are not
-// judged here (the task controller backs such a target off, or reports No-solution).
+// with its margins, against every obstacle — the DS loop with its retract-pivot-insert escape
+// ends within 1 mm of it after 30 s, whether or not the straight path to it is free. Without the
+// escape the modulation alone rests 1.5–8.6 cm short in 79 of 774 such scenes (a rod through a
+// fixed RCM cannot slide round an obstacle between it and its target). Scenes whose target is
+// inadmissible are not judged here (the task controller backs such a target off, or reports
+// No-solution).
 TEST(LocalPlannerClosedLoop, TheLoopHasNoEquilibriumShortOfAnAdmissibleTarget) {
   LocalPlannerParams params;
+  params.retract_escape = LocalPlannerParams::RetractEscape{};
   const std::size_t n_scenes = static_cast<std::size_t>(test::EnvOr("TROCAR_DS_SCENES", 1000));
   test::DsSceneGenerator gen(test::Seed() + 1919, params.ds);
   LocalPlanner planner(params);
@@ -138,7 +141,7 @@ TEST(LocalPlannerClosedLoop, TheLoopHasNoEquilibriumShortOfAnAdmissibleTarget) {
     planner.Reset(0.0, s.start, Vec3::Zero(), {s.goal_time_s, s.goal, Vec3::Zero()});
     planner.Stop();
     Vec3 tip_at_stop = s.start;
-    for (int step = 0; step < 2 * kSteps; ++step) {  // 20 s
+    for (int step = 0; step < 3 * kSteps; ++step) {  // 30 s
       const double t = step * kDt;
       if (t <= s.last_stop_s) tip_at_stop = planner.tip();
       obstacles.clear();
@@ -150,11 +153,13 @@ TEST(LocalPlannerClosedLoop, TheLoopHasNoEquilibriumShortOfAnAdmissibleTarget) {
     worst_miss = std::max(worst_miss, miss);
     if (miss > kReachTol) {
       ++missed;
-      ADD_FAILURE() << "scene " << scene_i << ": the loop rests " << miss << " m short of an admissible control point";
+      ADD_FAILURE() << "scene " << scene_i << ": the loop rests " << miss << " m short of an admissible control point"
+;
     }
   }
   std::printf("[no equilibrium] scenes=%zu admissible targets=%zu of which the straight path was blocked=%zu "
-              "missed=%zu worst miss=%.2e m\n", n_scenes, admissible, blocked_straight, missed, worst_miss);
+              "missed=%zu worst miss=%.2e m, retract-pivot-insert manoeuvres=%ld\n", n_scenes, admissible, blocked_straight,
+              missed, worst_miss, planner.retractions());
   EXPECT_EQ(missed, 0u);
   EXPECT_GT(admissible, n_scenes / 2);
   EXPECT_GT(blocked_straight, 0u);  // the scenes must include targets behind an obstacle

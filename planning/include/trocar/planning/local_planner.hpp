@@ -1,5 +1,7 @@
 #pragma once
 
+#include <cmath>
+#include <cstdint>
 #include <optional>
 #include <span>
 
@@ -25,6 +27,29 @@ struct LocalPlannerParams {
   /// The reference's acceleration and jerk bounds (DsInput::shaper: applied to the modulated
   /// velocity before the barrier, which may override them to stay safe). Unset: no shaping.
   std::optional<JerkLimits> jerk_limits;
+  /// Retract-pivot-insert when the modulation rests short of its control point (an obstacle
+  /// between the rod and its target: a rod through a fixed RCM cannot slide round it, and the DS
+  /// flow has an equilibrium there). Once the control point's time has passed and the tip has not
+  /// come `stall_progress_m` closer to it for `stall_s` while farther than `stall_distance_m`,
+  /// the tip withdraws along its own shaft (always free: the rod only shortens) to an insertion l,
+  /// pivots at that insertion to the control point's direction and inserts along it, at
+  /// `retract_speed_mps`: l the deepest (tried every 5 mm down to `min_insertion_m`) for which the
+  /// pivot and the insertion keep `path_clearance_m` outside every obstacle's Γ = 1 surface (rods
+  /// sampled every 1 mm along them).
+  /// The insertion runs along the target's own rod, clear when the target is admissible; a short
+  /// rod pivots clear of everything but what lies within l of the RCM. No such l: it stays (the
+  /// caller's progress guard decides). A stall on the way in starts it again. Off unless set.
+  struct RetractEscape {
+    double stall_s = 0.5;
+    double stall_progress_m = 0.001;
+    double stall_distance_m = 0.002;
+    double min_insertion_m = 0.02;
+    double retract_speed_mps = 0.05;
+    /// The manoeuvre's paths keep this much beyond the Γ = 1 surface (the modulation slows and
+    /// deflects the tip near Γ = 1, and would stall it on a path that only just clears).
+    double path_clearance_m = 0.003;
+  };
+  std::optional<RetractEscape> retract_escape;
 };
 
 /// The local planner of paper §III at its 200 Hz rate: the desired tip velocity from the current
@@ -44,7 +69,8 @@ class LocalPlanner {
   void Reset(double t_s, const Vec3& tip, const Vec3& nominal_velocity,
              const ControlPointTarget& target) noexcept;
 
-  /// Replaces the target (the DTR moved the control point), keeping the current state.
+  /// Replaces the target (the DTR moved the control point), keeping the current state. Ends a
+  /// retract-pivot-insert manoeuvre.
   void SetTarget(const ControlPointTarget& target) noexcept;
 
   /// One step at time t (the time of the last Reset or Step): modulates, integrates to t + dt,
@@ -75,9 +101,18 @@ class LocalPlanner {
   [[nodiscard]] const Vec3& tip() const { return tip_; }
   [[nodiscard]] const HermiteSegment& segment() const { return segment_; }
   [[nodiscard]] const ControlPointTarget& target() const { return target_; }
+  /// Retract-pivot-insert manoeuvres started since construction (RetractEscape).
+  [[nodiscard]] long retractions() const { return retractions_; }
 
  private:
+  enum class Escape : std::uint8_t { kNone, kRetracting, kPivoting, kInserting };
   void Rebuild(const Vec3& nominal_velocity) noexcept;
+  /// The stall check and the manoeuvre's phases (RetractEscape), after a step.
+  void Unstall(const Vec3& rcm, std::span<const DsObstacle> obstacles) noexcept;
+  /// Whether every rod (rcm → a point of the straight path from `from` to `to`, every 1 mm) keeps
+  /// `clearance_m` outside every obstacle's Γ = 1 surface.
+  bool StraightPathClear(const Vec3& rcm, const Vec3& from, const Vec3& to, std::span<const DsObstacle> obstacles,
+                         double clearance_m) const noexcept;
 
   LocalPlannerParams params_;
   DsModulator ds_;
@@ -89,6 +124,13 @@ class LocalPlanner {
   bool depth_limit_ = false;
   Vec3 limit_point_ = Vec3::Zero(), limit_normal_ = Vec3::UnitZ();
   double limit_depth_m_ = 0.0;
+  // RetractEscape's state: the best distance to the control point and when it was reached; the
+  // manoeuvre's phase and the control point it resumes towards.
+  double best_distance_m_ = INFINITY, best_at_s_ = 0.0;
+  Escape escape_ = Escape::kNone;
+  ControlPointTarget resume_;
+  Vec3 pivot_to_ = Vec3::Zero();
+  long retractions_ = 0;
 };
 
 }  // namespace trocar::planning
