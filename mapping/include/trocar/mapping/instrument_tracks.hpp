@@ -37,9 +37,10 @@ struct InstrumentTracksParams {
   /// grows by this × the time since it was last seen (the speed bound of the instruments the
   /// scenario generator draws, and a brisk surgeon's: 8 cm/s). ≥ 0.
   double lost_speed_mps = 0.08;
-  /// The growth stops at this (a lost track is not allowed to swallow the workspace; it is dropped
-  /// when the camera sees through where it is predicted, InstrumentTracks::Drop). ≥ 0.
-  double max_growth_m = 0.02;
+  /// The growth stops at this: a lost track is not allowed to swallow the workspace (it is dropped
+  /// when the camera sees through where it is predicted, InstrumentTracks::Drop); 2 cm left a
+  /// ghost beside the default demo's bladder whose barrier kicked the tool in contact. ≥ 0.
+  double max_growth_m = 0.01;
   /// A track lost this long is dropped (Expire); infinity (the default): only when seen through. > 0.
   double drop_after_s = INFINITY;
 };
