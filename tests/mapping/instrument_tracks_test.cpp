@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 
 #include "trocar/common/status.hpp"
@@ -31,7 +32,7 @@ TEST(InstrumentTracks, UpdatesLosesDropsAndExpires) {
   EXPECT_EQ(tracks.tracks().size(), 2u);
   EXPECT_DOUBLE_EQ(tracks.tracks()[0].lost_s, 0.0);
   EXPECT_NEAR(tracks.tracks()[1].lost_s, 0.22, 1e-15);
-  EXPECT_NEAR(tracks.tracks()[1].radius_m, 0.0025 + 0.08 * 0.22, 1e-15);  // grown at lost_speed
+  EXPECT_NEAR(tracks.tracks()[1].radius_m, 0.0025 + std::min(0.08 * 0.22, 0.01), 1e-15);  // grown at lost_speed, capped
   EXPECT_DOUBLE_EQ(tracks.measured()[1].radius_m, 0.0025);                  // the measurement kept
   std::vector<int> expired;
   expired.reserve(8);
