@@ -224,6 +224,7 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   ++c.phase;
   c.state = s;
   c.tissue_is_obstacle = true;
+  c.yielding = false;
   dtr_active_ = false;
   const auto plan = [&](const planning::TrajectoryGoal& goal, const Vec3& start_dir, double duration) {
     if (dtr_.Plan(rcm_W_, tip_ref, start_dir, goal) != Status::kOk) return false;
@@ -263,6 +264,19 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
     case TaskState::kZEmergency: c.mode = Mode::kRetract; break;
     case TaskState::kIdle:
     case TaskState::kNoSolution: c.mode = Mode::kStill; break;
+  }
+  if (IsContactState(s) && fsm_.yielding()) {
+    // Yield: out of the tissue along the shaft, to the approach pose's height above the goal
+    // surface (the contact released), never nearer the RCM than retract_distance_m.
+    const Vec3 up = (rcm_W_ - tip_ref).normalized();
+    const double rise = standoff_m_ + (params_.goal_W - tip_ref).dot(normal_W_);
+    const double cos_up = up.dot(normal_W_);
+    const double room = std::max(0.0, (rcm_W_ - tip_ref).norm() - params_.retract_distance_m);
+    const double along = cos_up > 0.1 ? std::min(room, std::max(0.0, rise) / cos_up) : room;
+    c.mode = Mode::kStraight;
+    c.tissue_is_obstacle = false;
+    c.yielding = true;
+    c.target = {t_s + std::max(0.2, along / params_.free_speed_mps), tip_ref + along * up, Vec3::Zero()};
   }
   if (!ok) {
     fsm_.Enter(TaskState::kNoSolution, t_s, "global planner cannot plan the phase (start at its goal, or too many control points)");
@@ -439,7 +453,8 @@ void TaskController::StepLocal(double t_s) noexcept {
   if (c.phase != local_phase_) {
     local_phase_ = c.phase;
     if (c.mode == Mode::kSpline || c.mode == Mode::kStraight) local_.Reset(t_s, local_tip_, Vec3::Zero(), c.target);
-    local_.SetSpeedLimit(IsContactState(c.state) ? params_.contact_speed_mps : params_.free_speed_mps);
+    // Withdrawing for an instrument (yield) is no contact motion: it leaves at the free speed.
+    local_.SetSpeedLimit(IsContactState(c.state) && !c.yielding ? params_.contact_speed_mps : params_.free_speed_mps);
     // In contact (Push, Hold, Release) the push depth bounds the tip, evasions included.
     if (IsContactState(c.state)) {
       local_.SetDepthLimit(params_.goal_W, normal_W_, params_.push_depth_m);

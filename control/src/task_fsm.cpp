@@ -39,6 +39,11 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
                       "TaskFsmParams.appro_tissue_accept_m", p.appro_tissue_accept_m, "must be >= 0 and finite");
   TROCAR_PARAM_UNLESS(p.tissue_hold_gap_m >= 0.0 && std::isfinite(p.tissue_hold_gap_m), "TaskFsmParams.tissue_hold_gap_m",
                       p.tissue_hold_gap_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(nonneg(p.yield_gap_m), "TaskFsmParams.yield_gap_m", p.yield_gap_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(nonneg(p.resume_gap_m) && p.resume_gap_m >= p.yield_gap_m, "TaskFsmParams.resume_gap_m",
+                      p.resume_gap_m, "must be >= yield_gap_m and finite");
+  TROCAR_PARAM_UNLESS(nonneg(p.resume_s), "TaskFsmParams.resume_s", p.resume_s, "must be >= 0");
+  TROCAR_PARAM_UNLESS(positive(p.max_yield_s), "TaskFsmParams.max_yield_s", p.max_yield_s, "must be > 0");
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
@@ -53,6 +58,7 @@ void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept 
   }
   ++count_;
   if (to != state_) replanned_ = false;
+  if (!IsContactState(to)) yielding_ = false;
   state_ = to;
   entered_s_ = t_s;
   no_solution_since_s_ = -1.0;
@@ -98,6 +104,40 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
                   in.contact_depth_m, in.push_depth_m, params_.over_push_m);
     Enter(TaskState::kZEmergency, in.t_s, why);
     return true;
+  }
+  if (IsContactState(s) && params_.yield_gap_m > 0.0) {
+    // Yield in contact: withdraw along the shaft while an instrument is near, resume when clear.
+    const double gap = in.ds_obstacle_is_tissue ? INFINITY : in.ds_gap_m;
+    const std::string_view name = ToString(s);
+    if (!yielding_ && gap < params_.yield_gap_m) {
+      std::snprintf(why, sizeof why, "yield in %.*s: an instrument %.4f m from its safety margin; withdrawing along the shaft",
+                    static_cast<int>(name.size()), name.data(), gap);
+      Enter(s, in.t_s, why);
+      yielding_ = true;
+      yield_since_s_ = in.t_s;
+      clear_since_s_ = -1.0;
+      return true;
+    }
+    if (yielding_) {
+      if (in.t_s - yield_since_s_ >= params_.max_yield_s) {
+        std::snprintf(why, sizeof why, "no solution in %.*s: an instrument stayed within %.4f m of the tool's safety margin for %.1f s",
+                      static_cast<int>(name.size()), name.data(), params_.resume_gap_m, in.t_s - yield_since_s_);
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
+      if (gap < params_.resume_gap_m) {
+        clear_since_s_ = -1.0;
+        return false;
+      }
+      if (clear_since_s_ < 0.0) clear_since_s_ = in.t_s;
+      if (in.t_s - clear_since_s_ < params_.resume_s) return false;
+      const TaskState to = s == TaskState::kRelease ? TaskState::kRelease : TaskState::kPush;
+      std::snprintf(why, sizeof why, "resume after %.1f s: the nearest instrument %.4f m from the safety margin for %.2f s",
+                    in.t_s - yield_since_s_, gap, in.t_s - clear_since_s_);
+      yielding_ = false;
+      Enter(to, in.t_s, why);
+      return true;
+    }
   }
   if (s == TaskState::kAppro || s == TaskState::kDepart) {
     if (in.dtr_status == Status::kNoSolution) {

@@ -6,6 +6,7 @@
 #include <array>
 #include <memory>
 #include <optional>
+#include <string>
 
 #include "alloc_counter.hpp"
 #include "trocar/common/rcm.hpp"
@@ -167,6 +168,80 @@ TEST(TaskController, TheCurrentPlanRunsFromThePhaseStartToItsGoal) {
   for (TaskState s : {TaskState::kAppro, TaskState::kPush, TaskState::kHold, TaskState::kRelease, TaskState::kDepart}) {
     EXPECT_GT(seen[static_cast<std::size_t>(s)], 0) << ToString(s);
   }
+}
+
+// Yield in contact, in the whole controller: once Push has begun, another instrument (a pivoting
+// rod) moves in beside the tool's tip at 3 cm/s, rests there 1.5 s and leaves. The task
+// withdraws along the shaft out of the tissue (the planned withdrawal within 2° of the shaft;
+// the DS layer may still deflect the reference), resumes once the instrument is clear, and
+// completes; the true surface gap between the tool's rod and the instrument stays positive.
+TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
+  auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
+  TaskController& task = *rig->task;
+  const Vec3 rcm(0.03, -0.02, 0.12), other_rcm(-0.09, 0.0, 0.11);
+  const Vec3 far_tip(-0.04, -0.002, 0.012), near_tip(-0.0035, -0.002, 0.012);
+  double push_at = -1.0;
+  // The instrument's tip at time t (moving in from push_at + 0.2 s, resting, leaving).
+  const auto other_tip = [&](double t) -> Vec3 {
+    if (push_at < 0.0) return far_tip;
+    const double u = t - push_at - 0.2;
+    const double in = std::clamp(u / 1.2, 0.0, 1.0), out = std::clamp((u - 2.7) / 1.2, 0.0, 1.0);
+    return far_tip + (near_tip - far_tip) * (in - out);
+  };
+  task.StepMaps(0.0);
+  task.Start();
+  bool yielded = false, resumed = false;
+  double min_gap = INFINITY, worst_angle_deg = 0.0;
+  long version = 2;
+  TaskController::PlanView v;
+  for (int k = 0; k <= 200 * 30 && !task.finished(); ++k) {
+    const double t = k * 0.005;
+    if (k % 10 == 0) {  // 20 Hz perception: the instrument as a track
+      auto w = std::make_shared<WorldSnapshot>();
+      w->scene = rig->scene->Snapshot();
+      mapping::InstrumentTrack tr;
+      tr.id = 7;
+      tr.rcm_W = other_rcm;
+      tr.tip_W = other_tip(t);
+      tr.tip_velocity_W = (other_tip(t + 0.05) - tr.tip_W) / 0.05;
+      tr.radius_m = 0.0025;
+      tr.stamp_s = t;
+      w->instruments = {tr};
+      w->stamp_s = t;
+      w->version = version++;
+      rig->world.Publish(w);
+    }
+    if (k % 10 == 0) task.StepMaps(t);
+    if (k % 2 == 0) task.StepGlobal(t);
+    task.StepLocal(t);
+    if (k % 10 == 0) task.StepArm(t);
+    if (push_at < 0.0 && task.state() == TaskState::kPush) push_at = t;
+    const bool y = task.fsm().yielding();
+    task.CurrentPlan(&v);
+    if (y && v.path_W.size() == 2) {  // the withdrawal: from where the yield began, up the shaft
+      const Vec3 d = v.path_W[1] - v.path_W[0], shaft = (rcm - v.path_W[0]).normalized();
+      if (d.norm() > 1e-4) worst_angle_deg = std::max(worst_angle_deg, std::acos(std::clamp(d.normalized().dot(shaft), -1.0, 1.0)) * 180.0 / M_PI);
+    }
+    yielded = yielded || y;
+    resumed = resumed || (yielded && !y);
+    const CapsuleDistance cd = Distance({{rcm, task.planned().back().tip_W}, 0.0025}, {{other_rcm, other_tip(t)}, 0.0025});
+    min_gap = std::min(min_gap, cd.distance_m);
+  }
+  EXPECT_TRUE(task.completed()) << ToString(task.state());
+  EXPECT_TRUE(yielded);
+  EXPECT_TRUE(resumed);
+  EXPECT_LT(worst_angle_deg, 2.0);
+  EXPECT_GT(min_gap, 0.0);
+  bool logged_yield = false, logged_resume = false;
+  for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) {
+    const std::string r = task.fsm().transition(i).reason.data();
+    logged_yield = logged_yield || r.find("yield in") != std::string::npos;
+    logged_resume = logged_resume || r.find("resume after") != std::string::npos;
+  }
+  EXPECT_TRUE(logged_yield);
+  EXPECT_TRUE(logged_resume);
+  for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) std::printf("  %.2f %s\n", task.fsm().transition(i).t_s, task.fsm().transition(i).reason.data());
+  std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal within %.2f deg of the shaft\n", 1e3 * min_gap, worst_angle_deg);
 }
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,

@@ -344,3 +344,83 @@ TEST(ProgressGuard, PropertyMovingNeverTripsAndStalledAlwaysDoes) {
 
 }  // namespace
 }  // namespace trocar::control
+
+namespace trocar::control {
+namespace {
+
+// Drives a fresh FSM to `target` (Push, Hold or Release) with every motion done, at t = 1 s.
+void DriveTo(TaskFsm* f, TaskState target) {
+  FsmInputs in = Fresh(0.0);
+  ASSERT_TRUE(f->Evaluate(in));  // Appro
+  in.t_s = 0.5;
+  in.motion_done = true;
+  while (f->state() != target) {
+    in.contact_depth_m = f->state() == TaskState::kPush ? 0.008 : 0.0;
+    in.t_s += f->state() == TaskState::kHold ? f->params().hold_s : 0.01;
+    ASSERT_TRUE(f->Evaluate(in)) << ToString(f->state());
+  }
+}
+
+// Yield in contact: an instrument within 4 mm of its margin withdraws the task (a logged
+// self-transition); between 4 and 8 mm it stays withdrawn, whatever the motion says; clear of
+// 8 mm for 0.5 s it resumes (Push from Push and Hold, Release from Release). Tissue as the
+// critical obstacle never yields; a yield of 10 s is No-solution naming the instrument; with
+// yield_gap_m = 0 nothing yields.
+TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
+  for (const TaskState phase : {TaskState::kPush, TaskState::kHold, TaskState::kRelease}) {
+    TaskFsm f({.hold_s = 2.0});
+    DriveTo(&f, phase);
+    const double t0 = f.entered_at_s() + 0.1;  // within the hold time
+    FsmInputs in = Fresh(t0);
+    in.contact_depth_m = 0.004;
+    in.ds_gap_m = 0.0035;
+    in.ds_obstacle_is_tissue = true;  // tissue is no reason to yield
+    EXPECT_FALSE(f.Evaluate(in)) << ToString(phase);
+    EXPECT_FALSE(f.yielding());
+    in.ds_obstacle_is_tissue = false;
+    ASSERT_TRUE(f.Evaluate(in)) << ToString(phase);
+    EXPECT_EQ(f.state(), phase);
+    EXPECT_TRUE(f.yielding());
+    EXPECT_NE(LastReason(f).find("yield in"), std::string::npos) << LastReason(f);
+    // Between the gaps, and the motion "done", the hold time long past: it stays withdrawn.
+    in.ds_gap_m = 0.006;
+    in.motion_done = true;
+    for (double t = t0; t < t0 + 4.0; t += 0.01) {
+      in.t_s = t;
+      ASSERT_FALSE(f.Evaluate(in)) << t << " " << LastReason(f);
+    }
+    // Clear for 0.49 s: not yet; 0.5 s: resumed.
+    in.ds_gap_m = 0.009;
+    in.t_s = t0 + 4.0;
+    EXPECT_FALSE(f.Evaluate(in));
+    in.t_s = t0 + 4.49;
+    EXPECT_FALSE(f.Evaluate(in));
+    in.t_s = t0 + 4.5;
+    ASSERT_TRUE(f.Evaluate(in));
+    EXPECT_FALSE(f.yielding());
+    EXPECT_EQ(f.state(), phase == TaskState::kRelease ? TaskState::kRelease : TaskState::kPush) << ToString(phase);
+    EXPECT_NE(LastReason(f).find("resume after"), std::string::npos) << LastReason(f);
+  }
+  TaskFsm f({.hold_s = 2.0});
+  DriveTo(&f, TaskState::kHold);
+  const double t0 = f.entered_at_s() + 0.1;
+  FsmInputs in = Fresh(t0);
+  in.ds_gap_m = 0.001;
+  ASSERT_TRUE(f.Evaluate(in));
+  in.t_s = t0 + 9.99;
+  EXPECT_FALSE(f.Evaluate(in));
+  in.t_s = t0 + 10.0;
+  ASSERT_TRUE(f.Evaluate(in));
+  EXPECT_EQ(f.state(), TaskState::kNoSolution);
+  EXPECT_NE(LastReason(f).find("an instrument stayed within"), std::string::npos) << LastReason(f);
+  TaskFsm never({.hold_s = 2.0, .yield_gap_m = 0.0});
+  DriveTo(&never, TaskState::kPush);
+  in = Fresh(5.0);
+  in.ds_gap_m = 0.001;
+  EXPECT_FALSE(never.Evaluate(in));
+  EXPECT_FALSE(never.yielding());
+  EXPECT_THROW(TaskFsm({.yield_gap_m = 0.01, .resume_gap_m = 0.005}), Error);
+}
+
+}  // namespace
+}  // namespace trocar::control

@@ -162,6 +162,7 @@ class TaskController {
     Mode mode = Mode::kStill;
     planning::ControlPointTarget target;
     bool tissue_is_obstacle = true;
+    bool yielding = false;  ///< Withdrawn along the shaft for an instrument (TaskFsm::yielding).
   };
   /// What StepLocal tells StepGlobal and StepArm (under mu_).
   struct Reference {

@@ -94,6 +94,20 @@ struct TaskFsmParams {
   /// slack. ≥ 0 (0: never).
   double appro_tissue_accept_m = 0.002;
   double tissue_hold_gap_m = 0.001;
+  /// Yield in contact: in Push, Hold and Release an instrument within `yield_gap_m` of its safety
+  /// margin (the local planner's most critical obstacle there: the tissue is none in contact)
+  /// makes the task withdraw along the shaft, out of the tissue (a logged self-transition,
+  /// "yield in ..."); once the nearest instrument has stayed farther than `resume_gap_m` for
+  /// `resume_s`, it resumes (Push again from Push and Hold, whose contact was released; Release
+  /// goes on). No phase progress is judged while yielding; yielding longer than `max_yield_s`
+  /// is No-solution naming the instrument. 4 mm: two DS margins, so that the withdrawal starts
+  /// before the barrier has to act (an instrument at 8 cm/s covers it in 50 ms, a perception
+  /// frame); resume at 8 mm, twice that, so the task does not chatter between the two. 0
+  /// `yield_gap_m`: never yield (the DS layer alone keeps the tool clear in contact).
+  double yield_gap_m = 0.004;
+  double resume_gap_m = 0.008;
+  double resume_s = 0.5;
+  double max_yield_s = 10.0;
 };
 
 /// What the guards look at, once per evaluation (the 100 Hz thread).
@@ -151,6 +165,8 @@ class TaskFsm {
     return count_ < kLogCapacity ? count_ : kLogCapacity;
   }
   [[nodiscard]] const TaskFsmParams& params() const noexcept { return params_; }
+  /// In a contact state, withdrawn along the shaft for an instrument (TaskFsmParams::yield_gap_m).
+  [[nodiscard]] bool yielding() const noexcept { return yielding_; }
 
  private:
   TaskFsmParams params_;
@@ -162,6 +178,9 @@ class TaskFsm {
   double best_distance_m_ = INFINITY;  // progress guard: the closest the tip came in this phase
   double progress_at_s_ = 0.0;         // ... and when it last came progress_m closer
   bool replanned_ = false;             // the phase was re-planned once already
+  bool yielding_ = false;              // withdrawn for an instrument in contact ...
+  double yield_since_s_ = -1.0;        // ... since
+  double clear_since_s_ = -1.0;        // the instrument farther than resume_gap_m since
   bool completed_ = false;
   std::uint32_t visited_ = 1u;
   std::array<Transition, kLogCapacity> log_{};
