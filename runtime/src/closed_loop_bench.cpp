@@ -329,10 +329,12 @@ json WriteClosedLoopReport(const fs::path& out, const std::vector<SceneRow>& row
     if (s.xy.empty()) continue;
     charts.push_back({fig.id, fig.title, "scene (sorted)", "", {s}, {}, {}, false, 2000, {}, {}});
   }
+  // For people: the formatted summary and tables (results.md), then the distributions; the full
+  // precision is in summary.json and results.csv.
   std::string html = datasets::ChartPageHead("trocar closed-loop suite") + "<h1>Closed-loop suite</h1>\n<pre>" +
-                     datasets::HtmlEscape(summary.dump(2)) + "</pre>\n";
+                     datasets::HtmlEscape(md.str()) + "</pre>\n";
   for (const auto& c : charts) html += datasets::ChartElement(c);
-  html += "<h2>Scenes</h2><pre>" + datasets::HtmlEscape(md.str()) + "</pre>\n</body></html>\n";
+  html += "</body></html>\n";
   files.push_back({out / "report_data.js", datasets::TextFile(datasets::ChartDataScript(charts))});
   files.push_back({out / "results.csv", datasets::TextFile(csv.str())});
   files.push_back({out / "results.md", datasets::TextFile(md.str())});
