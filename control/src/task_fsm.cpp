@@ -132,8 +132,13 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       if (clear_since_s_ < 0.0) clear_since_s_ = in.t_s;
       if (in.t_s - clear_since_s_ < params_.resume_s) return false;
       const TaskState to = s == TaskState::kRelease ? TaskState::kRelease : TaskState::kPush;
-      std::snprintf(why, sizeof why, "resume after %.1f s: the nearest instrument %.4f m from the safety margin for %.2f s",
-                    in.t_s - yield_since_s_, gap, in.t_s - clear_since_s_);
+      if (std::isfinite(gap)) {
+        std::snprintf(why, sizeof why, "resume after %.1f s: the nearest instrument %.4f m from the safety margin for %.2f s",
+                      in.t_s - yield_since_s_, gap, in.t_s - clear_since_s_);
+      } else {
+        std::snprintf(why, sizeof why, "resume after %.1f s: no instrument near the tool for %.2f s", in.t_s - yield_since_s_,
+                      in.t_s - clear_since_s_);
+      }
       yielding_ = false;
       Enter(to, in.t_s, why);
       return true;

@@ -118,11 +118,11 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
       !(p.instrument_clearance_m >= 0.0) || !(p.commanded_overlap_tolerance_m >= 0.0) || p.instrument_dilation_px < 0 ||
       !(p.max_depth_spread > 0.0) || !(p.commanded_trocar_distance_m > 0.0) ||
       !(p.commanded_trocar_angle_rad >= 0.0 && p.commanded_trocar_angle_rad < M_PI / 2) ||
-      !(p.seen_through_tolerance_m >= 0.0) || p.seen_through_min_samples < 1 ||
+      !(p.seen_through_tolerance_m >= 0.0) || !(p.seen_through_lateral_m >= 0.0) || p.seen_through_min_samples < 1 ||
       !(p.seen_through_fraction > 0.0 && p.seen_through_fraction <= 1.0)) {
     throw ConfigError("world model: commanded_distance_m and commanded_angle_rad must be > 0, unseen_shaft_m, "
                      "instrument_clearance_m and commanded_overlap_tolerance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2), "
-                     "seen_through_tolerance_m >= 0, seen_through_min_samples >= 1, seen_through_fraction in (0, 1]");
+                     "seen_through_tolerance_m and seen_through_lateral_m >= 0, seen_through_min_samples >= 1, seen_through_fraction in (0, 1]");
   }
 }
 
@@ -165,6 +165,37 @@ void WorldModel::ImportState(const WorldModelState& s) {
   version_ = s.version;
   scene_ = mapping::RaycastScene(params_.scene);
   scene_built_ = false;
+}
+
+void WorldModel::DropLostTracksSeenThrough(const Capsule& commanded_rod_W, WorldModelReport* rep) {
+  // A lost track goes when it is seen again under another id, or when the camera sees through
+  // both where it was last measured and where it is predicted.
+  const auto seen_through = [&](const mapping::InstrumentTrack& t) {
+    // The commanded tool's own surface says nothing of where the lost one is (two shafts cannot
+    // overlap): those pixels are skipped.
+    const RodVisibility v = SeeRod({{t.rcm_W, t.tip_W}, t.radius_m}, depth_frame_.points_C, depth_frame_.camera, T_W_C_,
+                                   0.004, params_.seen_through_tolerance_m, params_.seen_through_lateral_m,
+                                   std::span(&commanded_rod_W, 1));
+    return v.seen_through >= params_.seen_through_min_samples &&
+           v.seen_through >= params_.seen_through_fraction * (v.seen_through + v.consistent);
+  };
+  for (std::size_t i = tracks_.tracks().size(); i-- > 0;) {
+    const mapping::InstrumentTrack& t = tracks_.tracks()[i];
+    if (t.lost_s <= 0.0) continue;
+    ++rep->lost_tracks;
+    // Seen again under another id (the trocar tracker re-associates a shaft only within 1 cm of
+    // its last axis): a fresh track whose tip lies inside the lost one's grown capsule is it.
+    const bool seen_again = std::any_of(tracks_.tracks().begin(), tracks_.tracks().end(), [&](const mapping::InstrumentTrack& f) {
+      return f.lost_s <= 0.0 && CapsuleGap(t.capsule(), f.tip_W) <= 0.0;
+    });
+    mapping::InstrumentTrack predicted_core = t;
+    predicted_core.radius_m = tracks_.measured()[i].radius_m;
+    if (seen_again || (seen_through(predicted_core) && seen_through(tracks_.measured()[i]))) {
+      rep->dropped_tracks.push_back(t.id);
+      tracks_.Drop(t.id);
+      --rep->lost_tracks;
+    }
+  }
 }
 
 WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
@@ -225,35 +256,9 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     }
     tracks_.Update(tr);
   }
-  // The instruments not seen: predicted and grown, until the camera sees through both where each
-  // was last measured and where it is predicted.
+  // The instruments not seen: predicted and grown, until seen again or seen through.
   tracks_.Coast(stamp_s);
-  const auto seen_through = [&](const mapping::InstrumentTrack& t) {
-    // The commanded tool's own surface says nothing of where the lost one is (two shafts cannot
-    // overlap): those pixels are skipped.
-    const RodVisibility v = SeeRod({{t.rcm_W, t.tip_W}, t.radius_m}, depth_frame_.points_C, depth_frame_.camera, T_W_C_,
-                                   0.004, params_.seen_through_tolerance_m, params_.seen_through_lateral_m,
-                                   std::span(&commanded_rod_W, 1));
-    return v.seen_through >= params_.seen_through_min_samples &&
-           v.seen_through >= params_.seen_through_fraction * (v.seen_through + v.consistent);
-  };
-  for (std::size_t i = tracks_.tracks().size(); i-- > 0;) {
-    const mapping::InstrumentTrack& t = tracks_.tracks()[i];
-    if (t.lost_s <= 0.0) continue;
-    ++rep.lost_tracks;
-    // Seen again under another id (the trocar tracker re-associates a shaft only within 1 cm of
-    // its last axis): a fresh track whose tip lies inside the lost one's grown capsule is it.
-    const bool seen_again = std::any_of(tracks_.tracks().begin(), tracks_.tracks().end(), [&](const mapping::InstrumentTrack& f) {
-      return f.lost_s <= 0.0 && CapsuleGap(t.capsule(), f.tip_W) <= 0.0;
-    });
-    mapping::InstrumentTrack predicted_core = t;
-    predicted_core.radius_m = tracks_.measured()[i].radius_m;
-    if (seen_again || (seen_through(predicted_core) && seen_through(tracks_.measured()[i]))) {
-      rep.dropped_tracks.push_back(t.id);
-      tracks_.Drop(t.id);
-      --rep.lost_tracks;
-    }
-  }
+  DropLostTracksSeenThrough(commanded_rod_W, &rep);
   tracks_.Expire(stamp_s, &rep.expired_tracks);
   rep.tracks = static_cast<int>(tracks_.tracks().size());
   std::vector<Capsule> capsules;

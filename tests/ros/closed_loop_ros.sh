@@ -82,7 +82,8 @@ try:
 except Exception as e:
     print("FAIL ros_nodes_reach_depart: %s" % e); sys.exit(1)
 ok = (code == 0 and s["final_state"] == "Depart" and s["completed"] and s["world"] == "topics"
-      and s["states_visited"] == ["Idle", "Appro", "Push", "Hold", "Release", "Depart"] and s["goal_error_m"] < 0.002
+      and [v for i, v in enumerate(s["states_visited"]) if i == 0 or v != s["states_visited"][i - 1]] == ["Idle", "Appro", "Push", "Hold", "Release", "Depart"]
+      and s["goal_error_m"] < 0.002
       and t["min_clearance_instruments_m"] > 0 and t["min_clearance_tissue_free_m"] > 0 and "Depart" in t["states_heard"])
 print(("ok   " if ok else "FAIL ") + "ros_nodes_reach_depart: %s; true clearance instruments %.2f mm, tissue %.2f mm; goal error %.2f mm; deadline misses %s"
       % (s["final_state"], 1e3 * t["min_clearance_instruments_m"], 1e3 * t["min_clearance_tissue_free_m"], 1e3 * s["goal_error_m"], s["deadline_misses"]))

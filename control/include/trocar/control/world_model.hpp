@@ -187,6 +187,9 @@ class WorldModel {
   [[nodiscard]] const Pose3& T_W_C() const { return T_W_C_; }
 
  private:
+  /// The lost tracks' fate after a frame (WorldModel's class comment), into `rep`.
+  void DropLostTracksSeenThrough(const Capsule& commanded_rod_W, WorldModelReport* rep);
+
   WorldModelParams params_;
   Pose3 T_W_C_;
   perception::StereoDepth depth_;
