@@ -292,7 +292,7 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   if (dtr_active_) {
     shared_path_count_ = std::min(dtr_.cps().size(), shared_path_.size());
     std::copy_n(dtr_.cps().begin(), shared_path_count_, shared_path_.begin());
-  } else if (c.mode == Mode::kStraight && s != TaskState::kHold) {
+  } else if (c.mode == Mode::kStraight && (s != TaskState::kHold || c.yielding)) {
     shared_path_[0] = tip_ref;
     shared_path_[1] = c.target.position;
     shared_path_count_ = 2;

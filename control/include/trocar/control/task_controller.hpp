@@ -137,8 +137,9 @@ class TaskController {
   struct PlanView {
     TaskState state = TaskState::kIdle;
     /// The global plan of the phase: the DTR's control points in Appro and Depart (reconfigured
-    /// as they run, from the tip at the phase's start to its goal), the straight segment's two
-    /// ends in Push and Release; empty while the tip holds still or retracts.
+    /// as they run, from the reference tip, which CP_0 follows, to the goal), the straight segment's two
+    /// ends in Push and Release and while yielding in contact; empty while the tip holds still or
+    /// retracts.
     std::vector<Vec3> path_W;
     Vec3 approach_W = Vec3::Zero(), push_W = Vec3::Zero(), safe_W = Vec3::Zero();  ///< the phase goals
     Vec3 reference_tip_W = Vec3::Zero();  ///< the newest 200 Hz reference
