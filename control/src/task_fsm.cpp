@@ -44,6 +44,7 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
                       p.resume_gap_m, "must be >= yield_gap_m and finite");
   TROCAR_PARAM_UNLESS(nonneg(p.resume_s), "TaskFsmParams.resume_s", p.resume_s, "must be >= 0");
   TROCAR_PARAM_UNLESS(positive(p.max_yield_s), "TaskFsmParams.max_yield_s", p.max_yield_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.max_yields >= 1, "TaskFsmParams.max_yields", p.max_yields, "must be >= 1");
 }
 
 void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept {
@@ -109,7 +110,14 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
     // Yield in contact: withdraw along the shaft while an instrument is near, resume when clear.
     const double gap = in.ds_obstacle_is_tissue ? INFINITY : in.ds_gap_m;
     const std::string_view name = ToString(s);
+    if (!yielding_ && gap < params_.yield_gap_m && yields_ >= params_.max_yields) {
+      std::snprintf(why, sizeof why, "no solution in %.*s: an instrument came within %.4f m of the tool's safety margin again (%d yields)",
+                    static_cast<int>(name.size()), name.data(), params_.yield_gap_m, yields_ + 1);
+      Enter(TaskState::kNoSolution, in.t_s, why);
+      return true;
+    }
     if (!yielding_ && gap < params_.yield_gap_m) {
+      ++yields_;
       std::snprintf(why, sizeof why, "yield in %.*s: an instrument %.4f m from its safety margin; withdrawing along the shaft",
                     static_cast<int>(name.size()), name.data(), gap);
       Enter(s, in.t_s, why);

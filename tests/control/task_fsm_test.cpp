@@ -364,8 +364,8 @@ void DriveTo(TaskFsm* f, TaskState target) {
 // Yield in contact: an instrument within 4 mm of its margin withdraws the task (a logged
 // self-transition); between 4 and 8 mm it stays withdrawn, whatever the motion says; clear of
 // 8 mm for 0.5 s it resumes (Push from Push and Hold, Release from Release). Tissue as the
-// critical obstacle never yields; a yield of 10 s is No-solution naming the instrument; with
-// yield_gap_m = 0 nothing yields.
+// critical obstacle never yields; a yield of 10 s, or a fourth yield, is No-solution naming the
+// instrument; with yield_gap_m = 0 nothing yields.
 TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
   for (const TaskState phase : {TaskState::kPush, TaskState::kHold, TaskState::kRelease}) {
     TaskFsm f({.hold_s = 2.0});
@@ -420,6 +420,29 @@ TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
   EXPECT_FALSE(never.Evaluate(in));
   EXPECT_FALSE(never.yielding());
   EXPECT_THROW(TaskFsm({.yield_gap_m = 0.01, .resume_gap_m = 0.005}), Error);
+  EXPECT_THROW(TaskFsm({.max_yields = 0}), Error);
+  // An instrument that keeps coming back: three yields and resumes, the fourth is No-solution.
+  TaskFsm again({.hold_s = 2.0, .max_yields = 3});
+  DriveTo(&again, TaskState::kRelease);
+  double t = again.entered_at_s() + 0.1;
+  for (int k = 0; k < 3; ++k) {
+    FsmInputs near = Fresh(t);
+    near.ds_gap_m = 0.002;
+    ASSERT_TRUE(again.Evaluate(near)) << k;
+    EXPECT_TRUE(again.yielding());
+    FsmInputs clear = Fresh(t + 0.1);
+    clear.ds_gap_m = 0.05;
+    EXPECT_FALSE(again.Evaluate(clear));
+    clear.t_s = t + 0.65;  // clear for 0.55 s
+    ASSERT_TRUE(again.Evaluate(clear)) << k;
+    EXPECT_EQ(again.state(), TaskState::kRelease);
+    t += 1.0;
+  }
+  FsmInputs near = Fresh(t);
+  near.ds_gap_m = 0.002;
+  ASSERT_TRUE(again.Evaluate(near));
+  EXPECT_EQ(again.state(), TaskState::kNoSolution);
+  EXPECT_NE(LastReason(again).find("(4 yields)"), std::string::npos) << LastReason(again);
 }
 
 }  // namespace

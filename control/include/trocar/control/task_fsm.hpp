@@ -108,6 +108,10 @@ struct TaskFsmParams {
   double resume_gap_m = 0.008;
   double resume_s = 0.5;
   double max_yield_s = 10.0;
+  /// An instrument that keeps coming back: the (max_yields + 1)-th yield of a task is
+  /// No-solution naming it (a lingering instrument beside the approach pose otherwise makes
+  /// Release yield, resume and yield again until the run's time limit). ≥ 1.
+  int max_yields = 3;
 };
 
 /// What the guards look at, once per evaluation (the 100 Hz thread).
@@ -181,6 +185,7 @@ class TaskFsm {
   bool yielding_ = false;              // withdrawn for an instrument in contact ...
   double yield_since_s_ = -1.0;        // ... since
   double clear_since_s_ = -1.0;        // the instrument farther than resume_gap_m since
+  int yields_ = 0;                     // yields so far in the task
   bool completed_ = false;
   std::uint32_t visited_ = 1u;
   std::array<Transition, kLogCapacity> log_{};
