@@ -110,13 +110,13 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
     // Yield in contact: withdraw along the shaft while an instrument is near, resume when clear.
     const double gap = in.ds_obstacle_is_tissue ? INFINITY : in.ds_gap_m;
     const std::string_view name = ToString(s);
-    if (!yielding_ && gap < params_.yield_gap_m && yields_ >= params_.max_yields) {
-      std::snprintf(why, sizeof why, "no solution in %.*s: an instrument came within %.4f m of the tool's safety margin again (%d yields)",
-                    static_cast<int>(name.size()), name.data(), params_.yield_gap_m, yields_ + 1);
-      Enter(TaskState::kNoSolution, in.t_s, why);
-      return true;
-    }
     if (!yielding_ && gap < params_.yield_gap_m) {
+      if (yields_ >= params_.max_yields) {
+        std::snprintf(why, sizeof why, "no solution in %.*s: an instrument came within %.4f m of the tool's safety margin again (%d yields)",
+                      static_cast<int>(name.size()), name.data(), params_.yield_gap_m, yields_ + 1);
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
       ++yields_;
       std::snprintf(why, sizeof why, "yield in %.*s: an instrument %.4f m from its safety margin; withdrawing along the shaft",
                     static_cast<int>(name.size()), name.data(), gap);

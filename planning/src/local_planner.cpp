@@ -21,6 +21,8 @@ LocalPlanner::LocalPlanner(const LocalPlannerParams& params) : params_(params), 
                         e->min_insertion_m, "must be > 0");
     TROCAR_PARAM_UNLESS(e->retract_speed_mps > 0.0 && std::isfinite(e->retract_speed_mps), "RetractEscape.retract_speed_mps",
                         e->retract_speed_mps, "must be > 0");
+    TROCAR_PARAM_UNLESS(e->path_clearance_m >= 0.0 && std::isfinite(e->path_clearance_m), "RetractEscape.path_clearance_m",
+                        e->path_clearance_m, "must be >= 0");
   }
 }
 
@@ -30,8 +32,7 @@ void LocalPlanner::Reset(double t_s, const Vec3& tip, const Vec3& nominal_veloci
   tip_ = tip;
   target_ = target;
   escape_ = Escape::kNone;
-  best_distance_m_ = INFINITY;
-  best_at_s_ = t_s;
+  RestartProgress();
   Rebuild(nominal_velocity);
 }
 
@@ -40,8 +41,7 @@ void LocalPlanner::SetTarget(const ControlPointTarget& target) noexcept {
   target_ = target;
   if (escape_ != Escape::kNone) {
     escape_ = Escape::kNone;
-    best_distance_m_ = INFINITY;
-    best_at_s_ = t_;
+    RestartProgress();
   }
   Rebuild(v);
 }
@@ -71,8 +71,7 @@ void LocalPlanner::Unstall(const Vec3& rcm, std::span<const DsObstacle> obstacle
     if ((tip_ - target_.position).norm() <= 0.5 * e.stall_progress_m) {
       const bool retracted = escape_ == Escape::kRetracting;
       escape_ = retracted ? Escape::kPivoting : Escape::kInserting;
-      best_distance_m_ = INFINITY;
-      best_at_s_ = t_;
+      RestartProgress();
       go_to(retracted ? pivot_to_ : resume_.position);
       return;
     }
@@ -81,8 +80,7 @@ void LocalPlanner::Unstall(const Vec3& rcm, std::span<const DsObstacle> obstacle
   if (escape_ == Escape::kInserting && (tip_ - goal.position).norm() <= e.stall_distance_m) {  // back on course
     escape_ = Escape::kNone;
     target_ = resume_;
-    best_distance_m_ = INFINITY;
-    best_at_s_ = t_;
+    RestartProgress();
     return;
   }
   // Progress towards what the tip steers to now (a manoeuvre's waypoint, or the control point).

@@ -261,6 +261,23 @@ visualization_msgs::MarkerArray CapsuleMarkers(const std::vector<Capsule>& capsu
   return TrackMarkers(tracks, frame_id, stamp_s, ns);
 }
 
+namespace {
+
+// An RViz CYLINDER marker's pose and scale for a rod from a to b of this radius (the marker's z
+// axis along the rod, its centre at the midpoint).
+void RodCylinder(const Vec3& a, const Vec3& b, double radius_m, visualization_msgs::Marker* m) {
+  const Vec3 d = b - a;
+  const double len = d.norm();
+  Pose3 T = Pose3::Identity();
+  T.translation() = 0.5 * (a + b);
+  if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
+  m->pose = ToPose(T);
+  m->scale.x = m->scale.y = 2.0 * radius_m;
+  m->scale.z = len;
+}
+
+}  // namespace
+
 visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::InstrumentTrack>& tracks,
                                              const std::string& frame_id, double stamp_s, const std::string& ns) {
   visualization_msgs::MarkerArray out;
@@ -272,8 +289,6 @@ visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::Instrume
   out.markers.push_back(clear);
   for (const mapping::InstrumentTrack& t : tracks) {
     if (t.id < 0) throw ConfigError("instrument markers: track id " + std::to_string(t.id) + " is negative");
-    const Vec3 d = t.tip_W - t.rcm_W;
-    const double len = d.norm();
     visualization_msgs::Marker m;
     m.header.frame_id = frame_id;
     m.header.stamp = Stamp(stamp_s);
@@ -282,12 +297,7 @@ visualization_msgs::MarkerArray TrackMarkers(const std::vector<mapping::Instrume
     m.color.r = 0.2f, m.color.g = 0.6f, m.color.b = 1.0f, m.color.a = 0.8f;
     m.id = 4 * t.id;
     m.type = visualization_msgs::Marker::CYLINDER;
-    Pose3 T = Pose3::Identity();
-    T.translation() = 0.5 * (t.rcm_W + t.tip_W);
-    if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
-    m.pose = ToPose(T);
-    m.scale.x = m.scale.y = 2.0 * t.radius_m;
-    m.scale.z = len;
+    RodCylinder(t.rcm_W, t.tip_W, t.radius_m, &m);
     out.markers.push_back(m);
     for (int k = 1; k <= 2; ++k) {
       m.id = 4 * t.id + k;
@@ -344,15 +354,9 @@ visualization_msgs::MarkerArray PlanMarkers(const PlanDisplay& plan, const std::
     out.markers.push_back(m);
     return out.markers.back();
   };
-  const Vec3 d = plan.tip_W - plan.rcm_W;
-  const double len = d.norm();
+  RodCylinder(plan.rcm_W, plan.tip_W, plan.shaft_radius_m,
+              &add(kPlanTool, visualization_msgs::Marker::CYLINDER, 0.0, 1.0f, 0.55f, 0.1f));
   Pose3 T = Pose3::Identity();
-  T.translation() = 0.5 * (plan.rcm_W + plan.tip_W);
-  if (len > 0.0) T.linear() = Eigen::Quaterniond::FromTwoVectors(Vec3::UnitZ(), d / len).toRotationMatrix();
-  visualization_msgs::Marker& tool = add(kPlanTool, visualization_msgs::Marker::CYLINDER, 2.0 * plan.shaft_radius_m, 1.0f, 0.55f, 0.1f);
-  tool.pose = ToPose(T);
-  tool.scale.z = len;
-  T = Pose3::Identity();
   T.translation() = plan.tip_W;
   add(kPlanTip, visualization_msgs::Marker::SPHERE, 2.0 * plan.shaft_radius_m, 1.0f, 0.55f, 0.1f).pose = ToPose(T);
   const auto points = [](const std::vector<Vec3>& ps, visualization_msgs::Marker* m) {

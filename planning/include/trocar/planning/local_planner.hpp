@@ -107,6 +107,11 @@ class LocalPlanner {
  private:
   enum class Escape : std::uint8_t { kNone, kRetracting, kPivoting, kInserting };
   void Rebuild(const Vec3& nominal_velocity) noexcept;
+  /// The stall check starts afresh from now (a new target or waypoint).
+  void RestartProgress() noexcept {
+    best_distance_m_ = INFINITY;
+    best_at_s_ = t_;
+  }
   /// The stall check and the manoeuvre's phases (RetractEscape), after a step.
   void Unstall(const Vec3& rcm, std::span<const DsObstacle> obstacles) noexcept;
   /// Whether every rod (rcm → a point of the straight path from `from` to `to`, every 1 mm) keeps
