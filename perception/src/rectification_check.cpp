@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "internal/util.hpp"
@@ -23,7 +24,24 @@ double Median(std::vector<double> v) {
   return *mid;
 }
 
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
 }  // namespace
+
+double ResidualByThird::worst() const {
+  double w = kNaN;
+  for (const auto* a : {&columns, &rows})
+    for (double v : *a)
+      if (std::isfinite(v) && !(v <= w)) w = v;
+  return w;
+}
+
+ResidualByThird ResidualByThird::Scaled(double factor) const {
+  ResidualByThird out = *this;
+  for (auto* a : {&out.columns, &out.rows})
+    for (double& v : *a) v *= factor;
+  return out;
+}
 
 VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat& right_rect, double cx,
                                          double cy, double min_disparity_px, double max_disparity_px,
@@ -54,7 +72,7 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
 
   std::vector<Eigen::Vector3d> rows;  // (1, x − cx, y − cy)
   std::vector<double> dys;
-  const double margin = 2.0;
+  const double margin = p.disparity_margin_px;
   for (std::size_t i = 0; i < pl.size(); ++i) {
     if (!st_f[i] || !st_b[i]) continue;
     const cv::Point2f fb = back[i] - pl[i];
@@ -64,7 +82,10 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
     if (pr[i].x < 0 || pr[i].y < 0 || pr[i].x >= gr.cols || pr[i].y >= gr.rows) continue;
     rows.emplace_back(1.0, pr[i].x - cx, pl[i].y - cy);
     dys.push_back(dy);
+    out.left_px.push_back(pl[i]);
+    out.right_px.push_back(pr[i]);
   }
+  out.inlier.assign(dys.size(), 0);
   out.matches = static_cast<int>(dys.size());
   if (out.matches < p.min_matches) return out;
 
@@ -97,8 +118,21 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
     for (std::size_t i = 0; i < dys.size(); ++i) keep[i] = res[i] <= 3.0 * sigma;
   }
   std::vector<double> abs_dy;
-  for (std::size_t i = 0; i < dys.size(); ++i)
-    if (keep[i]) abs_dy.push_back(std::abs(dys[i]));
+  std::array<std::vector<double>, 3> by_col, by_row;
+  const auto third = [](double x, int n) { return std::clamp(static_cast<int>(3.0 * x / n), 0, 2); };
+  for (std::size_t i = 0; i < dys.size(); ++i) {
+    if (!keep[i]) continue;
+    out.inlier[i] = 1;
+    abs_dy.push_back(std::abs(dys[i]));
+    by_col[third(out.left_px[i].x, gl.cols)].push_back(abs_dy.back());
+    by_row[third(out.left_px[i].y, gl.rows)].push_back(abs_dy.back());
+  }
+  for (int k = 0; k < 3; ++k) {
+    out.thirds.column_matches[k] = static_cast<int>(by_col[k].size());
+    out.thirds.row_matches[k] = static_cast<int>(by_row[k].size());
+    out.thirds.columns[k] = by_col[k].size() >= 5 ? Median(by_col[k]) : kNaN;
+    out.thirds.rows[k] = by_row[k].size() >= 5 ? Median(by_row[k]) : kNaN;
+  }
   out.inliers = static_cast<int>(abs_dy.size());
   if (out.inliers < p.min_matches) return out;
   out.median_abs_dy_px = Median(abs_dy);

@@ -28,6 +28,8 @@ StereoDepthParams Validated(const StereoDepthParams& p) {
                       p.min_depth_m, "must be > 0");
   TROCAR_PARAM_UNLESS(p.max_depth_m > p.min_depth_m && std::isfinite(p.max_depth_m), "StereoDepthParams.max_depth_m",
                       p.max_depth_m, "must be finite and > min_depth_m");
+  TROCAR_PARAM_UNLESS(p.max_refinement_rounds >= 0, "StereoDepthParams.max_refinement_rounds", p.max_refinement_rounds,
+                      "must be >= 0");
   TROCAR_PARAM_UNLESS(p.check_every_n_frames >= 0, "StereoDepthParams.check_every_n_frames", p.check_every_n_frames,
                       "must be >= 0");
   return p;
@@ -36,19 +38,24 @@ StereoDepthParams Validated(const StereoDepthParams& p) {
 }  // namespace
 
 StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams& params)
-    : params_(Validated(params)),
-      rectifier_(calib, params.rectifier),
-      d_min_(rectifier_.focal_px() * rectifier_.baseline_m() / params.max_depth_m),
-      d_max_(rectifier_.focal_px() * rectifier_.baseline_m() / params.min_depth_m) {
+    : params_(Validated(params)), calib_(calib), rectifier_(calib, params.rectifier) {
   // The nearest depth sets the disparity search: beyond the image's width there is nothing to
   // match (and SGBM's cost volume, width × height × disparities, grows without bound).
   const int width = rectifier_.working_size().width;
-  TROCAR_PARAM_UNLESS(d_max_ <= width, "StereoDepthParams.min_depth_m", params.min_depth_m,
-                      "gives disparities up to " + std::to_string(static_cast<long long>(std::min(d_max_, 1e15))) +
+  const double d_max = rectifier_.focal_px() * rectifier_.baseline_m() / params.min_depth_m;
+  TROCAR_PARAM_UNLESS(d_max <= width, "StereoDepthParams.min_depth_m", params.min_depth_m,
+                      "gives disparities up to " + std::to_string(static_cast<long long>(std::min(d_max, 1e15))) +
                           " px, beyond the working image's " + std::to_string(width) + " px: must be >= " +
                           std::to_string(rectifier_.focal_px() * rectifier_.baseline_m() / width) + " m");
-  matcher_ = StereoMatcher(WithRange(params_.matcher, d_min_, d_max_));
+  RebuildGeometry();
+}
+
+void StereoDepth::RebuildGeometry() {
   const cv::Size ws = rectifier_.working_size();
+  const double fb = rectifier_.focal_px() * rectifier_.baseline_m();
+  d_min_ = fb / params_.max_depth_m;
+  d_max_ = std::min(fb / params_.min_depth_m, double(ws.width));  // a refined f may be a little longer
+  matcher_ = StereoMatcher(WithRange(params_.matcher, d_min_, d_max_));
   rays_C_.create(ws, CV_32FC3);
   rect_index_.create(ws, CV_32SC1);
   const cv::Mat& to_rect = rectifier_.left_pixels_rectified();
@@ -67,36 +74,76 @@ StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams
 
 namespace {
 
+/// The residual of the pair rectified by `r`, with its disparity range for the depth range.
+VerticalResidual Measure(const StereoRectifier& r, const cv::Mat& left_rect, const cv::Mat& right_rect,
+                         const StereoDepthParams& p) {
+  const double fb = r.focal_px() * r.baseline_m();
+  return MeasureVerticalResidual(left_rect, right_rect, r.cx_px(), r.cy_px(), fb / p.max_depth_m,
+                                 std::min(fb / p.min_depth_m, double(r.working_size().width)), p.check);
+}
+
+/// Over the threshold overall or in any third (source pixels)?
+bool NeedsCorrection(const VerticalResidual& m, double scale, double threshold_px) {
+  const double worst = m.thirds.worst();
+  return m.median_abs_dy_px / scale > threshold_px || (std::isfinite(worst) && worst / scale > threshold_px);
+}
+
 // The self-check on `r` (the rectification `left_rect`/`right_rect` were made with): measure the
-// vertical residual; above the threshold, try the fitted correction and keep it (in *r, the pair
-// re-rectified, *kept set) only if it lowers the residual.
+// vertical residual; above the threshold, first refine the extrinsics from the matches and
+// rebuild the rectification (kept in *r, *extrinsics set, only while it lowers the residual),
+// then try the fitted image-space correction on what is left (*kept set, likewise). The pair is
+// re-rectified with whatever was kept.
 SelfCheckReport CheckOn(StereoRectifier* r, const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
-                        cv::Mat* right_rect, double d_min, double d_max, const RectificationCheckParams& check,
-                        double threshold_px, std::optional<VerticalCorrection>* kept) {
+                        cv::Mat* right_rect, const StereoDepthParams& p,
+                        std::optional<StereoExtrinsics>* extrinsics, std::optional<VerticalCorrection>* kept) {
   SelfCheckReport rep;
   rep.ran = true;
   const double s = r->scale();
-  const auto before = MeasureVerticalResidual(*left_rect, *right_rect, r->cx_px(), r->cy_px(), d_min, d_max, check);
-  rep.valid = before.valid;
-  rep.matches = before.matches;
-  rep.residual_before_px = before.median_abs_dy_px / s;
-  rep.residual_after_px = rep.residual_before_px;
-  if (before.valid && rep.residual_before_px > threshold_px) {
-    const StereoRectifier saved = *r;
-    r->ApplyCorrection(before.fit);
+  VerticalResidual cur = Measure(*r, *left_rect, *right_rect, p);
+  rep.valid = cur.valid;
+  rep.matches = cur.matches;
+  rep.residual_before_px = cur.median_abs_dy_px / s;
+  rep.thirds_before = cur.thirds.Scaled(1.0 / s);
+  for (int round = 0; p.refine_extrinsics && round < p.max_refinement_rounds && cur.valid &&
+                      NeedsCorrection(cur, s, p.correction_threshold_px);
+       ++round) {
+    const StereoCalibration& c = r->calibration();
+    const ExtrinsicsRefinement ref =
+        RefineExtrinsics(r->LeftNormalised(cur.left_px), r->RightNormalised(cur.right_px), c.R_right_left,
+                         c.t_right_left_m, r->focal_px(), p.refinement);
+    if (!ref.valid) break;
+    StereoRectifier candidate = r->WithExtrinsics(ref.R_right_left, ref.t_right_left_m);
     cv::Mat l2, r2;
-    r->RectifyWorking(left_w, right_w, &l2, &r2);
-    const auto after = MeasureVerticalResidual(l2, r2, r->cx_px(), r->cy_px(), d_min, d_max, check);
-    if (after.valid && after.median_abs_dy_px < before.median_abs_dy_px) {
-      rep.corrected = true;
-      rep.residual_after_px = after.median_abs_dy_px / s;
+    candidate.RectifyWorking(left_w, right_w, &l2, &r2);
+    const VerticalResidual after = Measure(candidate, l2, r2, p);
+    if (!(after.valid && after.median_abs_dy_px < cur.median_abs_dy_px)) break;
+    *r = std::move(candidate);
+    *left_rect = l2;
+    *right_rect = r2;
+    *extrinsics = StereoExtrinsics{ref.R_right_left, ref.t_right_left_m};
+    kept->reset();
+    cur = after;
+    rep.recalibrated = true;
+    rep.refinement = ref;
+    ++rep.refinement_rounds;
+  }
+  if (cur.valid && NeedsCorrection(cur, s, p.correction_threshold_px)) {
+    StereoRectifier trial = *r;
+    trial.ApplyCorrection(cur.fit);
+    cv::Mat l2, r2;
+    trial.RectifyWorking(left_w, right_w, &l2, &r2);
+    const VerticalResidual after = Measure(trial, l2, r2, p);
+    if (after.valid && after.median_abs_dy_px < cur.median_abs_dy_px) {
+      *r = std::move(trial);
       *left_rect = l2;
       *right_rect = r2;
-      *kept = before.fit;
-    } else {
-      *r = saved;  // the correction did not help: keep the calibration's rectification
-    }
+      *kept = cur.fit;
+      cur = after;
+    }  // else: the correction did not help, keep the rectification as it was
   }
+  rep.corrected = rep.recalibrated || kept->has_value();
+  rep.residual_after_px = cur.median_abs_dy_px / s;
+  rep.thirds_after = cur.thirds.Scaled(1.0 / s);
   rep.total = r->correction();
   return rep;
 }
@@ -105,16 +152,20 @@ SelfCheckReport CheckOn(StereoRectifier* r, const cv::Mat& left_w, const cv::Mat
 
 SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
                                              cv::Mat* right_rect) {
+  std::optional<StereoExtrinsics> extrinsics;
   std::optional<VerticalCorrection> kept;
-  const SelfCheckReport rep = CheckOn(&rectifier_, left_w, right_w, left_rect, right_rect, d_min_, d_max_,
-                                      params_.check, params_.correction_threshold_px, &kept);
+  const SelfCheckReport rep = CheckOn(&rectifier_, left_w, right_w, left_rect, right_rect, params_, &extrinsics, &kept);
+  if (extrinsics) {
+    extrinsics_ = extrinsics;
+    corrections_.clear();  // the rectification was rebuilt from the new extrinsics
+  }
   if (kept) corrections_.push_back(*kept);
+  if (rep.corrected) RebuildGeometry();
   return rep;
 }
 
 SelfCheckJob StereoDepth::MakeSelfCheckJob() const {
-  return SelfCheckJob{rectifier_, last_left_w_, last_right_w_, d_min_, d_max_, params_.check,
-                      params_.correction_threshold_px};
+  return SelfCheckJob{rectifier_, last_left_w_, last_right_w_, params_};
 }
 
 SelfCheckResult StereoDepth::RunSelfCheck(const SelfCheckJob& job) {
@@ -123,15 +174,23 @@ SelfCheckResult StereoDepth::RunSelfCheck(const SelfCheckJob& job) {
   StereoRectifier r = job.rectifier;
   cv::Mat left_rect, right_rect;
   r.RectifyWorking(job.left_w, job.right_w, &left_rect, &right_rect);
-  out.report = CheckOn(&r, job.left_w, job.right_w, &left_rect, &right_rect, job.d_min_px, job.d_max_px, job.check,
-                       job.correction_threshold_px, &out.correction);
+  out.report = CheckOn(&r, job.left_w, job.right_w, &left_rect, &right_rect, job.params, &out.extrinsics,
+                       &out.correction);
+  if (out.extrinsics) out.rectifier.emplace(std::move(r));  // built here, off the frame path
   return out;
 }
 
 void StereoDepth::ApplySelfCheck(const SelfCheckResult& result) {
-  if (result.correction) {
+  if (result.extrinsics && result.rectifier) {
+    rectifier_ = *result.rectifier;  // the correction, if any, is already in it
+    extrinsics_ = result.extrinsics;
+    corrections_.clear();
+    if (result.correction) corrections_.push_back(*result.correction);
+    RebuildGeometry();
+  } else if (result.correction) {
     rectifier_.ApplyCorrection(*result.correction);
     corrections_.push_back(*result.correction);
+    RebuildGeometry();
   }
   if (result.report.ran) {
     last_check_ = result.report;
@@ -140,10 +199,17 @@ void StereoDepth::ApplySelfCheck(const SelfCheckResult& result) {
 }
 
 void StereoDepth::Restore(const StereoDepthState& s) {
-  rectifier_.ResetCorrection();
-  for (const VerticalCorrection& c : s.corrections) rectifier_.ApplyCorrection(c);
+  StereoCalibration c = calib_;
+  if (s.extrinsics) {
+    c.R_right_left = s.extrinsics->R_right_left;
+    c.t_right_left_m = s.extrinsics->t_right_left_m;
+  }
+  rectifier_ = StereoRectifier(c, params_.rectifier);
+  for (const VerticalCorrection& v : s.corrections) rectifier_.ApplyCorrection(v);
+  extrinsics_ = s.extrinsics;
   corrections_ = s.corrections;
   frame_index_ = s.frames;
+  RebuildGeometry();
 }
 
 DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {

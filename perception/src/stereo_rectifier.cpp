@@ -3,6 +3,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -30,6 +31,8 @@ StereoRectifier::StereoRectifier(const StereoCalibration& calib, const Rectifier
                      " must be in [0, " + std::to_string(calib.width) + "]");
   if (!(params.alpha >= 0.0 && params.alpha <= 1.0) && params.alpha != -1.0)
     throw ConfigError("stereo rectifier: alpha must be in [0, 1]");
+  source_ = calib;
+  params_ = params;
   source_size_ = cv::Size(calib.width, calib.height);
   scale_ = params.working_width_px == 0 ? 1.0 : double(params.working_width_px) / calib.width;
   working_ = calib.Scaled(scale_);
@@ -68,6 +71,47 @@ StereoRectifier::StereoRectifier(const StereoCalibration& calib, const Rectifier
   std::vector<cv::Point2f> rect;
   cv::undistortPoints(pixels, rect, K1, D1, R1, P1);
   left_to_rect_ = cv::Mat(rect, true).reshape(2, working_size_.height);
+}
+
+StereoRectifier StereoRectifier::WithExtrinsics(const Mat3& R_right_left, const Vec3& t_right_left_m) const {
+  StereoCalibration c = source_;
+  c.R_right_left = R_right_left;
+  c.t_right_left_m = t_right_left_m;
+  return StereoRectifier(c, params_);
+}
+
+std::vector<Vec2> StereoRectifier::LeftNormalised(const std::vector<cv::Point2f>& rect_px) const {
+  std::vector<Vec2> out;
+  out.reserve(rect_px.size());
+  for (const cv::Point2f& q : rect_px) {
+    const Vec3 ray = R_C_rect_ * Vec3((q.x - cx_) / f_, (q.y - cy_) / f_, 1.0);
+    out.emplace_back(ray.x() / ray.z(), ray.y() / ray.z());
+  }
+  return out;
+}
+
+std::vector<Vec2> StereoRectifier::RightNormalised(const std::vector<cv::Point2f>& rect_px) const {
+  // The remap tables give, per rectified right pixel, the working-resolution source pixel it
+  // samples; bilinear between table entries (the tables are smooth), then undistortPoints.
+  std::vector<cv::Point2f> src;
+  src.reserve(rect_px.size());
+  const auto sample = [](const cv::Mat& t, float x, float y) {
+    const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, t.cols - 2);
+    const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, t.rows - 2);
+    const float ax = x - float(x0), ay = y - float(y0);
+    const float a = t.at<float>(y0, x0), b = t.at<float>(y0, x0 + 1), c = t.at<float>(y0 + 1, x0),
+                d = t.at<float>(y0 + 1, x0 + 1);
+    return (1 - ay) * ((1 - ax) * a + ax * b) + ay * ((1 - ax) * c + ax * d);
+  };
+  for (const cv::Point2f& q : rect_px) src.emplace_back(sample(right_x_, q.x, q.y), sample(right_y_, q.x, q.y));
+  std::vector<cv::Point2f> und;
+  if (!src.empty())
+    cv::undistortPoints(src, und, ToCv(working_.right.K), cv::Mat(working_.right.distortion, true), cv::noArray(),
+                        cv::noArray(), cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 20, 1e-10));
+  std::vector<Vec2> out;
+  out.reserve(und.size());
+  for (const cv::Point2f& u : und) out.emplace_back(u.x, u.y);
+  return out;
 }
 
 void StereoRectifier::ResetCorrection() {

@@ -44,10 +44,15 @@ TEST(StereoDepthScared, RectifiedResidualAndDensity) {
   StereoDepth depth(s.calib);
   const DepthFrame f = depth.Process(s.left, s.right);
   ASSERT_TRUE(f.check.ran && f.check.valid);
-  std::printf("SCARED: residual %.3f px (%d matches), known depth on %.3f of the pixels both cameras see\n",
-              f.check.residual_before_px, f.check.matches, FractionKnownWhereBothSee(depth, f));
+  std::printf("SCARED: residual %.3f -> %.3f px (%d matches; worst third %.2f -> %.2f px, recalibrated %d), known "
+              "depth on %.3f of the pixels both cameras see\n",
+              f.check.residual_before_px, f.check.residual_after_px, f.check.matches, f.check.thirds_before.worst(),
+              f.check.thirds_after.worst(), int(f.check.recalibrated), FractionKnownWhereBothSee(depth, f));
+  // The shipped calibration is good overall (0.4 px) but leaves up to 1.7 px in the right and
+  // bottom thirds: the self-check refines it, and nothing is worse for it.
   EXPECT_LE(f.check.residual_before_px, 0.5);
-  EXPECT_FALSE(f.check.corrected);
+  EXPECT_LE(f.check.residual_after_px, f.check.residual_before_px);
+  EXPECT_LE(f.check.thirds_after.worst(), 0.5);
   EXPECT_GE(FractionKnownWhereBothSee(depth, f), 0.85);
   // Porcine abdomen 5–20 cm from the lens: every depth inside the working range, median plausible.
   std::vector<float> z;
@@ -127,29 +132,111 @@ TEST(StereoDepthScared, SelfCheckRepairsARotationCorruptedByHalfADegree) {
   }
 }
 
+/// t rotated by `deg` about `axis` (the baseline's direction corrupted).
+StereoCalibration BaselineTurned(StereoCalibration c, const Vec3& axis, double deg) {
+  c.t_right_left_m = Eigen::AngleAxisd(deg * M_PI / 180.0, axis.normalized()).toRotationMatrix() * c.t_right_left_m;
+  return c;
+}
+
+std::string Thirds(const ResidualByThird& t) {
+  char b[160];
+  std::snprintf(b, sizeof b, "cols %.2f %.2f %.2f rows %.2f %.2f %.2f", t.columns[0], t.columns[1], t.columns[2],
+                t.rows[0], t.rows[1], t.rows[2]);
+  return b;
+}
+
+// Issue 21's acceptance: the SCARED pair with its calibration's R corrupted by 1, 2 and 3 degrees
+// about x, y, z and all three, and its baseline's direction by 2 degrees: one self-check leaves
+// at most 0.5 source px of vertical residual in every third of the image (by column and by row).
+// The truth is the images themselves (the residual is measured on them); the recovered rotation
+// is also compared with the shipped calibration (its own residual is about 0.4 px, so it is a
+// reference, not an exact truth: within 0.3 degrees about the axes the matches see).
+TEST(StereoDepthScared, SelfCheckRecalibratesExtrinsicsCorruptedByUpToThreeDegrees) {
+  const ScaredPair& s = Scared();
+  struct Case {
+    std::string what;
+    StereoCalibration calib;
+  };
+  std::vector<Case> cases;
+  const std::vector<std::pair<const char*, Vec3>> axes = {
+      {"x", Vec3::UnitX()}, {"y", Vec3::UnitY()}, {"z", Vec3::UnitZ()}, {"xyz", Vec3(1, 1, 1)}};
+  for (const auto& [name, axis] : axes)
+    for (double deg : {1.0, 2.0, 3.0})
+      cases.push_back({"R " + std::to_string(int(deg)) + " deg about " + name, Corrupted(s.calib, axis, deg)});
+  cases.push_back({"t 2 deg about y", BaselineTurned(s.calib, Vec3::UnitY(), 2.0)});
+  cases.push_back({"t 2 deg about z", BaselineTurned(s.calib, Vec3::UnitZ(), 2.0)});
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.what);
+    StereoDepth depth(c.calib);
+    const DepthFrame f = depth.Process(s.left, s.right);
+    const StereoDepthState st = depth.state();
+    double rot_err = NAN, t_err = NAN;
+    if (st.extrinsics) {
+      rot_err = Eigen::AngleAxisd(st.extrinsics->R_right_left * s.calib.R_right_left.transpose()).angle() * 180 / M_PI;
+      const Vec3 a = st.extrinsics->t_right_left_m.normalized(), b = s.calib.t_right_left_m.normalized();
+      t_err = std::atan2(a.cross(b).norm(), a.dot(b)) * 180 / M_PI;
+    }
+    std::printf("%-18s residual %6.2f -> %.2f px (%s -> %s), rounds %d, t estimated %d, R off the shipped one by %.3f deg, "
+                "t off by %.2f deg (H leaves %.2f px), check %.0f ms\n",
+                c.what.c_str(), f.check.residual_before_px, f.check.residual_after_px, Thirds(f.check.thirds_before).c_str(),
+                Thirds(f.check.thirds_after).c_str(), f.check.refinement_rounds,
+                int(f.check.refinement.baseline_direction_estimated), rot_err, t_err,
+                f.check.refinement.homography_median_px, f.timings.check_ms);
+    EXPECT_TRUE(f.check.recalibrated);
+    EXPECT_LE(f.check.residual_after_px, 0.5);
+    EXPECT_LT(rot_err, 0.3);
+    EXPECT_LT(t_err, 1.0);
+    if (c.what[0] == 't') {
+      EXPECT_TRUE(f.check.refinement.baseline_direction_estimated);
+    }
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_LE(f.check.thirds_after.columns[k], 0.5) << "column third " << k;
+      EXPECT_LE(f.check.thirds_after.rows[k], 0.5) << "row third " << k;
+    }
+  }
+}
+
 // The self-check off the frame path (job → check on any thread → apply) makes the same correction
-// as the synchronous check on the same frame: the next frames' depth is identical, bit for bit.
+// as the synchronous check on the same frame: the next frames' depth is identical, bit for bit;
+// so does a restored state (a resumed offline run).
 TEST(StereoDepthScared, SelfCheckOffTheFramePathEqualsTheSynchronousOne) {
   const ScaredPair& s = Scared();
   const StereoCalibration bad = Corrupted(s.calib, Vec3(1, 0, 1), 0.5);
-  StereoDepthParams sync_p, async_p;
-  sync_p.check_every_n_frames = 1000;  // frame 0 only
-  async_p.check_every_n_frames = 0;
-  StereoDepth sync(bad, sync_p), async(bad, async_p);
-  (void)sync.Process(s.left, s.right);
-  (void)async.Process(s.left, s.right);
-  const SelfCheckResult r = StereoDepth::RunSelfCheck(async.MakeSelfCheckJob());
-  ASSERT_TRUE(r.report.ran);
-  ASSERT_TRUE(r.correction.has_value());
-  async.ApplySelfCheck(r);
-  ASSERT_EQ(sync.state().corrections.size(), 1u);
-  ASSERT_EQ(async.state().corrections.size(), 1u);
-  EXPECT_EQ(sync.state().corrections[0].shift_px, async.state().corrections[0].shift_px);
-  EXPECT_EQ(sync.state().corrections[0].slope_x, async.state().corrections[0].slope_x);
-  EXPECT_EQ(sync.state().corrections[0].slope_y, async.state().corrections[0].slope_y);
-  const DepthFrame a = sync.Process(s.left, s.right), b = async.Process(s.left, s.right);
-  EXPECT_EQ(cv::norm(a.disparity_px != b.disparity_px, cv::NORM_L1), 0.0);
-  EXPECT_LT(b.check.residual_after_px, 1.0);  // the applied check's report
+  for (const bool refine : {true, false}) {
+    SCOPED_TRACE(refine ? "extrinsics refined" : "image-space correction only");
+    StereoDepthParams sync_p, async_p;
+    sync_p.check_every_n_frames = 1000;  // frame 0 only
+    async_p.check_every_n_frames = 0;
+    sync_p.refine_extrinsics = async_p.refine_extrinsics = refine;
+    StereoDepth sync(bad, sync_p), async(bad, async_p), restored(bad, async_p);
+    (void)sync.Process(s.left, s.right);
+    (void)async.Process(s.left, s.right);
+    const SelfCheckResult r = StereoDepth::RunSelfCheck(async.MakeSelfCheckJob());
+    ASSERT_TRUE(r.report.ran);
+    ASSERT_EQ(r.extrinsics.has_value(), refine);
+    async.ApplySelfCheck(r);
+    const StereoDepthState a_st = sync.state(), b_st = async.state();
+    ASSERT_EQ(a_st.extrinsics.has_value(), refine);
+    ASSERT_EQ(b_st.extrinsics.has_value(), refine);
+    if (refine) {
+      EXPECT_EQ(a_st.extrinsics->R_right_left, b_st.extrinsics->R_right_left);
+      EXPECT_EQ(a_st.extrinsics->t_right_left_m, b_st.extrinsics->t_right_left_m);
+    } else {
+      ASSERT_EQ(a_st.corrections.size(), 1u);
+    }
+    ASSERT_EQ(a_st.corrections.size(), b_st.corrections.size());
+    for (std::size_t i = 0; i < a_st.corrections.size(); ++i) {
+      EXPECT_EQ(a_st.corrections[i].shift_px, b_st.corrections[i].shift_px);
+      EXPECT_EQ(a_st.corrections[i].slope_x, b_st.corrections[i].slope_x);
+      EXPECT_EQ(a_st.corrections[i].slope_y, b_st.corrections[i].slope_y);
+    }
+    restored.Restore(b_st);
+    const DepthFrame a = sync.Process(s.left, s.right), b = async.Process(s.left, s.right),
+                     c = restored.Process(s.left, s.right);
+    EXPECT_EQ(cv::norm(a.disparity_px != b.disparity_px, cv::NORM_L1), 0.0);
+    EXPECT_EQ(cv::norm(a.depth_m != c.depth_m, cv::NORM_L1), 0.0);
+    EXPECT_LT(b.check.residual_after_px, 1.0);  // the applied check's report
+  }
 }
 
 TEST(StereoDepthSynthetic, RecoversTheDepthOfAFrontoParallelPlane) {

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "trocar/common/camera.hpp"
+#include "trocar/perception/extrinsics_refinement.hpp"
 #include "trocar/perception/rectification_check.hpp"
 #include "trocar/perception/stereo_matcher.hpp"
 #include "trocar/perception/stereo_rectifier.hpp"
@@ -23,7 +24,20 @@ struct StereoDepthParams {
   double max_depth_m = 0.30;
   RectificationCheckParams check;
   int check_every_n_frames = 30;        ///< The self-check runs on frame 0 and every N frames (0: never).
-  double correction_threshold_px = 0.5; ///< Correct when the residual exceeds this (source pixels).
+  /// Correct when the residual (overall, or in any third of the image) exceeds this (source pixels).
+  double correction_threshold_px = 0.5;
+  /// First correct the calibration: re-estimate the extrinsics from the check's matches and
+  /// rebuild the rectification (up to `max_refinement_rounds` times, each kept only if it lowers
+  /// the residual); the image-space vertical correction then removes what is left.
+  bool refine_extrinsics = true;
+  int max_refinement_rounds = 3;
+  ExtrinsicsRefinementParams refinement;
+};
+
+/// Extrinsics that replace the calibration's (`x_right = R·x_left + t`, metres).
+struct StereoExtrinsics {
+  Mat3 R_right_left = Mat3::Identity();
+  Vec3 t_right_left_m = Vec3::Zero();
 };
 
 /// What the rectification self-check did on a frame. Residuals are median |dy| of the tracked
@@ -31,11 +45,15 @@ struct StereoDepthParams {
 struct SelfCheckReport {
   bool ran = false;             ///< The check ran on this frame.
   bool valid = false;           ///< Enough matches to measure.
-  bool corrected = false;       ///< A correction was applied on this frame.
+  bool corrected = false;       ///< A correction (of either kind) was applied on this frame.
+  bool recalibrated = false;    ///< The extrinsics were re-estimated and kept on this frame.
+  int refinement_rounds = 0;    ///< Rounds of refinement kept on this frame.
   int matches = 0;
   double residual_before_px = 0.0;  ///< Before any correction on this frame.
   double residual_after_px = 0.0;   ///< After it (equal to before when none was applied).
-  VerticalCorrection total;     ///< The correction in force (working pixels).
+  ResidualByThird thirds_before, thirds_after;  ///< Per image third, source pixels.
+  ExtrinsicsRefinement refinement;  ///< The last kept round (its changes are against the round's start).
+  VerticalCorrection total;     ///< The image-space correction in force (working pixels).
 };
 
 struct DepthTimings {
@@ -63,7 +81,8 @@ struct DepthFrame {
 /// the corrections applied, in order (each resamples the tables, so they are replayed, not summed).
 struct StereoDepthState {
   long frames = 0;
-  std::vector<VerticalCorrection> corrections;
+  std::optional<StereoExtrinsics> extrinsics;     ///< Refined extrinsics in force, if any.
+  std::vector<VerticalCorrection> corrections;   ///< Applied after them.
 };
 
 /// The self-check off the frame path: one frame's working-resolution pair with the rectification
@@ -72,14 +91,14 @@ struct StereoDepthState {
 struct SelfCheckJob {
   StereoRectifier rectifier;
   cv::Mat left_w, right_w;
-  double d_min_px = 0.0, d_max_px = 0.0;
-  RectificationCheckParams check;
-  double correction_threshold_px = 0.5;
+  StereoDepthParams params;
 };
 
 struct SelfCheckResult {
   SelfCheckReport report;
-  std::optional<VerticalCorrection> correction;  ///< To apply (it lowered the residual)
+  std::optional<StereoExtrinsics> extrinsics;    ///< Refined (they lowered the residual) ...
+  std::optional<StereoRectifier> rectifier;      ///< ... and the rectification built from them.
+  std::optional<VerticalCorrection> correction;  ///< To apply on top (it lowered the residual).
 };
 
 /// The stereo depth pipeline of one calibrated endoscope: resize to the working resolution,
@@ -101,7 +120,7 @@ class StereoDepth {
   [[nodiscard]] double max_disparity_px() const { return d_max_; }
   /// The state carried between frames, and its restoration (a resumed offline run continues as if
   /// it had never stopped: the same corrections in the same order, the same self-check schedule).
-  [[nodiscard]] StereoDepthState state() const { return {frame_index_, corrections_}; }
+  [[nodiscard]] StereoDepthState state() const { return {frame_index_, extrinsics_, corrections_}; }
   void Restore(const StereoDepthState& s);
   /// The self-check of a real-time loop, off its frame path (set check_every_n_frames = 0): the
   /// last processed frame's job; the check itself (any thread; what Process would have done with
@@ -115,13 +134,18 @@ class StereoDepth {
                                   cv::Mat* right_rect);
 
  private:
+  /// The disparity range, matcher and per-pixel rays of the rectification in force.
+  void RebuildGeometry();
+
   StereoDepthParams params_;
+  StereoCalibration calib_;
   StereoRectifier rectifier_;
   StereoMatcher matcher_;
   double d_min_ = 0.0, d_max_ = 0.0;
   cv::Mat rays_C_;        // CV_32FC3: per output pixel, R_C_rect·((ur−cx)/f, (vr−cy)/f, 1)
   cv::Mat rect_index_;    // CV_32SC1: the nearest rectified pixel (row·cols + col), −1 outside
   long frame_index_ = 0;
+  std::optional<StereoExtrinsics> extrinsics_;
   std::vector<VerticalCorrection> corrections_;
   cv::Mat last_left_w_, last_right_w_;  // the last frame's working pair (shared, never written)
   SelfCheckReport last_check_;

@@ -2,6 +2,8 @@
 
 #include <opencv2/core.hpp>
 
+#include <vector>
+
 #include "trocar/common/camera.hpp"
 #include "trocar/common/types.hpp"
 
@@ -47,6 +49,19 @@ class StereoRectifier {
   void RectifyWorking(const cv::Mat& left_w, const cv::Mat& right_w, cv::Mat* left_rect,
                       cv::Mat* right_rect) const;
 
+  /// The same rectification built for other extrinsics (`x_right = R·x_left + t`, metres), the
+  /// intrinsics, working resolution and alpha kept, no vertical correction: what the extrinsics
+  /// refinement rebuilds the tables with.
+  [[nodiscard]] StereoRectifier WithExtrinsics(const Mat3& R_right_left, const Vec3& t_right_left_m) const;
+  /// The source calibration this rectification was built from (full resolution).
+  [[nodiscard]] const StereoCalibration& calibration() const { return source_; }
+
+  /// Normalised image coordinates (undistorted, K⁻¹ applied) of the camera's own frame for
+  /// positions in the rectified images as they are now (the right one with its correction):
+  /// the left through R_C_rect, the right through its remap tables (bilinear) and its distortion.
+  [[nodiscard]] std::vector<Vec2> LeftNormalised(const std::vector<cv::Point2f>& rect_px) const;
+  [[nodiscard]] std::vector<Vec2> RightNormalised(const std::vector<cv::Point2f>& rect_px) const;
+
   /// Composes `delta` with the current correction of the right image (exact composition of the
   /// remap tables); Reset restores the calibration's rectification.
   void ApplyCorrection(const VerticalCorrection& delta);
@@ -71,6 +86,8 @@ class StereoRectifier {
  private:
   void RebuildRightFixed();
 
+  StereoCalibration source_;
+  RectifierParams params_;
   StereoCalibration working_;
   cv::Size source_size_, working_size_;
   double scale_ = 1.0;
