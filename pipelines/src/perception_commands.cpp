@@ -81,6 +81,32 @@ class DepthRunner {
   std::unique_ptr<perception::StereoDepth> depth_;
 };
 
+json ThirdsJson(const perception::ResidualByThird& t) {
+  const auto v = [](double x) { return std::isfinite(x) ? json(x) : json(nullptr); };
+  return {{"columns_px", {v(t.columns[0]), v(t.columns[1]), v(t.columns[2])}},
+          {"rows_px", {v(t.rows[0]), v(t.rows[1]), v(t.rows[2])}}};
+}
+
+json RectificationJson(const perception::SelfCheckReport& c) {
+  json j = {{"residual_before_px", c.residual_before_px},
+            {"residual_after_px", c.residual_after_px},
+            {"thirds_before", ThirdsJson(c.thirds_before)},
+            {"thirds_after", ThirdsJson(c.thirds_after)},
+            {"corrected", c.corrected},
+            {"recalibrated", c.recalibrated},
+            {"matches", c.matches},
+            {"valid", c.valid}};
+  if (c.recalibrated)
+    j["refinement"] = {{"rounds", c.refinement_rounds},
+                       {"inliers", c.refinement.inliers},
+                       {"rotation_change_deg", c.refinement.rotation_change_deg},
+                       {"baseline_direction_estimated", c.refinement.baseline_direction_estimated},
+                       {"baseline_direction_change_deg", c.refinement.baseline_direction_change_deg},
+                       {"median_epipolar_before_px", c.refinement.median_epipolar_before_px},
+                       {"median_epipolar_after_px", c.refinement.median_epipolar_after_px}};
+  return j;
+}
+
 json DepthJson(const perception::DepthFrame& f) {
   const int known = cv::countNonZero(f.depth_m == f.depth_m);
   return {{"width", f.depth_m.cols},
@@ -88,10 +114,7 @@ json DepthJson(const perception::DepthFrame& f) {
           {"valid_fraction", double(known) / double(f.depth_m.total())},
           {"timings_ms", {{"rectify", f.timings.rectify_ms}, {"self_check", f.timings.check_ms},
                           {"match", f.timings.match_ms}, {"depth", f.timings.depth_ms}, {"total", f.timings.total_ms}}},
-          {"rectification", {{"residual_before_px", f.check.residual_before_px},
-                             {"residual_after_px", f.check.residual_after_px},
-                             {"corrected", f.check.corrected}, {"matches", f.check.matches},
-                             {"valid", f.check.valid}}}};
+          {"rectification", RectificationJson(f.check)}};
 }
 
 json CameraJson(const CameraIntrinsics& c) {

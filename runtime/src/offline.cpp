@@ -175,8 +175,14 @@ void WriteCheckpoint(const fs::path& state_dir, long frame, const control::World
   }
   json tracks = json::array();
   for (const auto& t : s.tracks) tracks.push_back(TrackJson(t));
+  json extrinsics = nullptr;  // the self-check's refined extrinsics, when it made any
+  if (s.depth.extrinsics) {
+    const Mat3& R = s.depth.extrinsics->R_right_left;
+    extrinsics = {{"R_right_left", {V(R.row(0).transpose()), V(R.row(1).transpose()), V(R.row(2).transpose())}},
+                  {"t_right_left_m", V(s.depth.extrinsics->t_right_left_m)}};
+  }
   const json ck = {{"last_frame", frame}, {"map", map_name}, {"map_integrity", Integrity(s.map_ot)},
-                   {"depth_frames", s.depth.frames},
+                   {"depth_frames", s.depth.frames}, {"extrinsics", extrinsics},
                    {"corrections", corr}, {"rcm_next_id", s.rcm_next_id}, {"rcm_tracks", rcm},
                    {"tracks", tracks}, {"version", s.version}};
   WriteText(state_dir / "checkpoint.json", ck.dump() + "\n");
@@ -204,6 +210,17 @@ control::WorldModelState StateFromCheckpoint(const fs::path& state_dir, const da
   const datasets::KeyNode j(doc);
   control::WorldModelState s;
   s.depth.frames = static_cast<long>(j["depth_frames"].Integer());
+  if (j.Has("extrinsics")) {
+    const datasets::KeyNode e = j["extrinsics"];
+    perception::StereoExtrinsics x;
+    for (int r = 0; r < 3; ++r) x.R_right_left.row(r) = e["R_right_left"].At(static_cast<std::size_t>(r)).Vector3().transpose();
+    x.t_right_left_m = e["t_right_left_m"].Vector3(1.0);
+    if (!((x.R_right_left.transpose() * x.R_right_left - Mat3::Identity()).norm() < 1e-6 &&
+          x.R_right_left.determinant() > 0.0))
+      e["R_right_left"].Fail("is not a rotation");
+    if (!(x.t_right_left_m.norm() > 0.0)) e["t_right_left_m"].Fail("is a zero baseline");
+    s.depth.extrinsics = x;
+  }
   const datasets::KeyNode corrections = j["corrections"];
   for (std::size_t i = 0; i < corrections.Size(); ++i) {
     const Vec3 v = corrections.At(i).Vector3();  // [shift, slope_x, slope_y]

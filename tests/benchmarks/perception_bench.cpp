@@ -5,7 +5,10 @@
 //    rectified 640×512 pair;
 //  - Middlebury Aloe accuracy (label: bad-pixel rate > 2 px with unknown counted as bad, MAE) for
 //    our two profiles and OpenCV's defaults;
-//  - segmentation of a rendered 640×512 frame (tests/lib/synthetic_frame.hpp).
+//  - segmentation of a rendered 640×512 frame (tests/lib/synthetic_frame.hpp);
+//  - the background self-check (StereoDepth::RunSelfCheck: match, refine the extrinsics, rebuild
+//    the rectification, measure again) on the SCARED pair with R off by 2° about (1, 1, 1), against
+//    the image-space correction alone on the same pair in the same run.
 #include <benchmark/benchmark.h>
 
 #include <opencv2/imgcodecs.hpp>
@@ -65,6 +68,27 @@ void BM_OpenCvSgbmDefaults_Scared_640(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(OpenCvDefaultSgbm(lr, rr, d0, n).data);
 }
 
+void RunSelfCheck(benchmark::State& state, bool refine) {
+  const Scared& s = ScaredPair();
+  StereoCalibration bad = s.calib;
+  bad.R_right_left = Eigen::AngleAxisd(2.0 * M_PI / 180.0, Vec3(1, 1, 1).normalized()).toRotationMatrix() * bad.R_right_left;
+  StereoDepthParams p;
+  p.check_every_n_frames = 0;  // the loops' setting: the check runs in its own thread
+  p.refine_extrinsics = refine;
+  StereoDepth depth(bad, p);
+  (void)depth.Process(s.left, s.right);
+  const SelfCheckJob job = depth.MakeSelfCheckJob();
+  double after = 0.0;
+  for (auto _ : state) {
+    const SelfCheckResult r = StereoDepth::RunSelfCheck(job);
+    after = r.report.residual_after_px;
+    benchmark::DoNotOptimize(after);
+  }
+  state.counters["residual_after_px"] = after;
+}
+void BM_SelfCheck_Scared_R2degXYZ_Refine(benchmark::State& state) { RunSelfCheck(state, true); }
+void BM_SelfCheck_Scared_R2degXYZ_ImageSpaceOnly(benchmark::State& state) { RunSelfCheck(state, false); }
+
 void BM_Aloe(benchmark::State& state, int which) {
   const fs::path a = kData / "middlebury_aloe";
   const cv::Mat l = cv::imread((a / "aloeL.jpg").string()), r = cv::imread((a / "aloeR.jpg").string());
@@ -110,6 +134,8 @@ BENCHMARK(BM_Aloe_TrocarFast)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_Aloe_TrocarAccurate)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_Segment_Rendered_640)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Segment_Scared_640)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SelfCheck_Scared_R2degXYZ_Refine)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SelfCheck_Scared_R2degXYZ_ImageSpaceOnly)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
