@@ -55,7 +55,7 @@ if(TROCAR_BUILD_TESTS)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
             datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp datasets/scenario_generator_test.cpp datasets/charts_test.cpp
-    LIBS trocar::common trocar::datasets opencv_imgcodecs opencv_videoio nlohmann_json::nlohmann_json)
+    LIBS trocar::common trocar::datasets opencv_imgcodecs opencv_imgproc opencv_videoio nlohmann_json::nlohmann_json)
 
   # The runtime: its input parsers (scenario YAML) and the closed loop of `trocar demo`.
   trocar_add_unit_test(runtime_tests

@@ -3,6 +3,7 @@
 #include <embree3/rtcore.h>
 #include <opencv2/core.hpp>
 #include <opencv2/core/utility.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <array>
@@ -347,6 +348,13 @@ void Scenario::Validate() const {
   range(endoscope.focal_px_at_1280, 10.0, 1e5, "endoscope.focal_px_at_1280", " px");
   range(endoscope.light_power, 1e-3, 100.0, "endoscope.light_power", "");
   range(endoscope.noise_levels, 0.0, 255.0, "endoscope.noise_levels", " levels");
+  const ImageDegradations& dg = endoscope.degradations;
+  range(dg.specular_gain, 0.0, 20.0, "endoscope.degradations.specular_gain", "");
+  range(dg.vignetting, 0.0, 0.95, "endoscope.degradations.vignetting", "");
+  range(dg.defocus_blur_px, 0.0, 20.0, "endoscope.degradations.defocus_blur_px", " px");
+  for (int c = 0; c < 3; ++c) range(dg.right_gain_rgb[c], 0.05, 20.0, "endoscope.degradations.right_gain_rgb", "");
+  range(dg.haze_per_m, 0.0, 1000.0, "endoscope.degradations.haze_per_m", " /m");
+  range(dg.haze_level, 0.0, 1.0, "endoscope.degradations.haze_level", "");
   if (!endoscope.position_W.allFinite() || endoscope.position_W.norm() > 1.0) fail("endoscope.position_m must be within 1 m of W's origin");
   if (!endoscope.look_at_W.allFinite() || endoscope.look_at_W.norm() > 1.0) fail("endoscope.look_at_m must be within 1 m of W's origin");
   for (const OrganSpec* o : [&] {
@@ -416,6 +424,7 @@ struct SyntheticRenderer::Impl {
   std::vector<const ToolGeom*> tool_of_geom;
   double f = 0, cx = 0, cy = 0;
   float light_power = 1.0f;
+  float tissue_ks = 0.22f;  // × degradations.specular_gain
   /// The primary rays of one 4 × 4 tile of pixels (lane k: column k % 4, row k / 4), structure of
   /// arrays as Embree's packets take them: directions R_W_C · ((u − cx)/f, (v − cy)/f, 1) (z in
   /// C = 1: a ray's tfar is its depth), the same for both views; lanes past the image's edge are
@@ -534,7 +543,7 @@ struct SyntheticRenderer::Impl {
         const std::uint32_t* row0 = &m->texture[static_cast<std::size_t>(y0) * kTexW + x0];
         w00[k] = row0[0], w10[k] = row0[1], w01[k] = row0[kTexW], w11[k] = row0[kTexW + 1];
         textured[k] = 1;
-        ks[k] = 0.22f;
+        ks[k] = tissue_ks;
         sharp[k] = 1;  // exponent 32: wet tissue
       } else {
         const Eigen::Vector3f ng(rh.hit.Ng_x[k], rh.hit.Ng_y[k], rh.hit.Ng_z[k]);
@@ -595,6 +604,30 @@ struct SyntheticRenderer::Impl {
     std::copy(out_b, out_b + 16, rgb[2]);
   }
 
+  /// The lens and sensor effects of `ImageDegradations` on a shaded packet (linear light):
+  /// vignetting, the right camera's gain, smoke haze along the ray.
+  void Degrade(const RTCRayHit16& rh, bool left, int tx, int ty, float rgb[3][16]) const {
+    const ImageDegradations& dg = sc.endoscope.degradations;
+    if (dg.vignetting == 0.0 && dg.haze_per_m == 0.0 && (left || dg.right_gain_rgb == Vec3::Ones())) return;
+    const float r2_corner = static_cast<float>(cx * cx + cy * cy);
+    for (int k = 0; k < 16; ++k) {
+      const float du = static_cast<float>(4 * tx + k % 4 - cx), dv = static_cast<float>(4 * ty + k / 4 - cy);
+      float gain = 1.0f - static_cast<float>(dg.vignetting) * (du * du + dv * dv) / r2_corner;
+      const bool hit = rh.hit.geomID[k] != RTC_INVALID_GEOMETRY_ID;
+      // tfar is depth (rays have z = 1 in C): the ray length is tfar·|dir|.
+      const float length = hit ? rh.ray.tfar[k] * std::sqrt(rh.ray.dir_x[k] * rh.ray.dir_x[k] +
+                                                             rh.ray.dir_y[k] * rh.ray.dir_y[k] +
+                                                             rh.ray.dir_z[k] * rh.ray.dir_z[k])
+                               : std::numeric_limits<float>::infinity();
+      const float transmit = dg.haze_per_m > 0.0 ? std::exp(-static_cast<float>(dg.haze_per_m) * length) : 1.0f;
+      const float air = static_cast<float>(dg.haze_level) * (1.0f - transmit);
+      for (int c = 0; c < 3; ++c) {
+        const float g = left ? 1.0f : static_cast<float>(dg.right_gain_rgb[c]);
+        rgb[c][k] = g * gain * (rgb[c][k] * transmit + air);
+      }
+    }
+  }
+
   void RenderView(const Vec3& centre_W, bool left, long index, cv::Mat* colour, cv::Mat* depth,
                   cv::Mat* labels) const {
     const int W = sc.endoscope.width, H = sc.endoscope.height;
@@ -640,6 +673,7 @@ struct SyntheticRenderer::Impl {
           alignas(64) float rgb[3][16], level[3][16];
           alignas(64) std::uint32_t pixel[16];
           ShadePacket(rh, tr, origin_f, light_f, rgb);
+          Degrade(rh, left, tx, ty, rgb);
           for (int k = 0; k < 16; ++k) {
             const int u = 4 * tx + k % 4, v = 4 * ty + k / 4;
             pixel[k] = static_cast<std::uint32_t>(v * W + u);
@@ -659,6 +693,8 @@ struct SyntheticRenderer::Impl {
           }
         }
     });
+    const double blur = sc.endoscope.degradations.defocus_blur_px * W / 640.0;
+    if (blur > 0.0) cv::GaussianBlur(*colour, *colour, cv::Size(0, 0), blur, blur, cv::BORDER_REFLECT);
   }
 };
 
@@ -691,6 +727,7 @@ SyntheticRenderer::SyntheticRenderer(const Scenario& scenario) : impl_(std::make
         tr.x[k] = d.x(), tr.y[k] = d.y(), tr.z[k] = d.z();
       }
   m.light_power = static_cast<float>(e.light_power);
+  m.tissue_ks = static_cast<float>(0.22 * e.degradations.specular_gain);
 
   m.device = rtcNewDevice(nullptr);
   if (!m.device) throw Error("synthetic renderer: cannot create an Embree device");

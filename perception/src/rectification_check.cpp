@@ -26,6 +26,20 @@ double Median(std::vector<double> v) {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
+/// A grey image's content (non-zero pixels: not the rectification border) affinely mapped to
+/// mean 128 and standard deviation 40 levels (a global gain and offset); the border stays 0.
+cv::Mat Normalised(const cv::Mat& grey) {
+  const cv::Mat content = grey > 0;
+  cv::Scalar mean, sd;
+  cv::meanStdDev(grey, mean, sd, content);
+  if (!(sd[0] > 1e-3)) return grey;
+  cv::Mat out;
+  grey.convertTo(out, CV_8U, 40.0 / sd[0], 128.0 - 40.0 / sd[0] * mean[0]);
+  out.setTo(1, (out == 0) & content);
+  out.setTo(0, ~content);
+  return out;
+}
+
 }  // namespace
 
 double ResidualByThird::worst() const {
@@ -47,9 +61,12 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
                                          double cy, double min_disparity_px, double max_disparity_px,
                                          const RectificationCheckParams& p) {
   VerticalResidual out;
-  const cv::Mat gl = Grey(left_rect), gr = Grey(right_rect);
   // Features only where both rectified images have content (rectification leaves black borders).
-  cv::Mat mask = (gl > 0);
+  cv::Mat mask = (Grey(left_rect) > 0);
+  // Lucas–Kanade assumes the same brightness in both views; two sensors differ in exposure and
+  // white balance (a 10–20 % gain biased dy by 0.1 px on rendered frames, and by 0.7 px together
+  // with smoke and defocus): both grey images are brought to the same mean and contrast first.
+  const cv::Mat gl = Normalised(Grey(left_rect)), gr = Normalised(Grey(right_rect));
   cv::erode(mask, mask, cv::Mat(), cv::Point(-1, -1), p.lk_window_px / 2);
 
   std::vector<cv::Point2f> pl;

@@ -28,6 +28,8 @@ StereoDepthParams Validated(const StereoDepthParams& p) {
                       p.min_depth_m, "must be > 0");
   TROCAR_PARAM_UNLESS(p.max_depth_m > p.min_depth_m && std::isfinite(p.max_depth_m), "StereoDepthParams.max_depth_m",
                       p.max_depth_m, "must be finite and > min_depth_m");
+  TROCAR_PARAM_UNLESS(p.min_refinement_gain >= 0.0 && p.min_refinement_gain < 1.0, "StereoDepthParams.min_refinement_gain",
+                      p.min_refinement_gain, "must be in [0, 1)");
   TROCAR_PARAM_UNLESS(p.max_refinement_rounds >= 0, "StereoDepthParams.max_refinement_rounds", p.max_refinement_rounds,
                       "must be >= 0");
   TROCAR_PARAM_UNLESS(p.check_every_n_frames >= 0, "StereoDepthParams.check_every_n_frames", p.check_every_n_frames,
@@ -116,7 +118,7 @@ SelfCheckReport CheckOn(StereoRectifier* r, const cv::Mat& left_w, const cv::Mat
     cv::Mat l2, r2;
     candidate.RectifyWorking(left_w, right_w, &l2, &r2);
     const VerticalResidual after = Measure(candidate, l2, r2, p);
-    if (!(after.valid && after.median_abs_dy_px < cur.median_abs_dy_px)) break;
+    if (!(after.valid && after.median_abs_dy_px < (1.0 - p.min_refinement_gain) * cur.median_abs_dy_px)) break;
     *r = std::move(candidate);
     *left_rect = l2;
     *right_rect = r2;

@@ -195,7 +195,7 @@ datasets::Scenario ReadScenario(const Node& top, const std::filesystem::path& ba
   if (top.Has("endoscope")) {
     const Node e = top.Child("endoscope");
     e.OnlyKeys({"position_m", "look_at_m", "up", "width", "height", "focal_px_at_1280", "baseline_m", "light_power",
-                "noise_levels"});
+                "noise_levels", "degradations"});
     e.Get("position_m", &s.endoscope.position_W);
     e.Get("look_at_m", &s.endoscope.look_at_W);
     e.Get("up", &s.endoscope.up_W);
@@ -205,6 +205,17 @@ datasets::Scenario ReadScenario(const Node& top, const std::filesystem::path& ba
     e.Get("baseline_m", &s.endoscope.baseline_m);
     e.Get("light_power", &s.endoscope.light_power);
     e.Get("noise_levels", &s.endoscope.noise_levels);
+    if (e.Has("degradations")) {
+      const Node d = e.Child("degradations");
+      datasets::ImageDegradations& g = s.endoscope.degradations;
+      d.OnlyKeys({"specular_gain", "vignetting", "defocus_blur_px", "right_gain_rgb", "haze_per_m", "haze_level"});
+      d.Get("specular_gain", &g.specular_gain);
+      d.Get("vignetting", &g.vignetting);
+      d.Get("defocus_blur_px", &g.defocus_blur_px);
+      d.Get("right_gain_rgb", &g.right_gain_rgb);
+      d.Get("haze_per_m", &g.haze_per_m);
+      d.Get("haze_level", &g.haze_level);
+    }
   }
   if (top.Has("task")) ReadTask(top.Child("task"), &s.task);
   top.Checked([&] { s.Validate(); });
@@ -272,7 +283,17 @@ std::string ScenarioYaml(const datasets::Scenario& s) {
   e << YAML::Key << "width" << YAML::Value << s.endoscope.width << YAML::Key << "height" << YAML::Value
     << s.endoscope.height << YAML::Key << "focal_px_at_1280" << YAML::Value << s.endoscope.focal_px_at_1280
     << YAML::Key << "baseline_m" << YAML::Value << s.endoscope.baseline_m << YAML::Key << "light_power" << YAML::Value
-    << s.endoscope.light_power << YAML::Key << "noise_levels" << YAML::Value << s.endoscope.noise_levels << YAML::EndMap;
+    << s.endoscope.light_power << YAML::Key << "noise_levels" << YAML::Value << s.endoscope.noise_levels;
+  {
+    const datasets::ImageDegradations& g = s.endoscope.degradations;
+    e << YAML::Key << "degradations" << YAML::Value << YAML::BeginMap << YAML::Key << "specular_gain" << YAML::Value
+      << g.specular_gain << YAML::Key << "vignetting" << YAML::Value << g.vignetting << YAML::Key
+      << "defocus_blur_px" << YAML::Value << g.defocus_blur_px;
+    EmitVec(e, "right_gain_rgb", g.right_gain_rgb);
+    e << YAML::Key << "haze_per_m" << YAML::Value << g.haze_per_m << YAML::Key << "haze_level" << YAML::Value
+      << g.haze_level << YAML::EndMap;
+  }
+  e << YAML::EndMap;
   e << YAML::Key << "instruments" << YAML::Value << YAML::BeginSeq;
   for (const auto& t : s.instruments) {
     e << YAML::BeginMap << YAML::Key << "name" << YAML::Value << t.name;

@@ -7,6 +7,8 @@
 #include <limits>
 #include <random>
 
+#include <opencv2/imgproc.hpp>
+
 #include "trocar/common/labels.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/datasets/dvrk_io.hpp"
@@ -216,6 +218,84 @@ TEST(SyntheticScene, SensorNoiseHasItsVarianceAndIsIndependentAcrossPixelsAndVie
   EXPECT_LT(std::abs(corr(dl, a.left, b.left, dl, a.left, b.left, 1)), 0.03);
   for (int shift = 0; shift <= 64; shift += 4) {
     EXPECT_LT(std::abs(corr(dl, a.left, b.left, dr, a.right, b.right, shift)), 0.03) << "shift " << shift;
+  }
+}
+
+// Each degradation of ImageDegradations does what it says, against the same frame rendered
+// without it: ground truth (depth, labels) unchanged; a change confined to the view it names.
+TEST(SyntheticScene, DegradationsChangeTheImagesAsSpecified) {
+  const Scenario base = DefaultScenario();
+  const StereoFrame clean = SyntheticRenderer(base).Render(0, 1.0);
+  const auto render = [&](auto&& set) {
+    Scenario sc = base;
+    set(sc.endoscope.degradations);
+    return SyntheticRenderer(sc).Render(0, 1.0);
+  };
+  const auto grey_mean = [](const cv::Mat& bgr, const cv::Rect& roi) {
+    const cv::Scalar m = cv::mean(bgr(roi));
+    return m[0] + m[1] + m[2];
+  };
+  const cv::Size sz = clean.left.size();
+  const cv::Rect centre(sz.width / 2 - 40, sz.height / 2 - 40, 80, 80), corner(0, 0, 80, 80);
+  const auto truth_kept = [&](const StereoFrame& f) {
+    EXPECT_EQ(cv::norm(f.labels, clean.labels, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::countNonZero((f.depth_m == clean.depth_m) | (f.depth_m != f.depth_m)),
+              static_cast<int>(f.depth_m.total()));
+  };
+  {  // vignetting: the corners darken by far more than the centre
+    SCOPED_TRACE("vignetting");
+    const StereoFrame f = render([](ImageDegradations& d) { d.vignetting = 0.5; });
+    truth_kept(f);
+    const double c = grey_mean(f.left, centre) / grey_mean(clean.left, centre);
+    const double k = grey_mean(f.left, corner) / grey_mean(clean.left, corner);
+    std::printf("vignetting 0.5: centre x%.3f, corner x%.3f\n", c, k);
+    EXPECT_GT(c, 0.97);
+    EXPECT_LT(k, 0.85);
+  }
+  {  // the right camera's gain: the left view is untouched, the right one's red halved
+    SCOPED_TRACE("right gain");
+    const StereoFrame f = render([](ImageDegradations& d) { d.right_gain_rgb = Vec3(0.5, 1.0, 1.0); });
+    truth_kept(f);
+    EXPECT_EQ(cv::norm(f.left, clean.left, cv::NORM_INF), 0.0);
+    const cv::Scalar a = cv::mean(f.right), b = cv::mean(clean.right);
+    std::printf("right red gain 0.5: B x%.3f G x%.3f R x%.3f (8-bit, after the tone curve)\n", a[0] / b[0], a[1] / b[1], a[2] / b[2]);
+    EXPECT_NEAR(a[0] / b[0], 1.0, 0.01);
+    EXPECT_NEAR(a[1] / b[1], 1.0, 0.01);
+    EXPECT_LT(a[2] / b[2], 0.85);
+  }
+  {  // dense smoke: every pixel tends to the airlight; thin smoke lowers the contrast
+    SCOPED_TRACE("haze");
+    const StereoFrame dense = render([](ImageDegradations& d) { d.haze_per_m = 500.0; });
+    const StereoFrame thin = render([](ImageDegradations& d) { d.haze_per_m = 5.0; });
+    truth_kept(dense);
+    cv::Scalar m, sd_dense, sd_thin, sd_clean;
+    cv::meanStdDev(dense.left, m, sd_dense);
+    cv::meanStdDev(thin.left, m, sd_thin);
+    cv::meanStdDev(clean.left, m, sd_clean);
+    std::printf("haze: colour std clean %.1f, thin %.1f, dense %.1f levels\n", sd_clean[1], sd_thin[1], sd_dense[1]);
+    EXPECT_LT(sd_dense[1], 3.0 * base.endoscope.noise_levels);  // only the sensor noise is left
+    EXPECT_LT(sd_thin[1], sd_clean[1]);
+  }
+  {  // specular gain: more saturated highlights on the tissue
+    SCOPED_TRACE("specular");
+    const StereoFrame f = render([](ImageDegradations& d) { d.specular_gain = 5.0; });
+    truth_kept(f);
+    const auto saturated = [](const cv::Mat& bgr) {
+      cv::Mat g;
+      cv::cvtColor(bgr, g, cv::COLOR_BGR2GRAY);
+      return cv::countNonZero(g >= 250);
+    };
+    std::printf("specular gain 5: saturated pixels %d -> %d\n", saturated(clean.left), saturated(f.left));
+    EXPECT_GT(saturated(f.left), saturated(clean.left) + 100);
+  }
+  {  // defocus: the image is the clean one through a Gaussian of that sigma
+    SCOPED_TRACE("blur");
+    const StereoFrame f = render([](ImageDegradations& d) { d.defocus_blur_px = 1.5; });
+    truth_kept(f);
+    cv::Mat expect;
+    cv::GaussianBlur(clean.right, expect, cv::Size(0, 0), 1.5 * sz.width / 640.0, 1.5 * sz.width / 640.0,
+                     cv::BORDER_REFLECT);
+    EXPECT_EQ(cv::norm(f.right, expect, cv::NORM_INF), 0.0);
   }
 }
 

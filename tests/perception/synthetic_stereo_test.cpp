@@ -50,6 +50,94 @@ TEST(SyntheticStereo, MatchingTheRenderedPairReproducesTheGroundTruthDepth) {
   }
 }
 
+/// Depth quality on the tissue pixels that both cameras see, against the renderer's truth: a left
+/// pixel of tissue whose true disparity lands inside the right image and is not occluded there
+/// (no pixel of the same row with a larger true disparity lands on the same right pixel).
+struct DepthQuality {
+  long visible = 0, known = 0, outliers = 0;
+  double median_rel = 0.0;
+  [[nodiscard]] double coverage() const { return double(known) / double(visible); }
+  [[nodiscard]] double outlier_rate() const { return double(outliers) / double(std::max(1L, known)); }
+};
+
+DepthQuality MeasureDepth(const datasets::StereoFrame& f, const DepthFrame& d, double fb) {
+  DepthQuality q;
+  std::vector<double> rel;
+  for (int v = 0; v < f.depth_m.rows; ++v) {
+    std::vector<float> best(static_cast<std::size_t>(f.depth_m.cols) + 1, -1.f);
+    for (int u = 0; u < f.depth_m.cols; ++u) {
+      const float g = f.depth_m.at<float>(v, u);
+      if (!std::isfinite(g)) continue;
+      const int xr = static_cast<int>(std::lround(u - fb / g));
+      if (xr >= 0) best[xr] = std::max(best[xr], float(fb / g));
+    }
+    for (int u = 0; u < f.depth_m.cols; ++u) {
+      if (f.labels.at<std::uint16_t>(v, u) < kLabelFirstOrgan) continue;
+      const float g = f.depth_m.at<float>(v, u);
+      const int xr = static_cast<int>(std::lround(u - fb / g));
+      if (xr < 0 || best[xr] > float(fb / g) + 0.5f) continue;  // outside the right view, or occluded
+      ++q.visible;
+      const float z = d.depth_m.at<float>(v, u);
+      if (!std::isfinite(z)) continue;
+      ++q.known;
+      rel.push_back(std::abs(z - g) / g);
+      q.outliers += rel.back() > 0.05;
+    }
+  }
+  if (!rel.empty()) {
+    std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
+    q.median_rel = rel[rel.size() / 2];
+  }
+  return q;
+}
+
+// Issue 21: depth on rendered frames with each degradation of a real endoscope and with all of
+// them, at three times of the default scenario.
+TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
+  struct Preset {
+    const char* name;
+    datasets::ImageDegradations d;
+  };
+  std::vector<Preset> presets(7);
+  presets[0].name = "clean";
+  presets[1].name = "specular x4";
+  presets[1].d.specular_gain = 4.0;
+  presets[2].name = "vignetting 0.4";
+  presets[2].d.vignetting = 0.4;
+  presets[3].name = "defocus 1 px";
+  presets[3].d.defocus_blur_px = 1.0;
+  presets[4].name = "right gain";
+  presets[4].d.right_gain_rgb = Vec3(0.8, 0.9, 1.1);
+  presets[5].name = "smoke 2/m";
+  presets[5].d.haze_per_m = 2.0;
+  presets[6].name = "all";
+  presets[6].d = {4.0, 0.4, 1.0, Vec3(0.8, 0.9, 1.1), 2.0, 0.6};
+  for (const Preset& pr : presets) {
+    datasets::Scenario sc = datasets::DefaultScenario();
+    sc.endoscope.degradations = pr.d;
+    datasets::SyntheticRenderer r(sc);
+    DepthQuality total;
+    std::vector<double> medians;
+    for (const double t : {0.0, 3.2, 7.5}) {
+      const datasets::StereoFrame f = r.Render(0, t);
+      StereoDepthParams p;
+      p.rectifier.working_width_px = 0;
+      StereoDepth depth(r.calibration(), p);
+      const DepthFrame d = depth.Process(f.left, f.right);
+      const DepthQuality q = MeasureDepth(f, d, depth.rectifier().focal_px() * depth.rectifier().baseline_m());
+      total.visible += q.visible;
+      total.known += q.known;
+      total.outliers += q.outliers;
+      medians.push_back(q.median_rel);
+      std::printf("  t %.1f: median %.4f cov %.3f check %.3f -> %.3f recal %d corrected %d thirds %.2f\n", t, q.median_rel, q.coverage(),
+                  d.check.residual_before_px, d.check.residual_after_px, int(d.check.recalibrated), int(d.check.corrected),
+                  d.check.thirds_before.worst());
+    }
+    std::printf("%-15s coverage %.3f, median error %.3f %% of depth (worst frame), outliers > 5 %% %.4f\n", pr.name,
+                total.coverage(), 100 * *std::max_element(medians.begin(), medians.end()), total.outlier_rate());
+  }
+}
+
 TEST(SyntheticStereo, InstrumentsOfTheRenderedSceneAreSegmented) {
   datasets::SyntheticRenderer r(datasets::DefaultScenario());
   const datasets::StereoFrame f = r.Render(0, 3.2);

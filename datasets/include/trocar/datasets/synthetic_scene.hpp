@@ -71,6 +71,27 @@ struct InstrumentSpec {
   std::optional<PsmDrive> psm;      ///< Joint-space motion through the dVRK PSM (then `keys` is empty).
 };
 
+/// What a real endoscope's images suffer and an ideal render does not (scenario keys under
+/// `endoscope.degradations`; docs/datasets.md). The defaults are none.
+struct ImageDegradations {
+  /// Multiplies the tissue's specular coefficient (0.22): 3–5 gives the saturated highlights of
+  /// wet tissue under the endoscope's light.
+  double specular_gain = 1.0;
+  /// Fraction of the light lost at the image's corners, radial, quadratic in the distance from
+  /// the centre (a natural-vignetting cos⁴ falls by about 0.4 at the 35° corner of a laparoscope).
+  double vignetting = 0.0;
+  /// σ of a Gaussian defocus, pixels at 640 px width (scaled with the width); applied to the
+  /// finished 8-bit image, so it smooths the sensor noise too.
+  double defocus_blur_px = 0.0;
+  /// Gain of the right camera (R, G, B, linear light) against the left: an exposure and a
+  /// white-balance difference between the two sensors.
+  Vec3 right_gain_rgb = Vec3::Ones();
+  /// Smoke: extinction over the round trip of the light, per metre of ray length, towards a grey
+  /// airlight (`I = J·exp(−β·t) + A·(1 − exp(−β·t))`, linear light before the tone curve).
+  double haze_per_m = 0.0;
+  double haze_level = 0.6;
+};
+
 struct EndoscopeSpec {
   Vec3 position_W = Vec3(0, 0, 0.20);  ///< Left camera centre.
   Vec3 look_at_W = Vec3::Zero();
@@ -81,6 +102,7 @@ struct EndoscopeSpec {
   double baseline_m = 0.0041;
   double light_power = 1.0;            ///< Light at the endoscope tip; 1: well exposed at 8 cm.
   double noise_levels = 1.5;           ///< σ of the sensor noise, 8-bit levels.
+  ImageDegradations degradations;
 };
 
 /// The task of the commanded instrument (paper §IV-B): approach `goal_W` on the organ surface

@@ -31,6 +31,12 @@ struct StereoDepthParams {
   /// the residual); the image-space vertical correction then removes what is left.
   bool refine_extrinsics = true;
   int max_refinement_rounds = 3;
+  /// A refinement is kept only if it removes at least this fraction of the residual. A real
+  /// calibration error goes down to the matching noise (SCARED's shipped calibration: 51 %, a
+  /// corrupted one: > 95 %); matches biased by the scene (a photometric difference between the
+  /// cameras, smoke, specular highlights) give a refinement that barely lowers the residual and
+  /// may bend the depth — on rendered frames with every degradation and an exact rig, 15 %.
+  double min_refinement_gain = 0.25;
   ExtrinsicsRefinementParams refinement;
 };
 
