@@ -14,6 +14,7 @@
 
 namespace trocar::perception {
 using internal::Grey;
+using internal::Normalised;
 
 namespace {
 
@@ -26,19 +27,7 @@ double Median(std::vector<double> v) {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-/// A grey image's content (non-zero pixels: not the rectification border) affinely mapped to
-/// mean 128 and standard deviation 40 levels (a global gain and offset); the border stays 0.
-cv::Mat Normalised(const cv::Mat& grey) {
-  const cv::Mat content = grey > 0;
-  cv::Scalar mean, sd;
-  cv::meanStdDev(grey, mean, sd, content);
-  if (!(sd[0] > 1e-3)) return grey;
-  cv::Mat out;
-  grey.convertTo(out, CV_8U, 40.0 / sd[0], 128.0 - 40.0 / sd[0] * mean[0]);
-  out.setTo(1, (out == 0) & content);
-  out.setTo(0, ~content);
-  return out;
-}
+
 
 }  // namespace
 

@@ -58,6 +58,22 @@ void FillOcclusions(cv::Mat* disparity, int max_run) {
   }
 }
 
+/// StereoMatcherParams::discontinuity_*: unknown where the disparity exceeds the band's minimum
+/// (unknown pixels count as +∞, so they erode nothing) by more than max(1 px, jump · itself).
+void RejectNearSideOfEdges(cv::Mat* disparity, int band, double jump) {
+  cv::Mat d = disparity->clone();
+  d.setTo(std::numeric_limits<float>::max(), *disparity != *disparity);
+  cv::Mat lo;
+  cv::erode(d, lo, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * band + 1, 2 * band + 1)), cv::Point(-1, -1),
+            1, cv::BORDER_REPLICATE);
+  for (int r = 0; r < disparity->rows; ++r) {
+    auto* out = disparity->ptr<float>(r);
+    const auto* m = lo.ptr<float>(r);
+    for (int c = 0; c < disparity->cols; ++c)
+      if (!std::isnan(out[c]) && out[c] - m[c] > std::max(1.0f, float(jump) * out[c])) out[c] = kNaN;
+  }
+}
+
 int RoundUp16(int n) { return (n + 15) / 16 * 16; }
 
 /// Fixed-point (×16) disparity to float pixels, NaN where below the search range.
@@ -77,6 +93,8 @@ StereoMatcher::StereoMatcher(const StereoMatcherParams& p) : params_(p) {
   if (p.num_disparities <= 0) throw ConfigError("stereo matcher: num_disparities must be positive");
   if (p.block_size < 1 || p.block_size % 2 == 0) throw ConfigError("stereo matcher: block_size must be odd and positive");
   if (p.min_disparity_px < 0) throw ConfigError("stereo matcher: min_disparity_px must be >= 0");
+  if (p.discontinuity_band_px < 0 || !(p.discontinuity_jump > 0.0))
+    throw ConfigError("stereo matcher: discontinuity_band_px must be >= 0 and discontinuity_jump > 0");
   if (p.wls && p.consistency != ConsistencyCheck::kLeftRight)
     throw ConfigError("stereo matcher: wls needs consistency = left_right");
   params_.num_disparities = RoundUp16(p.num_disparities);
@@ -145,6 +163,7 @@ cv::Mat StereoMatcher::Compute(const cv::Mat& left_rect, const cv::Mat& right_re
     if (p.consistency == ConsistencyCheck::kOcclusion) RejectOccluded(&disparity, p.left_right_tolerance_px);
     if (p.max_fill_px > 0) FillOcclusions(&disparity, p.max_fill_px);
   }
+  if (p.discontinuity_band_px > 0) RejectNearSideOfEdges(&disparity, p.discontinuity_band_px, p.discontinuity_jump);
   if (pad > 0) {
     disparity = disparity.colRange(pad, disparity.cols).clone();
     gl = gl.colRange(pad, gl.cols);

@@ -48,8 +48,9 @@ TEST(StereoDepthScared, RectifiedResidualAndDensity) {
               "depth on %.3f of the pixels both cameras see\n",
               f.check.residual_before_px, f.check.residual_after_px, f.check.matches, f.check.thirds_before.worst(),
               f.check.thirds_after.worst(), int(f.check.recalibrated), FractionKnownWhereBothSee(depth, f));
-  // The shipped calibration is good overall (0.39 px) and leaves 0.50 px in the left third: the
-  // self-check refines it (to about 0.2 px), and nothing is worse for it.
+  // The shipped calibration is good overall (0.40 px) and leaves about 0.5 px in the left third:
+  // the self-check refines it where that third measures above 0.5 px (to about 0.2 px), leaves it
+  // where it does not, and nothing is worse for it either way.
   EXPECT_LE(f.check.residual_before_px, 0.5);
   EXPECT_LE(f.check.residual_after_px, f.check.residual_before_px);
   EXPECT_LE(f.check.thirds_after.worst(), 0.5);

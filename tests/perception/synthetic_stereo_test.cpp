@@ -7,6 +7,9 @@
 #include <cmath>
 #include <filesystem>
 
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/calibration_io.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
@@ -122,9 +125,29 @@ TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
       const datasets::StereoFrame f = r.Render(0, t);
       StereoDepthParams p;
       p.rectifier.working_width_px = 0;
+      if (std::getenv("TROCAR_LR")) p.matcher.consistency = ConsistencyCheck::kLeftRight;
+      if (std::getenv("TROCAR_ACC")) p.matcher = StereoMatcherParams::Accurate();
+      if (std::getenv("TROCAR_BAND")) p.matcher.discontinuity_band_px = std::atoi(std::getenv("TROCAR_BAND"));
+      if (std::getenv("TROCAR_JUMP")) p.matcher.discontinuity_jump = std::atof(std::getenv("TROCAR_JUMP"));
+      if (std::getenv("TROCAR_FILL")) p.matcher.max_fill_px = std::atoi(std::getenv("TROCAR_FILL"));
       StereoDepth depth(r.calibration(), p);
       const DepthFrame d = depth.Process(f.left, f.right);
       const DepthQuality q = MeasureDepth(f, d, depth.rectifier().focal_px() * depth.rectifier().baseline_m());
+      if (std::getenv("TROCAR_DUMP_DEPTH") && t == 0.0) {
+        cv::Mat vis;
+        cv::cvtColor(f.left, vis, cv::COLOR_BGR2GRAY);
+        cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
+        for (int v = 0; v < vis.rows; ++v)
+          for (int u = 0; u < vis.cols; ++u) {
+            if (f.labels.at<std::uint16_t>(v, u) < kLabelFirstOrgan) continue;
+            const float z = d.depth_m.at<float>(v, u), g = f.depth_m.at<float>(v, u);
+            if (!std::isfinite(z)) vis.at<cv::Vec3b>(v, u) = {255, 0, 0};
+            else if (std::abs(z - g) / g > 0.05) vis.at<cv::Vec3b>(v, u) = {0, 0, 255};
+          }
+        cv::imwrite(std::string("/tmp/dump_") + std::to_string(&pr - presets.data()) + ".png", vis);
+        cv::imwrite(std::string("/tmp/left_") + std::to_string(&pr - presets.data()) + ".png", f.left);
+        cv::imwrite(std::string("/tmp/right_") + std::to_string(&pr - presets.data()) + ".png", f.right);
+      }
       total.visible += q.visible;
       total.known += q.known;
       total.outliers += q.outliers;

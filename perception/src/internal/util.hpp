@@ -16,6 +16,20 @@ inline cv::Mat Grey(const cv::Mat& img) {
   return g;
 }
 
+/// A grey image's content (non-zero pixels: not the rectification border) affinely mapped to
+/// mean 128 and standard deviation 40 levels (a global gain and offset); the border stays 0.
+inline cv::Mat Normalised(const cv::Mat& grey) {
+  const cv::Mat content = grey > 0;
+  cv::Scalar mean, sd;
+  cv::meanStdDev(grey, mean, sd, content);
+  if (!(sd[0] > 1e-3)) return grey;
+  cv::Mat out;
+  grey.convertTo(out, CV_8U, 40.0 / sd[0], 128.0 - 40.0 / sd[0] * mean[0]);
+  out.setTo(1, (out == 0) & content);
+  out.setTo(0, ~content);
+  return out;
+}
+
 using Clock = std::chrono::steady_clock;
 
 /// Milliseconds between two instants (the diagnostic timings of the per-frame outputs).

@@ -45,12 +45,21 @@ struct StereoMatcherParams {
   /// occlusions, which belong to the background (0: no filling).
   int max_fill_px = 0;
   bool three_way = true;            ///< StereoSGBM::MODE_SGBM_3WAY (parallel, 3 directions) vs MODE_SGBM.
+  /// Edge fattening: block matching near a depth edge spreads the nearer surface's disparity over
+  /// the farther one, by up to about the aggregation's reach. A pixel whose disparity exceeds the
+  /// smallest within `discontinuity_band_px` of it by more than `discontinuity_jump` of itself
+  /// (and at least 1 px) is on the near side of an edge and unknown: such a pixel, if fattened, is
+  /// off by more than that fraction of its depth (0: off; the accurate profile's WLS confidence
+  /// does this job there).
+  int discontinuity_band_px = 2;
+  double discontinuity_jump = 0.05;
 
   /// The offline profile: full left–right check and WLS filtering (about 4× the time).
   static StereoMatcherParams Accurate() {
     StereoMatcherParams p;
     p.consistency = ConsistencyCheck::kLeftRight;
     p.wls = true;
+    p.discontinuity_band_px = 0;
     return p;
   }
 };
