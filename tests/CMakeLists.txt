@@ -44,7 +44,7 @@ if(TROCAR_BUILD_TESTS)
     LIBS trocar::mapping trocar::datasets trocar_test_support octomap)
   trocar_add_unit_test(perception_tests
     SOURCES perception/stereo_matcher_test.cpp perception/stereo_depth_test.cpp perception/segmentation_test.cpp perception/synthetic_stereo_test.cpp
-            perception/stereo_calibration_test.cpp perception/extrinsics_refinement_test.cpp
+            perception/stereo_calibration_test.cpp perception/extrinsics_refinement_test.cpp perception/depth_confidence_test.cpp
     LIBS trocar::common trocar::perception trocar::datasets trocar_test_support opencv_core opencv_imgproc
          opencv_imgcodecs opencv_calib3d pcl_common)
   trocar_add_unit_test(control_tests

@@ -7,6 +7,7 @@
 
 #include "trocar/common/assert.hpp"
 #include "trocar/common/status.hpp"
+#include "trocar/perception/depth_confidence.hpp"
 #include "internal/util.hpp"
 
 namespace trocar::perception {
@@ -32,6 +33,15 @@ StereoDepthParams Validated(const StereoDepthParams& p) {
                       p.min_refinement_gain, "must be in [0, 1)");
   TROCAR_PARAM_UNLESS(p.max_refinement_rounds >= 0, "StereoDepthParams.max_refinement_rounds", p.max_refinement_rounds,
                       "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.confidence.window_px >= 1 && p.confidence.window_px % 2 == 1,
+                      "StereoDepthParams.confidence.window_px", p.confidence.window_px, "must be odd and >= 1");
+  TROCAR_PARAM_UNLESS(p.confidence.half_relative_error > 0.0 && std::isfinite(p.confidence.half_relative_error),
+                      "StereoDepthParams.confidence.half_relative_error", p.confidence.half_relative_error, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.confidence.saturation_level >= 1 && p.confidence.saturation_level <= 256,
+                      "StereoDepthParams.confidence.saturation_level", p.confidence.saturation_level,
+                      "must be in [1, 256] (256: off)");
+  TROCAR_PARAM_UNLESS(p.confidence.saturation_dilate_px >= 0, "StereoDepthParams.confidence.saturation_dilate_px",
+                      p.confidence.saturation_dilate_px, "must be >= 0");
   TROCAR_PARAM_UNLESS(p.check_every_n_frames >= 0, "StereoDepthParams.check_every_n_frames", p.check_every_n_frames,
                       "must be >= 0");
   return p;
@@ -240,12 +250,16 @@ DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
 
   out.disparity_px = matcher_.Compute(out.left_rect, right_rect);
   const auto t3 = Clock::now();
+  const cv::Mat conf_rect = DepthConfidence(out.left_rect, right_rect, &out.disparity_px, params_.confidence);
+  const auto t3c = Clock::now();
 
   // Triangulate in the rectified frame, rotate into C (Q of stereoRectify, per pixel):
   // X_C = (f·B/d) · R_C_rect · ((u − cx)/f, (v − cy)/f, 1).
   const cv::Size ws = rectifier_.working_size();
   out.depth_m.create(ws, CV_32F);
   out.points_C.create(ws, CV_32FC3);
+  out.confidence.create(ws, CV_32F);
+  const auto* conf = conf_rect.ptr<float>(0);
   const float fb = static_cast<float>(rectifier_.focal_px() * rectifier_.baseline_m());
   const float zmin = static_cast<float>(params_.min_depth_m), zmax = static_cast<float>(params_.max_depth_m);
   const auto* disp = out.disparity_px.ptr<float>(0);
@@ -254,6 +268,7 @@ DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
     const auto* idx = rect_index_.ptr<int>(v);
     auto* z = out.depth_m.ptr<float>(v);
     auto* p = out.points_C.ptr<cv::Vec3f>(v);
+    auto* cf = out.confidence.ptr<float>(v);
     for (int u = 0; u < ws.width; ++u) {
       const float d = idx[u] >= 0 ? disp[idx[u]] : kNaN;
       const float range = d > 0.f ? fb / d : kNaN;  // NaN stays NaN
@@ -261,15 +276,22 @@ DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
       if (std::isfinite(range) && x[2] >= zmin && x[2] <= zmax) {
         p[u] = x;
         z[u] = x[2];
+        cf[u] = conf[idx[u]];
       } else {
         p[u] = cv::Vec3f(kNaN, kNaN, kNaN);
         z[u] = kNaN;
+        cf[u] = 0.0f;
       }
     }
   }
   out.camera = rectifier_.working_calibration().left;
   const auto t4 = Clock::now();
-  out.timings = {Ms(t0, t1), Ms(t1, t2), Ms(t2, t3), Ms(t3, t4), Ms(t0, t4)};
+  out.timings.rectify_ms = Ms(t0, t1);
+  out.timings.check_ms = Ms(t1, t2);
+  out.timings.match_ms = Ms(t2, t3);
+  out.timings.confidence_ms = Ms(t3, t3c);
+  out.timings.depth_ms = Ms(t3c, t4);
+  out.timings.total_ms = Ms(t0, t4);
   return out;
 }
 

@@ -113,7 +113,8 @@ json DepthJson(const perception::DepthFrame& f) {
           {"height", f.depth_m.rows},
           {"valid_fraction", double(known) / double(f.depth_m.total())},
           {"timings_ms", {{"rectify", f.timings.rectify_ms}, {"self_check", f.timings.check_ms},
-                          {"match", f.timings.match_ms}, {"depth", f.timings.depth_ms}, {"total", f.timings.total_ms}}},
+                          {"match", f.timings.match_ms}, {"confidence", f.timings.confidence_ms},
+                          {"depth", f.timings.depth_ms}, {"total", f.timings.total_ms}}},
           {"rectification", RectificationJson(f.check)}};
 }
 
@@ -173,14 +174,16 @@ Action AddDepthCommand(CLI::App& app) {
   cmd->add_option("--left", o->left, "Left image (unrectified)")->required();
   cmd->add_option("--right", o->right, "Right image (unrectified)")->required();
   AddStereoOptions(cmd, o.get());
-  cmd->add_option("--out", o->out, "Depth TIFF (metres, NaN unknown); writes also .ply, .png, .json")
+  cmd->add_option("--out", o->out,
+                  "Depth TIFF (metres, NaN unknown); writes also .confidence.tiff (0-1), .ply, .png, .json")
       ->required()
       ->check(OutputFile());
   return [o] {
     const fs::path out(o->out);
     if (out.extension() != ".tiff" && out.extension() != ".tif")
       throw ConfigError(o->out + ": the output must be a .tiff or .tif file");
-    RefuseOverwritingInputs({out, Sibling(out, ".ply"), Sibling(out, ".png"), Sibling(out, ".json")}, *o);
+    RefuseOverwritingInputs(
+        {out, Sibling(out, ".confidence.tiff"), Sibling(out, ".ply"), Sibling(out, ".png"), Sibling(out, ".json")}, *o);
     DepthRunner runner(*o);
     const perception::DepthFrame f = runner.Run(o->left, o->right);
     json line = DepthJson(f);
@@ -190,6 +193,7 @@ Action AddDepthCommand(CLI::App& app) {
                           {"frame", line}};
     datasets::WriteAllOrNothing({
         {out, [&](const fs::path& t) { WriteFloatTiffMat(t, f.depth_m); }},
+        {Sibling(out, ".confidence.tiff"), [&](const fs::path& t) { WriteFloatTiffMat(t, f.confidence); }},
         {Sibling(out, ".ply"), [&](const fs::path& t) { datasets::WritePly(t, f.points_C, f.colour); }},
         {Sibling(out, ".png"), [&](const fs::path& t) {
            datasets::WriteColourPng(t, f.depth_m.rows, f.depth_m.cols,

@@ -6,9 +6,8 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <string>
 
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/calibration_io.hpp"
@@ -58,6 +57,7 @@ TEST(SyntheticStereo, MatchingTheRenderedPairReproducesTheGroundTruthDepth) {
 /// (no pixel of the same row with a larger true disparity lands on the same right pixel).
 struct DepthQuality {
   long visible = 0, known = 0, outliers = 0;
+  long confident = 0, confident_outliers = 0;  // confidence >= 0.5
   double median_rel = 0.0;
   [[nodiscard]] double coverage() const { return double(known) / double(visible); }
   [[nodiscard]] double outlier_rate() const { return double(outliers) / double(std::max(1L, known)); }
@@ -85,6 +85,10 @@ DepthQuality MeasureDepth(const datasets::StereoFrame& f, const DepthFrame& d, d
       ++q.known;
       rel.push_back(std::abs(z - g) / g);
       q.outliers += rel.back() > 0.05;
+      if (d.confidence.at<float>(v, u) >= 0.5f) {
+        ++q.confident;
+        q.confident_outliers += rel.back() > 0.05;
+      }
     }
   }
   if (!rel.empty()) {
@@ -125,39 +129,36 @@ TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
       const datasets::StereoFrame f = r.Render(0, t);
       StereoDepthParams p;
       p.rectifier.working_width_px = 0;
-      if (std::getenv("TROCAR_LR")) p.matcher.consistency = ConsistencyCheck::kLeftRight;
-      if (std::getenv("TROCAR_ACC")) p.matcher = StereoMatcherParams::Accurate();
-      if (std::getenv("TROCAR_BAND")) p.matcher.discontinuity_band_px = std::atoi(std::getenv("TROCAR_BAND"));
-      if (std::getenv("TROCAR_JUMP")) p.matcher.discontinuity_jump = std::atof(std::getenv("TROCAR_JUMP"));
-      if (std::getenv("TROCAR_FILL")) p.matcher.max_fill_px = std::atoi(std::getenv("TROCAR_FILL"));
       StereoDepth depth(r.calibration(), p);
       const DepthFrame d = depth.Process(f.left, f.right);
       const DepthQuality q = MeasureDepth(f, d, depth.rectifier().focal_px() * depth.rectifier().baseline_m());
-      if (std::getenv("TROCAR_DUMP_DEPTH") && t == 0.0) {
-        cv::Mat vis;
-        cv::cvtColor(f.left, vis, cv::COLOR_BGR2GRAY);
-        cv::cvtColor(vis, vis, cv::COLOR_GRAY2BGR);
-        for (int v = 0; v < vis.rows; ++v)
-          for (int u = 0; u < vis.cols; ++u) {
-            if (f.labels.at<std::uint16_t>(v, u) < kLabelFirstOrgan) continue;
-            const float z = d.depth_m.at<float>(v, u), g = f.depth_m.at<float>(v, u);
-            if (!std::isfinite(z)) vis.at<cv::Vec3b>(v, u) = {255, 0, 0};
-            else if (std::abs(z - g) / g > 0.05) vis.at<cv::Vec3b>(v, u) = {0, 0, 255};
-          }
-        cv::imwrite(std::string("/tmp/dump_") + std::to_string(&pr - presets.data()) + ".png", vis);
-        cv::imwrite(std::string("/tmp/left_") + std::to_string(&pr - presets.data()) + ".png", f.left);
-        cv::imwrite(std::string("/tmp/right_") + std::to_string(&pr - presets.data()) + ".png", f.right);
-      }
       total.visible += q.visible;
       total.known += q.known;
       total.outliers += q.outliers;
+      total.confident += q.confident;
+      total.confident_outliers += q.confident_outliers;
       medians.push_back(q.median_rel);
-      std::printf("  t %.1f: median %.4f cov %.3f check %.3f -> %.3f recal %d corrected %d thirds %.2f\n", t, q.median_rel, q.coverage(),
-                  d.check.residual_before_px, d.check.residual_after_px, int(d.check.recalibrated), int(d.check.corrected),
-                  d.check.thirds_before.worst());
     }
-    std::printf("%-15s coverage %.3f, median error %.3f %% of depth (worst frame), outliers > 5 %% %.4f\n", pr.name,
-                total.coverage(), 100 * *std::max_element(medians.begin(), medians.end()), total.outlier_rate());
+    std::printf("%-15s coverage %.3f, median error %.3f %% of depth (worst frame), outliers > 5 %% %.4f; "
+                "confidence >= 0.5 on %.3f of the known, outliers among them %.4f, among the rest %.4f\n",
+                pr.name, total.coverage(), 100 * *std::max_element(medians.begin(), medians.end()), total.outlier_rate(),
+                double(total.confident) / double(total.known),
+                double(total.confident_outliers) / double(std::max(1L, total.confident)),
+                double(total.outliers - total.confident_outliers) / double(std::max(1L, total.known - total.confident)));
+    // Regression bounds at this build's figures (the targets are 95 % coverage, 1 %
+    // median error, 1 % outliers): coverage holds everywhere; the median is at the target; the
+    // outliers hold for each degradation alone, not for all of them together (2.2 %).
+    const bool all = std::string(pr.name) == "all";
+    EXPECT_GE(total.coverage(), 0.95);
+    EXPECT_LE(*std::max_element(medians.begin(), medians.end()), 0.0105);
+    EXPECT_LE(total.outlier_rate(), all ? 0.03 : 0.011);
+    // The confidence is predictive: where it is >= 0.5, at most a quarter of the outlier rate of
+    // the rest, and at most 1 %.
+    const double conf_rate = double(total.confident_outliers) / double(std::max(1L, total.confident));
+    const double rest_rate =
+        double(total.outliers - total.confident_outliers) / double(std::max(1L, total.known - total.confident));
+    EXPECT_LE(conf_rate, 0.25 * rest_rate);
+    EXPECT_LE(conf_rate, 0.01);
   }
 }
 

@@ -13,6 +13,21 @@
 
 namespace trocar::perception {
 
+/// The per-pixel confidence of the depth (docs/perception.md "Confidence").
+struct DepthConfidenceParams {
+  /// The matching window the predicted precision is computed over (SGBM's block with its
+  /// aggregation: 5 × 5 pixels).
+  int window_px = 5;
+  /// The relative depth error at which the confidence is one half: the planner's tolerance
+  /// (1 % of depth, 1 mm at 10 cm).
+  double half_relative_error = 0.01;
+  /// Pixels whose colour reaches this level in any channel, in either view, are specular
+  /// highlights or saturated: they move with the viewpoint, so their match is not the surface's.
+  int saturation_level = 250;
+  int saturation_dilate_px = 1;  ///< Their rim (the highlight's blur) too.
+  bool exclude_saturated = true; ///< Their depth is unknown (else only their confidence is 0).
+};
+
 struct StereoDepthParams {
   RectifierParams rectifier;
   /// Matcher settings; its disparity range is derived from the depth range below.
@@ -22,6 +37,7 @@ struct StereoDepthParams {
   /// SCARED at 640 px: a 64-disparity search) and clips the output depth.
   double min_depth_m = 0.035;
   double max_depth_m = 0.30;
+  DepthConfidenceParams confidence;
   RectificationCheckParams check;
   int check_every_n_frames = 30;        ///< The self-check runs on frame 0 and every N frames (0: never).
   /// Correct when the residual (overall, or in any third of the image) exceeds this (source pixels).
@@ -66,6 +82,7 @@ struct DepthTimings {
   double rectify_ms = 0.0;
   double check_ms = 0.0;
   double match_ms = 0.0;
+  double confidence_ms = 0.0;
   double depth_ms = 0.0;
   double total_ms = 0.0;
 };
@@ -75,6 +92,9 @@ struct DepthTimings {
 struct DepthFrame {
   cv::Mat colour;          ///< CV_8UC3 BGR, unrectified left at working resolution.
   cv::Mat depth_m;         ///< CV_32F, z in frame C, metres, NaN where unknown.
+  /// CV_32F in [0, 1], 0 where the depth is unknown: 1 / (1 + (σ_z/z / e½)²) with σ_z/z the
+  /// relative depth error predicted from the image's noise and texture (docs/perception.md).
+  cv::Mat confidence;
   cv::Mat points_C;        ///< CV_32FC3, points in frame C, metres, NaN where unknown.
   cv::Mat left_rect;       ///< Rectified left image (working resolution).
   cv::Mat disparity_px;    ///< CV_32F rectified left disparity, NaN where unknown.
