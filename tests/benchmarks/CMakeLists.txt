@@ -1,15 +1,15 @@
 # Google Benchmark executables; scripts/bench builds them (TROCAR_BUILD_BENCHMARKS=ON) and runs all.
 add_executable(bench_geometry geometry_bench.cpp)
 trocar_target_defaults(bench_geometry)
-target_link_libraries(bench_geometry PRIVATE trocar::common trocar_test_support benchmark::benchmark)
+target_link_libraries(bench_geometry PRIVATE trocar::common trocar_test_support fcl benchmark::benchmark)
 
 add_executable(bench_planning planning_bench.cpp)
 trocar_target_defaults(bench_planning)
-target_link_libraries(bench_planning PRIVATE trocar::planning trocar_test_support benchmark::benchmark)
+target_link_libraries(bench_planning PRIVATE trocar::planning trocar::mapping trocar_test_support benchmark::benchmark)
 
 add_executable(bench_mapping mapping_bench.cpp)
 trocar_target_defaults(bench_mapping)
-target_link_libraries(bench_mapping PRIVATE trocar::mapping trocar::datasets trocar_test_support octomap
+target_link_libraries(bench_mapping PRIVATE trocar::common trocar::mapping trocar::datasets trocar_test_support octomap
                       benchmark::benchmark)
 # OctoMap's dynamicEDT3D (Debian libdynamicedt3d-dev), the distance-query alternative measured
 # against Embree's point queries; the benchmark is left out where it is not installed.

@@ -78,13 +78,10 @@ void RunSelfCheck(benchmark::State& state, bool refine) {
   StereoDepth depth(bad, p);
   (void)depth.Process(s.left, s.right);
   const SelfCheckJob job = depth.MakeSelfCheckJob();
-  double after = 0.0;
   for (auto _ : state) {
     const SelfCheckResult r = StereoDepth::RunSelfCheck(job);
-    after = r.report.residual_after_px;
-    benchmark::DoNotOptimize(after);
+    benchmark::DoNotOptimize(r.report.residual_after_px);
   }
-  state.counters["residual_after_px"] = after;
 }
 void BM_SelfCheck_Scared_R2degXYZ_Refine(benchmark::State& state) { RunSelfCheck(state, true); }
 void BM_SelfCheck_Scared_R2degXYZ_ImageSpaceOnly(benchmark::State& state) { RunSelfCheck(state, false); }
