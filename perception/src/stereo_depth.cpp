@@ -250,7 +250,8 @@ DepthFrame StereoDepth::Process(const cv::Mat& left, const cv::Mat& right) {
 
   out.disparity_px = matcher_.Compute(out.left_rect, right_rect);
   const auto t3 = Clock::now();
-  const cv::Mat conf_rect = DepthConfidence(out.left_rect, right_rect, &out.disparity_px, params_.confidence);
+  const cv::Mat conf_rect =
+      DepthConfidence(out.left_rect, right_rect, &out.disparity_px, params_.confidence, &confidence_scratch_.buffers);
   const auto t3c = Clock::now();
 
   // Triangulate in the rectified frame, rotate into C (Q of stereoRectify, per pixel):

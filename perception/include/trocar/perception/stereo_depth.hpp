@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "trocar/common/camera.hpp"
+#include "trocar/perception/depth_confidence.hpp"
 #include "trocar/perception/extrinsics_refinement.hpp"
 #include "trocar/perception/rectification_check.hpp"
 #include "trocar/perception/stereo_matcher.hpp"
@@ -174,6 +175,15 @@ class StereoDepth {
   std::optional<StereoExtrinsics> extrinsics_;
   std::vector<VerticalCorrection> corrections_;
   cv::Mat last_left_w_, last_right_w_;  // the last frame's working pair (shared, never written)
+  // Scratch of the confidence, per instance: a copy starts with empty buffers of its own (cv::Mat
+  // copies would share theirs).
+  struct Scratch {
+    DepthConfidenceScratch buffers;
+    Scratch() = default;
+    Scratch(const Scratch&) {}
+    Scratch& operator=(const Scratch&) { return *this; }
+  };
+  Scratch confidence_scratch_;
   SelfCheckReport last_check_;
 };
 
