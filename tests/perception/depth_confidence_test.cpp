@@ -54,13 +54,15 @@ TEST(DepthConfidence, FollowsThePredictedRelativeErrorOfNoisyDisparity) {
   }
 }
 
-TEST(DepthConfidence, SaturatedPixelsInEitherViewAreUnknown) {
+TEST(DepthConfidence, SaturatedPixelsInEitherViewHaveNoConfidence) {
   std::mt19937 rng(test::Seed() + 2);
   Pair p = Textured(rng, 20.0f, 0.0f);
   p.left(cv::Rect(40, 40, 10, 10)).setTo(cv::Scalar(255, 255, 255));   // a highlight in the left view
   p.right(cv::Rect(100, 80, 10, 10)).setTo(cv::Scalar(40, 252, 40));  // one channel saturated in the right
   p.disparity.at<float>(5, 5) = std::numeric_limits<float>::quiet_NaN();
-  const cv::Mat c = DepthConfidence(p.left, p.right, &p.disparity, DepthConfidenceParams{});
+  DepthConfidenceParams exclude;
+  exclude.exclude_saturated = true;
+  const cv::Mat c = DepthConfidence(p.left, p.right, &p.disparity, exclude);
   // Left highlight with its 1-px rim.
   EXPECT_TRUE(std::isnan(p.disparity.at<float>(45, 45)));
   EXPECT_TRUE(std::isnan(p.disparity.at<float>(39, 39)));
@@ -71,8 +73,7 @@ TEST(DepthConfidence, SaturatedPixelsInEitherViewAreUnknown) {
   EXPECT_EQ(c.at<float>(45, 45), 0.0f);
   EXPECT_EQ(c.at<float>(85, 125), 0.0f);
   EXPECT_EQ(c.at<float>(5, 5), 0.0f);
-  DepthConfidenceParams keep;
-  keep.exclude_saturated = false;
+  const DepthConfidenceParams keep;  // the default: their depth stays, with confidence 0
   Pair q = Textured(rng, 20.0f, 0.0f);
   q.left(cv::Rect(40, 40, 10, 10)).setTo(cv::Scalar(255, 255, 255));
   const cv::Mat c2 = DepthConfidence(q.left, q.right, &q.disparity, keep);

@@ -26,7 +26,10 @@ struct DepthConfidenceParams {
   /// highlights or saturated: they move with the viewpoint, so their match is not the surface's.
   int saturation_level = 250;
   int saturation_dilate_px = 1;  ///< Their rim (the highlight's blur) too.
-  bool exclude_saturated = true; ///< Their depth is unknown (else only their confidence is 0).
+  /// Their depth is unknown too (else only their confidence is 0). Off by default: on the
+  /// rendered scenes it changed no figure, but it cut the highlight stripe out of instrument
+  /// shafts and moved their fitted axes (the commanded tool was then not recognised by its trocar).
+  bool exclude_saturated = false;
 };
 
 struct StereoDepthParams {
