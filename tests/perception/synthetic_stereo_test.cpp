@@ -99,7 +99,8 @@ DepthQuality MeasureDepth(const datasets::StereoFrame& f, const DepthFrame& d, d
 }
 
 // Issue 21: depth on rendered frames with each degradation of a real endoscope and with all of
-// them, at three times of the default scenario.
+// them, at three times of the default scenario; the fast profile as it is (no edge band) and with
+// the opt-in 2-px edge band.
 TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
   struct Preset {
     const char* name;
@@ -119,7 +120,9 @@ TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
   presets[5].d.haze_per_m = 2.0;
   presets[6].name = "all";
   presets[6].d = {4.0, 0.4, 1.0, Vec3(0.8, 0.9, 1.1), 2.0, 0.6};
+  for (const int band : {0, 2})
   for (const Preset& pr : presets) {
+    SCOPED_TRACE(::testing::Message() << pr.name << ", edge band " << band);
     datasets::Scenario sc = datasets::DefaultScenario();
     sc.endoscope.degradations = pr.d;
     datasets::SyntheticRenderer r(sc);
@@ -129,6 +132,7 @@ TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
       const datasets::StereoFrame f = r.Render(0, t);
       StereoDepthParams p;
       p.rectifier.working_width_px = 0;
+      p.matcher.discontinuity_band_px = band;
       StereoDepth depth(r.calibration(), p);
       const DepthFrame d = depth.Process(f.left, f.right);
       const DepthQuality q = MeasureDepth(f, d, depth.rectifier().focal_px() * depth.rectifier().baseline_m());
@@ -139,19 +143,20 @@ TEST(SyntheticStereo, DepthUnderRealisticDegradations) {
       total.confident_outliers += q.confident_outliers;
       medians.push_back(q.median_rel);
     }
-    std::printf("%-15s coverage %.3f, median error %.3f %% of depth (worst frame), outliers > 5 %% %.4f; "
+    std::printf("band %d %-15s coverage %.3f, median error %.3f %% of depth (worst frame), outliers > 5 %% %.4f; "
                 "confidence >= 0.5 on %.3f of the known, outliers among them %.4f, among the rest %.4f\n",
-                pr.name, total.coverage(), 100 * *std::max_element(medians.begin(), medians.end()), total.outlier_rate(),
+                band, pr.name, total.coverage(), 100 * *std::max_element(medians.begin(), medians.end()), total.outlier_rate(),
                 double(total.confident) / double(total.known),
                 double(total.confident_outliers) / double(std::max(1L, total.confident)),
                 double(total.outliers - total.confident_outliers) / double(std::max(1L, total.known - total.confident)));
     // Regression bounds at this build's figures (the issue's targets are 95 % coverage, 1 %
     // median error, 1 % outliers): coverage holds everywhere; the median is at the target; the
-    // outliers hold for each degradation alone, not for all of them together (2.2 %).
+    // outliers hold with the edge band for each degradation alone (not for all together, 2.2 %),
+    // without it they are 1.1-1.8 % alone and 3.1 % together.
     const bool all = std::string(pr.name) == "all";
     EXPECT_GE(total.coverage(), 0.95);
     EXPECT_LE(*std::max_element(medians.begin(), medians.end()), 0.0105);
-    EXPECT_LE(total.outlier_rate(), all ? 0.03 : 0.011);
+    EXPECT_LE(total.outlier_rate(), band > 0 ? (all ? 0.03 : 0.011) : (all ? 0.035 : 0.02));
     // The confidence is predictive: where it is >= 0.5, at most a quarter of the outlier rate of
     // the rest, and at most 1 %.
     const double conf_rate = double(total.confident_outliers) / double(std::max(1L, total.confident));

@@ -49,9 +49,11 @@ struct StereoMatcherParams {
   /// the farther one, by up to about the aggregation's reach. A pixel whose disparity exceeds the
   /// smallest within `discontinuity_band_px` of it by more than `discontinuity_jump` of itself
   /// (and at least 1 px) is on the near side of an edge and unknown: such a pixel, if fattened, is
-  /// off by more than that fraction of its depth (0: off; the accurate profile's WLS confidence
-  /// does this job there).
-  int discontinuity_band_px = 2;
+  /// off by more than that fraction of its depth (0: off). Off by default: a band of 2 px halves
+  /// the tissue outliers of the rendered scene but also trims the rim of every instrument shaft
+  /// in front of tissue, and the closed loop then met the other instrument more often
+  /// (docs/perception.md).
+  int discontinuity_band_px = 0;
   double discontinuity_jump = 0.05;
 
   /// The offline profile: full left–right check and WLS filtering (about 4× the time).
@@ -59,7 +61,6 @@ struct StereoMatcherParams {
     StereoMatcherParams p;
     p.consistency = ConsistencyCheck::kLeftRight;
     p.wls = true;
-    p.discontinuity_band_px = 0;
     return p;
   }
 };
