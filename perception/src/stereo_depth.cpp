@@ -31,6 +31,18 @@ StereoDepthParams Validated(const StereoDepthParams& p) {
                       p.max_depth_m, "must be finite and > min_depth_m");
   TROCAR_PARAM_UNLESS(p.min_refinement_gain >= 0.0 && p.min_refinement_gain < 1.0, "StereoDepthParams.min_refinement_gain",
                       p.min_refinement_gain, "must be in [0, 1)");
+  const ExtrinsicsRefinementParams& r = p.refinement;
+  TROCAR_PARAM_UNLESS(r.ransac_threshold_px > 0.0 && std::isfinite(r.ransac_threshold_px),
+                      "StereoDepthParams.refinement.ransac_threshold_px", r.ransac_threshold_px, "must be > 0");
+  TROCAR_PARAM_UNLESS(r.ransac_confidence > 0.0 && r.ransac_confidence < 1.0, "StereoDepthParams.refinement.ransac_confidence",
+                      r.ransac_confidence, "must be in (0, 1)");
+  TROCAR_PARAM_UNLESS(r.match_noise_px > 0.0 && r.huber_k > 0.0 && r.prior_rotation_deg > 0.0 &&
+                          r.prior_baseline_direction_deg > 0.0 && r.max_baseline_direction_std_deg >= 0.0 &&
+                          r.min_homography_median_px >= 0.0,
+                      "StereoDepthParams.refinement", r.match_noise_px,
+                      "match_noise_px, huber_k and the priors must be > 0, the baseline-direction bounds >= 0");
+  TROCAR_PARAM_UNLESS(r.max_iterations >= 1 && r.min_inliers >= 5, "StereoDepthParams.refinement.min_inliers",
+                      r.min_inliers, "must be >= 5 (and max_iterations >= 1)");
   TROCAR_PARAM_UNLESS(p.max_refinement_rounds >= 0, "StereoDepthParams.max_refinement_rounds", p.max_refinement_rounds,
                       "must be >= 0");
   TROCAR_PARAM_UNLESS(p.confidence.window_px >= 1 && p.confidence.window_px % 2 == 1,
