@@ -8,10 +8,8 @@
 #include <vector>
 
 #include "trocar/perception/stereo_depth.hpp"
-#include "internal/util.hpp"
 
 namespace trocar::perception {
-using internal::Grey;
 
 cv::Mat DepthConfidence(const cv::Mat& left_rect, const cv::Mat& right_rect, cv::Mat* disparity,
                         const DepthConfidenceParams& p, DepthConfidenceScratch* scratch) {
@@ -65,12 +63,11 @@ cv::Mat DepthConfidence(const cv::Mat& left_rect, const cv::Mat& right_rect, cv:
   }
 
   // Saturation in either view: the brightest channel, dilated by the highlight's rim.
-  const auto brightest = [&](const cv::Mat& bgr) {
-    if (bgr.channels() == 1) return bgr.clone();
+  const auto brightest = [](const cv::Mat& bgr) -> cv::Mat {
+    if (bgr.channels() == 1) return bgr;
     std::vector<cv::Mat> ch;
     cv::split(bgr, ch);
-    cv::Mat m = cv::max(cv::max(ch[0], ch[1]), ch[2]);
-    return m;
+    return cv::max(cv::max(ch[0], ch[1]), ch[2]);
   };
   cv::compare(brightest(left_rect), p.saturation_level, buf.sat_l, cv::CMP_GE);
   cv::compare(brightest(right_rect), p.saturation_level, buf.sat_r, cv::CMP_GE);
@@ -103,7 +100,7 @@ cv::Mat DepthConfidence(const cv::Mat& left_rect, const cv::Mat& right_rect, cv:
       c[u] = (n * inv_full) / (1.0f + var / (ed * ed));  // a sparse neighbourhood lowers it too
     }
   }
-  return scratch ? conf : conf.clone();  // a caller without scratch owns its result
+  return conf;  // shares the scratch's buffer (a local scratch's outlives it: cv::Mat counts references)
 }
 
 }  // namespace trocar::perception

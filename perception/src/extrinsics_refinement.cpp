@@ -9,8 +9,11 @@
 #include <vector>
 
 #include "trocar/common/status.hpp"
+#include "internal/util.hpp"
 
 namespace trocar::perception {
+using internal::Median;
+
 namespace {
 
 constexpr int kMaxParams = 5;
@@ -46,13 +49,6 @@ double Sampson(const Mat3& E, const Vec2& l, const Vec2& r, double f) {
   const double e = xr.dot(El);
   const double den = El.x() * El.x() + El.y() * El.y() + Etr.x() * Etr.x() + Etr.y() * Etr.y();
   return den > 0.0 ? f * e / std::sqrt(den) : 0.0;
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
 }
 
 struct Problem {

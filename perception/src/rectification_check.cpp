@@ -14,20 +14,12 @@
 
 namespace trocar::perception {
 using internal::Grey;
+using internal::Median;
 using internal::Normalised;
 
 namespace {
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
-}
-
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-
 
 }  // namespace
 
@@ -91,7 +83,6 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
     out.left_px.push_back(pl[i]);
     out.right_px.push_back(pr[i]);
   }
-  out.inlier.assign(dys.size(), 0);
   out.matches = static_cast<int>(dys.size());
   if (out.matches < p.min_matches) return out;
 
@@ -128,14 +119,11 @@ VerticalResidual MeasureVerticalResidual(const cv::Mat& left_rect, const cv::Mat
   const auto third = [](double x, int n) { return std::clamp(static_cast<int>(3.0 * x / n), 0, 2); };
   for (std::size_t i = 0; i < dys.size(); ++i) {
     if (!keep[i]) continue;
-    out.inlier[i] = 1;
     abs_dy.push_back(std::abs(dys[i]));
     by_col[third(out.left_px[i].x, gl.cols)].push_back(abs_dy.back());
     by_row[third(out.left_px[i].y, gl.rows)].push_back(abs_dy.back());
   }
   for (int k = 0; k < 3; ++k) {
-    out.thirds.column_matches[k] = static_cast<int>(by_col[k].size());
-    out.thirds.row_matches[k] = static_cast<int>(by_row[k].size());
     out.thirds.columns[k] = by_col[k].size() >= 5 ? Median(by_col[k]) : kNaN;
     out.thirds.rows[k] = by_row[k].size() >= 5 ? Median(by_row[k]) : kNaN;
   }

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <tuple>
+#include <utility>
 
 #include "trocar/common/assert.hpp"
 #include "trocar/common/status.hpp"
@@ -22,6 +24,14 @@ StereoMatcherParams WithRange(StereoMatcherParams m, double d_min, double d_max)
   m.min_disparity_px = std::max(0, static_cast<int>(std::floor(d_min)));
   m.num_disparities = static_cast<int>(std::ceil(d_max)) - m.min_disparity_px + 1;
   return m;
+}
+
+/// The disparity search of a rectification for the depth range, d = f·B/z, the nearest end
+/// clamped to the working image's width (a refined f may be a little longer than the one the
+/// constructor checked).
+std::pair<double, double> DisparityRange(const StereoRectifier& r, const StereoDepthParams& p) {
+  const double fb = r.focal_px() * r.baseline_m();
+  return {fb / p.max_depth_m, std::min(fb / p.min_depth_m, double(r.working_size().width))};
 }
 
 StereoDepthParams Validated(const StereoDepthParams& p) {
@@ -76,9 +86,7 @@ StereoDepth::StereoDepth(const StereoCalibration& calib, const StereoDepthParams
 
 void StereoDepth::RebuildGeometry() {
   const cv::Size ws = rectifier_.working_size();
-  const double fb = rectifier_.focal_px() * rectifier_.baseline_m();
-  d_min_ = fb / params_.max_depth_m;
-  d_max_ = std::min(fb / params_.min_depth_m, double(ws.width));  // a refined f may be a little longer
+  std::tie(d_min_, d_max_) = DisparityRange(rectifier_, params_);
   matcher_ = StereoMatcher(WithRange(params_.matcher, d_min_, d_max_));
   rays_C_.create(ws, CV_32FC3);
   rect_index_.create(ws, CV_32SC1);
@@ -101,9 +109,8 @@ namespace {
 /// The residual of the pair rectified by `r`, with its disparity range for the depth range.
 VerticalResidual Measure(const StereoRectifier& r, const cv::Mat& left_rect, const cv::Mat& right_rect,
                          const StereoDepthParams& p) {
-  const double fb = r.focal_px() * r.baseline_m();
-  return MeasureVerticalResidual(left_rect, right_rect, r.cx_px(), r.cy_px(), fb / p.max_depth_m,
-                                 std::min(fb / p.min_depth_m, double(r.working_size().width)), p.check);
+  const auto [d_min, d_max] = DisparityRange(r, p);
+  return MeasureVerticalResidual(left_rect, right_rect, r.cx_px(), r.cy_px(), d_min, d_max, p.check);
 }
 
 /// Over the threshold overall or in any third (source pixels)?
@@ -145,7 +152,6 @@ SelfCheckReport CheckOn(StereoRectifier* r, const cv::Mat& left_w, const cv::Mat
     *left_rect = l2;
     *right_rect = r2;
     *extrinsics = StereoExtrinsics{ref.R_right_left, ref.t_right_left_m};
-    kept->reset();
     cur = after;
     rep.recalibrated = true;
     rep.refinement = ref;
@@ -182,9 +188,9 @@ SelfCheckReport StereoDepth::CheckAndCorrect(const cv::Mat& left_w, const cv::Ma
   if (extrinsics) {
     extrinsics_ = extrinsics;
     corrections_.clear();  // the rectification was rebuilt from the new extrinsics
+    RebuildGeometry();     // (an image-space correction moves only the right tables)
   }
   if (kept) corrections_.push_back(*kept);
-  if (rep.corrected) RebuildGeometry();
   return rep;
 }
 
@@ -212,9 +218,8 @@ void StereoDepth::ApplySelfCheck(const SelfCheckResult& result) {
     if (result.correction) corrections_.push_back(*result.correction);
     RebuildGeometry();
   } else if (result.correction) {
-    rectifier_.ApplyCorrection(*result.correction);
+    rectifier_.ApplyCorrection(*result.correction);  // the right tables only: the geometry stands
     corrections_.push_back(*result.correction);
-    RebuildGeometry();
   }
   if (result.report.ran) {
     last_check_ = result.report;

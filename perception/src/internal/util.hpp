@@ -3,7 +3,9 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
 #include <chrono>
+#include <vector>
 
 /// Small helpers shared by the perception sources (not installed).
 namespace trocar::perception::internal {
@@ -28,6 +30,14 @@ inline cv::Mat Normalised(const cv::Mat& grey) {
   out.setTo(1, (out == 0) & content);
   out.setTo(0, ~content);
   return out;
+}
+
+/// The median (the upper one of an even count); 0 for none.
+inline double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
 }
 
 using Clock = std::chrono::steady_clock;

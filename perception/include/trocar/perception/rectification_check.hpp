@@ -30,11 +30,10 @@ struct RectificationCheckParams {
 /// (three rounds of rejection beyond 3 robust sigmas) gives the correction; the residual reported
 /// is the median |dy| over the inlier matches.
 /// The median |dy| of the inlier matches in each third of the image, by column (left, centre,
-/// right) and by row (top, middle, bottom), with how many matches each third had; a third with
-/// fewer than 5 matches reports NaN. Same pixels as the overall figure.
+/// right) and by row (top, middle, bottom); a third with fewer than 5 matches reports NaN. Same
+/// pixels as the overall figure.
 struct ResidualByThird {
   std::array<double, 3> columns{}, rows{};
-  std::array<int, 3> column_matches{}, row_matches{};
   /// The largest of the six (NaN thirds skipped; NaN when all are).
   [[nodiscard]] double worst() const;
   [[nodiscard]] ResidualByThird Scaled(double factor) const;
@@ -48,10 +47,9 @@ struct VerticalResidual {
   VerticalCorrection fit;           ///< The fitted dy model (the correction that removes it).
   ResidualByThird thirds;           ///< Working pixels, over the inliers.
   /// Every match that passed the forward–backward and range checks, rectified left and right
-  /// positions (working pixels), and whether the robust fit kept it: the input of the
-  /// extrinsics refinement.
+  /// positions (working pixels): the input of the extrinsics refinement (which finds its own
+  /// inliers).
   std::vector<cv::Point2f> left_px, right_px;
-  std::vector<unsigned char> inlier;
 };
 
 /// Measures the residual on a rectified pair (8-bit grey or BGR, working resolution); `cx`, `cy`
