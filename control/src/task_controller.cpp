@@ -404,6 +404,9 @@ void TaskController::StepGlobal(double t_s) noexcept {
   in.push_depth_m = params_.push_depth_m;
   in.arm_fault = fault;
   in.goal_distance_m = (measured - goal).norm();
+  const Vec3 from_approach = measured - approach_W_;
+  in.approach_height_m = from_approach.dot(normal_W_);
+  in.approach_lateral_m = (from_approach - in.approach_height_m * normal_W_).norm();
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = in.goal_distance_m;

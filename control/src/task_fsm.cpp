@@ -39,6 +39,9 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
                       "TaskFsmParams.appro_tissue_accept_m", p.appro_tissue_accept_m, "must be >= 0 and finite");
   TROCAR_PARAM_UNLESS(p.tissue_hold_gap_m >= 0.0 && std::isfinite(p.tissue_hold_gap_m), "TaskFsmParams.tissue_hold_gap_m",
                       p.tissue_hold_gap_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(nonneg(p.stall_reach_m), "TaskFsmParams.stall_reach_m", p.stall_reach_m, "must be >= 0 and finite");
+  TROCAR_PARAM_UNLESS(nonneg(p.appro_tissue_above_m), "TaskFsmParams.appro_tissue_above_m", p.appro_tissue_above_m,
+                      "must be >= 0 and finite");
   TROCAR_PARAM_UNLESS(nonneg(p.yield_gap_m), "TaskFsmParams.yield_gap_m", p.yield_gap_m, "must be >= 0 and finite");
   TROCAR_PARAM_UNLESS(nonneg(p.resume_gap_m) && p.resume_gap_m >= p.yield_gap_m, "TaskFsmParams.resume_gap_m",
                       p.resume_gap_m, "must be >= yield_gap_m and finite");
@@ -66,12 +69,15 @@ void TaskFsm::Enter(TaskState to, double t_s, std::string_view reason) noexcept 
   ds_emergency_since_s_ = -1.0;
   best_distance_m_ = INFINITY;
   progress_at_s_ = t_s;
+  instrument_wait_s_ = 0.0;
   visited_ |= 1u << static_cast<unsigned>(to);
 }
 
 bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
   char why[200];
   const TaskState s = state_;
+  const double dt = last_eval_s_ >= 0.0 ? in.t_s - last_eval_s_ : 0.0;
+  last_eval_s_ = in.t_s;
   if (IsSafetyState(s)) return false;  // terminal: the operator takes over
   if (s == TaskState::kDepart && completed_) return false;
   const bool moving = s != TaskState::kIdle;
@@ -166,18 +172,39 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
     }
   }
   if (IsMotionState(s) && !in.motion_done) {
-    // Progress guard: the closest approach to the phase's goal must improve by progress_m every stall_s.
+    // Progress guard: the closest approach to the phase's goal must improve by progress_m every
+    // stall_s. An instrument that holds the tool (the local planner's most critical obstacle,
+    // within resume_gap_m of its margin) stops the clock, for at most max_yield_s per phase:
+    // waiting for an instrument to pass is no stall.
+    const bool instrument_holds = !in.ds_obstacle_is_tissue && in.ds_gap_m < params_.resume_gap_m;
+    if (instrument_holds && dt > 0.0 && instrument_wait_s_ < params_.max_yield_s) {
+      instrument_wait_s_ += dt;
+      progress_at_s_ += dt;
+    }
+    const bool stalled = in.t_s - progress_at_s_ >= params_.stall_s;
     if (in.goal_distance_m < best_distance_m_ - params_.progress_m || !std::isfinite(best_distance_m_)) {
       best_distance_m_ = in.goal_distance_m;
       progress_at_s_ = in.t_s;
-    } else if (in.t_s - progress_at_s_ >= params_.stall_s && s == TaskState::kAppro &&
-               best_distance_m_ <= params_.appro_tissue_accept_m && in.ds_obstacle_is_tissue &&
-               in.ds_gap_m <= params_.tissue_hold_gap_m) {
-      std::snprintf(why, sizeof why, "approach pose reached within %.4f m: the tissue's safety margin holds the tool (gap %.4f m)",
-                    best_distance_m_, in.ds_gap_m);
+    } else if (stalled && best_distance_m_ <= params_.stall_reach_m) {
+      std::snprintf(why, sizeof why, "within %.4f m of its goal for %.1f s (not settled within the goal tolerance)",
+                    best_distance_m_, in.t_s - progress_at_s_);
+      return Reached(s, in, why);
+    } else if (stalled && s == TaskState::kAppro && in.ds_obstacle_is_tissue && in.ds_gap_m <= params_.tissue_hold_gap_m &&
+               (best_distance_m_ <= params_.appro_tissue_accept_m ||
+                (in.approach_lateral_m <= params_.appro_tissue_accept_m && in.approach_height_m >= -params_.appro_tissue_accept_m &&
+                 in.approach_height_m <= params_.appro_tissue_above_m))) {
+      if (best_distance_m_ <= params_.appro_tissue_accept_m) {
+        std::snprintf(why, sizeof why, "approach pose reached within %.4f m: the tissue's safety margin holds the tool (gap %.4f m)",
+                      best_distance_m_, in.ds_gap_m);
+      } else {
+        std::snprintf(why, sizeof why,
+                      "approach pose reached within %.4f m of its axis, %.4f m above it: the tissue's safety margin holds the "
+                      "tool (gap %.4f m)",
+                      in.approach_lateral_m, in.approach_height_m, in.ds_gap_m);
+      }
       Enter(TaskState::kPush, in.t_s, why);
       return true;
-    } else if (in.t_s - progress_at_s_ >= params_.stall_s) {
+    } else if (stalled) {
       char blocker[96];
       if (std::isfinite(in.ds_gap_m)) {
         std::snprintf(blocker, sizeof blocker, "nearest obstacle %s, %.4f m from its safety margin",
@@ -223,33 +250,45 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       }
       Enter(TaskState::kAppro, in.t_s, "start: goals reachable");
       return true;
-    case TaskState::kAppro:
-      if (!in.motion_done) return false;
-      Enter(TaskState::kPush, in.t_s, "approach pose reached along the surface normal");
-      return true;
-    case TaskState::kPush:
-      if (!in.motion_done) return false;
-      std::snprintf(why, sizeof why, "push depth reached: contact %.4f m", in.contact_depth_m);
-      Enter(TaskState::kHold, in.t_s, why);
-      return true;
     case TaskState::kHold:
       if (in.t_s - entered_s_ < params_.hold_s) return false;
       std::snprintf(why, sizeof why, "held %.2f s", in.t_s - entered_s_);
       Enter(TaskState::kRelease, in.t_s, why);
       return true;
+    case TaskState::kAppro:
+    case TaskState::kPush:
     case TaskState::kRelease:
-      if (!in.motion_done) return false;
-      Enter(TaskState::kDepart, in.t_s, "released: back at the approach pose");
-      return true;
     case TaskState::kDepart:
-      if (!in.motion_done) return false;
-      completed_ = true;  // not a transition: reported by completed()
-      return false;
+      return in.motion_done && Reached(s, in, "");
     case TaskState::kZEmergency:
     case TaskState::kNoSolution:
       return false;
   }
   return false;
+}
+
+bool TaskFsm::Reached(TaskState s, const FsmInputs& in, const char* how) noexcept {
+  char why[200];
+  const char* sep = how[0] != '\0' ? ", " : "";
+  switch (s) {
+    case TaskState::kAppro:
+      std::snprintf(why, sizeof why, "approach pose reached along the surface normal%s%s", sep, how);
+      Enter(TaskState::kPush, in.t_s, why);
+      return true;
+    case TaskState::kPush:
+      std::snprintf(why, sizeof why, "push depth reached: contact %.4f m%s%s", in.contact_depth_m, sep, how);
+      Enter(TaskState::kHold, in.t_s, why);
+      return true;
+    case TaskState::kRelease:
+      std::snprintf(why, sizeof why, "released: back at the approach pose%s%s", sep, how);
+      Enter(TaskState::kDepart, in.t_s, why);
+      return true;
+    case TaskState::kDepart:
+      completed_ = true;  // not a transition: reported by completed()
+      return false;
+    default:
+      return false;
+  }
 }
 
 }  // namespace trocar::control

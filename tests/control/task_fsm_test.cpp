@@ -248,35 +248,125 @@ TEST(ProgressGuard, AStalledPhaseIsReplannedOnceThenEndsInNoSolutionNamingTheBlo
       << LastReason(f);
 }
 
-// Appro held by the tissue's margin close to its pose (TaskFsmParams::appro_tissue_accept_m): a
-// stall within 2 mm with tissue as the blocker at its margin starts Push; the same stall with an
-// instrument as the blocker, or 2.5 mm away, or the tissue 2 mm off its margin, is a re-plan.
-TEST(ProgressGuard, AnApproachHeldOffByTheTissueCloseToItsPoseStartsThePush) {
+// Appro held by the tissue's margin (TaskFsmParams::appro_tissue_accept_m, appro_tissue_above_m):
+// a stall with tissue as the blocker at its margin starts Push when the tool came within 2 mm of
+// the pose, or sits on the approach axis (within 2 mm of it, at most 10 mm above the pose); the
+// same stall with an instrument as the blocker (which stops the clock, then re-plans), farther
+// than 2 mm and off the axis (2.5 mm off it, 11 mm above or 2.5 mm below the pose), or the tissue
+// 2 mm off its margin, is a re-plan. Distances are all above stall_reach_m (1 mm), which has its
+// own test.
+TEST(ProgressGuard, AnApproachHeldOffByTheTissueNearItsPoseOrOnItsAxisStartsThePush) {
   const TaskFsmParams p;
   struct Case {
-    double distance_m;
+    double distance_m, lateral_m, height_m;
     bool tissue;
     double gap_m;
     TaskState expected;
+    double at_s;
+    const char* reason;
   };
-  const Case cases[] = {{0.0006, true, 0.0001, TaskState::kPush},
-                        {0.0019, true, 0.0009, TaskState::kPush},
-                        {0.0006, false, 0.0001, TaskState::kAppro},
-                        {0.0025, true, 0.0001, TaskState::kAppro},
-                        {0.0006, true, 0.002, TaskState::kAppro}};
+  const Case cases[] = {{0.0012, 0.0006, 0.001, true, 0.0001, TaskState::kPush, p.stall_s, "reached within 0.0012 m:"},
+                        {0.0019, 0.003, -0.003, true, 0.0009, TaskState::kPush, p.stall_s, "reached within 0.0019 m:"},
+                        {0.0049, 0.0019, 0.0045, true, 0.0009, TaskState::kPush, p.stall_s, "of its axis, 0.0045 m above it"},
+                        {0.0099, 0.0001, 0.0099, true, 0.0005, TaskState::kPush, p.stall_s, "of its axis, 0.0099 m above it"},
+                        {0.0021, 0.0001, -0.0019, true, 0.0005, TaskState::kPush, p.stall_s, "of its axis, -0.0019 m above it"},
+                        {0.0012, 0.0006, 0.001, false, 0.0001, TaskState::kAppro, p.stall_s + p.max_yield_s, ""},
+                        {0.0027, 0.0025, 0.001, true, 0.0001, TaskState::kAppro, p.stall_s, ""},
+                        {0.011, 0.0001, 0.011, true, 0.0001, TaskState::kAppro, p.stall_s, ""},
+                        {0.0025, 0.0001, -0.0025, true, 0.0001, TaskState::kAppro, p.stall_s, ""},
+                        {0.0012, 0.0006, 0.001, true, 0.002, TaskState::kAppro, p.stall_s, ""}};
   for (const Case& c : cases) {
     TaskFsm f = InAppro();
     FsmInputs in = Fresh(0.0);
     in.ds_gap_m = c.gap_m;
     in.ds_obstacle_is_tissue = c.tissue;
-    const double at = Feed(f, 0.0, 10.0, [&](double) { return c.distance_m; }, in);
-    SCOPED_TRACE(testing::Message() << "distance " << c.distance_m << " tissue " << c.tissue << " gap " << c.gap_m);
-    EXPECT_NEAR(at, p.stall_s, 0.011);
+    in.approach_lateral_m = c.lateral_m;
+    in.approach_height_m = c.height_m;
+    const double at = Feed(f, 0.0, 20.0, [&](double) { return c.distance_m; }, in);
+    SCOPED_TRACE(testing::Message() << "distance " << c.distance_m << " lateral " << c.lateral_m << " height " << c.height_m
+                                    << " tissue " << c.tissue << " gap " << c.gap_m);
+    EXPECT_NEAR(at, c.at_s, 0.021);
     EXPECT_EQ(f.state(), c.expected) << LastReason(f);
     if (c.expected == TaskState::kPush) {
-      EXPECT_NE(LastReason(f).find("approach pose reached within 0.00"), std::string::npos) << LastReason(f);
+      EXPECT_NE(LastReason(f).find(c.reason), std::string::npos) << LastReason(f);
+    } else {
+      EXPECT_NE(LastReason(f).find("re-plan Appro"), std::string::npos) << LastReason(f);
     }
   }
+}
+
+// A phase that hovers within stall_reach_m (1 mm) of its goal without settling has reached it, in
+// every motion phase (Appro → Push, Push → Hold, Release → Depart, Depart completed), whatever the
+// blocker; 1.2 mm away it is re-planned.
+TEST(ProgressGuard, AHoverWithinAMillimetreOfTheGoalReachesIt) {
+  const TaskFsmParams p;
+  const TaskState next[] = {TaskState::kPush, TaskState::kHold, TaskState::kIdle, TaskState::kDepart, TaskState::kDepart};
+  for (const double d : {0.0004, 0.0009, 0.0012}) {
+    for (const TaskState phase : {TaskState::kAppro, TaskState::kPush, TaskState::kRelease, TaskState::kDepart}) {
+      TaskFsm f = InAppro();
+      FsmInputs in = Fresh(0.01);
+      in.motion_done = true;
+      while (f.state() != phase) {
+        in.contact_depth_m = f.state() == TaskState::kPush ? 0.008 : 0.0;
+        in.t_s += f.state() == TaskState::kHold ? p.hold_s + 0.01 : 0.01;
+        ASSERT_TRUE(f.Evaluate(in)) << ToString(f.state());
+      }
+      in.motion_done = false;
+      in.contact_depth_m = 0.0;
+      in.ds_obstacle_is_tissue = true;
+      in.ds_gap_m = 0.003;
+      const double t0 = in.t_s + 0.01;
+      const double at = Feed(f, t0, t0 + 10.0, [&](double t) { return d + 0.0001 * std::sin(9.0 * t); }, in);
+      SCOPED_TRACE(testing::Message() << ToString(phase) << " at " << d << " m");
+      if (d > p.stall_reach_m) {
+        EXPECT_NEAR(at - t0, p.stall_s, 0.021);
+        EXPECT_EQ(f.state(), phase);
+        EXPECT_NE(LastReason(f).find("re-plan"), std::string::npos) << LastReason(f);
+      } else if (phase == TaskState::kDepart) {
+        EXPECT_TRUE(std::isnan(at));  // no transition: the task is completed
+        EXPECT_TRUE(f.completed());
+      } else {
+        EXPECT_NEAR(at - t0, p.stall_s, 0.021);
+        EXPECT_EQ(f.state(), next[static_cast<int>(phase) - static_cast<int>(TaskState::kAppro)]);
+        EXPECT_NE(LastReason(f).find("m of its goal for 3.0 s"), std::string::npos) << LastReason(f);
+      }
+    }
+  }
+}
+
+// An instrument holding the tool stops the progress clock (a surgeon's instrument lingering beside
+// the approach pose), for at most max_yield_s per phase; tissue at the same gap does not, nor an
+// instrument farther than resume_gap_m from its margin.
+TEST(ProgressGuard, WaitingForAnInstrumentIsNoStallForAtMostMaxYield) {
+  const TaskFsmParams p;
+  struct Case {
+    bool tissue;
+    double gap_m;
+    double replan_at_s;
+  };
+  for (const Case c : {Case{false, 0.002, p.stall_s + p.max_yield_s}, Case{false, p.resume_gap_m - 1e-4, p.stall_s + p.max_yield_s},
+                       Case{true, 0.002, p.stall_s}, Case{false, p.resume_gap_m + 1e-4, p.stall_s}}) {
+    TaskFsm f = InAppro();
+    FsmInputs in = Fresh(0.0);
+    in.ds_obstacle_is_tissue = c.tissue;
+    in.ds_gap_m = c.gap_m;
+    const double at = Feed(f, 0.0, 30.0, [](double) { return 0.006; }, in);
+    SCOPED_TRACE(testing::Message() << "tissue " << c.tissue << " gap " << c.gap_m);
+    EXPECT_NEAR(at, c.replan_at_s, 0.021);
+    EXPECT_EQ(f.state(), TaskState::kAppro);
+    EXPECT_NE(LastReason(f).find("re-plan Appro"), std::string::npos) << LastReason(f);
+  }
+  // The instrument passes after 5 s: the clock runs from then, the phase is re-planned 3 s later.
+  TaskFsm f = InAppro();
+  FsmInputs in = Fresh(0.0);
+  for (int k = 0; k < 2000; ++k) {
+    in.t_s = 0.01 * k;
+    in.goal_distance_m = 0.006;
+    in.ds_obstacle_is_tissue = false;
+    in.ds_gap_m = in.t_s < 5.0 ? 0.001 : INFINITY;
+    if (f.Evaluate(in)) break;
+  }
+  EXPECT_NEAR(in.t_s, 5.0 + p.stall_s, 0.021);
 }
 
 TEST(ProgressGuard, ASlowButSteadyApproachIsNotStalled) {
@@ -326,9 +416,10 @@ TEST(ProgressGuard, PropertyMovingNeverTripsAndStalledAlwaysDoes) {
   for (int c = 0; c < 200; ++c) {
     TaskFsm f = InAppro();
     const double rate = (1.2 + 5.0 * u(rng)) * p.progress_m / p.stall_s;  // m/s
-    const double d0 = 0.005 + 0.05 * u(rng);
+    const double d0_above = 0.002 + 0.05 * u(rng);  // where it stalls, above stall_reach_m
     const double wobble = 0.3 * p.progress_m * u(rng);  // noise below progress_m
     const double stall_at = 1.0 + 5.0 * u(rng);
+    const double d0 = p.stall_reach_m + d0_above + rate * stall_at;
     const double phase = 10.0 * u(rng);
     const auto d = [&](double t) {
       const double moving = d0 - rate * std::min(t, stall_at);

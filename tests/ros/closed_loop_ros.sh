@@ -83,10 +83,14 @@ except Exception as e:
     print("FAIL ros_nodes_reach_depart: %s" % e); sys.exit(1)
 ok = (code == 0 and s["final_state"] == "Depart" and s["completed"] and s["world"] == "topics"
       and [v for i, v in enumerate(s["states_visited"]) if i == 0 or v != s["states_visited"][i - 1]] == ["Idle", "Appro", "Push", "Hold", "Release", "Depart"]
-      and s["goal_error_m"] < 0.002
-      and t["min_clearance_instruments_m"] > 0 and t["min_clearance_tissue_free_m"] > 0 and "Depart" in t["states_heard"])
+      and s["goal_error_m"] is not None and s["goal_error_m"] < 0.002
+      and (t["min_clearance_instruments_m"] or -1) > 0 and (t["min_clearance_tissue_free_m"] or -1) > 0 and "Depart" in t["states_heard"])
+mm = lambda v: float("nan") if v is None else 1e3 * v  # a run that never got there has none
 print(("ok   " if ok else "FAIL ") + "ros_nodes_reach_depart: %s; true clearance instruments %.2f mm, tissue %.2f mm; goal error %.2f mm; deadline misses %s"
-      % (s["final_state"], 1e3 * t["min_clearance_instruments_m"], 1e3 * t["min_clearance_tissue_free_m"], 1e3 * s["goal_error_m"], s["deadline_misses"]))
+      % (s["final_state"], mm(t["min_clearance_instruments_m"]), mm(t["min_clearance_tissue_free_m"]), mm(s["goal_error_m"]), s["deadline_misses"]))
+if not ok:  # the FSM's own account: every transition with its time and reason
+    for tr in s.get("transitions", []):
+        print("     %6.2f s %s -> %s: %s" % (tr["t_s"], tr["from"], tr["to"], tr["reason"]))
 sys.exit(0 if ok else 1)
 PY
 if [[ -s $work/seen.bag && ! -e $work/.seen.tmp.bag ]]; then

@@ -82,17 +82,34 @@ struct TaskFsmParams {
   /// obstacle. 3 s is longer than the planners' own waits (an instrument crossing the path blocks
   /// it for about 1 s; no_solution_persist_s is 1 s) and far shorter than a phase. 0.5 mm per 3 s
   /// (0.17 mm/s) is slow but moving: a tip creeping on is not stalled. > 0.
+  /// While an instrument holds the tool (the local planner's most critical obstacle is an
+  /// instrument within resume_gap_m of its margin) the clock stops, for at most max_yield_s per
+  /// phase: waiting for an instrument to pass is no stall (one that lingers beside the approach
+  /// pose for 5 s is a normal surgical scene), waiting for ever is.
   double stall_s = 3.0;
   double progress_m = 0.0005;
-  /// An Appro stalled within this of the approach pose because the tissue's safety margin holds
-  /// the tool (the local planner's most critical obstacle is tissue, within tissue_hold_gap_m of
-  /// its margin) has reached its pose as closely as the tissue allows: Push starts from there
-  /// (its target, the push depth below the goal surface, is unchanged; the tissue is no obstacle
-  /// in Push) instead of a re-plan that backs the pose off. The tissue breathes and the map's
-  /// voxels lie up to one voxel in front of the surface, so an admissible pose can still sit a
-  /// fraction of a millimetre inside the margin; 2 mm is a quarter of the approach standoff's
-  /// slack. ≥ 0 (0: never).
+  /// A motion phase stalled within this of its goal has reached it: near breathing tissue the
+  /// local planner re-modulates the reference at every 20 Hz map, so the tool can hover a fraction
+  /// of a millimetre outside the goal tolerance (TaskControllerParams::goal_tolerance_m, 0.5 mm,
+  /// at the settle speed) for ever; twice that tolerance is still far below the task's precision
+  /// (the push depth is 8 mm, its over-push margin 3 mm). A re-plan there would back the approach
+  /// pose off, away from its goal. ≥ 0 (0: never).
+  double stall_reach_m = 0.001;
+  /// An Appro stalled because the tissue's safety margin holds the tool (the local planner's most
+  /// critical obstacle is tissue, within tissue_hold_gap_m of its margin), after it came within
+  /// appro_tissue_accept_m of the approach pose, or while it is on the approach axis (the line
+  /// through the pose along the goal's normal: within appro_tissue_accept_m of it, and between
+  /// appro_tissue_accept_m below and appro_tissue_above_m above the pose), has reached its pose
+  /// as closely as the tissue allows: Push starts from there (its target,
+  /// the push depth below the goal surface, is unchanged, and so is its direction, the normal;
+  /// the tissue is no obstacle in Push) instead of a re-plan that backs the pose off. The tissue
+  /// breathes (its rise is what holds the tool above the pose) and the map's voxels lie up to one
+  /// voxel in front of the surface, so an admissible pose can still come to sit inside the
+  /// margin. 2 mm off the axis is a quarter of the approach standoff's slack; 10 mm above it,
+  /// one default standoff (TaskControllerParams::approach_standoff_m): the push then starts at
+  /// most twice as high, 0.5 s longer at the contact speed. ≥ 0 (0: never).
   double appro_tissue_accept_m = 0.002;
+  double appro_tissue_above_m = 0.01;
   double tissue_hold_gap_m = 0.001;
   /// Yield in contact: in Push, Hold and Release an instrument within `yield_gap_m` of its safety
   /// margin (the local planner's most critical obstacle there: the tissue is none in contact)
@@ -131,6 +148,10 @@ struct FsmInputs {
   double push_depth_m = 0.0;       ///< Target contact depth of Push.
   bool arm_fault = false;          ///< The arm reports a fault or stopped answering.
   double goal_distance_m = INFINITY;  ///< Measured tip to the current phase's goal (progress guard).
+  /// Measured tip against the approach pose: its distance from the approach axis (the line
+  /// through the pose along the goal's normal) and its height along the normal above the pose.
+  double approach_lateral_m = INFINITY;
+  double approach_height_m = 0.0;
 };
 
 /// One logged transition.
@@ -173,6 +194,10 @@ class TaskFsm {
   [[nodiscard]] bool yielding() const noexcept { return yielding_; }
 
  private:
+  // The phase's goal reached (motion done, or the stall rule): its transition, `how` appended to
+  // the reason (Depart: completed, no transition).
+  bool Reached(TaskState s, const FsmInputs& in, const char* how) noexcept;
+
   TaskFsmParams params_;
   TaskState state_ = TaskState::kIdle;
   double entered_s_ = 0.0;
@@ -181,6 +206,8 @@ class TaskFsm {
   double ds_emergency_since_s_ = -1.0;
   double best_distance_m_ = INFINITY;  // progress guard: the closest the tip came in this phase
   double progress_at_s_ = 0.0;         // ... and when it last came progress_m closer
+  double instrument_wait_s_ = 0.0;     // the clock stopped for an instrument in this phase
+  double last_eval_s_ = -1.0;          // the previous evaluation's time
   bool replanned_ = false;             // the phase was re-planned once already
   bool yielding_ = false;              // withdrawn for an instrument in contact ...
   double yield_since_s_ = -1.0;        // ... since

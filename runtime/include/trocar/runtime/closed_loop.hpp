@@ -117,8 +117,12 @@ struct LoopSettings {
   /// The task starts once the map has seen this much [s].
   double start_delay_s = 0.5;
   /// The run lasts the task's phase durations plus this [s] at most (evasions and waits behind
-  /// the surgeon's instrument take longer than the nominal phases).
-  double slack_s = 15.0;
+  /// the surgeon's instrument take longer than the nominal phases). A safety net, not a guard:
+  /// the FSM ends every stuck phase itself (TaskFsmParams), and its bounded waits add up to
+  /// about a minute in a run held up by all of them (10 s for an instrument in Appro and in
+  /// Depart, three yields of up to 10 s, two stalls of 3 s), so that a run ending at this limit
+  /// in a motion phase is a finding. A run ends when its task does: only such runs cost the time.
+  double slack_s = 60.0;
   /// Stops the run after this long (< 0: when the task ends, or its phases' time + slack).
   double max_duration_s = -1.0;
   /// Wall clock: call control::PrepareRealtimeMemory before the run (off only to measure it).
