@@ -54,6 +54,8 @@ TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, cons
                       "must be > 0");
   TROCAR_PARAM_UNLESS(positive(p.retract_distance_m), "TaskControllerParams.retract_distance_m", p.retract_distance_m,
                       "must be > 0");
+  TROCAR_PARAM_UNLESS(p.yield_withdraw_m >= 0.0 && std::isfinite(p.yield_withdraw_m), "TaskControllerParams.yield_withdraw_m",
+                      p.yield_withdraw_m, "must be >= 0");
   TROCAR_PARAM_UNLESS(positive(p.tissue_influence_m), "TaskControllerParams.tissue_influence_m", p.tissue_influence_m,
                       "must be > 0");
   TROCAR_PARAM_UNLESS(p.rcm_exclusion_m >= 0.0 && std::isfinite(p.rcm_exclusion_m), "TaskControllerParams.rcm_exclusion_m",
@@ -267,12 +269,13 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   }
   if (IsContactState(s) && fsm_.yielding()) {
     // Yield: out of the tissue along the shaft, to the approach pose's height above the goal
-    // surface (the contact released), never nearer the RCM than retract_distance_m.
+    // surface (the contact released) and at least yield_withdraw_m, never nearer the RCM than
+    // retract_distance_m.
     const Vec3 up = (rcm_W_ - tip_ref).normalized();
     const double rise = standoff_m_ + (params_.goal_W - tip_ref).dot(normal_W_);
     const double cos_up = up.dot(normal_W_);
     const double room = std::max(0.0, (rcm_W_ - tip_ref).norm() - params_.retract_distance_m);
-    const double along = cos_up > 0.1 ? std::min(room, std::max(0.0, rise) / cos_up) : room;
+    const double along = std::min(room, std::max(params_.yield_withdraw_m, cos_up > 0.1 ? std::max(0.0, rise) / cos_up : room));
     c.mode = Mode::kStraight;
     c.tissue_is_obstacle = false;
     c.yielding = true;

@@ -99,6 +99,16 @@ bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, 
   });
   if (near <= commanded_rod_W.radius_m + d.radius_m + p.commanded_overlap_tolerance_m && !tracked_there) return true;
   if (near <= p.commanded_distance_m + commanded_rod_W.radius_m && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) return true;
+  // Along the rod and past its tip: the segmenter labels metal pixels up to tip_extension_m beyond
+  // a fitted shaft's end as the tool (wrist and jaws), so the commanded tool's visible axis can end
+  // that far past its kinematic tip (a fit that took in the jaws of an instrument beside the tip
+  // did, by 1.8 cm, and became a track overlapping the tool: a DS emergency with the true
+  // instrument 7 mm away). Not where another instrument's track is.
+  const Vec3 rod = commanded_rod_W.axis.b - commanded_rod_W.axis.a;
+  if (!tracked_there && rod.norm() > 0.0 && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) {
+    const Segment reach{commanded_rod_W.axis.a, commanded_rod_W.axis.b + rod.normalized() * p.segmentation.tip_extension_m};
+    if (ends_within(reach) <= p.commanded_distance_m + commanded_rod_W.radius_m) return true;
+  }
   if (p.commanded_trocar_W) {
     const Vec3 to_trocar = *p.commanded_trocar_W - d.base_W;
     const double along = -to_trocar.dot(u);  // behind the base
@@ -243,7 +253,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     const perception::InstrumentDetection& d = others[i];
     mapping::InstrumentTrack tr;
     tr.id = ids[i];
-    tr.tip_W = T_W_C_ * d.tip_C;
+    tr.tip_W = T_W_C_ * d.end_C;  // the capsule takes in the wrist and jaws beyond the fitted shaft
     tr.radius_m = d.radius_m;
     tr.stamp_s = stamp_s;
     const Vec3 dir = (T_W_C_.linear() * d.axis_dir_C).normalized();

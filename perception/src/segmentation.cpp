@@ -224,6 +224,8 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
 
   // 3. Labels: the tools by geometry (and their metal-coloured wrist and jaws in line with the
   // shaft beyond its fitted end); the rest with depth is tissue.
+  std::vector<double> reach(out.instruments.size());  // the farthest labelled point along each axis
+  for (std::size_t k = 0; k < reach.size(); ++k) reach[k] = (out.instruments[k].tip_C - out.instruments[k].base_C).norm();
   for (int v = 0; v < size.height; ++v) {
     const auto* q = points_C.ptr<cv::Vec3f>(v);
     const auto* mk = mask.ptr<unsigned char>(v);
@@ -240,10 +242,15 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
         if ((x - d.base_C - t * d.axis_dir_C).norm() <= d.radius_m + p.label_margin_m) {
           l[u] = static_cast<std::uint16_t>(kLabelFirstInstrument + k);
           ++out.instruments[k].pixels;
+          reach[k] = std::max(reach[k], t);
           break;
         }
       }
     }
+  }
+  for (std::size_t k = 0; k < reach.size(); ++k) {
+    InstrumentDetection& d = out.instruments[k];
+    d.end_C = d.base_C + std::min(reach[k], (d.tip_C - d.base_C).norm() + p.tip_extension_m) * d.axis_dir_C;
   }
   // Pixels without depth (the left band only one camera sees, stereo holes on bright metal) in a
   // metal-coloured blob that a fitted tool occupies belong to that tool.

@@ -191,7 +191,7 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   task.StepMaps(0.0);
   task.Start();
   bool yielded = false, resumed = false;
-  double min_gap = INFINITY, worst_angle_deg = 0.0;
+  double min_gap = INFINITY, worst_angle_deg = 0.0, withdrawal_m = 0.0;
   long version = 2;
   TaskController::PlanView v;
   for (int k = 0; k <= 200 * 30 && !task.finished(); ++k) {
@@ -221,6 +221,7 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
     if (y && v.path_W.size() == 2) {  // the withdrawal: from where the yield began, up the shaft
       const Vec3 d = v.path_W[1] - v.path_W[0], shaft = (rcm - v.path_W[0]).normalized();
       if (d.norm() > 1e-4) worst_angle_deg = std::max(worst_angle_deg, std::acos(std::clamp(d.normalized().dot(shaft), -1.0, 1.0)) * 180.0 / M_PI);
+      withdrawal_m = std::max(withdrawal_m, d.norm());
     }
     yielded = yielded || y;
     resumed = resumed || (yielded && !y);
@@ -231,6 +232,8 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   EXPECT_TRUE(yielded);
   EXPECT_TRUE(resumed);
   EXPECT_LT(worst_angle_deg, 2.0);
+  // Out of the tissue to the approach height, and at least yield_withdraw_m (the RCM is 12 cm away).
+  EXPECT_GE(withdrawal_m, task.params().yield_withdraw_m - 1e-9);
   EXPECT_GT(min_gap, 0.0);
   bool logged_yield = false, logged_resume = false;
   for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) {
@@ -241,7 +244,8 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   EXPECT_TRUE(logged_yield);
   EXPECT_TRUE(logged_resume);
   for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) std::printf("  %.2f %s\n", task.fsm().transition(i).t_s, task.fsm().transition(i).reason.data());
-  std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal within %.2f deg of the shaft\n", 1e3 * min_gap, worst_angle_deg);
+  std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal %.1f mm within %.2f deg of the shaft\n", 1e3 * min_gap,
+              1e3 * withdrawal_m, worst_angle_deg);
 }
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,

@@ -104,6 +104,45 @@ TEST(WorldModel, RecognisesTheCommandedToolByItsTrocar) {
   EXPECT_EQ(dropped, detected);
 }
 
+// The track of the surgeon's instrument (bladder scenario, 12 frames 0.5 s apart) reaches its
+// jaws: the scripted tip (the end of the jaws, 1.9 cm past the shaft's wrist end) lies within
+// 5 mm of the track's capsule in every frame it is measured and within 4 mm (the label margin,
+// 2 mm, plus 2 mm of depth error) in at least 80 % of them. The capsule of the fitted shaft alone
+// measured 6.7 mm at worst, and beyond 4 mm in 8 of 10 frames. Oracle: the point's distance to
+// the capsule by dense sampling of its axis.
+TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  datasets::SyntheticRenderer renderer(sc);
+  std::size_t surgeon = 0;
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i)
+    if (sc.instruments[i].name != sc.task.commanded_instrument) surgeon = i;
+  WorldModel wm(renderer.calibration(), renderer.T_W_C(), Params(sc));
+  WorldMailbox mb;
+  int measured = 0, close = 0;
+  double worst = 0.0;
+  for (int i = 0; i < 12; ++i) {
+    const double t = 0.5 * i;
+    const datasets::StereoFrame f = renderer.Render(i, t);
+    (void)wm.Process(f.left, f.right, f.stamp_s, FarRod(), &mb);
+    const Vec3 jaws = renderer.ScriptedStates(t)[surgeon].tip_W;
+    for (const mapping::InstrumentTrack& tr : mb.Latest()->instruments) {
+      if (tr.lost_s > 0.0) continue;
+      double d = INFINITY;
+      for (int k = 0; k <= 4000; ++k) d = std::min(d, (tr.rcm_W + (tr.tip_W - tr.rcm_W) * (k / 4000.0) - jaws).norm());
+      d = std::max(0.0, d - tr.radius_m);
+      SCOPED_TRACE(testing::Message() << "frame " << i << " t " << t);
+      EXPECT_LE(d, 0.005);
+      worst = std::max(worst, d);
+      ++measured;
+      close += d <= 0.004;
+    }
+  }
+  EXPECT_GE(measured, 6);
+  EXPECT_GE(close, 0.8 * measured);
+  std::printf("[jaws] %d measured tracks: the jaws' tip within %.2f mm of the track's capsule, within 4 mm in %d\n", measured,
+              1e3 * worst, close);
+}
+
 // The surgeon's instrument of the bladder scenario, tracked at 20 Hz, then hidden from the
 // tracker (handed in as a known instrument, so its detections are not tracks: as when perception
 // loses it behind the commanded tool) while the camera still sees it: its track is kept, lost,
@@ -307,6 +346,55 @@ TEST(WorldModel, ASightingOverlappingTheCommandedRodIsTheCommandedTool) {
   EXPECT_GT(overlap, 500);
   EXPECT_GT(beside, 300);
   EXPECT_GT(far, 500);
+}
+
+// Case (property, 1,000 seeded sightings): a fit along the commanded rod (within
+// commanded_angle_rad) whose tip end reaches past the rod's kinematic tip, by up to the
+// segmenter's tip extension (it takes in metal pixels that far beyond a shaft: the tool's wrist
+// and jaws, or an instrument's beside them), is the commanded tool, lying within
+// commanded_distance_m of the rod so extended; unless another instrument's track ends where it
+// was seen. One reaching farther than the extension plus commanded_distance_m + r is not.
+TEST(WorldModel, AFitAlongTheRodReachingPastItsTipIsTheCommandedTool) {
+  std::mt19937 rng(777);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), u01(0.0, 1.0);
+  const WorldModelParams p;
+  const double ext = p.segmentation.tip_extension_m;
+  int within = 0, beyond = 0;
+  for (int i = 0; i < 1000; ++i) {
+    const Vec3 rcm(0.1 * unit(rng), 0.1 * unit(rng), 0.1);
+    const Vec3 tip = rcm + Vec3(0.05 * unit(rng), 0.05 * unit(rng), -0.12 - 0.04 * u01(rng));
+    const Capsule rod{{rcm, tip}, 0.0025};
+    const Vec3 u = (tip - rcm).normalized();
+    const Vec3 side = u.unitOrthogonal();
+    const double tilt = 0.9 * p.commanded_angle_rad * u01(rng);
+    const Vec3 dir = (std::cos(tilt) * u + std::sin(tilt) * side).normalized();
+    // From 3 cm behind the tip along the tilted direction to `past` beyond it (along u).
+    const bool far = i % 2 == 1;
+    const double past = far ? ext + p.commanded_distance_m + rod.radius_m + 0.002 + 0.02 * u01(rng) : ext * u01(rng);
+    const Vec3 base = tip - 0.03 * u;
+    const Vec3 end = base + dir * ((0.03 + past) / std::cos(tilt));
+    const ShaftSighting s{end, base, dir, 0.003};
+    // The oracle: the ends' sampled distances from the rod extended by the tip extension.
+    const Segment reach{rcm, tip + ext * u};
+    const double worst = std::max(SampledDistance(reach, s.tip_W), SampledDistance(reach, s.base_W));
+    SCOPED_TRACE(testing::Message() << "case " << i << " past " << past << " tilt " << tilt << " worst " << worst);
+    if (!far && worst <= p.commanded_distance_m + rod.radius_m - 1e-6) {
+      ++within;
+      EXPECT_TRUE(IsCommandedOrKnown(s, rod, {}, p));
+      mapping::InstrumentTrack track;  // another instrument's tip where this fit ends
+      track.tip_W = s.tip_W + 0.5 * p.commanded_distance_m * side;
+      if (SampledDistance(rod.axis, s.tip_W) > rod.radius_m + s.radius_m + p.commanded_overlap_tolerance_m &&
+          SampledDistance(rod.axis, s.tip_W) > p.commanded_distance_m + rod.radius_m) {
+        EXPECT_FALSE(IsCommandedOrKnown(s, rod, {}, p, std::span<const mapping::InstrumentTrack>(&track, 1)));
+      }
+    } else if (far) {
+      ++beyond;
+      EXPECT_GT(worst, p.commanded_distance_m + rod.radius_m);
+      EXPECT_FALSE(IsCommandedOrKnown(s, rod, {}, p));
+    }
+  }
+  EXPECT_GT(within, 400);
+  EXPECT_EQ(beyond, 500);
 }
 
 }  // namespace

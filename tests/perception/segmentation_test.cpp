@@ -49,6 +49,10 @@ TEST(Segmentation, InstrumentIouAndShaftAxisOnRenderedFrames) {
     EXPECT_GT(d.axis_dir_C.dot(f.shaft_tip - f.shaft_base), 0.0);
     // The fitted tip lies on the true axis near the true tip (the rounded end is partly hidden).
     EXPECT_LT((d.tip_C - f.shaft_tip).norm(), 2.0 * f.shaft_radius + 0.002);
+    // The labelled end reaches at least the fitted tip; this shaft has no jaws, so no farther than
+    // the label margin past its true tip.
+    EXPECT_GE((d.end_C - d.base_C).dot(d.axis_dir_C), (d.tip_C - d.base_C).norm() - 1e-9);
+    EXPECT_LT((d.end_C - f.shaft_tip).norm(), 2.0 * f.shaft_radius + 0.002 + seg.params().label_margin_m);
     // Wall and bladder are different organ clusters.
     std::set<int> wall, bladder;
     for (int v = 0; v < f.truth.rows; v += 4)

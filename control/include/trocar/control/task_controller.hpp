@@ -58,6 +58,13 @@ struct TaskControllerParams {
   /// retract_distance_m from the RCM (inside the cannula, out of the workspace).
   double retract_speed_mps = 0.03;
   double retract_distance_m = 0.02;
+  /// A yield (TaskFsmParams::yield_gap_m) withdraws along the shaft out of the tissue to the
+  /// approach pose's height, and at least this far: a Release that yields at that height already
+  /// used to stay where it was while the instrument drifted in (a generated scene: true gap
+  /// −1.9 mm, the DS barrier alone kicking the tool away frame after frame). 2 cm: the distal
+  /// part of the rod where instruments meet at the work site (wrist and jaws, about 2 cm;
+  /// SegmentationParams::tip_extension_m); never nearer the RCM than retract_distance_m. ≥ 0.
+  double yield_withdraw_m = 0.02;
   planning::DtrParams dtr;
   planning::LocalPlannerParams local;
   TaskFsmParams fsm;

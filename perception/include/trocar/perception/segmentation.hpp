@@ -63,6 +63,10 @@ struct InstrumentDetection {
   double radius_m = 0.0;
   Vec3 tip_C = Vec3::Zero();         ///< The visible end of the shaft inside the image.
   Vec3 base_C = Vec3::Zero();        ///< The visible end towards the image border (the trocar side).
+  /// The farthest labelled point along the axis beyond the base: the fitted shaft's tip, or the
+  /// end of the metal-coloured wrist and jaws in line with it (up to tip_extension_m past the
+  /// tip), which the cylinder fit leaves out (the jaws are thinner than the shaft).
+  Vec3 end_C = Vec3::Zero();
   int inliers = 0;                   ///< RANSAC inliers (subsampled grid).
   int pixels = 0;                    ///< Labelled pixels.
 };
