@@ -229,7 +229,17 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     }
   }
   const auto t1 = Clock::now();
-  seg_ = segmenter_.Segment(depth_frame_.points_C, depth_frame_.colour);
+  // Opt-in (WorldModelParams::mask_known_tools): the commanded tool (and any instrument whose arm
+  // gives its pose) left out of the instrument fits, so that none bridges it and an instrument
+  // beside it.
+  std::vector<Capsule> known_C;
+  if (params_.mask_known_tools) {
+    known_C.reserve(1 + known_W.size());
+    const Pose3 T_C_W = T_W_C_.inverse();
+    known_C.push_back({{T_C_W * commanded_rod_W.axis.a, T_C_W * commanded_rod_W.axis.b}, commanded_rod_W.radius_m});
+    for (const Capsule& k : known_W) known_C.push_back({{T_C_W * k.axis.a, T_C_W * k.axis.b}, k.radius_m});
+  }
+  seg_ = segmenter_.Segment(depth_frame_.points_C, depth_frame_.colour, known_C);
   const auto t2 = Clock::now();
   rep.timings.depth_ms = Ms(t0, t1);
   rep.timings.segment_ms = Ms(t1, t2);

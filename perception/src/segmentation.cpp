@@ -48,7 +48,7 @@ Segmenter::Segmenter(const SegmentationParams& p) : params_(p) {
     throw ConfigError("segmenter: max_instruments must be in [0, 63]");
 }
 
-SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& colour) const {
+SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& colour, std::span<const Capsule> known_C) const {
   if (points_C.type() != CV_32FC3 || colour.type() != CV_8UC3 || points_C.size() != colour.size())
     throw ConfigError("segmenter: expected CV_32FC3 points and CV_8UC3 colour of one size");
   const SegmentationParams& p = params_;
@@ -116,6 +116,16 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       pixel_of.emplace_back(u, v);
     }
   std::vector<bool> taken(cloud->size(), false);
+  // The known tools' candidates are no instrument to find (and must not join one in a fit).
+  for (std::size_t i = 0; i < cloud->size() && !known_C.empty(); ++i) {
+    const Vec3 q((*cloud)[i].x, (*cloud)[i].y, (*cloud)[i].z);
+    for (const Capsule& k : known_C) {
+      if ((ClosestPointOnSegment(k.axis, q) - q).norm() <= k.radius_m + 2.0 * p.label_margin_m) {
+        taken[i] = true;
+        break;
+      }
+    }
+  }
   // Normals once, on every candidate (the shaft's neighbourhoods do not change between rounds).
   auto all_normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
   if (static_cast<int>(cloud->size()) >= p.min_instrument_points) {

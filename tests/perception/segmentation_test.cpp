@@ -67,6 +67,25 @@ TEST(Segmentation, InstrumentIouAndShaftAxisOnRenderedFrames) {
   std::printf("instrument IoU >= %.3f, shaft axis within %.3f deg over 12 rendered frames\n", worst_iou, worst_angle);
 }
 
+// A known tool (the commanded one, its pose from the arm) is no instrument to find: with the true
+// shaft given as known, the rendered frames have no detection; with a capsule elsewhere in view,
+// the shaft is found as before (same axis within 2 deg).
+TEST(Segmentation, AKnownToolIsLeftOutOfTheFits) {
+  std::mt19937 rng(test::Seed());
+  const Segmenter seg;
+  for (int k = 0; k < 6; ++k) {
+    const test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
+    SCOPED_TRACE(::testing::Message() << "frame " << k);
+    // From well behind the visible base (towards the trocar) to the tip.
+    const Capsule shaft{{f.shaft_base - 0.05 * (f.shaft_tip - f.shaft_base).normalized(), f.shaft_tip}, f.shaft_radius};
+    const Capsule elsewhere{{f.shaft_base + Vec3(0.0, 0.0, 0.5), f.shaft_tip + Vec3(0.0, 0.0, 0.5)}, f.shaft_radius};
+    EXPECT_TRUE(seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&shaft, 1)).instruments.empty());
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&elsewhere, 1));
+    ASSERT_EQ(r.instruments.size(), 1u);
+    EXPECT_LE(AngleDeg(r.instruments[0].axis_dir_C, f.shaft_tip - f.shaft_base), 2.0);
+  }
+}
+
 TEST(Segmentation, NoInstrumentOnTissueOnly) {
   std::mt19937 rng(test::Seed() + 1);
   test::SyntheticFrame f = test::RenderSyntheticFrame(rng);

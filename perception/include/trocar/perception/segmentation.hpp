@@ -3,9 +3,11 @@
 #include <opencv2/core.hpp>
 
 #include <cstdint>
+#include <span>
 #include <vector>
 
 #include "trocar/common/labels.hpp"
+#include "trocar/common/segment.hpp"
 #include "trocar/common/types.hpp"
 
 namespace trocar::perception {
@@ -88,7 +90,13 @@ struct SegmentationResult {
 class Segmenter {
  public:
   explicit Segmenter(const SegmentationParams& params = {});
-  [[nodiscard]] SegmentationResult Segment(const cv::Mat& points_C, const cv::Mat& colour) const;
+  /// `known_C`: instruments whose pose is known (the commanded tool, from its arm) as capsules in
+  /// C. Their candidate points (within radius + 2 label margins, as a fitted shaft removes its own)
+  /// are left out of the cylinder fits, so that no fit bridges a known tool and an instrument
+  /// beside it; they are not reported as detections and their pixels are labelled by the fits
+  /// only (the caller knows where they are).
+  [[nodiscard]] SegmentationResult Segment(const cv::Mat& points_C, const cv::Mat& colour,
+                                           std::span<const Capsule> known_C = {}) const;
   [[nodiscard]] const SegmentationParams& params() const { return params_; }
 
  private:
