@@ -182,6 +182,10 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       progress_at_s_ += dt;
     }
     const bool stalled = in.t_s - progress_at_s_ >= params_.stall_s;
+    // Appro held by the tissue: it came close to its pose, or sits on the approach axis.
+    const bool near_pose = best_distance_m_ <= params_.appro_tissue_accept_m;
+    const bool on_axis = in.approach_lateral_m <= params_.appro_tissue_accept_m &&
+                         in.approach_height_m >= -params_.appro_tissue_accept_m && in.approach_height_m <= params_.appro_tissue_above_m;
     if (in.goal_distance_m < best_distance_m_ - params_.progress_m || !std::isfinite(best_distance_m_)) {
       best_distance_m_ = in.goal_distance_m;
       progress_at_s_ = in.t_s;
@@ -190,10 +194,8 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
                     best_distance_m_, in.t_s - progress_at_s_);
       return Reached(s, in, why);
     } else if (stalled && s == TaskState::kAppro && in.ds_obstacle_is_tissue && in.ds_gap_m <= params_.tissue_hold_gap_m &&
-               (best_distance_m_ <= params_.appro_tissue_accept_m ||
-                (in.approach_lateral_m <= params_.appro_tissue_accept_m && in.approach_height_m >= -params_.appro_tissue_accept_m &&
-                 in.approach_height_m <= params_.appro_tissue_above_m))) {
-      if (best_distance_m_ <= params_.appro_tissue_accept_m) {
+               (near_pose || on_axis)) {
+      if (near_pose) {
         std::snprintf(why, sizeof why, "approach pose reached within %.4f m: the tissue's safety margin holds the tool (gap %.4f m)",
                       best_distance_m_, in.ds_gap_m);
       } else {

@@ -98,16 +98,18 @@ bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, 
     return (t.tip_W - d.tip_W).norm() <= p.commanded_distance_m || (t.tip_W - d.base_W).norm() <= p.commanded_distance_m;
   });
   if (near <= commanded_rod_W.radius_m + d.radius_m + p.commanded_overlap_tolerance_m && !tracked_there) return true;
-  if (near <= p.commanded_distance_m + commanded_rod_W.radius_m && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) return true;
-  // Along the rod and past its tip: the segmenter labels metal pixels up to tip_extension_m beyond
-  // a fitted shaft's end as the tool (wrist and jaws), so the commanded tool's visible axis can end
-  // that far past its kinematic tip (a fit that took in the jaws of an instrument beside the tip
-  // did, by 1.8 cm, and became a track overlapping the tool: a DS emergency with the true
-  // instrument 7 mm away). Not where another instrument's track is.
-  const Vec3 rod = commanded_rod_W.axis.b - commanded_rod_W.axis.a;
-  if (!tracked_there && rod.norm() > 0.0 && angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) {
-    const Segment reach{commanded_rod_W.axis.a, commanded_rod_W.axis.b + rod.normalized() * p.segmentation.tip_extension_m};
-    if (ends_within(reach) <= p.commanded_distance_m + commanded_rod_W.radius_m) return true;
+  // Along the rod: within commanded_distance_m of it, or, where no other instrument's track is, of
+  // the rod continued past its tip by the segmenter's tip extension (it labels metal pixels that far
+  // beyond a fitted shaft's end as the tool: a fit that took in the jaws of an instrument beside the
+  // tip ended 1.8 cm past it and became a track overlapping the tool, a DS emergency with the true
+  // instrument 7 mm away).
+  if (angle_to(commanded_rod_W.axis) <= p.commanded_angle_rad) {
+    const double along = p.commanded_distance_m + commanded_rod_W.radius_m;
+    if (near <= along) return true;
+    const Vec3 rod = commanded_rod_W.axis.b - commanded_rod_W.axis.a;
+    if (!tracked_there && rod.norm() > 0.0 &&
+        ends_within({commanded_rod_W.axis.a, commanded_rod_W.axis.b + rod.normalized() * p.segmentation.tip_extension_m}) <= along)
+      return true;
   }
   if (p.commanded_trocar_W) {
     const Vec3 to_trocar = *p.commanded_trocar_W - d.base_W;

@@ -26,6 +26,22 @@ WorldModelParams Params(const datasets::Scenario& sc) {
 // A rod nowhere near any instrument: only the trocar rule can recognise the commanded tool.
 Capsule FarRod() { return {{Vec3(1, 1, 1), Vec3(1.1, 1, 1)}, 0.004}; }
 
+// Distance from p to segment ab, by dense sampling (the oracle of the classification tests).
+double SampledDistance(const Segment& s, const Vec3& p) {
+  double best = INFINITY;
+  for (int i = 0; i <= 2000; ++i) best = std::min(best, (s.a + (s.b - s.a) * (i / 2000.0) - p).norm());
+  return best;
+}
+
+// A random commanded rod of the classification property tests: its RCM within 10 cm of the
+// axis 10 cm above the scene, its tip 12–16 cm below, radius 2.5 mm.
+Capsule RandomRod(std::mt19937& rng) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), u01(0.0, 1.0);
+  const Vec3 rcm(0.1 * unit(rng), 0.1 * unit(rng), 0.1);
+  const Vec3 tip = rcm + Vec3(0.05 * unit(rng), 0.05 * unit(rng), -0.12 - 0.04 * u01(rng));
+  return {{rcm, tip}, 0.0025};
+}
+
 TEST(WorldModel, ImportedStateContinuesExactlyAsTheOriginal) {
   const datasets::Scenario sc = datasets::DefaultScenario();
   datasets::SyntheticRenderer renderer(sc);
@@ -127,9 +143,7 @@ TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
     const Vec3 jaws = renderer.ScriptedStates(t)[surgeon].tip_W;
     for (const mapping::InstrumentTrack& tr : mb.Latest()->instruments) {
       if (tr.lost_s > 0.0) continue;
-      double d = INFINITY;
-      for (int k = 0; k <= 4000; ++k) d = std::min(d, (tr.rcm_W + (tr.tip_W - tr.rcm_W) * (k / 4000.0) - jaws).norm());
-      d = std::max(0.0, d - tr.radius_m);
+      const double d = std::max(0.0, SampledDistance({tr.rcm_W, tr.tip_W}, jaws) - tr.radius_m);
       SCOPED_TRACE(testing::Message() << "frame " << i << " t " << t);
       EXPECT_LE(d, 0.005);
       worst = std::max(worst, d);
@@ -277,13 +291,6 @@ TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
 namespace trocar::control {
 namespace {
 
-// Distance from p to segment ab, by dense sampling (the oracle of the classification test).
-double SampledDistance(const Segment& s, const Vec3& p) {
-  double best = INFINITY;
-  for (int i = 0; i <= 2000; ++i) best = std::min(best, (s.a + (s.b - s.a) * (i / 2000.0) - p).norm());
-  return best;
-}
-
 // Case (property, 3,000 seeded random sightings around random rods): a sighting whose whole
 // visible axis lies within contact distance of the commanded rod (r_cmd + r_det + tolerance,
 // measured by sampling the sighting) is the commanded tool whatever its fitted direction (up to
@@ -297,9 +304,8 @@ TEST(WorldModel, ASightingOverlappingTheCommandedRodIsTheCommandedTool) {
   const WorldModelParams p;
   int overlap = 0, beside = 0, far = 0;
   for (int i = 0; i < 3000; ++i) {
-    const Vec3 rcm(0.1 * unit(rng), 0.1 * unit(rng), 0.1);
-    const Vec3 tip = rcm + Vec3(0.05 * unit(rng), 0.05 * unit(rng), -0.12 - 0.04 * u01(rng));
-    const Capsule rod{{rcm, tip}, 0.0025};
+    const Capsule rod = RandomRod(rng);
+    const Vec3 rcm = rod.axis.a, tip = rod.axis.b;
     const Vec3 u = (tip - rcm).normalized();
     const Vec3 across = u.unitOrthogonal();
     const Vec3 across2 = u.cross(across);
@@ -361,9 +367,8 @@ TEST(WorldModel, AFitAlongTheRodReachingPastItsTipIsTheCommandedTool) {
   const double ext = p.segmentation.tip_extension_m;
   int within = 0, beyond = 0;
   for (int i = 0; i < 1000; ++i) {
-    const Vec3 rcm(0.1 * unit(rng), 0.1 * unit(rng), 0.1);
-    const Vec3 tip = rcm + Vec3(0.05 * unit(rng), 0.05 * unit(rng), -0.12 - 0.04 * u01(rng));
-    const Capsule rod{{rcm, tip}, 0.0025};
+    const Capsule rod = RandomRod(rng);
+    const Vec3 rcm = rod.axis.a, tip = rod.axis.b;
     const Vec3 u = (tip - rcm).normalized();
     const Vec3 side = u.unitOrthogonal();
     const double tilt = 0.9 * p.commanded_angle_rad * u01(rng);
