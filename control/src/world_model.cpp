@@ -8,6 +8,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "trocar/common/assert.hpp"
 #include "trocar/common/labels.hpp"
 
 namespace trocar::control {
@@ -80,6 +81,20 @@ RodVisibility SeeRod(const Capsule& rod_W, const cv::Mat& points_C, const Camera
   return v;
 }
 
+Vec3 TrackVelocity(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s, const WorldModelParams& p) noexcept {
+  const double dt = stamp_s - previous.stamp_s;
+  const Vec3 v_prev = previous.tip_velocity_W.allFinite() ? previous.tip_velocity_W : Vec3::Zero();
+  if (!(dt > 0.0) || !tip_W.allFinite() || !previous.tip_W.allFinite()) return v_prev;
+  // A first-order low-pass of the finite difference (time constant τ: gain dt / (τ + dt) per
+  // measurement), then clipped to the instruments' speed bound.
+  const Vec3 raw = (tip_W - previous.tip_W) / dt;
+  const double gain = dt / (p.track_velocity_time_constant_s + dt);
+  Vec3 v = v_prev + gain * (raw - v_prev);
+  const double speed = v.norm(), bound = p.tracks.lost_speed_mps;
+  if (speed > bound) v *= bound / speed;
+  return v;
+}
+
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
                         const WorldModelParams& p, std::span<const mapping::InstrumentTrack> tracks) noexcept {
   const Vec3 u = d.dir_W.normalized();
@@ -136,6 +151,8 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
                      "instrument_clearance_m and commanded_overlap_tolerance_m >= 0, max_depth_spread and commanded_trocar_distance_m > 0, commanded_trocar_angle_rad in [0, pi/2), "
                      "seen_through_tolerance_m and seen_through_lateral_m >= 0, seen_through_min_samples >= 1, seen_through_fraction in (0, 1]");
   }
+  TROCAR_PARAM_UNLESS(p.track_velocity_time_constant_s >= 0.0 && std::isfinite(p.track_velocity_time_constant_s),
+                      "WorldModelParams.track_velocity_time_constant_s", p.track_velocity_time_constant_s, "must be >= 0");
 }
 
 void WorldModel::RunSelfCheck() {
@@ -274,7 +291,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
       if (t.id == tr.id && t.rcm.valid) tr.rcm_W = T_W_C_ * t.rcm.point;
     }
     for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
-      if (prev.id == tr.id && stamp_s > prev.stamp_s) tr.tip_velocity_W = (tr.tip_W - prev.tip_W) / (stamp_s - prev.stamp_s);
+      if (prev.id == tr.id && stamp_s > prev.stamp_s) tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
     }
     tracks_.Update(tr);
   }

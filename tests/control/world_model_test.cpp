@@ -8,6 +8,7 @@
 #include <cmath>
 #include <random>
 
+#include "trocar/common/assert.hpp"
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
@@ -155,6 +156,87 @@ TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
   EXPECT_GE(close, 0.8 * measured);
   std::printf("[jaws] %d measured tracks: the jaws' tip within %.2f mm of the track's capsule, within 4 mm in %d\n", measured,
               1e3 * worst, close);
+}
+
+// A track's velocity against the truth: the surgeon's instrument of the bladder scenario at
+// 20 Hz while it crosses the view (3.1 cm/s until 2.5 s, then 0.8 cm/s, turning at 2.5 s), the
+// track's tip velocity against the scripted jaws' velocity (central differences of the scripted
+// tip, 1 ms). Every estimate stays within the instruments' speed bound (tracks.lost_speed_mps),
+// and its RMS error is at most half that of the raw difference of consecutive track tips (what
+// the velocity was before; the scripted velocity is piecewise constant, so the low-pass's lag
+// costs only around the turn).
+TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  datasets::SyntheticRenderer renderer(sc);
+  std::size_t surgeon = 0;
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i)
+    if (sc.instruments[i].name != sc.task.commanded_instrument) surgeon = i;
+  const WorldModelParams wp = Params(sc);
+  WorldModel wm(renderer.calibration(), renderer.T_W_C(), wp);
+  WorldMailbox mb;
+  double sq_filtered = 0.0, sq_raw = 0.0, fastest = 0.0, raw_fastest = 0.0;
+  int n = 0, last_id = -1;
+  Vec3 last_tip = Vec3::Zero();
+  double last_t = 0.0;
+  for (int i = 0; i < 60; ++i) {
+    const double t = 1.5 + 0.05 * i;
+    const datasets::StereoFrame f = renderer.Render(i, t);
+    (void)wm.Process(f.left, f.right, f.stamp_s, FarRod(), &mb);
+    const Vec3 truth = (renderer.ScriptedStates(t + 1e-3)[surgeon].tip_W - renderer.ScriptedStates(t - 1e-3)[surgeon].tip_W) / 2e-3;
+    const mapping::InstrumentTrack* tr = nullptr;
+    for (const mapping::InstrumentTrack& x : mb.Latest()->instruments) {
+      if (x.lost_s == 0.0 && x.stamp_s == f.stamp_s) tr = &x;
+    }
+    if (tr == nullptr) {
+      last_id = -1;
+      continue;
+    }
+    fastest = std::max(fastest, tr->tip_velocity_W.norm());
+    EXPECT_LE(tr->tip_velocity_W.norm(), wp.tracks.lost_speed_mps + 1e-12) << "t " << t;
+    if (tr->id == last_id) {
+      const Vec3 raw = (tr->tip_W - last_tip) / (t - last_t);
+      raw_fastest = std::max(raw_fastest, raw.norm());
+      sq_raw += (raw - truth).squaredNorm();
+      sq_filtered += (tr->tip_velocity_W - truth).squaredNorm();
+      ++n;
+    }
+    last_id = tr->id, last_tip = tr->tip_W, last_t = t;
+  }
+  ASSERT_GE(n, 30);
+  const double rms = std::sqrt(sq_filtered / n), rms_raw = std::sqrt(sq_raw / n);
+  std::printf("[track velocity] %d frames: RMS error %.1f mm/s (raw tip difference %.1f mm/s), fastest %.1f mm/s (raw %.1f)\n", n,
+              1e3 * rms, 1e3 * rms_raw, 1e3 * fastest, 1e3 * raw_fastest);
+  EXPECT_LE(rms, 0.5 * rms_raw);
+}
+
+// TrackVelocity itself: the first-order law (one step of gain dt / (τ + dt) from the previous
+// velocity towards the raw difference), the bound, and what it does with bad stamps and tips.
+TEST(WorldModel, TrackVelocityLowPassesAndBoundsTheTipDifference) {
+  WorldModelParams p;
+  p.track_velocity_time_constant_s = 0.15;
+  p.tracks.lost_speed_mps = 0.08;
+  mapping::InstrumentTrack prev;
+  prev.tip_W = Vec3(0.01, 0.0, 0.05);
+  prev.stamp_s = 1.0;
+  prev.tip_velocity_W = Vec3(0.01, 0.0, 0.0);
+  // A 1 mm step in 50 ms (raw 0.02 m/s along y): the gain is 0.05 / 0.2 = 0.25.
+  const Vec3 v = TrackVelocity(prev, prev.tip_W + Vec3(0.0, 0.001, 0.0), 1.05, p);
+  EXPECT_NEAR((v - Vec3(0.0075, 0.005, 0.0)).norm(), 0.0, 1e-12);
+  // A 2 cm jump in one frame (raw 0.4 m/s): the result keeps the bound.
+  const Vec3 jump = TrackVelocity(prev, prev.tip_W + Vec3(0.02, 0.0, 0.0), 1.05, p);
+  EXPECT_NEAR(jump.norm(), 0.08, 1e-12);
+  EXPECT_GT(jump.x(), 0.0);
+  // τ = 0: the raw difference, clipped.
+  p.track_velocity_time_constant_s = 0.0;
+  EXPECT_NEAR((TrackVelocity(prev, prev.tip_W + Vec3(0.0, 0.001, 0.0), 1.05, p) - Vec3(0.0, 0.02, 0.0)).norm(), 0.0, 1e-12);
+  // Not later, or a non-finite tip: the previous velocity.
+  EXPECT_EQ(TrackVelocity(prev, prev.tip_W, 1.0, p), prev.tip_velocity_W);
+  EXPECT_EQ(TrackVelocity(prev, Vec3::Constant(NAN), 1.05, p), prev.tip_velocity_W);
+  WorldModelParams bad;
+  bad.track_velocity_time_constant_s = -0.1;
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  datasets::SyntheticRenderer renderer(sc);
+  EXPECT_THROW(WorldModel(renderer.calibration(), renderer.T_W_C(), bad), ConfigError);
 }
 
 // The surgeon's instrument of the bladder scenario, tracked at 20 Hz, then hidden from the

@@ -48,6 +48,14 @@ struct WorldModelParams {
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
+  /// A track's tip velocity (the planners' obstacle velocity: the DS layer's relative velocity,
+  /// eqs. (7)–(9), and the DTR's collision risk, §II-B) is the difference of consecutive measured
+  /// tips low-passed with this time constant, then clipped to tracks.lost_speed_mps, the speed
+  /// bound of the instruments (TrackVelocity). The raw difference of two 20 Hz tips is noise: the
+  /// labelled end of a shaft moves by millimetres from frame to frame (wrist and jaws in and out
+  /// of the label), 0.37 m/s in the default demo for an instrument moving at 3 cm/s, and the DS
+  /// barrier met it as an instrument closing in. ≥ 0 (0: the raw difference, clipped).
+  double track_velocity_time_constant_s = 0.15;
   /// Tissue points must be at least this far from every instrument capsule (the commanded one
   /// included) to enter the map: the edges of a shaft's depth bleed into the background. ≥ 0.
   double instrument_clearance_m = 0.003;
@@ -139,6 +147,12 @@ struct ShaftSighting {
   double radius_m = 0.0;
 };
 
+/// A measured track's tip velocity (WorldModelParams::track_velocity_time_constant_s): `previous`
+/// is the track's last measurement (its tip, stamp and velocity), `tip_W` the new tip at
+/// `stamp_s`. Not later than the previous one, or a non-finite tip: the previous velocity.
+[[nodiscard]] Vec3 TrackVelocity(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s,
+                                 const WorldModelParams& params) noexcept;
+
 /// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
 /// poses come from their own arms) rather than another instrument to avoid: it overlaps the
 /// commanded rod (WorldModelParams::commanded_overlap_tolerance_m) where no other instrument's
@@ -154,8 +168,8 @@ struct ShaftSighting {
 /// pixels skipped) → the Embree scene (changed chunks rebuilt) with the tracked instruments'
 /// capsules → one WorldSnapshot published for the planners. Instruments other than the commanded
 /// one become tracks: their trocar is estimated from their axes over frames (RcmTracker), the
-/// capsule runs from it to the visible tip, the tip velocity is the difference of consecutive
-/// tips. An instrument perception loses (occluded by the commanded tool, merged with it in the
+/// capsule runs from it to the visible tip, the tip velocity is the low-passed, bounded
+/// difference of consecutive tips (TrackVelocity). An instrument perception loses (occluded by the commanded tool, merged with it in the
 /// segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
 /// until it is seen again (under its id, or as a new track whose tip lies inside its grown
 /// capsule) or the camera sees through where it would be (SeeRod). Runs in one
