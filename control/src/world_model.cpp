@@ -90,9 +90,17 @@ Vec3 TrackVelocity(const mapping::InstrumentTrack& previous, const Vec3& tip_W, 
   const Vec3 raw = (tip_W - previous.tip_W) / dt;
   const double gain = dt / (p.track_velocity_time_constant_s + dt);
   Vec3 v = v_prev + gain * (raw - v_prev);
-  const double speed = v.norm(), bound = p.tracks.lost_speed_mps;
+  const double speed = v.norm(), bound = p.track_max_speed_mps;
   if (speed > bound) v *= bound / speed;
   return v;
+}
+
+double InnovationMargin(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s,
+                        const WorldModelParams& p) noexcept {
+  const double dt = stamp_s - previous.stamp_s;
+  if (!(dt > 0.0) || !tip_W.allFinite() || !previous.tip_W.allFinite()) return 0.0;
+  const Vec3 v = previous.tip_velocity_W.allFinite() ? previous.tip_velocity_W : Vec3::Zero();
+  return std::min(p.track_innovation_gain * (tip_W - (previous.tip_W + v * dt)).norm(), p.tracks.max_growth_m);
 }
 
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
@@ -153,6 +161,10 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
   }
   TROCAR_PARAM_UNLESS(p.track_velocity_time_constant_s >= 0.0 && std::isfinite(p.track_velocity_time_constant_s),
                       "WorldModelParams.track_velocity_time_constant_s", p.track_velocity_time_constant_s, "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.track_max_speed_mps > 0.0, "WorldModelParams.track_max_speed_mps", p.track_max_speed_mps,
+                      "must be > 0 (infinity: unbounded)");
+  TROCAR_PARAM_UNLESS(p.track_innovation_gain >= 0.0 && std::isfinite(p.track_innovation_gain),
+                      "WorldModelParams.track_innovation_gain", p.track_innovation_gain, "must be >= 0");
 }
 
 void WorldModel::RunSelfCheck() {
@@ -291,7 +303,10 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
       if (t.id == tr.id && t.rcm.valid) tr.rcm_W = T_W_C_ * t.rcm.point;
     }
     for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
-      if (prev.id == tr.id && stamp_s > prev.stamp_s) tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
+      if (prev.id == tr.id && stamp_s > prev.stamp_s) {
+        tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
+        tr.radius_m += InnovationMargin(prev, tr.tip_W, stamp_s, params_);
+      }
     }
     tracks_.Update(tr);
   }

@@ -161,7 +161,7 @@ TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
 // A track's velocity against the truth: the surgeon's instrument of the bladder scenario at
 // 20 Hz while it crosses the view (3.1 cm/s until 2.5 s, then 0.8 cm/s, turning at 2.5 s), the
 // track's tip velocity against the scripted jaws' velocity (central differences of the scripted
-// tip, 1 ms). Every estimate stays within the instruments' speed bound (tracks.lost_speed_mps),
+// tip, 1 ms). Every estimate stays within the instruments' speed bound (track_max_speed_mps),
 // and its RMS error is at most half that of the raw difference of consecutive track tips (what
 // the velocity was before; the scripted velocity is piecewise constant, so the low-pass's lag
 // costs only around the turn).
@@ -171,7 +171,9 @@ TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
   std::size_t surgeon = 0;
   for (std::size_t i = 0; i < sc.instruments.size(); ++i)
     if (sc.instruments[i].name != sc.task.commanded_instrument) surgeon = i;
-  const WorldModelParams wp = Params(sc);
+  WorldModelParams wp = Params(sc);
+  wp.track_velocity_time_constant_s = 0.15;
+  wp.track_max_speed_mps = 0.08;
   WorldModel wm(renderer.calibration(), renderer.T_W_C(), wp);
   WorldMailbox mb;
   double sq_filtered = 0.0, sq_raw = 0.0, fastest = 0.0, raw_fastest = 0.0;
@@ -192,7 +194,7 @@ TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
       continue;
     }
     fastest = std::max(fastest, tr->tip_velocity_W.norm());
-    EXPECT_LE(tr->tip_velocity_W.norm(), wp.tracks.lost_speed_mps + 1e-12) << "t " << t;
+    EXPECT_LE(tr->tip_velocity_W.norm(), wp.track_max_speed_mps + 1e-12) << "t " << t;
     if (tr->id == last_id) {
       const Vec3 raw = (tr->tip_W - last_tip) / (t - last_t);
       raw_fastest = std::max(raw_fastest, raw.norm());
@@ -210,11 +212,12 @@ TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
 }
 
 // TrackVelocity itself: the first-order law (one step of gain dt / (τ + dt) from the previous
-// velocity towards the raw difference), the bound, and what it does with bad stamps and tips.
+// velocity towards the raw difference), the bound, and what it does with bad stamps and tips;
+// InnovationMargin likewise; bad parameters are refused.
 TEST(WorldModel, TrackVelocityLowPassesAndBoundsTheTipDifference) {
   WorldModelParams p;
   p.track_velocity_time_constant_s = 0.15;
-  p.tracks.lost_speed_mps = 0.08;
+  p.track_max_speed_mps = 0.08;
   mapping::InstrumentTrack prev;
   prev.tip_W = Vec3(0.01, 0.0, 0.05);
   prev.stamp_s = 1.0;
@@ -232,10 +235,28 @@ TEST(WorldModel, TrackVelocityLowPassesAndBoundsTheTipDifference) {
   // Not later, or a non-finite tip: the previous velocity.
   EXPECT_EQ(TrackVelocity(prev, prev.tip_W, 1.0, p), prev.tip_velocity_W);
   EXPECT_EQ(TrackVelocity(prev, Vec3::Constant(NAN), 1.05, p), prev.tip_velocity_W);
+  // The innovation margin: the distance from the previous tip moved on by its velocity, times
+  // the gain, at most max_growth_m; none for a bad stamp or tip.
+  p.track_innovation_gain = 1.0;
+  p.tracks.max_growth_m = 0.01;
+  const Vec3 predicted = prev.tip_W + prev.tip_velocity_W * 0.05;
+  EXPECT_NEAR(InnovationMargin(prev, predicted + Vec3(0.0, 0.003, 0.004), 1.05, p), 0.005, 1e-12);
+  EXPECT_NEAR(InnovationMargin(prev, predicted, 1.05, p), 0.0, 1e-12);
+  EXPECT_NEAR(InnovationMargin(prev, predicted + Vec3(0.05, 0.0, 0.0), 1.05, p), 0.01, 1e-12);
+  EXPECT_EQ(InnovationMargin(prev, predicted, 1.0, p), 0.0);
+  EXPECT_EQ(InnovationMargin(prev, Vec3::Constant(NAN), 1.05, p), 0.0);
+  p.track_innovation_gain = 0.0;
+  EXPECT_EQ(InnovationMargin(prev, predicted + Vec3(0.0, 0.003, 0.004), 1.05, p), 0.0);
   WorldModelParams bad;
   bad.track_velocity_time_constant_s = -0.1;
   const datasets::Scenario sc = datasets::DefaultScenario();
   datasets::SyntheticRenderer renderer(sc);
+  EXPECT_THROW(WorldModel(renderer.calibration(), renderer.T_W_C(), bad), ConfigError);
+  bad = WorldModelParams{};
+  bad.track_max_speed_mps = 0.0;
+  EXPECT_THROW(WorldModel(renderer.calibration(), renderer.T_W_C(), bad), ConfigError);
+  bad = WorldModelParams{};
+  bad.track_innovation_gain = NAN;
   EXPECT_THROW(WorldModel(renderer.calibration(), renderer.T_W_C(), bad), ConfigError);
 }
 

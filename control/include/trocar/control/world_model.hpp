@@ -50,12 +50,22 @@ struct WorldModelParams {
   double unseen_shaft_m = 0.12;
   /// A track's tip velocity (the planners' obstacle velocity: the DS layer's relative velocity,
   /// eqs. (7)–(9), and the DTR's collision risk, §II-B) is the difference of consecutive measured
-  /// tips low-passed with this time constant, then clipped to tracks.lost_speed_mps, the speed
-  /// bound of the instruments (TrackVelocity). The raw difference of two 20 Hz tips is noise: the
+  /// tips low-passed with this time constant, then clipped to track_max_speed_mps, the speed
+  /// bound of the instruments (as tracks.lost_speed_mps; TrackVelocity). The raw difference of two 20 Hz tips is noise: the
   /// labelled end of a shaft moves by millimetres from frame to frame (wrist and jaws in and out
   /// of the label), 0.37 m/s in the default demo for an instrument moving at 3 cm/s, and the DS
   /// barrier met it as an instrument closing in. ≥ 0 (0: the raw difference, clipped).
   double track_velocity_time_constant_s = 0.15;
+  double track_max_speed_mps = 0.08;
+  /// A measured track's capsule is widened by this × the tip's innovation, its distance from the
+  /// previous measurement's prediction, at most tracks.max_growth_m (InnovationMargin): the track's
+  /// position is known no better than it jumps. Needed with the low-passed velocity: the raw
+  /// difference's noise, through the DS barrier's headway (barrier_headway_s × the obstacle's
+  /// speed: 0.05 s × the jump / 0.05 s, i.e. the jump itself), was what had covered the tracks'
+  /// position error; without a margin in its place, the low-passed velocity alone had 3 true
+  /// collisions in 25 generated scenes (−1.1, −4.3, −7.0 mm, instruments drifting into the tool in
+  /// Release and Depart), with it none (docs/control.md). ≥ 0 (0: no widening).
+  double track_innovation_gain = 1.0;
   /// Tissue points must be at least this far from every instrument capsule (the commanded one
   /// included) to enter the map: the edges of a shaft's depth bleed into the background. ≥ 0.
   double instrument_clearance_m = 0.003;
@@ -152,6 +162,12 @@ struct ShaftSighting {
 /// `stamp_s`. Not later than the previous one, or a non-finite tip: the previous velocity.
 [[nodiscard]] Vec3 TrackVelocity(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s,
                                  const WorldModelParams& params) noexcept;
+
+/// How much a measured track's capsule is widened (WorldModelParams::track_innovation_gain): the
+/// gain × the distance of `tip_W` from `previous`'s prediction (its tip moved on by its velocity
+/// to `stamp_s`), at most tracks.max_growth_m; 0 for a stamp not later or a non-finite tip.
+[[nodiscard]] double InnovationMargin(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s,
+                                      const WorldModelParams& params) noexcept;
 
 /// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
 /// poses come from their own arms) rather than another instrument to avoid: it overlaps the
