@@ -50,12 +50,14 @@ struct WorldModelParams {
   double unseen_shaft_m = 0.12;
   /// A track's tip velocity (the planners' obstacle velocity: the DS layer's relative velocity,
   /// eqs. (7)–(9), and the DTR's collision risk, §II-B) is the difference of consecutive measured
-  /// tips low-passed with this time constant, then clipped to track_max_speed_mps, the speed
-  /// bound of the instruments (as tracks.lost_speed_mps; TrackVelocity). The raw difference of two 20 Hz tips is noise: the
+  /// tips low-passed with this time constant (three frames at 20 Hz), then clipped to
+  /// track_max_speed_mps (TrackVelocity). The raw difference of two 20 Hz tips is noise: the
   /// labelled end of a shaft moves by millimetres from frame to frame (wrist and jaws in and out
   /// of the label), 0.37 m/s in the default demo for an instrument moving at 3 cm/s, and the DS
   /// barrier met it as an instrument closing in. ≥ 0 (0: the raw difference, clipped).
   double track_velocity_time_constant_s = 0.15;
+  /// The instruments' speed bound, as tracks.lost_speed_mps (the scenario generator's 8 cm/s, a
+  /// brisk surgeon's). > 0 (infinity: unbounded).
   double track_max_speed_mps = 0.08;
   /// A measured track's capsule is widened by this × the tip's innovation, its distance from the
   /// previous measurement's prediction, at most tracks.max_growth_m (InnovationMargin): the track's
@@ -184,9 +186,10 @@ struct ShaftSighting {
 /// pixels skipped) → the Embree scene (changed chunks rebuilt) with the tracked instruments'
 /// capsules → one WorldSnapshot published for the planners. Instruments other than the commanded
 /// one become tracks: their trocar is estimated from their axes over frames (RcmTracker), the
-/// capsule runs from it to the visible tip, the tip velocity is the low-passed, bounded
-/// difference of consecutive tips (TrackVelocity). An instrument perception loses (occluded by the commanded tool, merged with it in the
-/// segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
+/// capsule runs from it to the visible tip, widened by the tip's innovation (InnovationMargin),
+/// and the tip velocity is the low-passed, bounded difference of consecutive tips
+/// (TrackVelocity). An instrument perception loses (occluded by the commanded tool, merged with it
+/// in the segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
 /// until it is seen again (under its id, or as a new track whose tip lies inside its grown
 /// capsule) or the camera sees through where it would be (SeeRod). Runs in one
 /// thread (the perception loop).
