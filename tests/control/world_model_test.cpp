@@ -27,6 +27,14 @@ WorldModelParams Params(const datasets::Scenario& sc) {
 // A rod nowhere near any instrument: only the trocar rule can recognise the commanded tool.
 Capsule FarRod() { return {{Vec3(1, 1, 1), Vec3(1.1, 1, 1)}, 0.004}; }
 
+// The scenario's (last) instrument other than the commanded one: the surgeon's in the default.
+std::size_t OtherInstrument(const datasets::Scenario& sc) {
+  std::size_t other = 0;
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i)
+    if (sc.instruments[i].name != sc.task.commanded_instrument) other = i;
+  return other;
+}
+
 // Distance from p to segment ab, by dense sampling (the oracle of the classification tests).
 double SampledDistance(const Segment& s, const Vec3& p) {
   double best = INFINITY;
@@ -130,9 +138,7 @@ TEST(WorldModel, RecognisesTheCommandedToolByItsTrocar) {
 TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
   const datasets::Scenario sc = datasets::DefaultScenario();
   datasets::SyntheticRenderer renderer(sc);
-  std::size_t surgeon = 0;
-  for (std::size_t i = 0; i < sc.instruments.size(); ++i)
-    if (sc.instruments[i].name != sc.task.commanded_instrument) surgeon = i;
+  const std::size_t surgeon = OtherInstrument(sc);
   WorldModel wm(renderer.calibration(), renderer.T_W_C(), Params(sc));
   WorldMailbox mb;
   int measured = 0, close = 0;
@@ -168,9 +174,7 @@ TEST(WorldModel, AnInstrumentsTrackReachesItsJaws) {
 TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
   const datasets::Scenario sc = datasets::DefaultScenario();
   datasets::SyntheticRenderer renderer(sc);
-  std::size_t surgeon = 0;
-  for (std::size_t i = 0; i < sc.instruments.size(); ++i)
-    if (sc.instruments[i].name != sc.task.commanded_instrument) surgeon = i;
+  const std::size_t surgeon = OtherInstrument(sc);
   WorldModelParams wp = Params(sc);
   wp.track_velocity_time_constant_s = 0.15;
   wp.track_max_speed_mps = 0.08;
