@@ -4,6 +4,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc/disparity_filter.hpp>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -88,6 +90,59 @@ cv::Mat ToFloat(const cv::Mat& d16, int min_disparity) {
 }
 
 }  // namespace
+
+bool EqualizeSubpixel(cv::Mat* disparity, int min_pixels, double min_span_px) {
+  CV_Assert(disparity != nullptr && disparity->type() == CV_32F);
+  constexpr int kSteps = 16;  // SGBM's fixed point: sub-pixel parts (j − 8) / 16, j = 0…15
+  std::array<long, kSteps> count{};
+  std::vector<long> whole;    // known pixels per integer disparity (the span test)
+  long n = 0;
+  const auto step_of = [](float d, long* integer) {
+    const long q = std::lround(d * kSteps);      // disparity in 1/16 px
+    const long i = (q + kSteps / 2) / kSteps;    // nearest integer, halves up (d >= 0)
+    *integer = i;
+    return static_cast<int>(std::clamp(q - i * kSteps + kSteps / 2, 0L, long{kSteps - 1}));
+  };
+  for (int r = 0; r < disparity->rows; ++r) {
+    const auto* d = disparity->ptr<float>(r);
+    for (int c = 0; c < disparity->cols; ++c) {
+      if (!(d[c] >= 0.0f) || !std::isfinite(d[c])) continue;
+      long i = 0;
+      ++count[static_cast<std::size_t>(step_of(d[c], &i))];
+      if (static_cast<std::size_t>(i) >= whole.size()) whole.resize(static_cast<std::size_t>(i) + 1, 0);
+      ++whole[static_cast<std::size_t>(i)];
+      ++n;
+    }
+  }
+  if (n < min_pixels) return false;
+  long seen = 0, lo = -1, hi = -1;
+  for (std::size_t i = 0; i < whole.size(); ++i) {
+    seen += whole[i];
+    if (lo < 0 && seen > n / 20) lo = static_cast<long>(i);
+    if (hi < 0 && seen >= n - n / 20) hi = static_cast<long>(i);
+  }
+  if (hi - lo < min_span_px) return false;
+  // Each value goes to the middle of its quantile interval, measured from the middle of value 0
+  // (the half-integer, a fixed point of the locking: it pulls towards the integers on both sides,
+  // and this is the least populated value, so that anchoring there costs least).
+  std::array<float, kSteps> moved{};
+  long below = 0;
+  for (int j = 0; j < kSteps; ++j) {
+    moved[static_cast<std::size_t>(j)] = static_cast<float>(
+        -0.5 + (below + 0.5 * (count[static_cast<std::size_t>(j)] - count[0])) / static_cast<double>(n));
+    below += count[static_cast<std::size_t>(j)];
+  }
+  for (int r = 0; r < disparity->rows; ++r) {
+    auto* d = disparity->ptr<float>(r);
+    for (int c = 0; c < disparity->cols; ++c) {
+      if (!(d[c] >= 0.0f) || !std::isfinite(d[c])) continue;
+      long i = 0;
+      const int j = step_of(d[c], &i);
+      d[c] = static_cast<float>(i) + moved[static_cast<std::size_t>(j)];
+    }
+  }
+  return true;
+}
 
 StereoMatcher::StereoMatcher(const StereoMatcherParams& p) : params_(p) {
   if (p.num_disparities <= 0) throw ConfigError("stereo matcher: num_disparities must be positive");
@@ -175,6 +230,7 @@ cv::Mat StereoMatcher::Compute(const cv::Mat& left_rect, const cv::Mat& right_re
     for (int c = 0; c < disparity.cols; ++c)
       if (g[c] == 0) d[c] = kNaN;
   }
+  if (p.equalize_subpixel) (void)EqualizeSubpixel(&disparity);
   return disparity;
 }
 

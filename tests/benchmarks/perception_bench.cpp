@@ -56,6 +56,12 @@ void RunDepth(benchmark::State& state, int working_width, const StereoMatcherPar
 }
 
 void BM_Depth_Scared_640_Fast(benchmark::State& state) { RunDepth(state, 640, {}); }
+// The same without the pixel-locking correction (StereoMatcherParams::equalize_subpixel): its cost.
+void BM_Depth_Scared_640_Fast_NoSubpixelCorrection(benchmark::State& state) {
+  StereoMatcherParams p;
+  p.equalize_subpixel = false;
+  RunDepth(state, 640, p);
+}
 void BM_Depth_Scared_640_Accurate(benchmark::State& state) { RunDepth(state, 640, StereoMatcherParams::Accurate()); }
 void BM_Depth_Scared_1280_Fast(benchmark::State& state) { RunDepth(state, 0, {}); }
 
@@ -123,6 +129,7 @@ void BM_Segment_Scared_640(benchmark::State& state) {
 }
 
 BENCHMARK(BM_Depth_Scared_640_Fast)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+BENCHMARK(BM_Depth_Scared_640_Fast_NoSubpixelCorrection)->Unit(benchmark::kMillisecond)->MinTime(1.0);
 BENCHMARK(BM_Depth_Scared_640_Accurate)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Depth_Scared_1280_Fast)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_OpenCvSgbmDefaults_Scared_640)->Unit(benchmark::kMillisecond);

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -12,16 +13,36 @@
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
 
+
 namespace trocar::control {
 namespace {
 
+// The loops' front end at 320 px; the commanded (assistant's) instrument is recognised by its
+// trocar, as when its arm is not in the loop (the tests pass a far rod), so that the tracks are the
+// surgeon's instrument alone.
 WorldModelParams Params(const datasets::Scenario& sc) {
   WorldModelParams wp;
   wp.depth.rectifier.working_width_px = 320;
   wp.depth.check_every_n_frames = 2;  // the self-check's schedule is part of the state
   wp.map.occupancy_threshold = 0.75;
   wp.scene.view_origin_W = sc.instruments[0].trocar_W;
+  for (const auto& ins : sc.instruments)
+    if (ins.name == sc.task.commanded_instrument) wp.commanded_trocar_W = ins.trocar_W;
   return wp;
+}
+
+// Which of the frame's true instruments a detection is: the one whose shaft line passes nearest
+// to the detection's two ends (frame C).
+std::size_t TrueInstrumentOf(const perception::InstrumentDetection& d, const datasets::StereoFrame& f) {
+  std::size_t best = 0;
+  double best_gap = INFINITY;
+  for (std::size_t i = 0; i < f.instruments.size(); ++i) {
+    const Vec3 a = f.instruments[i].rcm_C, u = (f.instruments[i].wrist_C - a).normalized();
+    const auto off = [&](const Vec3& p) { return ((p - a) - (p - a).dot(u) * u).norm(); };
+    const double gap = off(d.tip_C) + off(d.base_C);
+    if (gap < best_gap) best_gap = gap, best = i;
+  }
+  return best;
 }
 
 // A rod nowhere near any instrument: only the trocar rule can recognise the commanded tool.
@@ -97,36 +118,43 @@ TEST(WorldModel, ImportedStateContinuesExactlyAsTheOriginal) {
   EXPECT_EQ(ea.rcm_next_id, eb.rcm_next_id);
 }
 
-// In the bladder scenario the segmentation finds the surgeon's instrument (the assistant's stays
-// too close to the tissue to separate): named as the commanded tool by its trocar alone, every one
-// of its detections is dropped; another trocar (the assistant's, 7–10 cm off its axis) drops none.
+// In the bladder scenario the segmentation finds the surgeon's instrument in most frames and the
+// assistant's, close to the tissue, in some. Named as the commanded tool by its trocar alone,
+// every detection of an instrument is dropped, and none of the other's (the trocars are 7–10 cm
+// off each other's axes); with no trocar named none is. Truth: which instrument's shaft line a
+// detection lies along (TrueInstrumentOf).
 TEST(WorldModel, RecognisesTheCommandedToolByItsTrocar) {
   const datasets::Scenario sc = datasets::DefaultScenario();
   datasets::SyntheticRenderer renderer(sc);
-  Vec3 surgeon = Vec3::Zero(), assistant = Vec3::Zero();
-  for (const auto& ins : sc.instruments) (ins.name == sc.task.commanded_instrument ? assistant : surgeon) = ins.trocar_W;
+  const std::size_t surgeon = OtherInstrument(sc);
   WorldModelParams named = Params(sc), other = Params(sc), none = Params(sc);
-  named.commanded_trocar_W = surgeon;
-  other.commanded_trocar_W = assistant;
+  named.commanded_trocar_W = sc.instruments[surgeon].trocar_W;
+  none.commanded_trocar_W.reset();  // `other` names the assistant's, as Params does
   const auto& calib = renderer.calibration();
   WorldModel a(calib, renderer.T_W_C(), named), b(calib, renderer.T_W_C(), other), c(calib, renderer.T_W_C(), none);
   WorldMailbox ma, mb, mc;
-  int dropped = 0, detected = 0;
+  int surgeons = 0, assistants = 0;
   for (int i = 0; i < 12; ++i) {
     const datasets::StereoFrame f = renderer.Render(i, 1.0 * i);
     const WorldModelReport ra = a.Process(f.left, f.right, f.stamp_s, FarRod(), &ma);
     const WorldModelReport rb = b.Process(f.left, f.right, f.stamp_s, FarRod(), &mb);
     const WorldModelReport rc = c.Process(f.left, f.right, f.stamp_s, FarRod(), &mc);
-    EXPECT_EQ(rb.commanded_detected, 0) << i;
+    int of_surgeon = 0;
+    for (const auto& d : c.last_segmentation().instruments) {
+      const std::size_t k = TrueInstrumentOf(d, f);
+      ASSERT_LT(k, sc.instruments.size());
+      of_surgeon += f.instruments[k].label == kLabelFirstInstrument + static_cast<int>(surgeon);
+    }
     EXPECT_EQ(rc.commanded_detected, 0) << i;
-    EXPECT_EQ(ra.commanded_detected, ra.instruments_detected) << i;
-    EXPECT_TRUE(ma.Latest()->instruments.empty()) << i;
-    EXPECT_EQ(mb.Latest()->instruments.size(), mc.Latest()->instruments.size()) << i;
-    dropped += ra.commanded_detected;
-    detected += rc.instruments_detected;
+    EXPECT_EQ(ra.instruments_detected, rc.instruments_detected) << i;  // the same detections
+    EXPECT_EQ(ra.commanded_detected, of_surgeon) << i;
+    EXPECT_EQ(rb.commanded_detected, rc.instruments_detected - of_surgeon) << i;
+    surgeons += of_surgeon;
+    assistants += rc.instruments_detected - of_surgeon;
   }
-  EXPECT_GE(detected, 6);  // the surgeon's instrument is in most frames
-  EXPECT_EQ(dropped, detected);
+  std::printf("[trocar rule] 12 frames: %d detections of the surgeon's instrument, %d of the assistant's\n", surgeons,
+              assistants);
+  EXPECT_GE(surgeons, 6);  // the surgeon's instrument is in most frames
 }
 
 // The track of the surgeon's instrument (bladder scenario, 12 frames 0.5 s apart) reaches its

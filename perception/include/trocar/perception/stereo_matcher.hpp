@@ -55,6 +55,12 @@ struct StereoMatcherParams {
   /// (docs/perception.md).
   int discontinuity_band_px = 0;
   double discontinuity_jump = 0.05;
+  /// Pixel-locking correction (EqualizeSubpixel): SGBM's parabola fit on its aggregated costs
+  /// pulls sub-pixel disparities towards integers (on the rendered scene a quarter of the pixels
+  /// within 1/32 px of an integer, a seventh of that around the half-integers), a bias of up to
+  /// ~0.2 px that no averaging over pixels or frames removes; the frame's own histogram of
+  /// sub-pixel parts undoes it.
+  bool equalize_subpixel = true;
 
   /// The offline profile: full left–right check and WLS filtering (about 4× the time).
   static StereoMatcherParams Accurate() {
@@ -77,6 +83,16 @@ class StereoMatcher {
  private:
   StereoMatcherParams params_;
 };
+
+/// Pixel-locking correction by histogram equalisation of the sub-pixel parts (the CDF remapping
+/// used against peak-locking in particle image velocimetry). Where a frame's true disparities
+/// spread over several pixels their sub-pixel parts φ = d − round(d) are uniform on [−½, ½); the
+/// matcher reports f = g(φ), g increasing and the same over the image, so F(f) − ½ = g⁻¹(f)
+/// with F the CDF of the reported parts. `disparity` (CV_32F, NaN unknown) is in 1/16 px steps
+/// (SGBM's fixed point): each of the 16 sub-pixel values moves to the middle of its quantile
+/// interval. Applied only when at least `min_pixels` are known and the middle 90 % of them span
+/// at least `min_span_px` (else the sub-pixel parts need not be uniform); returns whether it was.
+bool EqualizeSubpixel(cv::Mat* disparity, int min_pixels = 2000, double min_span_px = 4.0);
 
 /// OpenCV's StereoSGBM with its documented defaults except the search range (the baseline of the
 /// Middlebury benchmark): CV_32F disparity, NaN where OpenCV reports none.
