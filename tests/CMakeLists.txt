@@ -51,7 +51,7 @@ if(TROCAR_BUILD_TESTS)
     SOURCES control/task_fsm_test.cpp control/simulated_arm_test.cpp control/scheduler_test.cpp
             control/task_controller_test.cpp control/world_model_test.cpp control/pi_mutex_test.cpp
             lib/alloc_counter.cpp
-    LIBS trocar::common trocar::control trocar::datasets trocar_test_support)
+    LIBS trocar::common trocar::mapping trocar::control trocar::datasets trocar_test_support)
   trocar_add_unit_test(datasets_tests
     SOURCES datasets/image_io_test.cpp datasets/calibration_io_test.cpp datasets/sequence_test.cpp datasets/synthetic_scene_test.cpp
             datasets/dvrk_io_test.cpp datasets/key_reader_test.cpp datasets/scenario_generator_test.cpp datasets/charts_test.cpp

@@ -333,16 +333,20 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
   cv::dilate(z, z_max, cv::Mat());
   cv::erode(z_lo, z_min, cv::Mat());
   const cv::Mat& pts = depth_frame_.points_C;
+  const bool weigh = params_.weigh_map_by_confidence && !depth_frame_.confidence.empty();
   points_W_.clear();
   labels_.clear();
+  weights_.clear();
   points_W_.reserve(pts.total());
   labels_.reserve(pts.total());
+  if (weigh) weights_.reserve(pts.total());
   for (int r = 0; r < pts.rows; ++r) {
     const auto* row = pts.ptr<cv::Vec3f>(r);
     const auto* lab = seg_.labels.ptr<std::uint16_t>(r);
     const auto* near_instrument = instrument.ptr<std::uint8_t>(r);
     const auto* hi = z_max.ptr<float>(r);
     const auto* lo = z_min.ptr<float>(r);
+    const float* conf = weigh ? depth_frame_.confidence.ptr<float>(r) : nullptr;
     for (int c = 0; c < pts.cols; ++c) {
       const cv::Vec3f& q = row[c];
       if (!std::isfinite(q[0]) || !std::isfinite(q[2])) continue;
@@ -361,11 +365,12 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
       rep.tissue_points += l == mapping::PointLabel::kTissue;
       points_W_.push_back(p);
       labels_.push_back(l);
+      if (weigh) weights_.push_back(conf[c]);
     }
   }
   changes_.clear();
   const auto t3 = Clock::now();
-  map_.Integrate(points_W_, labels_, T_W_C_.translation(), &changes_);
+  map_.Integrate(points_W_, labels_, T_W_C_.translation(), &changes_, weights_);
   const auto t4 = Clock::now();
   rep.voxels_flipped = changes_.size();
   if (!scene_built_) {

@@ -6,10 +6,12 @@
 #include <cmath>
 #include <istream>
 #include <iterator>
+#include <algorithm>
 #include <array>
 #include <sstream>
 #include <ostream>
 #include <string>
+#include <unordered_map>
 
 #include "trocar/common/assert.hpp"
 #include "trocar/common/status.hpp"
@@ -51,12 +53,12 @@ struct TissueMap::Impl {
                               static_cast<octomap::key_type>(v.z + kOff));
   }
 
-  // Updates one voxel and the mirror; records a flip.
-  void Update(const octomap::OcTreeKey& key, bool hit, IntegrateStats* stats,
+  // Updates one voxel by `log_odds` (OctoMap clamps) and the mirror; records a flip.
+  void Update(const octomap::OcTreeKey& key, float log_odds, IntegrateStats* stats,
               std::vector<VoxelChange>* changes) {
     const internal::VoxelIndex v = Index(key);
     const bool was = occupied.Contains(v);
-    const octomap::OcTreeNode* n = tree->updateNode(key, hit, /*lazy_eval=*/true);
+    const octomap::OcTreeNode* n = tree->updateNode(key, log_odds, /*lazy_eval=*/true);
     const bool now = n != nullptr && tree->isNodeOccupied(n);
     if (was == now) return;
     occupied.Assign(v, now);
@@ -92,10 +94,18 @@ struct TissueMap::Impl {
     }
   }
 
-  void IntegrateRays(std::span<const Vec3> points, std::span<const PointLabel> labels,
+  // A hit's log-odds: OctoMap's, times the mean weight of the voxel's points (summed `weight` over
+  // `count`), floored at min_hit_weight; unweighted (count 0) OctoMap's own.
+  [[nodiscard]] float HitLogOdds(double weight, std::uint32_t count) const {
+    const float l = tree->getProbHitLog();
+    if (count == 0) return l;
+    return l * static_cast<float>(std::max(params.min_hit_weight, std::min(1.0, weight / count)));
+  }
+
+  void IntegrateRays(std::span<const Vec3> points, std::span<const PointLabel> labels, std::span<const float> weights,
                      const Vec3& origin_W, IntegrateStats* stats, std::vector<VoxelChange>* changes);
   void IntegrateProjective(std::span<const Vec3> points, std::span<const PointLabel> labels,
-                           const Vec3& origin_W, IntegrateStats* stats,
+                           std::span<const float> weights, const Vec3& origin_W, IntegrateStats* stats,
                            std::vector<VoxelChange>* changes);
 };
 
@@ -103,6 +113,16 @@ namespace {
 bool Probability(double p) { return p > 0.0 && p < 1.0; }
 bool Usable(std::span<const PointLabel> labels, std::size_t i) {
   return labels.empty() || labels[i] == PointLabel::kTissue;
+}
+// A point's weight in [0, 1]; NaN is 0.
+double WeightOf(std::span<const float> weights, std::size_t i) {
+  const float w = weights[i];
+  return std::isfinite(w) ? std::clamp(static_cast<double>(w), 0.0, 1.0) : 0.0;
+}
+// A finest voxel's index packed into one word (21 bits per axis, as the chunk keys).
+std::uint64_t PackedIndex(const internal::VoxelIndex& k) {
+  const auto c = [](std::int32_t v) { return static_cast<std::uint64_t>(v + (1 << 20)) & 0x1FFFFFu; };
+  return (c(k.x) << 42) | (c(k.y) << 21) | c(k.z);
 }
 }  // namespace
 
@@ -123,6 +143,8 @@ TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>())
                       p.clear_band_m, "must be >= 0");
   TROCAR_PARAM_UNLESS(p.occupancy_threshold > 0.0 && p.occupancy_threshold < p.clamp_max,
                       "TissueMapParams.occupancy_threshold", p.occupancy_threshold, "must be in (0, clamp_max)");
+  TROCAR_PARAM_UNLESS(p.min_hit_weight > 0.0 && p.min_hit_weight <= 1.0, "TissueMapParams.min_hit_weight",
+                      p.min_hit_weight, "must be in (0, 1]");
   impl_->tree = std::make_unique<octomap::OcTree>(p.resolution_m);
   impl_->tree->setProbHit(p.prob_hit);
   impl_->tree->setProbMiss(p.prob_miss);
@@ -138,25 +160,33 @@ TissueMap::TissueMap(TissueMap&&) noexcept = default;
 TissueMap& TissueMap::operator=(TissueMap&&) noexcept = default;
 
 IntegrateStats TissueMap::Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
-                                    const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes) {
+                                    const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes,
+                                    std::span<const float> weights) {
   TROCAR_THROW_UNLESS(labels.empty() || labels.size() == points_W.size(),
                       "labels.size()=", labels.size(), " points.size()=", points_W.size());
+  TROCAR_THROW_UNLESS(weights.empty() || weights.size() == points_W.size(),
+                      "weights.size()=", weights.size(), " points.size()=", points_W.size());
   TROCAR_THROW_UNLESS(sensor_origin_W.allFinite(), "sensor origin not finite");
   IntegrateStats stats;
   if (impl_->params.free_space == FreeSpace::kRayTraversal) {
-    impl_->IntegrateRays(points_W, labels, sensor_origin_W, &stats, changes);
+    impl_->IntegrateRays(points_W, labels, weights, sensor_origin_W, &stats, changes);
   } else {
-    impl_->IntegrateProjective(points_W, labels, sensor_origin_W, &stats, changes);
+    impl_->IntegrateProjective(points_W, labels, weights, sensor_origin_W, &stats, changes);
   }
   impl_->inner_dirty = true;
   return stats;
 }
 
 void TissueMap::Impl::IntegrateRays(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
-                                    const Vec3& sensor_origin_W, IntegrateStats* stats,
-                                    std::vector<VoxelChange>* changes) {
+                                    std::span<const float> weights, const Vec3& sensor_origin_W,
+                                    IntegrateStats* stats, std::vector<VoxelChange>* changes) {
   auto& t = *tree;
   octomap::KeySet hits, misses;
+  struct Evidence {
+    double weight = 0.0;
+    std::uint32_t count = 0;
+  };
+  std::unordered_map<octomap::OcTreeKey, Evidence, octomap::OcTreeKey::KeyHash> evidence;  // weighted only
   octomap::KeyRay ray;
   const octomap::point3d origin = ToOcto(sensor_origin_W);
   for (std::size_t i = 0; i < points_W.size(); ++i) {
@@ -174,6 +204,11 @@ void TissueMap::Impl::IntegrateRays(std::span<const Vec3> points_W, std::span<co
     if (!t.coordToKeyChecked(ToOcto(end), end_key)) continue;
     if (in_range) {
       ++stats->points;
+      if (!weights.empty()) {
+        Evidence& e = evidence[end_key];
+        e.weight += WeightOf(weights, i);
+        ++e.count;
+      }
       if (params.discretize && hits.count(end_key)) continue;  // this voxel's ray is already in
       hits.insert(end_key);
     }
@@ -185,9 +220,12 @@ void TissueMap::Impl::IntegrateRays(std::span<const Vec3> points_W, std::span<co
     }
   }
   for (const octomap::OcTreeKey& k : misses) {
-    if (!hits.count(k)) Update(k, false, stats, changes), ++stats->missed_voxels;
+    if (!hits.count(k)) Update(k, t.getProbMissLog(), stats, changes), ++stats->missed_voxels;
   }
-  for (const octomap::OcTreeKey& k : hits) Update(k, true, stats, changes);
+  for (const octomap::OcTreeKey& k : hits) {
+    const auto e = evidence.find(k);
+    Update(k, e == evidence.end() ? HitLogOdds(0.0, 0) : HitLogOdds(e->second.weight, e->second.count), stats, changes);
+  }
   stats->hit_voxels = hits.size();
 }
 
@@ -199,7 +237,7 @@ void TissueMap::Impl::IntegrateRays(std::span<const Vec3> points_W, std::span<co
 // voxel of noise margin is nearer than its cell's range is a miss. Cells without measurements
 // clear nothing; hits win over misses in one frame, as in OctoMap's computeUpdate.
 void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
-                                          std::span<const PointLabel> labels,
+                                          std::span<const PointLabel> labels, std::span<const float> weights,
                                           const Vec3& sensor_origin_W, IntegrateStats* stats,
                                           std::vector<VoxelChange>* changes) {
   const double r = res();
@@ -228,6 +266,9 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
   // (kept for pass 3) with their extent.
   internal::VoxelGrid hit_set;
   std::vector<internal::VoxelIndex> hits;
+  std::vector<double> hit_weight;        // weighted only: per hit, its points' summed weight
+  std::vector<std::uint32_t> hit_count;  // and their number
+  std::unordered_map<std::uint64_t, std::uint32_t> hit_slot;
   struct Sample {
     double u, v;
     float range;  // clamped to max_range
@@ -255,7 +296,19 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
     if (range > max_range) continue;
     ++stats->points;
     const internal::VoxelIndex k = internal::IndexOf(points_W[i], r);
-    if (hit_set.Assign(k, true)) hits.push_back(k);
+    if (weights.empty()) {
+      if (hit_set.Assign(k, true)) hits.push_back(k);
+      continue;
+    }
+    const auto [slot, fresh] = hit_slot.try_emplace(PackedIndex(k), static_cast<std::uint32_t>(hits.size()));
+    if (fresh) {
+      hit_set.Assign(k, true);
+      hits.push_back(k);
+      hit_weight.push_back(0.0);
+      hit_count.push_back(0);
+    }
+    hit_weight[slot->second] += WeightOf(weights, i);
+    ++hit_count[slot->second];
   }
 
   // Pass 3: the nearest range per cell.
@@ -294,8 +347,11 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
       if (!hit_set.Contains(k)) misses.push_back(k);
     });
   }
-  for (const auto& k : misses) Update(Key(k), false, stats, changes);
-  for (const auto& k : hits) Update(Key(k), true, stats, changes);
+  for (const auto& k : misses) Update(Key(k), tree->getProbMissLog(), stats, changes);
+  for (std::size_t h = 0; h < hits.size(); ++h) {
+    const float l = weights.empty() ? HitLogOdds(0.0, 0) : HitLogOdds(hit_weight[h], hit_count[h]);
+    Update(Key(hits[h]), l, stats, changes);
+  }
   stats->missed_voxels = misses.size();
   stats->hit_voxels = hits.size();
 }

@@ -169,6 +169,7 @@ control::WorldModelParams FrontEndParams(const FrontEndOptions& o, const Command
   wp.map.occupancy_threshold = o.single_frame ? 0.5 : 0.75;
   wp.map.resolution_m = o.map_resolution_m;
   wp.depth.matcher.equalize_subpixel = o.refined_depth;
+  wp.weigh_map_by_confidence = o.refined_depth;
   if (o.self_check_loop) wp.depth.check_every_n_frames = 0;  // its own loop, off the frame path
   // A recorded commanded instrument is not an obstacle of its replan.
   if (o.commanded_by_trocar) wp.commanded_trocar_W = task.trocar_W;

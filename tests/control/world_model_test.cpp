@@ -6,12 +6,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
 
 #include "trocar/common/assert.hpp"
 #include "trocar/common/labels.hpp"
 #include "trocar/datasets/synthetic_scene.hpp"
+#include "trocar/mapping/tissue_map.hpp"
 
 
 namespace trocar::control {
@@ -417,6 +419,188 @@ TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
     const Capsule tool{{Vec3(-0.05, 0.0, 0.05), Vec3(0.05, 0.0, 0.05)}, 0.0015};
     EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006).consistent, 6);
     EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006, std::span(&tool, 1)).seen_through, 6);
+  }
+}
+
+// Ghost voxels (issue 21): an occupied voxel whose centre lies more than one voxel plus half its
+// diagonal in front of every true surface within one voxel of its line of sight (the rendered
+// ground-truth depth of that frame, over the voxel's footprint in the image widened by a voxel on
+// each side). Voxels outside the view or where the truth has no depth are not assessed. And the
+// map's completeness: of the true tissue surface (every 4th pixel of tissue in the truth), the
+// fraction with an occupied voxel within one voxel (the 27 around its point).
+struct MapAgainstTruth {
+  long assessed = 0, ghosts = 0, surface = 0, covered = 0;
+  [[nodiscard]] double ghost_fraction() const { return double(ghosts) / double(std::max(1L, assessed)); }
+  [[nodiscard]] double completeness() const { return double(covered) / double(std::max(1L, surface)); }
+};
+
+MapAgainstTruth CompareWithTruth(const mapping::TissueMap& map, const datasets::StereoFrame& f, const Mat3& K,
+                                 const Pose3& T_W_C) {
+  MapAgainstTruth m;
+  const double res = map.resolution_m();
+  const Pose3 T_C_W = T_W_C.inverse();
+  const cv::Mat& gt = f.depth_m;
+  for (const mapping::VoxelBox& b : map.OccupiedVoxels()) {
+    const Vec3 p = T_C_W * b.centre_W;
+    if (!(p.z() > 0.0)) continue;
+    const double u = K(0, 0) * p.x() / p.z() + K(0, 2), v = K(1, 1) * p.y() / p.z() + K(1, 2);
+    const int h = static_cast<int>(std::ceil(K(0, 0) * res / p.z())) + 1;
+    const int u0 = static_cast<int>(std::lround(u)), v0 = static_cast<int>(std::lround(v));
+    if (u0 < 0 || v0 < 0 || u0 >= gt.cols || v0 >= gt.rows) continue;
+    float nearest = INFINITY;
+    for (int r = std::max(0, v0 - h); r <= std::min(gt.rows - 1, v0 + h); ++r)
+      for (int c = std::max(0, u0 - h); c <= std::min(gt.cols - 1, u0 + h); ++c) {
+        const float z = gt.at<float>(r, c);
+        if (std::isfinite(z)) nearest = std::min(nearest, z);
+      }
+    if (!std::isfinite(nearest)) continue;
+    ++m.assessed;
+    const bool ghost = p.z() < nearest - (1.0 + 0.5 * std::sqrt(3.0)) * res;
+    m.ghosts += ghost;
+  }
+  for (int r = 0; r < gt.rows; r += 4)
+    for (int c = 0; c < gt.cols; c += 4) {
+      const float z = gt.at<float>(r, c);
+      if (f.labels.at<std::uint16_t>(r, c) < kLabelTissue || !std::isfinite(z)) continue;
+      const Vec3 p_W = T_W_C * Vec3((c - K(0, 2)) / K(0, 0) * z, (r - K(1, 2)) / K(1, 1) * z, z);
+      ++m.surface;
+      bool hit = false;
+      for (int dx = -1; dx <= 1 && !hit; ++dx)
+        for (int dy = -1; dy <= 1 && !hit; ++dy)
+          for (int dz = -1; dz <= 1 && !hit; ++dz) hit = map.IsOccupied(p_W + res * Vec3(dx, dy, dz));
+      m.covered += hit;
+    }
+  return m;
+}
+
+// The measure itself: a map of the truth's own surface has no ghosts and (nearly) all of it;
+// 200 voxels put 1–3 cm in front of that surface (where no nearer surface lies beside it) are 200
+// ghosts.
+TEST(WorldModel, GhostVoxelsAreCountedAgainstTheRenderedTruth) {
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  datasets::SyntheticRenderer renderer(sc);
+  const datasets::StereoFrame f = renderer.Render(0, 1.0);
+  const Mat3& K = renderer.calibration().left.K;
+  const Pose3& T_W_C = renderer.T_W_C();
+  std::vector<Vec3> surface, ghosts;
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> gap(0.01, 0.03);
+  for (int r = 0; r < f.depth_m.rows; ++r)
+    for (int c = 0; c < f.depth_m.cols; ++c) {
+      const float z = f.depth_m.at<float>(r, c);
+      if (!std::isfinite(z)) continue;
+      const Vec3 ray((c - K(0, 2)) / K(0, 0), (r - K(1, 2)) / K(1, 1), 1.0);
+      surface.push_back(T_W_C * (z * ray));
+      // Ghosts on a 30-px grid (distinct voxels), 3 mm nearer than every surface within 32 px (a voxel's
+      // centre projects up to f·½√3·res/z from its point, ~9 px at 5 cm, and the measure's window
+      // reaches ~12 px beyond), inside the image.
+      if (r % 30 != 2 || c % 30 != 2 || ghosts.size() >= 200) continue;
+      if (r < 32 || c < 32 || r >= f.depth_m.rows - 32 || c >= f.depth_m.cols - 32) continue;
+      double nearest = z;
+      for (int dr = r - 32; dr <= r + 32; ++dr)
+        for (int dc = c - 32; dc <= c + 32; ++dc)
+          if (std::isfinite(f.depth_m.at<float>(dr, dc))) nearest = std::min(nearest, double(f.depth_m.at<float>(dr, dc)));
+      const double g = gap(rng);
+      if (nearest > z - g + 0.003) ghosts.push_back(T_W_C * ((z - g) * ray));
+    }
+  ASSERT_EQ(ghosts.size(), 200u);
+  mapping::TissueMap map;
+  map.MarkOccupied(surface);
+  const MapAgainstTruth clean = CompareWithTruth(map, f, K, T_W_C);
+  EXPECT_EQ(clean.ghosts, 0);
+  EXPECT_GT(clean.completeness(), 0.99);
+  map.MarkOccupied(ghosts);
+  EXPECT_EQ(CompareWithTruth(map, f, K, T_W_C).ghosts, 200);
+}
+
+// The map's own part in the ghosts: fed the rendered truth's depth (tissue pixels, the default
+// scenario's breathing, 100 frames at 20 Hz, the loops' map settings) it keeps no ghosts — what
+// breathing leaves behind is carved within a frame or two — and the whole surface; fed the truth
+// with independent relative depth noise it thickens in front of the surface, steeply in the noise:
+// σ 0.5 % of depth (0.85 mm at the wall's 17 cm, most of the view) leaves ghosts on ≤ 0.5 % of
+// its voxels, 1 % on several per cent (a 1 mm voxel is finer than such depth). Every 20 frames.
+TEST(WorldModel, TheMapOfTheTrueDepthHasNoGhostsAndNoisyDepthThickensIt) {
+  const datasets::Scenario sc = datasets::DefaultScenario();
+  datasets::SyntheticRenderer renderer(sc);
+  mapping::TissueMapParams mp;
+  mp.occupancy_threshold = 0.75;
+  const std::array<double, 3> sigma{0.0, 0.005, 0.01};
+  std::vector<mapping::TissueMap> maps;
+  for (std::size_t k = 0; k < sigma.size(); ++k) maps.emplace_back(mp);
+  std::array<double, 3> worst{};
+  std::mt19937 rng(2121);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  const Mat3& K = renderer.calibration().left.K;
+  for (int i = 0; i < 100; ++i) {
+    const datasets::StereoFrame f = renderer.Render(i, i / sc.fps);
+    for (std::size_t k = 0; k < sigma.size(); ++k) {
+      std::vector<Vec3> points;
+      for (int r = 0; r < f.depth_m.rows; ++r)
+        for (int c = 0; c < f.depth_m.cols; ++c) {
+          const float z = f.depth_m.at<float>(r, c);
+          if (!std::isfinite(z) || f.labels.at<std::uint16_t>(r, c) < kLabelTissue) continue;
+          const double zn = z * (1.0 + sigma[k] * noise(rng));
+          points.push_back(renderer.T_W_C() * Vec3((c - K(0, 2)) / K(0, 0) * zn, (r - K(1, 2)) / K(1, 1) * zn, zn));
+        }
+      (void)maps[k].Integrate(points, {}, renderer.T_W_C().translation());
+      if ((i + 1) % 20 != 0) continue;
+      const MapAgainstTruth m = CompareWithTruth(maps[k], f, K, renderer.T_W_C());
+      worst[k] = std::max(worst[k], m.ghost_fraction());
+      if (sigma[k] == 0.0) {
+        EXPECT_GT(m.completeness(), 0.99) << "frame " << i;
+      }
+    }
+  }
+  std::printf("[ghosts] the truth's depth into the map, worst over 100 frames: %.3f %% ghosts; with %.1f %% noise "
+              "%.3f %%; with %.1f %% noise %.3f %%\n", 100 * worst[0], 100 * sigma[1], 100 * worst[1], 100 * sigma[2],
+              100 * worst[2]);
+  EXPECT_LE(worst[0], 0.0005);
+  EXPECT_LE(worst[1], 0.005);
+  EXPECT_GT(worst[2], worst[1]);
+}
+
+// Fusion over frames (issue 21): 100 rendered frames of the bladder scenario at 20 Hz with every
+// degradation of a real endoscope (specular highlights, vignetting, defocus, a right-camera gain,
+// smoke) through the world model at the loops' settings (640 px, two hits to occupy); every 20
+// frames the map against that frame's truth. The issue's target is 0.5 % ghosts; measured at
+// 320 px / 2 mm and 640 px / 1 mm: 8.0 / 9.3 % before the pixel-locking correction, 4.7 / 6.6 %
+// with it, 3.8 / 6.5 % with confidence-weighted hits as well (docs/mapping.md, "Ghost voxels"):
+// the wall's depth error, about 1.5 % at 17 cm, is beyond what the map absorbs (the test above).
+// Regression bounds above these figures.
+TEST(WorldModel, FusedMapGhostVoxelsUnderDegradations) {
+  datasets::Scenario sc = datasets::DefaultScenario();
+  sc.endoscope.degradations = {4.0, 0.4, 1.0, Vec3(0.8, 0.9, 1.1), 2.0, 0.6};
+  datasets::SyntheticRenderer renderer(sc);
+  struct Setting {
+    const char* name;
+    int width_px;
+    double voxel_m, max_ghosts;
+  };
+  // The live loops' resolution (320 px, 2 mm: docs/control.md) and offline's (640 px, 1 mm), with
+  // the pixel-locking correction and the confidence-weighted hits (offline's front end; the loops
+  // run without them for now: runtime::FrontEndOptions::refined_depth).
+  for (const Setting& st : {Setting{"320 px", 320, 0.002, 0.05}, Setting{"640 px", 640, 0.001, 0.08}}) {
+    WorldModelParams wp;
+    wp.depth.rectifier.working_width_px = st.width_px;
+    wp.map.resolution_m = st.voxel_m;
+    wp.map.occupancy_threshold = 0.75;
+    wp.scene.view_origin_W = sc.instruments[0].trocar_W;
+    WorldModel wm(renderer.calibration(), renderer.T_W_C(), wp);
+    WorldMailbox mb;
+    double worst_ghosts = 0.0, least_complete = 1.0;
+    for (int i = 0; i < 100; ++i) {
+      const datasets::StereoFrame f = renderer.Render(i, i / sc.fps);
+      (void)wm.Process(f.left, f.right, f.stamp_s, FarRod(), &mb);
+      if ((i + 1) % 20 != 0) continue;
+      const MapAgainstTruth m = CompareWithTruth(wm.tissue_map(), f, renderer.calibration().left.K, renderer.T_W_C());
+      worst_ghosts = std::max(worst_ghosts, m.ghost_fraction());
+      least_complete = std::min(least_complete, m.completeness());
+    }
+    std::printf("[ghosts] %s, %.0f mm voxels, 100 degraded frames: ghosts on at most %.3f %% of the occupied "
+                "voxels, surface completeness at least %.1f %%\n", st.name, 1e3 * st.voxel_m,
+                100.0 * worst_ghosts, 100.0 * least_complete);
+    EXPECT_LE(worst_ghosts, st.max_ghosts) << st.name;
+    EXPECT_GE(least_complete, 0.9) << st.name;
   }
 }
 

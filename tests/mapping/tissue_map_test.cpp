@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <octomap/OcTree.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +17,10 @@
 
 namespace trocar::mapping {
 namespace {
+
+octomap::point3d ToOctoPoint(const Vec3& v) {
+  return {static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z())};
+}
 
 const octomap::OcTree& Tree(const TissueMap& m) {
   return *static_cast<const octomap::OcTree*>(m.octree());
@@ -322,6 +327,59 @@ TEST(TissueMap, WholeRayIntegrationEqualsOctomapInsertPointCloud) {
     ASSERT_FLOAT_EQ(n->getLogOdds(), it->getLogOdds());
   }
   EXPECT_GT(compared, 10000u);
+}
+
+// Confidence-weighted hits (TissueMap::Integrate's weights), both free-space modes. Oracle:
+// OctoMap's own log-odds arithmetic. Weights of 1 give exactly the unweighted map; a plane whose
+// points all weigh w holds, after k frames, the log-odds k·max(w, min_hit_weight)·logit(p_hit)
+// (until the clamp); the mean over a voxel's points is what counts (half its points at 1, half at 0
+// weigh ½); NaN weighs 0; mismatched sizes throw.
+TEST(TissueMap, ConfidenceWeightsHitsByTheMeanOfAVoxelsPoints) {
+  for (const FreeSpace mode : {FreeSpace::kProjective, FreeSpace::kRayTraversal}) {
+    SCOPED_TRACE(mode == FreeSpace::kProjective ? "projective" : "rays");
+    const TissueMapParams p{.occupancy_threshold = 0.75, .free_space = mode};
+    const auto plane = PlaneCloud(0.0805);
+    const float l_hit = static_cast<float>(std::log(p.prob_hit / (1.0 - p.prob_hit)));
+    TissueMap plain(p), ones(p);
+    const std::vector<float> one(plane.size(), 1.0f);
+    for (int k = 0; k < 3; ++k) {
+      plain.Integrate(plane, {}, Vec3::Zero());
+      ones.Integrate(plane, {}, Vec3::Zero(), nullptr, one);
+    }
+    for (const VoxelBox& v : plain.OccupiedVoxels()) {
+      ASSERT_EQ(Tree(plain).search(ToOctoPoint(v.centre_W))->getLogOdds(),
+                Tree(ones).search(ToOctoPoint(v.centre_W))->getLogOdds());
+    }
+    EXPECT_EQ(plain.NumOccupiedVoxels(), ones.NumOccupiedVoxels());
+    const Vec3 probe(0.0005, 0.0005, 0.0805);
+    for (const double w : {0.0, 0.1, 0.3, 0.5, 0.8}) {
+      SCOPED_TRACE(w);
+      TissueMap m(p);
+      const std::vector<float> weights(plane.size(), static_cast<float>(w));
+      const double step = std::max(w, p.min_hit_weight) * l_hit;
+      const double threshold = std::log(p.occupancy_threshold / (1.0 - p.occupancy_threshold));
+      const double clamp = std::log(p.clamp_max / (1.0 - p.clamp_max));
+      for (int k = 1; k <= 8; ++k) {
+        m.Integrate(plane, {}, Vec3::Zero(), nullptr, weights);
+        const double expected = std::min(clamp, k * step);
+        EXPECT_NEAR(Tree(m).search(ToOctoPoint(probe))->getLogOdds(), expected, 1e-5) << "frame " << k;
+        EXPECT_EQ(m.IsOccupied(probe), expected > threshold + 1e-6) << "frame " << k;
+      }
+    }
+    // Two points in every voxel, weights 1 and 0 (or NaN): a hit of weight ½.
+    std::vector<Vec3> doubled;
+    std::vector<float> mixed;
+    for (const Vec3& q : plane) {
+      doubled.push_back(q), mixed.push_back(1.0f);
+      doubled.push_back(q + Vec3(0.0002, 0.0002, 0.0)), mixed.push_back(doubled.size() % 4 == 0 ? NAN : 0.0f);
+    }
+    TissueMap half(p);
+    half.Integrate(doubled, {}, Vec3::Zero(), nullptr, mixed);
+    EXPECT_NEAR(Tree(half).search(ToOctoPoint(probe))->getLogOdds(), 0.5 * l_hit, 1e-5);
+    EXPECT_THROW(half.Integrate(plane, {}, Vec3::Zero(), nullptr, std::span<const float>(one.data(), 3)), Error);
+  }
+  EXPECT_THROW(TissueMap({.min_hit_weight = 0.0}), ConfigError);
+  EXPECT_THROW(TissueMap({.min_hit_weight = 1.5}), ConfigError);
 }
 
 // The default band clears only near the surface: space 6 cm in front of it stays unknown.

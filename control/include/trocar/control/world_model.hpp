@@ -68,6 +68,11 @@ struct WorldModelParams {
   /// collisions in 25 generated scenes (−1.1, −4.3, −7.0 mm, instruments drifting into the tool in
   /// Release and Depart), with it none (docs/control.md). ≥ 0 (0: no widening).
   double track_innovation_gain = 1.0;
+  /// The map's hits are weighted by the depth's per-pixel confidence (TissueMap::Integrate's
+  /// weights, TissueMapParams::min_hit_weight): a depth the matcher is unsure of (across a depth
+  /// edge, weak texture) needs more frames to become an obstacle (docs/mapping.md, "Sensor
+  /// model"). The runtime's loops turn it off for now (runtime::FrontEndOptions::refined_depth).
+  bool weigh_map_by_confidence = true;
   /// Tissue points must be at least this far from every instrument capsule (the commanded one
   /// included) to enter the map: the edges of a shaft's depth bleed into the background. ≥ 0.
   double instrument_clearance_m = 0.003;
@@ -243,6 +248,7 @@ class WorldModel {
   perception::SegmentationResult seg_;
   std::vector<Vec3> points_W_;
   std::vector<mapping::PointLabel> labels_;
+  std::vector<float> weights_;  // the map's points' depth confidence (weigh_map_by_confidence)
   std::vector<mapping::VoxelChange> changes_;
   std::mutex check_mu_;  // the self-check hand-over
   bool want_check_job_ = false;

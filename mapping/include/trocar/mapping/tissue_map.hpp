@@ -51,6 +51,13 @@ struct TissueMapParams {
   double clear_band_m = 0.0;
   /// kRayTraversal only: one ray per end-point voxel (pixels that land in one voxel update it once).
   bool discretize = true;
+  /// Confidence-weighted hits (Integrate's `weights`, the depth's per-pixel confidence): a voxel's
+  /// hit adds w·logit(prob_hit), w the mean weight of the frame's points in it, at least this.
+  /// The floor keeps a surface whose confidence is 0 (a specular highlight) an obstacle once it
+  /// persists: with the loops' settings (prob_hit 0.7, occupancy_threshold 0.75) 0.2 occupies it
+  /// after ⌈logit(0.75) / (0.2·logit(0.7))⌉ = 7 frames, 0.35 s at 20 Hz; a confident surface
+  /// still after 2. In (0, 1].
+  double min_hit_weight = 0.2;
 };
 
 /// What one Integrate() did.
@@ -83,9 +90,12 @@ class TissueMap {
   /// frame counts as hit, as in OctoMap's computeUpdate). `labels`, if not empty, has one label per
   /// point; kInstrument and kInvalid points and non-finite points are skipped.
   /// Voxels whose occupancy flipped are appended to *changes (if given): what the Embree scene
-  /// must rebuild (RaycastScene::ApplyVoxelChanges).
+  /// must rebuild (RaycastScene::ApplyVoxelChanges). `weights`, if not empty, has one weight in
+  /// [0, 1] per point (its depth's confidence; NaN counts as 0): a voxel's hit is weighted by its
+  /// points' mean (TissueMapParams::min_hit_weight); misses are not weighted.
   IntegrateStats Integrate(std::span<const Vec3> points_W, std::span<const PointLabel> labels,
-                           const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes = nullptr);
+                           const Vec3& sensor_origin_W, std::vector<VoxelChange>* changes = nullptr,
+                           std::span<const float> weights = {});
 
   /// Marks the voxels holding `points_W` occupied at the clamping maximum (synthetic scenes,
   /// tests).

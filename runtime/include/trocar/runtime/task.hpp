@@ -60,11 +60,13 @@ struct FrontEndOptions {
   /// Recognise the commanded instrument in the images by its trocar (a recording, whose
   /// commanded tool was not driven by this run's arm).
   bool commanded_by_trocar = false;
-  /// The pixel-locking correction of the stereo matcher (docs/perception.md). Off in the loops
-  /// that drive an arm among instruments (demo, online, the ROS nodes): with it the closed-loop
-  /// suite had more true collisions with instruments (25 scenes: 0 → 2), in scenes where an
-  /// instrument drifts into the tool and its track misses it (issue 19): that has to be fixed
-  /// first. On in `offline`, which drives no arm among real instruments.
+  /// The pixel-locking correction of the stereo matcher and the confidence-weighted map hits
+  /// (docs/perception.md, docs/mapping.md). Off in the loops that drive an arm among instruments
+  /// (demo, online, the ROS nodes): with both, the closed-loop suite completed more scenes with
+  /// smoother motion (25 scenes: executed path median 1.84 → 1.60 × nominal, chatter 0.52 → 0.16/s;
+  /// 50 + 1: 36 → 38 Depart) but had more true collisions with instruments (0 → 3, 3 → 6), in
+  /// scenes where an instrument crosses or drifts into the tool and its track misses it (issue 19):
+  /// that has to be fixed first. On in `offline`, which drives no arm among real instruments.
   bool refined_depth = false;
 };
 control::WorldModelParams FrontEndParams(const FrontEndOptions& o, const CommandedTask& task);
