@@ -94,23 +94,21 @@ cv::Mat ToFloat(const cv::Mat& d16, int min_disparity) {
 bool EqualizeSubpixel(cv::Mat* disparity, int min_pixels, double min_span_px) {
   CV_Assert(disparity != nullptr && disparity->type() == CV_32F);
   constexpr int kSteps = 16;  // SGBM's fixed point: sub-pixel parts (j − 8) / 16, j = 0…15
+  // A known disparity d ≥ 0 as q + 8 = 16·d + 8 in 1/16 px: its nearest integer (halves up) is
+  // (q + 8) >> 4 and its sub-pixel value j = (q + 8) & 15.
+  const auto shifted = [](float d) { return static_cast<int>(d * kSteps + 0.5f) + kSteps / 2; };
   std::array<long, kSteps> count{};
-  std::vector<long> whole;    // known pixels per integer disparity (the span test)
+  std::vector<long> whole;  // known pixels per integer disparity (the span test)
   long n = 0;
-  const auto step_of = [](float d, long* integer) {
-    const long q = std::lround(d * kSteps);      // disparity in 1/16 px
-    const long i = (q + kSteps / 2) / kSteps;    // nearest integer, halves up (d >= 0)
-    *integer = i;
-    return static_cast<int>(std::clamp(q - i * kSteps + kSteps / 2, 0L, long{kSteps - 1}));
-  };
   for (int r = 0; r < disparity->rows; ++r) {
     const auto* d = disparity->ptr<float>(r);
     for (int c = 0; c < disparity->cols; ++c) {
-      if (!(d[c] >= 0.0f) || !std::isfinite(d[c])) continue;
-      long i = 0;
-      ++count[static_cast<std::size_t>(step_of(d[c], &i))];
-      if (static_cast<std::size_t>(i) >= whole.size()) whole.resize(static_cast<std::size_t>(i) + 1, 0);
-      ++whole[static_cast<std::size_t>(i)];
+      if (!(d[c] >= 0.0f && d[c] < 1e6f)) continue;  // unknown (NaN) or nonsense
+      const int q8 = shifted(d[c]);
+      ++count[static_cast<std::size_t>(q8 & (kSteps - 1))];
+      const auto i = static_cast<std::size_t>(q8 >> 4);
+      if (i >= whole.size()) whole.resize(i + 1, 0);
+      ++whole[i];
       ++n;
     }
   }
@@ -135,10 +133,9 @@ bool EqualizeSubpixel(cv::Mat* disparity, int min_pixels, double min_span_px) {
   for (int r = 0; r < disparity->rows; ++r) {
     auto* d = disparity->ptr<float>(r);
     for (int c = 0; c < disparity->cols; ++c) {
-      if (!(d[c] >= 0.0f) || !std::isfinite(d[c])) continue;
-      long i = 0;
-      const int j = step_of(d[c], &i);
-      d[c] = static_cast<float>(i) + moved[static_cast<std::size_t>(j)];
+      if (!(d[c] >= 0.0f && d[c] < 1e6f)) continue;
+      const int q8 = shifted(d[c]);
+      d[c] = static_cast<float>(q8 >> 4) + moved[static_cast<std::size_t>(q8 & (kSteps - 1))];
     }
   }
   return true;
