@@ -428,6 +428,9 @@ TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
 // each side). Voxels outside the view or where the truth has no depth are not assessed. And the
 // map's completeness: of the true tissue surface (every 4th pixel of tissue in the truth), the
 // fraction with an occupied voxel within one voxel (the 27 around its point).
+// The ray of pixel (r, c) of a pinhole camera K in its frame C, scaled to z = 1.
+Vec3 RayOfPixel(const Mat3& K, int r, int c) { return {(c - K(0, 2)) / K(0, 0), (r - K(1, 2)) / K(1, 1), 1.0}; }
+
 struct MapAgainstTruth {
   long assessed = 0, ghosts = 0, surface = 0, covered = 0;
   [[nodiscard]] double ghost_fraction() const { return double(ghosts) / double(std::max(1L, assessed)); }
@@ -462,7 +465,7 @@ MapAgainstTruth CompareWithTruth(const mapping::TissueMap& map, const datasets::
     for (int c = 0; c < gt.cols; c += 4) {
       const float z = gt.at<float>(r, c);
       if (f.labels.at<std::uint16_t>(r, c) < kLabelTissue || !std::isfinite(z)) continue;
-      const Vec3 p_W = T_W_C * Vec3((c - K(0, 2)) / K(0, 0) * z, (r - K(1, 2)) / K(1, 1) * z, z);
+      const Vec3 p_W = T_W_C * (double(z) * RayOfPixel(K, r, c));
       ++m.surface;
       bool hit = false;
       for (int dx = -1; dx <= 1 && !hit; ++dx)
@@ -489,7 +492,7 @@ TEST(WorldModel, GhostVoxelsAreCountedAgainstTheRenderedTruth) {
     for (int c = 0; c < f.depth_m.cols; ++c) {
       const float z = f.depth_m.at<float>(r, c);
       if (!std::isfinite(z)) continue;
-      const Vec3 ray((c - K(0, 2)) / K(0, 0), (r - K(1, 2)) / K(1, 1), 1.0);
+      const Vec3 ray = RayOfPixel(K, r, c);
       surface.push_back(T_W_C * (z * ray));
       // Ghosts on a 30-px grid (distinct voxels), 3 mm nearer than every surface within 32 px (a voxel's
       // centre projects up to f·½√3·res/z from its point, ~9 px at 5 cm, and the measure's window
@@ -540,7 +543,7 @@ TEST(WorldModel, TheMapOfTheTrueDepthHasNoGhostsAndNoisyDepthThickensIt) {
           const float z = f.depth_m.at<float>(r, c);
           if (!std::isfinite(z) || f.labels.at<std::uint16_t>(r, c) < kLabelTissue) continue;
           const double zn = z * (1.0 + sigma[k] * noise(rng));
-          points.push_back(renderer.T_W_C() * Vec3((c - K(0, 2)) / K(0, 0) * zn, (r - K(1, 2)) / K(1, 1) * zn, zn));
+          points.push_back(renderer.T_W_C() * (zn * RayOfPixel(K, r, c)));
         }
       (void)maps[k].Integrate(points, {}, renderer.T_W_C().translation());
       if ((i + 1) % 20 != 0) continue;
