@@ -103,6 +103,41 @@ double InnovationMargin(const mapping::InstrumentTrack& previous, const Vec3& ti
   return std::min(p.track_innovation_gain * (tip_W - (previous.tip_W + v * dt)).norm(), p.tracks.max_growth_m);
 }
 
+bool SightingEndHidden(const Vec3& end_W, const Vec3& dir_W, const cv::Mat& points_C, const CameraIntrinsics& camera,
+                       const Pose3& T_W_C, const WorldModelParams& p) {
+  const double n = dir_W.norm();
+  if (!(n > 0.0) || !end_W.allFinite()) return true;
+  constexpr double kStep = 0.004;
+  const Vec3 u = dir_W / n, a = end_W + u * p.partial_probe_gap_m;
+  // The probe's own radius: the window round each point where a surface at the shaft's depth or
+  // nearer would hide it (1 mm: the axis line, not the shaft's width, which the end's pixels have).
+  const RodVisibility v = SeeRod({{a, a + u * p.partial_probe_m}, 0.001}, points_C, camera, T_W_C, kStep,
+                                 p.seen_through_tolerance_m, 0.0);
+  const int samples = std::max(1, static_cast<int>(std::ceil(p.partial_probe_m / kStep))) + 1;
+  return !(v.seen_through >= p.seen_through_min_samples && v.seen_through >= p.seen_through_fraction * samples);
+}
+
+void CarryHiddenTip(const mapping::InstrumentTrack& held, bool partial, double stamp_s, const WorldModelParams& p,
+                    mapping::InstrumentTrack* fresh) noexcept {
+  if (!partial) return;
+  const Vec3 axis = fresh->tip_W - fresh->rcm_W;
+  const double seen = axis.norm();
+  if (!(seen > 0.0) || !axis.allFinite()) return;
+  const bool carried = held.tip_hidden;
+  const Vec3 hidden_tip = carried ? held.hidden_tip_W : held.tip_W;
+  const double since = carried ? held.hidden_since_s : held.stamp_s;
+  // Along the measured axis: the rcm estimate moves along its line as the trocar tracker
+  // converges, and a rigid shaft's hidden tip lies on its current axis.
+  const double depth = (hidden_tip - fresh->rcm_W).dot(axis / seen);
+  // A carried tip is kept while the sighting stays short of it; a new one needs the tolerance.
+  if (!(depth > seen + (carried ? 0.0 : p.partial_depth_tolerance_m)) || !std::isfinite(depth)) return;
+  const double grown = std::min(p.tracks.lost_speed_mps * std::max(stamp_s - since, 0.0), p.tracks.max_growth_m);
+  fresh->tip_hidden = true;
+  fresh->hidden_tip_W = hidden_tip;
+  fresh->hidden_since_s = since;
+  fresh->tip_W = fresh->rcm_W + axis * ((depth + grown) / seen);
+}
+
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
                         const WorldModelParams& p, std::span<const mapping::InstrumentTrack> tracks) noexcept {
   const Vec3 u = d.dir_W.normalized();
@@ -165,6 +200,14 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
                       "must be > 0 (infinity: unbounded)");
   TROCAR_PARAM_UNLESS(p.track_innovation_gain >= 0.0 && std::isfinite(p.track_innovation_gain),
                       "WorldModelParams.track_innovation_gain", p.track_innovation_gain, "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.min_trocar_behind_base_m >= 0.0 && std::isfinite(p.min_trocar_behind_base_m),
+                      "WorldModelParams.min_trocar_behind_base_m", p.min_trocar_behind_base_m, "must be >= 0");
+  TROCAR_PARAM_UNLESS(p.partial_probe_m > 0.0 && std::isfinite(p.partial_probe_m), "WorldModelParams.partial_probe_m",
+                      p.partial_probe_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.partial_probe_gap_m > 0.0 && std::isfinite(p.partial_probe_gap_m),
+                      "WorldModelParams.partial_probe_gap_m", p.partial_probe_gap_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.partial_depth_tolerance_m > 0.0 && std::isfinite(p.partial_depth_tolerance_m),
+                      "WorldModelParams.partial_depth_tolerance_m", p.partial_depth_tolerance_m, "must be > 0");
 }
 
 void WorldModel::RunSelfCheck() {
@@ -225,10 +268,19 @@ void WorldModel::DropLostTracksSeenThrough(const Capsule& commanded_rod_W, World
     if (t.lost_s <= 0.0) continue;
     ++rep->lost_tracks;
     // Seen again under another id (the trocar tracker re-associates a shaft only within 1 cm of
-    // its last axis): a fresh track whose tip lies inside the lost one's grown capsule is it.
-    const bool seen_again = std::any_of(tracks_.tracks().begin(), tracks_.tracks().end(), [&](const mapping::InstrumentTrack& f) {
+    // its last axis): a fresh track whose tip lies inside the lost one's grown capsule is it. A
+    // partial sighting of it takes over the tip it had (CarryHiddenTip).
+    const auto again = std::find_if(tracks_.tracks().begin(), tracks_.tracks().end(), [&](const mapping::InstrumentTrack& f) {
       return f.lost_s <= 0.0 && CapsuleGap(t.capsule(), f.tip_W) <= 0.0;
     });
+    const bool seen_again = again != tracks_.tracks().end();
+    if (seen_again) {
+      mapping::InstrumentTrack f = *again;
+      const bool partial = f.tip_hidden ||
+                           SightingEndHidden(f.tip_W, f.tip_W - f.rcm_W, depth_frame_.points_C, depth_frame_.camera, T_W_C_, params_);
+      CarryHiddenTip(tracks_.measured()[i], partial, f.stamp_s, params_, &f);
+      if (f.tip_hidden != again->tip_hidden) tracks_.Update(f);
+    }
     mapping::InstrumentTrack predicted_core = t;
     predicted_core.radius_m = tracks_.measured()[i].radius_m;
     if (seen_again || (seen_through(predicted_core) && seen_through(tracks_.measured()[i]))) {
@@ -237,6 +289,47 @@ void WorldModel::DropLostTracksSeenThrough(const Capsule& commanded_rod_W, World
       --rep->lost_tracks;
     }
   }
+}
+
+mapping::InstrumentTrack WorldModel::MeasuredTrack(const perception::InstrumentDetection& d, int id, double stamp_s) const {
+  mapping::InstrumentTrack tr;
+  tr.id = id;
+  tr.radius_m = d.radius_m;
+  tr.stamp_s = stamp_s;
+  Vec3 tip_W = T_W_C_ * d.end_C;  // the capsule takes in the wrist and jaws beyond the fitted shaft
+  Vec3 base_W = T_W_C_ * d.base_C;
+  Vec3 dir = (T_W_C_.linear() * d.axis_dir_C).normalized();
+  const perception::RcmEstimate* trocar = nullptr;
+  for (const auto& t : rcm_tracker_.tracks()) {
+    if (t.id == id && t.rcm.valid) trocar = &t.rcm;
+  }
+  // The trocar estimate counts where it lies behind one visible end by min_trocar_behind_base_m
+  // or more (not along the visible shaft), and it says which end is the base: the segmenter takes
+  // the end nearer the image border, and a shaft that crosses the view has both there.
+  std::optional<Vec3> trocar_W;
+  if (trocar != nullptr) {
+    const Vec3 T = T_W_C_ * trocar->point;
+    const double along = (T - base_W).dot(dir), length = (tip_W - base_W).dot(dir);
+    if (along <= -params_.min_trocar_behind_base_m) {
+      trocar_W = T;
+    } else if (along >= length + params_.min_trocar_behind_base_m) {
+      trocar_W = T;
+      tip_W = base_W;
+      base_W = T_W_C_ * d.tip_C;
+      dir = -dir;
+    }
+  }
+  tr.tip_W = tip_W;
+  tr.rcm_W = trocar_W ? *trocar_W : base_W - params_.unseen_shaft_m * dir;
+  const bool partial = SightingEndHidden(tr.tip_W, dir, depth_frame_.points_C, depth_frame_.camera, T_W_C_, params_);
+  for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
+    if (prev.id == id && stamp_s > prev.stamp_s) {
+      CarryHiddenTip(prev, partial, stamp_s, params_, &tr);
+      tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
+      tr.radius_m += InnovationMargin(prev, tr.tip_W, stamp_s, params_);
+    }
+  }
+  return tr;
 }
 
 WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, double stamp_s,
@@ -290,26 +383,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     others.push_back(d);
   }
   const std::vector<int> ids = rcm_tracker_.Add(others);
-  for (std::size_t i = 0; i < others.size(); ++i) {
-    const perception::InstrumentDetection& d = others[i];
-    mapping::InstrumentTrack tr;
-    tr.id = ids[i];
-    tr.tip_W = T_W_C_ * d.end_C;  // the capsule takes in the wrist and jaws beyond the fitted shaft
-    tr.radius_m = d.radius_m;
-    tr.stamp_s = stamp_s;
-    const Vec3 dir = (T_W_C_.linear() * d.axis_dir_C).normalized();
-    tr.rcm_W = T_W_C_ * d.base_C - params_.unseen_shaft_m * dir;
-    for (const auto& t : rcm_tracker_.tracks()) {
-      if (t.id == tr.id && t.rcm.valid) tr.rcm_W = T_W_C_ * t.rcm.point;
-    }
-    for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
-      if (prev.id == tr.id && stamp_s > prev.stamp_s) {
-        tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
-        tr.radius_m += InnovationMargin(prev, tr.tip_W, stamp_s, params_);
-      }
-    }
-    tracks_.Update(tr);
-  }
+  for (std::size_t i = 0; i < others.size(); ++i) tracks_.Update(MeasuredTrack(others[i], ids[i], stamp_s));
   // The instruments not seen: predicted and grown, until seen again or seen through.
   tracks_.Coast(stamp_s);
   DropLostTracksSeenThrough(commanded_rod_W, &rep);

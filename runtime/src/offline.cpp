@@ -111,7 +111,8 @@ json Fingerprint(const OfflineOptions& o) {
 
 json TrackJson(const mapping::InstrumentTrack& t) {
   return {{"id", t.id}, {"rcm_W", V(t.rcm_W)}, {"tip_W", V(t.tip_W)}, {"radius_m", t.radius_m},
-          {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}, {"lost_s", t.lost_s}};
+          {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}, {"lost_s", t.lost_s},
+          {"tip_hidden", t.tip_hidden}, {"hidden_tip_W", V(t.hidden_tip_W)}, {"hidden_since_s", t.hidden_since_s}};
 }
 mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   mapping::InstrumentTrack t;
@@ -122,6 +123,11 @@ mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   t.tip_velocity_W = j["tip_velocity_W"].Vector3();
   t.stamp_s = j["stamp_s"].Number();
   t.lost_s = j.Has("lost_s") ? j["lost_s"].Number() : 0.0;  // written since lost tracks are kept
+  if (j.Has("tip_hidden")) {  // written since partial sightings
+    t.tip_hidden = j["tip_hidden"].Bool();
+    t.hidden_tip_W = j["hidden_tip_W"].Vector3();
+    t.hidden_since_s = j["hidden_since_s"].Number();
+  }
   return t;
 }
 

@@ -8,7 +8,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <optional>
 #include <random>
+#include <string>
 
 #include "trocar/common/assert.hpp"
 #include "trocar/common/labels.hpp"
@@ -364,24 +366,26 @@ TEST(WorldModel, ALostInstrumentIsKeptUntilTheCameraSeesThroughIt) {
   EXPECT_TRUE(mb.Latest()->instruments.empty());
 }
 
+// The organised cloud of a depth image through the pinhole K = [300 0 160; 0 300 128; 0 0 1] of the
+// SeeRod tests (SeeRod reads z and, for the ignored capsules, the point).
+cv::Mat CloudOfDepth(const cv::Mat& z) {
+  cv::Mat pts(z.size(), CV_32FC3);
+  for (int r = 0; r < z.rows; ++r) {
+    for (int u = 0; u < z.cols; ++u) {
+      const float d = z.at<float>(r, u);
+      pts.at<cv::Vec3f>(r, u) = cv::Vec3f(static_cast<float>((u - 160.0) / 300.0 * d), static_cast<float>((r - 128.0) / 300.0 * d), d);
+    }
+  }
+  return pts;
+}
+
 // SeeRod against a fronto-parallel plane at a known depth (pinhole and distorted cameras): a rod
 // in front of it is seen through, one in it is consistent, one behind it is hidden; points outside
 // the image or behind the camera are not counted.
 TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
   CameraIntrinsics cam;
   cam.K << 300.0, 0.0, 160.0, 0.0, 300.0, 128.0, 0.0, 0.0, 1.0;
-  // The organised cloud of a depth image (pinhole back-projection; SeeRod reads z and, for the
-  // ignored capsules, the point).
-  const auto cloud = [&](const cv::Mat& z) {
-    cv::Mat pts(z.size(), CV_32FC3);
-    for (int r = 0; r < z.rows; ++r) {
-      for (int u = 0; u < z.cols; ++u) {
-        const float d = z.at<float>(r, u);
-        pts.at<cv::Vec3f>(r, u) = cv::Vec3f(static_cast<float>((u - 160.0) / 300.0 * d), static_cast<float>((r - 128.0) / 300.0 * d), d);
-      }
-    }
-    return pts;
-  };
+  const auto cloud = [](const cv::Mat& z) { return CloudOfDepth(z); };
   for (const bool distorted : {false, true}) {
     cam.distortion = distorted ? std::vector<double>{-0.2, 0.05, 0.001, -0.001, 0.0} : std::vector<double>{};
     const cv::Mat plane_z(256, 320, CV_32F, cv::Scalar(0.08f));
@@ -420,6 +424,223 @@ TEST(WorldModel, SeeRodClassifiesAgainstTheDepthImage) {
     EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006).consistent, 6);
     EXPECT_EQ(SeeRod(rod(0.05), cloud(tool_z), cam, T_W_C, 0.004, 0.003, 0.006, std::span(&tool, 1)).seen_through, 6);
   }
+}
+
+// SightingEndHidden against a fronto-parallel plane 8 cm away: a shaft ending 5 cm from the camera
+// in the middle of the view with nothing in front of its continuation is seen whole; its
+// continuation behind a nearer band (an occluder, 4 cm away) or out of the image, or over unknown
+// depth, is hidden. Then a shaft ending 1.2 cm before the image's right border, pointing there:
+// hidden at once (the probe leaves the image) — and pointing away from the border, seen whole.
+TEST(WorldModel, ASightingsEndIsHiddenWhereItsContinuationIsNotSeenThrough) {
+  CameraIntrinsics cam;
+  cam.K << 300.0, 0.0, 160.0, 0.0, 300.0, 128.0, 0.0, 0.0, 1.0;
+  const auto cloud = [](const cv::Mat& z) { return CloudOfDepth(z); };
+  const WorldModelParams p;
+  const Pose3 T_W_C = Pose3::Identity();
+  const cv::Mat plane_z(256, 320, CV_32F, cv::Scalar(0.08f));
+  const Vec3 end(0.0, 0.0, 0.05), along_x(1.0, 0.0, 0.0);
+  EXPECT_FALSE(SightingEndHidden(end, along_x, cloud(plane_z), cam, T_W_C, p));
+  // An occluder over the continuation (columns from 1 cm past the end, at 4 cm: nearer).
+  cv::Mat occluded = plane_z.clone();
+  const int from = static_cast<int>(std::lround(160.0 + 300.0 * 0.01 / 0.05));
+  occluded.colRange(from, 320).setTo(0.04f);
+  EXPECT_TRUE(SightingEndHidden(end, along_x, cloud(occluded), cam, T_W_C, p));
+  // Something behind the shaft's depth there (tissue 2 cm further): still seen through.
+  cv::Mat behind = plane_z.clone();
+  behind.colRange(from, 320).setTo(0.07f);
+  EXPECT_FALSE(SightingEndHidden(end, along_x, cloud(behind), cam, T_W_C, p));
+  // Unknown depth over the continuation: not seen through.
+  cv::Mat unknown = plane_z.clone();
+  unknown.colRange(from, 320).setTo(NAN);
+  EXPECT_TRUE(SightingEndHidden(end, along_x, cloud(unknown), cam, T_W_C, p));
+  // Near the border: the image ends 160 / 300 × 5 cm = 2.67 cm right of the axis.
+  const Vec3 near_border(0.0147, 0.0, 0.05);
+  EXPECT_TRUE(SightingEndHidden(near_border, along_x, cloud(plane_z), cam, T_W_C, p));
+  EXPECT_FALSE(SightingEndHidden(near_border, -along_x, cloud(plane_z), cam, T_W_C, p));
+  // A degenerate direction says nothing: hidden.
+  EXPECT_TRUE(SightingEndHidden(end, Vec3::Zero(), cloud(plane_z), cam, T_W_C, p));
+}
+
+// CarryHiddenTip over 2,000 seeded cases: a partial sighting that stops short of where the held tip
+// lies along its axis (by more than the tolerance, for a tip not yet carried) ends up on its own
+// measured axis (its rcm and direction kept) that far along, plus the growth the time allows
+// (lost_speed_mps × the time since the tip was seen, at most max_growth_m), and records that tip
+// and its time; a carried tip is kept with its own time, whatever the rcm estimate did since (it
+// slides along the line); a whole sighting, or one reaching that far, is left as it was.
+TEST(WorldModel, APartialSightingKeepsTheTipOfTheLastWholeOne) {
+  std::mt19937 rng(20261218);
+  std::uniform_real_distribution<double> U(-1.0, 1.0), depth(0.05, 0.2), dt(0.0, 0.5);
+  const WorldModelParams p;
+  int carried = 0, left = 0;
+  for (int k = 0; k < 2000; ++k) {
+    const Vec3 trocar(0.1 * U(rng), 0.1 * U(rng), 0.1 + 0.05 * U(rng));
+    const Vec3 u = Vec3(U(rng), U(rng), U(rng)).normalized();
+    mapping::InstrumentTrack held, fresh;
+    held.stamp_s = 3.0;
+    held.rcm_W = trocar;
+    fresh.rcm_W = trocar + u * (0.03 * U(rng));  // the estimate slid along the line
+    const double d_held = depth(rng), d_seen = depth(rng);
+    const Vec3 whole_tip = trocar + u * d_held;
+    const bool carry_state = k % 3 == 0;
+    held.tip_W = whole_tip;
+    if (carry_state) {
+      held.tip_hidden = true;
+      held.hidden_tip_W = whole_tip;
+      held.hidden_since_s = 2.5;
+      held.tip_W = trocar + u * (d_held + 0.004);  // its extended tip
+    }
+    fresh.stamp_s = held.stamp_s + dt(rng);
+    fresh.tip_W = fresh.rcm_W + u * d_seen;
+    const bool partial = k % 5 != 0;
+    mapping::InstrumentTrack out = fresh;
+    CarryHiddenTip(held, partial, fresh.stamp_s, p, &out);
+    const double along = (whole_tip - fresh.rcm_W).dot(u);
+    const double since = carry_state ? 2.5 : held.stamp_s;
+    if (partial && along > d_seen + (carry_state ? 0.0 : p.partial_depth_tolerance_m)) {
+      ++carried;
+      const double grown = std::min(p.tracks.lost_speed_mps * (fresh.stamp_s - since), p.tracks.max_growth_m);
+      EXPECT_NEAR((out.tip_W - (fresh.rcm_W + u * (along + grown))).norm(), 0.0, 1e-12) << k;
+      EXPECT_TRUE(out.tip_hidden);
+      EXPECT_NEAR((out.hidden_tip_W - whole_tip).norm(), 0.0, 1e-15);
+      EXPECT_EQ(out.hidden_since_s, since);
+      EXPECT_EQ(out.rcm_W, fresh.rcm_W);
+    } else {
+      ++left;
+      EXPECT_EQ(out.tip_W, fresh.tip_W) << k;
+      EXPECT_FALSE(out.tip_hidden);
+    }
+  }
+  EXPECT_GT(carried, 500);
+  EXPECT_GT(left, 500);
+}
+
+// The surgeon's instrument of the bladder scenario pivots about its trocar at constant insertion
+// from a pose A seen whole (1 s) to a pose B whose tip end is hidden (a 0.75 s move, at most
+// 8 cm/s, then held 0.7 s): the nearest such pair on a sphere of insertion round the trocar
+// (12–20 cm), with a fifth of the shaft still in view at B, both tips above the tissue and 5 cm or
+// more from the lens (searched through the renderer's own camera). `what`: "out of view" (B's
+// last 1.5 cm beyond the image border) or "behind the tool" (its last 1 cm behind the commanded
+// rod in the image, the rod 8 mm across; the tool held at its t = 3 s pose, half way along its
+// approach, and the shaft 5 mm or more from it). Returns, of the frames at B, how many have the
+// true tip inside a track.
+struct HiddenTipRun {
+  int checked = 0, covered = 0;
+  double move_m = 0.0;
+};
+HiddenTipRun RunHiddenTip(const std::string& what) {
+  datasets::Scenario sc = datasets::DefaultScenario();
+  std::size_t surgeon = 0, commanded = 0;
+  for (std::size_t i = 0; i < sc.instruments.size(); ++i) {
+    (sc.instruments[i].name == sc.task.commanded_instrument ? commanded : surgeon) = i;
+  }
+  auto& cmd = sc.instruments[commanded];
+  const Vec3 cmd_tip(0.0245, -0.013, 0.048);  // half way along its approach (t = 3 s)
+  const bool behind = what == "behind the tool";
+  if (behind) cmd.keys = {{0.0, cmd_tip, 0.0}};  // else the scenario's own approach
+  const Capsule rod_W{{cmd.trocar_W, cmd_tip}, cmd.shaft_radius_m};
+  datasets::SyntheticRenderer probe(sc);
+  const StereoCalibration& cal = probe.calibration();
+  const Pose3 T_C_W = probe.T_W_C().inverse();
+  const Vec3 eye_W = probe.T_W_C().translation();
+  const auto pixel = [&](const Vec3& p_W) {
+    const Vec3 p = T_C_W * p_W;
+    return Vec3(cal.left.K(0, 0) * p.x() / p.z() + cal.left.K(0, 2), cal.left.K(1, 1) * p.y() / p.z() + cal.left.K(1, 2), p.z());
+  };
+  const auto outside_by = [&](const Vec3& p_W) {  // pixels beyond the nearest border (< 0: inside)
+    const Vec3 px = pixel(p_W);
+    if (px.z() <= 0.01) return 1e9;
+    return std::max({-px.x(), px.x() - cal.width, -px.y(), px.y() - cal.height});
+  };
+  const auto behind_rod = [&](const Vec3& p_W) {  // the line of sight meets the commanded rod first
+    for (int k = 1; k < 100; ++k) {
+      const Vec3 y = eye_W + (p_W - eye_W) * (k / 100.0);
+      if ((ClosestPointOnSegment(rod_W.axis, y) - y).norm() < rod_W.radius_m) return true;
+    }
+    return false;
+  };
+  const double tail_m = behind ? 0.01 : 0.015;  // a rod 8 mm across hides ~1 cm of a crossing shaft
+  const auto hidden = [&](const Vec3& p) { return behind ? outside_by(p) < 0.0 && behind_rod(p) : outside_by(p) >= 0.0; };
+  const Vec3 trocar = sc.instruments[surgeon].trocar_W;
+  const double r = sc.instruments[surgeon].shaft_radius_m;
+  std::optional<Vec3> A, B;
+  for (double depth = 0.12; depth <= 0.2001; depth += 0.01) {
+    std::vector<Vec3> whole, partial;
+    for (int i = 0; i <= 90; ++i) {
+      for (int j = 0; j < 180; ++j) {
+        const double th = i * M_PI / 90.0, ph = j * M_PI / 90.0;
+        const Vec3 tip = trocar + depth * Vec3(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+        if (tip.z() < 0.03 || pixel(tip).z() < 0.05 || (behind && Distance({{trocar, tip}, r}, rod_W).distance_m < 0.005)) continue;
+        int seen = 0, last_seen = -1;
+        for (int k = 0; k <= 50; ++k) {
+          const Vec3 q = trocar + (tip - trocar) * (k / 50.0);
+          if (outside_by(q) < 0.0 && !(behind && behind_rod(q))) ++seen, last_seen = k;
+        }
+        if (outside_by(tip) < -60.0 && last_seen == 50) whole.push_back(tip);
+        bool tail_hidden = true;
+        for (int k = 0; k <= 5; ++k) tail_hidden = tail_hidden && hidden(tip + (trocar - tip).normalized() * (tail_m * k / 5.0));
+        if (tail_hidden && seen >= 10) partial.push_back(tip);
+      }
+    }
+    for (const Vec3& a : whole) {
+      for (const Vec3& b : partial) {
+        if (!A || (b - a).norm() < (*B - *A).norm()) A = a, B = b;
+      }
+    }
+  }
+  HiddenTipRun run;
+  if (!A || !B) {
+    ADD_FAILURE() << "no pair of poses for " << what;
+    return run;
+  }
+  run.move_m = (*B - *A).norm();
+  EXPECT_LT(run.move_m, 0.06) << what;
+  std::printf("[tip %s] from (%.4f %.4f %.4f) to (%.4f %.4f %.4f), %.1f cm\n", what.c_str(), A->x(), A->y(), A->z(), B->x(), B->y(),
+              B->z(), 100.0 * run.move_m);
+  sc.instruments[surgeon].keys = {{0.0, *A, 0.3}, {1.0, *A, 0.3}, {1.75, *B, 0.3}, {3.0, *B, 0.3}};
+  datasets::SyntheticRenderer renderer(sc);
+  WorldModel m(renderer.calibration(), renderer.T_W_C(), Params(sc));
+  WorldMailbox mb;
+  const auto gap_of = [](const Capsule& c, const Vec3& p) { return (ClosestPointOnSegment(c.axis, p) - p).norm() - c.radius_m; };
+  for (int k = 0; k < 50; ++k) {  // 2.5 s at 20 Hz
+    const datasets::StereoFrame f = renderer.Render(k, 0.05 * k);
+    Vec3 tip_surgeon = Vec3::Zero();
+    Capsule rod_commanded = rod_W;
+    for (const datasets::InstrumentPose& ip : f.instruments) {
+      const Capsule c{{renderer.T_W_C() * ip.rcm_C, renderer.T_W_C() * ip.tip_C}, ip.radius_m};
+      if (ip.label == kLabelFirstInstrument + static_cast<int>(surgeon)) tip_surgeon = c.axis.b;
+      if (ip.label == kLabelFirstInstrument + static_cast<int>(commanded)) rod_commanded = c;
+    }
+    m.Process(f.left, f.right, f.stamp_s, rod_commanded, &mb);
+    double gap = INFINITY;
+    for (const mapping::InstrumentTrack& tr : mb.Latest()->instruments) gap = std::min(gap, gap_of(tr.capsule(), tip_surgeon));
+    if (k == 19) {
+      EXPECT_LE(gap, 0.0) << what << ": the whole sighting reaches the tip";
+    }
+    if (k < 36) continue;  // from the first frame at B (1.75 s) on
+    ++run.checked;
+    run.covered += gap <= 0.0;
+  }
+  std::printf("[tip %s] the true tip inside a track in %d of %d frames\n", what.c_str(), run.covered, run.checked);
+  return run;
+}
+
+// Out of view, the commanded tool on its scenario approach. Here the fit's ends come out swapped,
+// and the trocar tracker's estimate of the near-still shaft lies at its visible end: taken for the
+// trocar (without WorldModelParams::min_trocar_behind_base_m), the track was a few-millimetre
+// capsule there and covered the tip in none of the 14 frames.
+TEST(WorldModel, AnInstrumentWhoseTipLeavesTheViewStaysCovered) {
+  const HiddenTipRun run = RunHiddenTip("out of view");
+  EXPECT_EQ(run.checked, 14);
+  EXPECT_EQ(run.covered, run.checked);
+}
+
+// Behind the commanded tool, held still half way along its approach: the partial sighting keeps
+// the tip of the whole one (without CarryHiddenTip: covered in none of the 14 frames, the track
+// ending at the tool's silhouette 5 mm short of the true tip).
+TEST(WorldModel, AnInstrumentWhoseTipPassesBehindTheToolStaysCovered) {
+  const HiddenTipRun run = RunHiddenTip("behind the tool");
+  EXPECT_EQ(run.checked, 14);
+  EXPECT_EQ(run.covered, run.checked);
 }
 
 // Ghost voxels (issue 21): an occupied voxel whose centre lies more than one voxel plus half its

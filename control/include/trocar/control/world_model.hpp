@@ -48,6 +48,16 @@ struct WorldModelParams {
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
+  /// The trocar tracker's estimate is taken for a track's rcm_W only where it lies at least this
+  /// far beyond one visible end along the axis: a trocar is in the abdominal wall, behind what the
+  /// camera sees of its shaft. That end is then the base (the segmenter's guess, the end nearer
+  /// the image border, is wrong for a shaft that crosses the view: in scene 12 of `trocar sim
+  /// scenarios --n 50 --seed 9090` the capsule ran from the true trocar to the near visible end and
+  /// left the rest of the shaft uncovered). The least-squares intersection of a near-still
+  /// shaft's axes (near-parallel lines) can fall anywhere along the line: in scene 5 it fell 4 mm
+  /// from a visible end, and the track, a 4 mm capsule there, took over the lost track of the
+  /// whole instrument; such an estimate is not used. 1 cm: the tracked axis' error. ≥ 0.
+  double min_trocar_behind_base_m = 0.01;
   /// A track's tip velocity (the planners' obstacle velocity: the DS layer's relative velocity,
   /// eqs. (7)–(9), and the DTR's collision risk, §II-B) is the difference of consecutive measured
   /// tips low-passed with this time constant (three frames at 20 Hz), then clipped to
@@ -108,6 +118,18 @@ struct WorldModelParams {
   double seen_through_lateral_m = 0.006;
   int seen_through_min_samples = 3;
   double seen_through_fraction = 0.8;
+  /// Partial sightings. A shaft seen only up to an occluder (it passes behind the commanded tool
+  /// or another instrument) or up to the image border is not a shorter instrument: where the
+  /// depth image does not see through the shaft's continuation — `partial_probe_m` along its
+  /// axis, starting `partial_probe_gap_m` past the visible end (past the end's own pixels: the
+  /// shaft's radius plus a millimetre) — the sighting is partial (SightingEndHidden), and its
+  /// track keeps the tip of the last whole sighting (CarryHiddenTip; under the same
+  /// id, or taken over from a lost track it sees again) when that reached more than
+  /// `partial_depth_tolerance_m` further. 2 cm: the wrist and jaws beyond a shaft's fitted end
+  /// plus their labelling error; 5 mm: the tip's frame-to-frame jitter along the shaft. > 0.
+  double partial_probe_m = 0.02;
+  double partial_probe_gap_m = 0.005;
+  double partial_depth_tolerance_m = 0.005;
 };
 
 /// What the world model carries from frame to frame, for a run that stops and resumes: the map
@@ -176,6 +198,23 @@ struct ShaftSighting {
 [[nodiscard]] double InnovationMargin(const mapping::InstrumentTrack& previous, const Vec3& tip_W, double stamp_s,
                                       const WorldModelParams& params) noexcept;
 
+/// Whether the continuation of a sighted shaft beyond its visible end (`end_W`, the axis `dir_W`
+/// pointing to the tip) is hidden: fewer than seen_through_min_samples, or than
+/// seen_through_fraction, of its points (every 4 mm along partial_probe_m, from partial_probe_gap_m
+/// past the end) see the depth image's surface behind them; out of the image and unknown depth
+/// count as not seen through (WorldModelParams, "partial sightings").
+[[nodiscard]] bool SightingEndHidden(const Vec3& end_W, const Vec3& dir_W, const cv::Mat& points_C,
+                                     const CameraIntrinsics& camera, const Pose3& T_W_C, const WorldModelParams& params);
+
+/// A partial sighting `fresh` (its rcm_W and visible tip_W measured at `stamp_s`) of the
+/// instrument `held`, whose last whole sighting reached further: fresh's tip is moved along its
+/// measured axis as far as that tip lies along it (held's hidden_tip_W if it carried one, else its
+/// tip_W), plus min(tracks.lost_speed_mps × the time since that tip was seen, tracks.max_growth_m),
+/// and fresh records that tip and its time. Nothing changes when fresh is not `partial`, or reaches
+/// that far (a tip not yet carried: to within partial_depth_tolerance_m of it).
+void CarryHiddenTip(const mapping::InstrumentTrack& held, bool partial, double stamp_s, const WorldModelParams& params,
+                    mapping::InstrumentTrack* fresh) noexcept;
+
 /// Whether a detected shaft is the commanded tool (or one of the `known_W` instruments, whose
 /// poses come from their own arms) rather than another instrument to avoid: it overlaps the
 /// commanded rod (WorldModelParams::commanded_overlap_tolerance_m) where no other instrument's
@@ -191,12 +230,14 @@ struct ShaftSighting {
 /// pixels skipped) → the Embree scene (changed chunks rebuilt) with the tracked instruments'
 /// capsules → one WorldSnapshot published for the planners. Instruments other than the commanded
 /// one become tracks: their trocar is estimated from their axes over frames (RcmTracker), the
-/// capsule runs from it to the visible tip, widened by the tip's innovation (InnovationMargin),
-/// and the tip velocity is the low-passed, bounded difference of consecutive tips
-/// (TrackVelocity). An instrument perception loses (occluded by the commanded tool, merged with it
-/// in the segmentation, out of view) keeps its track, predicted and grown (mapping::InstrumentTracks),
-/// until it is seen again (under its id, or as a new track whose tip lies inside its grown
-/// capsule) or the camera sees through where it would be (SeeRod). Runs in one
+/// capsule runs from it (where it lies behind the visible base) to the visible tip, widened by the
+/// tip's innovation (InnovationMargin), and the tip velocity is the low-passed, bounded difference
+/// of consecutive tips (TrackVelocity). A shaft seen only up to an occluder or the image border
+/// keeps the tip of its last whole sighting (SightingEndHidden, CarryHiddenTip). An instrument
+/// perception loses (occluded by the commanded tool, merged with it in the segmentation, out of
+/// view) keeps its track, predicted and grown (mapping::InstrumentTracks), until it is seen again
+/// (under its id, or as a new track whose tip lies inside its grown capsule: a partial such
+/// sighting takes over its tip) or the camera sees through where it would be (SeeRod). Runs in one
 /// thread (the perception loop).
 class WorldModel {
  public:
@@ -231,6 +272,11 @@ class WorldModel {
   [[nodiscard]] const Pose3& T_W_C() const { return T_W_C_; }
 
  private:
+  /// The track of one detection (its id from the trocar tracker) at `stamp_s`: its rcm (the
+  /// trocar where estimated behind the base), velocity, innovation margin and hidden tip from
+  /// its previous measurement.
+  [[nodiscard]] mapping::InstrumentTrack MeasuredTrack(const perception::InstrumentDetection& d, int id,
+                                                       double stamp_s) const;
   /// The lost tracks' fate after a frame (WorldModel's class comment), into `rep`.
   void DropLostTracksSeenThrough(const Capsule& commanded_rod_W, WorldModelReport* rep);
 

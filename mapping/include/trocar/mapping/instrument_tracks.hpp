@@ -20,6 +20,14 @@ struct InstrumentTrack {
   /// How long the track has gone unseen (0: measured). A lost track's tip and radius are its
   /// prediction (InstrumentTracks::Coast), not a measurement.
   double lost_s = 0.0;
+  /// A partial sighting (the shaft's continuation beyond its visible end hidden behind something
+  /// nearer, or out of the image) keeps the tip of the last whole one, `hidden_tip_W`, seen at
+  /// `hidden_since_s`: tip_W is then placed as far along the measured axis as that tip lies (plus
+  /// how far it could have been inserted since, at most InstrumentTracksParams::max_growth_m).
+  /// `tip_hidden` false: the whole instrument was seen (control::WorldModel, "partial sightings").
+  bool tip_hidden = false;
+  Vec3 hidden_tip_W = Vec3::Zero();
+  double hidden_since_s = 0.0;
 
   /// The part inside the body: the capsule from the RCM to the tip.
   [[nodiscard]] Capsule capsule() const { return {{rcm_W, tip_W}, radius_m}; }
