@@ -345,7 +345,6 @@ OfflineResult RunOffline(const OfflineOptions& o, const std::function<void(long,
   fe.self_check_loop = false;  // every 30th frame, in the frame path
   fe.single_frame = total && *total == 1;
   fe.commanded_by_trocar = true;
-  fe.refined_depth = true;
   const control::WorldModelParams wp = FrontEndParams(fe, task);
   const std::unique_ptr<control::SimulatedRcmArm> psm =
       MakeSimulatedPsm(o.arm_file, o.tool_file, task.trocar_W, task.task.goal_W, task.tip0_W, o.latency_s,

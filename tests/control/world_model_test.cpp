@@ -801,8 +801,8 @@ TEST(WorldModel, FusedMapGhostVoxelsUnderDegradations) {
     double voxel_m, max_ghosts;
   };
   // The live loops' resolution (320 px, 2 mm: docs/control.md) and offline's (640 px, 1 mm), with
-  // the pixel-locking correction and the confidence-weighted hits (offline's front end; the loops
-  // run without them for now: runtime::FrontEndOptions::refined_depth).
+  // the pixel-locking correction and the confidence-weighted hits (every loop's front end:
+  // runtime::FrontEndOptions::refined_depth).
   for (const Setting& st : {Setting{"320 px", 320, 0.002, 0.05}, Setting{"640 px", 640, 0.001, 0.08}}) {
     WorldModelParams wp;
     wp.depth.rectifier.working_width_px = st.width_px;

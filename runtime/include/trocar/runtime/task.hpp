@@ -61,13 +61,13 @@ struct FrontEndOptions {
   /// commanded tool was not driven by this run's arm).
   bool commanded_by_trocar = false;
   /// The pixel-locking correction of the stereo matcher and the confidence-weighted map hits
-  /// (docs/perception.md, docs/mapping.md). Off in the loops that drive an arm among instruments
-  /// (demo, online, the ROS nodes): with both, the closed-loop suite completed more scenes with
-  /// smoother motion (25 scenes: executed path median 1.84 → 1.60 × nominal, chatter 0.52 → 0.16/s;
-  /// 50 + 1: 36 → 38 Depart) but had more true collisions with instruments (0 → 3, 3 → 6), in
-  /// scenes where an instrument crosses or drifts into the tool and its track misses it (issue 19):
-  /// that has to be fixed first. On in `offline`, which drives no arm among real instruments.
-  bool refined_depth = false;
+  /// (docs/perception.md, docs/mapping.md), in every loop. They were off in the loops that drive
+  /// an arm among instruments until the tracks kept an instrument passing behind the tool or out
+  /// of view (issue 19): with both and those tracks the closed-loop suite completed 23 of 25
+  /// scenes [20 without them] and 39 of the 50 + 1 [35], with 0 [0] and 1 [1] true collisions,
+  /// executed path median 1.64 [1.92] and 1.80 [2.08] × nominal (docs/mapping.md). Off: the
+  /// matcher's and the map's plain behaviour, for comparison.
+  bool refined_depth = true;
 };
 control::WorldModelParams FrontEndParams(const FrontEndOptions& o, const CommandedTask& task);
 
