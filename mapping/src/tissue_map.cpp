@@ -119,11 +119,6 @@ double WeightOf(std::span<const float> weights, std::size_t i) {
   const float w = weights[i];
   return std::isfinite(w) ? std::clamp(static_cast<double>(w), 0.0, 1.0) : 0.0;
 }
-// A finest voxel's index packed into one word (21 bits per axis, as the chunk keys).
-std::uint64_t PackedIndex(const internal::VoxelIndex& k) {
-  const auto c = [](std::int32_t v) { return static_cast<std::uint64_t>(v + (1 << 20)) & 0x1FFFFFu; };
-  return (c(k.x) << 42) | (c(k.y) << 21) | c(k.z);
-}
 }  // namespace
 
 TissueMap::TissueMap(const TissueMapParams& p) : impl_(std::make_unique<Impl>()) {
@@ -300,7 +295,7 @@ void TissueMap::Impl::IntegrateProjective(std::span<const Vec3> points_W,
       if (hit_set.Assign(k, true)) hits.push_back(k);
       continue;
     }
-    const auto [slot, fresh] = hit_slot.try_emplace(PackedIndex(k), static_cast<std::uint32_t>(hits.size()));
+    const auto [slot, fresh] = hit_slot.try_emplace(internal::VoxelKeyOf(k), static_cast<std::uint32_t>(hits.size()));
     if (fresh) {
       hit_set.Assign(k, true);
       hits.push_back(k);

@@ -600,7 +600,7 @@ HiddenTipRun RunHiddenTip(const std::string& what) {
   datasets::SyntheticRenderer renderer(sc);
   WorldModel m(renderer.calibration(), renderer.T_W_C(), Params(sc));
   WorldMailbox mb;
-  const auto gap_of = [](const Capsule& c, const Vec3& p) { return (ClosestPointOnSegment(c.axis, p) - p).norm() - c.radius_m; };
+  const auto gap_of = [](const Capsule& c, const Vec3& p) { return Distance(c, Capsule{{p, p}, 0.0}).distance_m; };
   for (int k = 0; k < 50; ++k) {  // 2.5 s at 20 Hz
     const datasets::StereoFrame f = renderer.Render(k, 0.05 * k);
     Vec3 tip_surgeon = Vec3::Zero();

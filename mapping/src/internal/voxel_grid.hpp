@@ -31,13 +31,15 @@ constexpr int kChunkBits = 5;
 constexpr int kChunkSide = 1 << kChunkBits;  // voxels per chunk edge
 constexpr int kChunkMask = kChunkSide - 1;
 
-/// A chunk's key: its index triple packed in 21 bits each.
-inline std::uint64_t ChunkKeyOf(const VoxelIndex& k) {
-  const auto c = [](std::int32_t v) {
-    return static_cast<std::uint64_t>((v >> kChunkBits) + (1 << 20)) & 0x1FFFFFu;
-  };
+/// An index triple packed in 21 bits each (offset by 2^20), after shifting each right by `shift`.
+inline std::uint64_t PackedKeyOf(const VoxelIndex& k, int shift) {
+  const auto c = [shift](std::int32_t v) { return static_cast<std::uint64_t>((v >> shift) + (1 << 20)) & 0x1FFFFFu; };
   return (c(k.x) << 42) | (c(k.y) << 21) | c(k.z);
 }
+/// A chunk's key: its index triple packed in 21 bits each.
+inline std::uint64_t ChunkKeyOf(const VoxelIndex& k) { return PackedKeyOf(k, kChunkBits); }
+/// A finest voxel's key, packed as the chunk keys.
+inline std::uint64_t VoxelKeyOf(const VoxelIndex& k) { return PackedKeyOf(k, 0); }
 /// The first voxel of the chunk with key `key`.
 inline VoxelIndex ChunkOrigin(std::uint64_t key) {
   const auto d = [](std::uint64_t v) {
