@@ -20,6 +20,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <utility>
+#include <vector>
 
 #include "trocar/common/status.hpp"
 #include "trocar/perception/pcl_cloud.hpp"
@@ -30,6 +32,32 @@ using internal::Clock;
 using internal::Ms;
 
 namespace {
+
+// The inliers `in` of the cylinder `c` (PCL's coefficients: a point, a direction, the radius)
+// reduced to their largest run along the axis without a gap longer than `max_gap_m`.
+void KeepLargestContiguousRun(const pcl::PointCloud<pcl::PointXYZ>& cloud, const Eigen::VectorXf& c, double max_gap_m,
+                              pcl::Indices* in) {
+  if (in->size() < 2) return;
+  const Vec3 a(c[0], c[1], c[2]);
+  const Vec3 w = Vec3(c[3], c[4], c[5]).normalized();
+  std::vector<std::pair<double, int>> along;
+  along.reserve(in->size());
+  for (const int i : *in) along.emplace_back((Vec3(cloud[i].x, cloud[i].y, cloud[i].z) - a).dot(w), i);
+  std::sort(along.begin(), along.end());
+  std::size_t best_first = 0, best_size = 0;
+  for (std::size_t first = 0, k = 1; k <= along.size(); ++k) {
+    if (k < along.size() && along[k].first - along[k - 1].first <= max_gap_m) continue;
+    if (k - first > best_size) {
+      best_first = first;
+      best_size = k - first;
+    }
+    first = k;
+  }
+  if (best_size == in->size()) return;
+  in->clear();
+  for (std::size_t k = best_first; k < best_first + best_size; ++k) in->push_back(along[k].second);
+  std::sort(in->begin(), in->end());
+}
 
 bool Finite(const cv::Vec3f& p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
 
@@ -182,6 +210,7 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       for (int i = 0; i < 7; ++i) c[i] = coeff.values[i];
       pcl::Indices in;
       model.selectWithinDistance(c, p.cylinder_distance_m, in);
+      KeepLargestContiguousRun(*sub, c, p.max_inlier_gap_m, &in);
       if (static_cast<int>(in.size()) < p.min_instrument_points) break;
       // The least-squares fit (numerically differentiated Levenberg–Marquardt) on at most 1,000
       // evenly spread inliers: more adds time, not accuracy.
@@ -221,12 +250,14 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
     }
     det.base_C = det.axis_point_C + tmin * det.axis_dir_C;
     det.tip_C = det.axis_point_C + tmax * det.axis_dir_C;
-    // Remove every candidate of this tool (inliers and its jaws near the axis) before the next fit.
+    // Remove every candidate of this tool (inliers and its jaws near the axis, as far as the
+    // labels reach) before the next fit; what lies on the axis' continuation stays a candidate.
+    const double reach_m = (det.tip_C - det.base_C).norm() + p.tip_extension_m + 2.0 * p.label_margin_m;
     for (std::size_t i = 0; i < cloud->size(); ++i) {
       const Vec3 q((*cloud)[i].x, (*cloud)[i].y, (*cloud)[i].z);
-      const double t = (q - det.axis_point_C).dot(det.axis_dir_C);
-      const double r = (q - det.axis_point_C - t * det.axis_dir_C).norm();
-      if (r <= det.radius_m + 2.0 * p.label_margin_m) taken[i] = true;
+      const double t = (q - det.base_C).dot(det.axis_dir_C);
+      const double r = (q - det.base_C - t * det.axis_dir_C).norm();
+      if (t >= -2.0 * p.label_margin_m && t <= reach_m && r <= det.radius_m + 2.0 * p.label_margin_m) taken[i] = true;
     }
     out.instruments.push_back(det);
   }

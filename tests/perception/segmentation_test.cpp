@@ -1,11 +1,13 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <set>
 
 #include "synthetic_frame.hpp"
 #include "test_config.hpp"
+#include "trocar/common/segment.hpp"
 #include "trocar/common/status.hpp"
 #include "trocar/perception/pcl_cloud.hpp"
 #include "trocar/perception/segmentation.hpp"
@@ -19,6 +21,9 @@ namespace {
 double AngleDeg(const Vec3& a, const Vec3& b) {
   return std::acos(std::min(1.0, std::abs(a.normalized().dot(b.normalized())))) * 180.0 / M_PI;
 }
+
+// How far `p` lies outside the shaft `s` (negative inside).
+double GapToShaft(const Capsule& s, const Vec3& p) { return (ClosestPointOnSegment(s.axis, p) - p).norm() - s.radius_m; }
 
 TEST(Segmentation, InstrumentIouAndShaftAxisOnRenderedFrames) {
   std::mt19937 rng(test::Seed());
@@ -84,6 +89,73 @@ TEST(Segmentation, AKnownToolIsLeftOutOfTheFits) {
     ASSERT_EQ(r.instruments.size(), 1u);
     EXPECT_LE(AngleDeg(r.instruments[0].axis_dir_C, f.shaft_tip - f.shaft_base), 2.0);
   }
+}
+
+// Two shafts in one frame: the second continues the first's line 2–3 cm beyond its tip, or crosses
+// that line there at 15–40° (the commanded tool and another instrument seen in line: the bridge of
+// the closed-loop scenes). Truth: every detection's visible ends lie on one of the two shafts (within
+// its radius + 3 mm of its axis segment); the first shaft is found. Without the contiguity rule
+// (max_inlier_gap_m unbounded) a fit spans both in some of the same frames, which the test asserts
+// too, so that it shows the frames do test the rule.
+TEST(Segmentation, AFitDoesNotBridgeTwoShaftsOnOneLine) {
+  std::mt19937 rng(test::Seed() + 11);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  SegmentationParams unbounded;
+  unbounded.max_inlier_gap_m = 1e9;
+  const Segmenter seg, seg_unbounded(unbounded);
+  const int n = 24;
+  int bridged = 0, bridged_unbounded = 0, found = 0;
+  for (int k = 0; k < n; ++k) {
+    const test::SyntheticScene a = test::RandomSyntheticScene(rng);
+    const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
+    const Vec3 x = a.shaft_tip + (0.02 + 0.01 * U(rng)) * w;
+    test::SyntheticScene b = a;
+    if (k % 2 == 0) {  // in line
+      b.shaft_tip = x;
+      b.shaft_base = x + 0.12 * w;
+    } else {  // crossing the line at x
+      const Vec3 side = w.cross(Vec3(0.0, 0.0, 1.0)).normalized();
+      const double ang = (15.0 + 25.0 * U(rng)) * M_PI / 180.0 * (U(rng) < 0.5 ? -1.0 : 1.0);
+      const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
+      b.shaft_radius = 0.0025 + 0.0015 * U(rng);
+      b.shaft_tip = x - 0.03 * v;
+      b.shaft_base = x + 0.12 * v;
+    }
+    test::SyntheticFrame f = test::RenderSyntheticScene(a, rng);
+    const test::SyntheticFrame fb = test::RenderSyntheticScene(b, rng);
+    for (int r = 0; r < f.truth.rows; ++r)
+      for (int c = 0; c < f.truth.cols; ++c) {
+        if (fb.truth.at<unsigned char>(r, c) != 2) continue;
+        if (f.truth.at<unsigned char>(r, c) == 2 &&
+            cv::norm(f.points_C.at<cv::Vec3f>(r, c)) <= cv::norm(fb.points_C.at<cv::Vec3f>(r, c)))
+          continue;
+        f.points_C.at<cv::Vec3f>(r, c) = fb.points_C.at<cv::Vec3f>(r, c);
+        f.colour.at<cv::Vec3b>(r, c) = fb.colour.at<cv::Vec3b>(r, c);
+        f.truth.at<unsigned char>(r, c) = 3;
+      }
+    const Capsule shafts[2] = {{{a.shaft_base, a.shaft_tip}, a.shaft_radius}, {{b.shaft_base, b.shaft_tip}, b.shaft_radius}};
+    const auto on_one_shaft = [&](const InstrumentDetection& d) {
+      for (const Capsule& s : shafts)
+        if (GapToShaft(s, d.base_C) <= 0.003 && GapToShaft(s, d.tip_C) <= 0.003) return true;
+      return false;
+    };
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour);
+    const SegmentationResult ru = seg_unbounded.Segment(f.points_C, f.colour);
+    SCOPED_TRACE(::testing::Message() << "frame " << k << (k % 2 == 0 ? " in line" : " crossing"));
+    for (const InstrumentDetection& d : r.instruments) {
+      EXPECT_TRUE(on_one_shaft(d)) << "base " << d.base_C.transpose() << " tip " << d.tip_C.transpose();
+      bridged += !on_one_shaft(d);
+    }
+    for (const InstrumentDetection& d : ru.instruments) bridged_unbounded += !on_one_shaft(d);
+    found += std::any_of(r.instruments.begin(), r.instruments.end(), [&](const InstrumentDetection& d) {
+      return GapToShaft(shafts[0], d.base_C) <= 0.003 && GapToShaft(shafts[0], d.tip_C) <= 0.003;
+    });
+  }
+  std::printf("two shafts on one line, %d frames: %d fits span both (%d without the contiguity rule); the first found in %d\n",
+              n, bridged, bridged_unbounded, found);
+  EXPECT_EQ(bridged, 0);
+  EXPECT_GT(bridged_unbounded, 0);
+  EXPECT_EQ(found, n);
 }
 
 TEST(Segmentation, NoInstrumentOnTissueOnly) {

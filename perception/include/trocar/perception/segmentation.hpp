@@ -48,6 +48,16 @@ struct SegmentationParams {
   int max_candidates = 3000;           ///< The stride grows until at most this many candidates remain.
   int min_instrument_points = 60;      ///< Inliers (on the subsampled grid) to accept a shaft.
   int max_instruments = 3;
+  /// A fit is one shaft only where its inliers are contiguous along the axis: the inliers split
+  /// at every gap longer than this, and only the run with the most of them is the shaft (the
+  /// others stay candidates for the next fit). An infinite cylinder also takes in whatever lies on
+  /// its line's continuation: in the generated closed-loop scenes the commanded tool's fit took in
+  /// the jaws of an instrument 3.5 cm beyond its tip, or a piece of a shaft crossing its line
+  /// 5 cm on, and became one "instrument" along the commanded rod (an emergency with the true
+  /// instrument 2–4 cm away: 7 of the 50 scenes of seed 9090). 1.5 cm: more than a crossing 8 mm
+  /// shaft hides of another at 35° or steeper (and a shaft hidden over a longer stretch is two
+  /// sightings, the partial one handled by the tracks), far less than the 3.5 cm bridges seen. > 0.
+  double max_inlier_gap_m = 0.015;
   double label_margin_m = 0.002;       ///< Pixels within radius + margin of a fitted axis are the tool.
   /// Metal-coloured pixels on the axis up to this far beyond the fitted shaft's end are the tool
   /// too (wrist and jaws: about 2 cm on laparoscopic instruments).
