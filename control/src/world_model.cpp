@@ -353,9 +353,9 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     }
   }
   const auto t1 = Clock::now();
-  // Opt-in (WorldModelParams::mask_known_tools): the commanded tool (and any instrument whose arm
-  // gives its pose) left out of the instrument fits, so that none bridges it and an instrument
-  // beside it.
+  // WorldModelParams::mask_known_tools: the commanded tool (and any instrument whose arm gives its
+  // pose) left out of the instrument blobs and fits, so that none bridges it and an instrument
+  // beside it, and one that touches it in the image is not dropped with it.
   std::vector<Capsule> known_C;
   if (params_.mask_known_tools) {
     known_C.reserve(1 + known_W.size());

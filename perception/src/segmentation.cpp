@@ -92,6 +92,23 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
               cv::Scalar(180, p.max_instrument_saturation - 1, p.max_instrument_value), grey);
   cv::inRange(hsv, cv::Scalar(0, 0, 0), cv::Scalar(180, 255, p.max_black_value - 1), black);
   cv::bitwise_or(grey, black, mask);
+  // The known tools' pixels are no instrument to find: out of the blobs (an instrument that
+  // touches the tool in the image stays a band of its own) and of the fits (none joins them).
+  if (!known_C.empty()) {
+    for (int v = 0; v < size.height; ++v) {
+      const auto* q = points_C.ptr<cv::Vec3f>(v);
+      auto* m = mask.ptr<unsigned char>(v);
+      for (int u = 0; u < size.width; ++u) {
+        if (!m[u] || !Finite(q[u])) continue;
+        const Vec3 x(q[u][0], q[u][1], q[u][2]);
+        for (const Capsule& k : known_C)
+          if ((ClosestPointOnSegment(k.axis, x) - x).norm() <= k.radius_m + 2.0 * p.label_margin_m) {
+            m[u] = 0;
+            break;
+          }
+      }
+    }
+  }
   cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
   // The mask's 8-connected blobs; only whole blobs are dropped, so the kept ones are also the
   // blobs of the final mask (reused for the pixels without depth, step 3).
@@ -144,16 +161,6 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       pixel_of.emplace_back(u, v);
     }
   std::vector<bool> taken(cloud->size(), false);
-  // The known tools' candidates are no instrument to find (and must not join one in a fit).
-  for (std::size_t i = 0; i < cloud->size() && !known_C.empty(); ++i) {
-    const Vec3 q((*cloud)[i].x, (*cloud)[i].y, (*cloud)[i].z);
-    for (const Capsule& k : known_C) {
-      if ((ClosestPointOnSegment(k.axis, q) - q).norm() <= k.radius_m + 2.0 * p.label_margin_m) {
-        taken[i] = true;
-        break;
-      }
-    }
-  }
   // Normals once, on every candidate (the shaft's neighbourhoods do not change between rounds).
   auto all_normals = pcl::make_shared<pcl::PointCloud<pcl::Normal>>();
   if (static_cast<int>(cloud->size()) >= p.min_instrument_points) {

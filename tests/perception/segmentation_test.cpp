@@ -91,6 +91,24 @@ TEST(Segmentation, AKnownToolIsLeftOutOfTheFits) {
   }
 }
 
+// The scene `a` with the shaft of `b` as well (rendered apart, the nearer surface kept per pixel;
+// the second shaft's pixels are truth 3).
+test::SyntheticFrame RenderTwoShafts(const test::SyntheticScene& a, const test::SyntheticScene& b, std::mt19937& rng) {
+  test::SyntheticFrame f = test::RenderSyntheticScene(a, rng);
+  const test::SyntheticFrame fb = test::RenderSyntheticScene(b, rng);
+  for (int r = 0; r < f.truth.rows; ++r)
+    for (int c = 0; c < f.truth.cols; ++c) {
+      if (fb.truth.at<unsigned char>(r, c) != 2) continue;
+      if (f.truth.at<unsigned char>(r, c) == 2 &&
+          cv::norm(f.points_C.at<cv::Vec3f>(r, c)) <= cv::norm(fb.points_C.at<cv::Vec3f>(r, c)))
+        continue;
+      f.points_C.at<cv::Vec3f>(r, c) = fb.points_C.at<cv::Vec3f>(r, c);
+      f.colour.at<cv::Vec3b>(r, c) = fb.colour.at<cv::Vec3b>(r, c);
+      f.truth.at<unsigned char>(r, c) = 3;
+    }
+  return f;
+}
+
 // Two shafts in one frame: the second continues the first's line 2–3 cm beyond its tip, or crosses
 // that line there at 15–40° (the commanded tool and another instrument seen in line: the bridge of
 // the closed-loop scenes). Truth: every detection's visible ends lie on one of the two shafts (within
@@ -121,18 +139,7 @@ TEST(Segmentation, AFitDoesNotBridgeTwoShaftsOnOneLine) {
       b.shaft_tip = x - 0.03 * v;
       b.shaft_base = x + 0.12 * v;
     }
-    test::SyntheticFrame f = test::RenderSyntheticScene(a, rng);
-    const test::SyntheticFrame fb = test::RenderSyntheticScene(b, rng);
-    for (int r = 0; r < f.truth.rows; ++r)
-      for (int c = 0; c < f.truth.cols; ++c) {
-        if (fb.truth.at<unsigned char>(r, c) != 2) continue;
-        if (f.truth.at<unsigned char>(r, c) == 2 &&
-            cv::norm(f.points_C.at<cv::Vec3f>(r, c)) <= cv::norm(fb.points_C.at<cv::Vec3f>(r, c)))
-          continue;
-        f.points_C.at<cv::Vec3f>(r, c) = fb.points_C.at<cv::Vec3f>(r, c);
-        f.colour.at<cv::Vec3b>(r, c) = fb.colour.at<cv::Vec3b>(r, c);
-        f.truth.at<unsigned char>(r, c) = 3;
-      }
+    const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
     const Capsule shafts[2] = {{{a.shaft_base, a.shaft_tip}, a.shaft_radius}, {{b.shaft_base, b.shaft_tip}, b.shaft_radius}};
     const auto on_one_shaft = [&](const InstrumentDetection& d) {
       for (const Capsule& s : shafts)
@@ -156,6 +163,52 @@ TEST(Segmentation, AFitDoesNotBridgeTwoShaftsOnOneLine) {
   EXPECT_EQ(bridged, 0);
   EXPECT_GT(bridged_unbounded, 0);
   EXPECT_EQ(found, n);
+}
+
+// An instrument that crosses a known tool in the image (in front of it, 2 cm short of its tip, at
+// 50–90°) is found with the tool given as known: the union of the two in the colour mask is a
+// cross, not a band, and the blob filter drops it (as it did, in the closed loop, the commanded
+// tool and an instrument crossing it near the lens), unless the known tool's pixels are left out
+// of the blobs. Truth: a detection with both ends on the second shaft, in every frame; without the
+// tool given as known, the counts of frames where neither or only one shaft is found are printed.
+TEST(Segmentation, AnInstrumentCrossingAKnownToolIsFound) {
+  std::mt19937 rng(test::Seed() + 13);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const Segmenter seg;
+  const int n = 16;
+  int found = 0, found_unknown = 0;
+  for (int k = 0; k < n; ++k) {
+    const test::SyntheticScene a = test::RandomSyntheticScene(rng);
+    const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
+    const Vec3 x = a.shaft_tip - 0.02 * w;
+    const Vec3 ray = x.normalized();
+    test::SyntheticScene b = a;
+    b.shaft_radius = 0.0025 + 0.0015 * U(rng);
+    const Vec3 side = ray.cross(w).normalized();  // across A in the image
+    const double ang = (50.0 + 40.0 * U(rng)) * M_PI / 180.0;
+    const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
+    const Vec3 centre = x - (a.shaft_radius + b.shaft_radius + 0.002) * ray;  // just in front of A
+    b.shaft_tip = centre - 0.015 * v;
+    b.shaft_base = centre + 0.12 * v;
+    const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
+    const Capsule known{{a.shaft_base, a.shaft_tip}, a.shaft_radius};
+    const Capsule second{{b.shaft_base, b.shaft_tip}, b.shaft_radius};
+    const auto on_second = [&](const InstrumentDetection& d) {
+      return GapToShaft(second, d.base_C) <= 0.003 && GapToShaft(second, d.tip_C) <= 0.003;
+    };
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
+    const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
+    SCOPED_TRACE(::testing::Message() << "frame " << k);
+    const bool hit = std::any_of(r.instruments.begin(), r.instruments.end(), on_second);
+    EXPECT_TRUE(hit);
+    found += hit;
+    found_unknown += std::any_of(ru.instruments.begin(), ru.instruments.end(), on_second);
+    // Nothing is found on the known tool.
+    for (const InstrumentDetection& d : r.instruments)
+      EXPECT_FALSE(GapToShaft(known, d.base_C) <= 0.0 && GapToShaft(known, d.tip_C) <= 0.0);
+  }
+  std::printf("an instrument crossing a known tool: found in %d of %d frames (%d with the tool not given as known)\n", found,
+              n, found_unknown);
 }
 
 TEST(Segmentation, NoInstrumentOnTissueOnly) {

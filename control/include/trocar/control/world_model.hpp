@@ -39,12 +39,17 @@ struct WorldModelParams {
   /// angle test above would take for a second instrument touching the tool. 2 mm: the stereo depth
   /// error on a shaft at 3–8 cm (a quarter pixel of disparity at the fast profile). ≥ 0.
   double commanded_overlap_tolerance_m = 0.002;
-  /// Leave the commanded tool's points (known from its arm) out of the segmenter's cylinder fits
-  /// (Segmenter::Segment's `known_C`), so that no fit bridges the tool and an instrument beside it.
-  /// Off: measured on 25 generated scenes it completed 21 instead of 19 but had 2 true collisions
-  /// instead of 0 (an instrument drifting into the shaft loses the points near the tool, within
-  /// its radius + 4 mm of the axis, and with them its fit).
-  bool mask_known_tools = false;
+  /// Leave the commanded tool's pixels (known from its arm) out of the segmenter's instrument
+  /// blobs and cylinder fits (Segmenter::Segment's `known_C`), so that no fit bridges the tool and
+  /// an instrument beside it, and an instrument crossing the tool in the image is not dropped with
+  /// it by the blob filter. On: in scene 7 of `trocar sim scenarios --n 50 --seed 9090` an
+  /// instrument crossing the approach path near the lens touched the commanded tool in the image,
+  /// the union was no band, and neither was detected for a second (true gap −0.3 mm); with it
+  /// the instrument is tracked from its first frame there. It had been off since, on 25 generated
+  /// scenes of an earlier stop, an instrument drifting into the shaft lost its points near the
+  /// tool and with them its fit (2 collisions); the partial sightings' carried tips now cover that
+  /// (docs/control.md has the suites' figures).
+  bool mask_known_tools = true;
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
