@@ -47,6 +47,8 @@ TaskFsm::TaskFsm(const TaskFsmParams& p) : params_(p) {
                       p.resume_gap_m, "must be >= yield_gap_m and finite");
   TROCAR_PARAM_UNLESS(nonneg(p.resume_s), "TaskFsmParams.resume_s", p.resume_s, "must be >= 0");
   TROCAR_PARAM_UNLESS(positive(p.max_yield_s), "TaskFsmParams.max_yield_s", p.max_yield_s, "must be > 0");
+  TROCAR_PARAM_UNLESS(nonneg(p.withdrawn_height_m), "TaskFsmParams.withdrawn_height_m", p.withdrawn_height_m,
+                      "must be >= 0 and finite");
   TROCAR_PARAM_UNLESS(p.max_yields >= 1, "TaskFsmParams.max_yields", p.max_yields, "must be >= 1");
 }
 
@@ -132,6 +134,27 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       clear_since_s_ = -1.0;
       return true;
     }
+    if (yielding_ && s == TaskState::kRelease) {
+      // Release's work is done by the withdrawal (out of the tissue, to the approach height): it
+      // departs from there, rather than wait beside the instrument or go back to the approach
+      // pose by it; Depart's planners avoid it as in any free-space phase.
+      if (in.approach_height_m < -params_.withdrawn_height_m) {
+        if (in.t_s - yield_since_s_ < params_.max_yield_s) return false;
+        std::snprintf(why, sizeof why, "no solution in Release: withdrawn along the shaft for %.1f s, still %.4f m below the approach height",
+                      in.t_s - yield_since_s_, -in.approach_height_m);
+        Enter(TaskState::kNoSolution, in.t_s, why);
+        return true;
+      }
+      if (std::isfinite(gap)) {
+        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s: depart, the nearest instrument %.4f m from the safety margin",
+                      in.t_s - yield_since_s_, gap);
+      } else {
+        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s: depart", in.t_s - yield_since_s_);
+      }
+      yielding_ = false;
+      Enter(TaskState::kDepart, in.t_s, why);
+      return true;
+    }
     if (yielding_) {
       if (in.t_s - yield_since_s_ >= params_.max_yield_s) {
         std::snprintf(why, sizeof why, "no solution in %.*s: an instrument stayed within %.4f m of the tool's safety margin for %.1f s",
@@ -145,7 +168,6 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       }
       if (clear_since_s_ < 0.0) clear_since_s_ = in.t_s;
       if (in.t_s - clear_since_s_ < params_.resume_s) return false;
-      const TaskState to = s == TaskState::kRelease ? TaskState::kRelease : TaskState::kPush;
       if (std::isfinite(gap)) {
         std::snprintf(why, sizeof why, "resume after %.1f s: the nearest instrument %.4f m from the safety margin for %.2f s",
                       in.t_s - yield_since_s_, gap, in.t_s - clear_since_s_);
@@ -154,7 +176,7 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
                       in.t_s - clear_since_s_);
       }
       yielding_ = false;
-      Enter(to, in.t_s, why);
+      Enter(TaskState::kPush, in.t_s, why);  // from Push and Hold: the contact was released
       return true;
     }
   }

@@ -454,7 +454,8 @@ void DriveTo(TaskFsm* f, TaskState target) {
 
 // Yield in contact: an instrument within 4 mm of its margin withdraws the task (a logged
 // self-transition); between 4 and 8 mm it stays withdrawn, whatever the motion says; clear of
-// 8 mm for 0.5 s it resumes (Push from Push and Hold, Release from Release). Tissue as the
+// 8 mm for 0.5 s it resumes (Push from Push and Hold); Release departs as soon as the
+// withdrawal is done, whatever the instrument. Tissue as the
 // critical obstacle never yields; a yield of 10 s, or a fourth yield, is No-solution naming the
 // instrument; with yield_gap_m = 0 nothing yields.
 TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
@@ -473,12 +474,29 @@ TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
     EXPECT_EQ(f.state(), phase);
     EXPECT_TRUE(f.yielding());
     EXPECT_NE(LastReason(f).find("yield in"), std::string::npos) << LastReason(f);
-    // Between the gaps, and the motion "done", the hold time long past: it stays withdrawn.
+    // Between the gaps, and the motion "done", the hold time long past: it stays withdrawn
+    // (Release until the withdrawal reaches the approach height, then departs).
     in.ds_gap_m = 0.006;
     in.motion_done = true;
+    in.approach_height_m = -0.01;
     for (double t = t0; t < t0 + 4.0; t += 0.01) {
       in.t_s = t;
       ASSERT_FALSE(f.Evaluate(in)) << t << " " << LastReason(f);
+    }
+    if (phase == TaskState::kRelease) {
+      in.ds_gap_m = 0.05;  // clear, the withdrawal under way: no resume, it waits for the height
+      in.t_s = t0 + 4.0;
+      EXPECT_FALSE(f.Evaluate(in));
+      in.t_s = t0 + 4.6;
+      in.approach_height_m = -0.0021;
+      EXPECT_FALSE(f.Evaluate(in));
+      EXPECT_EQ(f.state(), TaskState::kRelease);
+      in.approach_height_m = -0.0019;
+      ASSERT_TRUE(f.Evaluate(in));
+      EXPECT_FALSE(f.yielding());
+      EXPECT_EQ(f.state(), TaskState::kDepart);
+      EXPECT_NE(LastReason(f).find("released by the withdrawal"), std::string::npos) << LastReason(f);
+      continue;
     }
     // Clear for 0.49 s: not yet; 0.5 s: resumed.
     in.ds_gap_m = 0.009;
@@ -489,7 +507,7 @@ TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
     in.t_s = t0 + 4.5;
     ASSERT_TRUE(f.Evaluate(in));
     EXPECT_FALSE(f.yielding());
-    EXPECT_EQ(f.state(), phase == TaskState::kRelease ? TaskState::kRelease : TaskState::kPush) << ToString(phase);
+    EXPECT_EQ(f.state(), TaskState::kPush) << ToString(phase);
     EXPECT_NE(LastReason(f).find("resume after"), std::string::npos) << LastReason(f);
   }
   TaskFsm f({.hold_s = 2.0});
@@ -514,7 +532,7 @@ TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
   EXPECT_THROW(TaskFsm({.max_yields = 0}), Error);
   // An instrument that keeps coming back: three yields and resumes, the fourth is No-solution.
   TaskFsm again({.hold_s = 2.0, .max_yields = 3});
-  DriveTo(&again, TaskState::kRelease);
+  DriveTo(&again, TaskState::kPush);
   double t = again.entered_at_s() + 0.1;
   for (int k = 0; k < 3; ++k) {
     FsmInputs near = Fresh(t);
@@ -526,7 +544,7 @@ TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
     EXPECT_FALSE(again.Evaluate(clear));
     clear.t_s = t + 0.65;  // clear for 0.55 s
     ASSERT_TRUE(again.Evaluate(clear)) << k;
-    EXPECT_EQ(again.state(), TaskState::kRelease);
+    EXPECT_EQ(again.state(), TaskState::kPush);
     t += 1.0;
   }
   FsmInputs near = Fresh(t);

@@ -115,8 +115,15 @@ struct TaskFsmParams {
   /// margin (the local planner's most critical obstacle there: the tissue is none in contact)
   /// makes the task withdraw along the shaft, out of the tissue (a logged self-transition,
   /// "yield in ..."); once the nearest instrument has stayed farther than `resume_gap_m` for
-  /// `resume_s`, it resumes (Push again from Push and Hold, whose contact was released; Release
-  /// goes on). No phase progress is judged while yielding; yielding longer than `max_yield_s`
+  /// `resume_s`, Push and Hold resume (Push again: the contact was released). Release departs
+  /// as soon as the withdrawal has brought the tip to the approach height (within
+  /// `withdrawn_height_m`), whatever the instrument: the withdrawal has done its work
+  /// (out of the tissue, at the approach height), and Depart's planners avoid the instrument as
+  /// in any free-space phase; going on to the approach pose took the tool back beside an
+  /// instrument that lingers there, and 2 of the 50 generated scenes of seed 9090 ended in
+  /// No-solution after 4 yields, the true instrument 9 mm away (waiting for it to clear instead:
+  /// No-solution after 10 s, the same two). No phase progress is judged while yielding; yielding
+  /// longer than `max_yield_s`
   /// is No-solution naming the instrument. 4 mm: two DS margins, so that the withdrawal starts
   /// before the barrier has to act (an instrument at 8 cm/s covers it in 50 ms, a perception
   /// frame); resume at 8 mm, twice that, so the task does not chatter between the two. 0
@@ -125,9 +132,14 @@ struct TaskFsmParams {
   double resume_gap_m = 0.008;
   double resume_s = 0.5;
   double max_yield_s = 10.0;
+  /// How far below the approach height (FsmInputs::approach_height_m) a Release's withdrawal may
+  /// end and count as done: the DS layer keeps modulating it against the instrument, so the tip
+  /// settles within millimetres of its target, and 2 mm above the goal's 1.4 cm standoff is far
+  /// out of the tissue (a breath moves the surface ±2 mm). ≥ 0.
+  double withdrawn_height_m = 0.002;
   /// An instrument that keeps coming back: the (max_yields + 1)-th yield of a task is
-  /// No-solution naming it (a lingering instrument beside the approach pose otherwise makes
-  /// Release yield, resume and yield again until the run's time limit). ≥ 1.
+  /// No-solution naming it (an instrument lingering beside the push pose otherwise makes Push
+  /// yield, resume and yield again until the run's time limit). ≥ 1.
   int max_yields = 3;
 };
 
