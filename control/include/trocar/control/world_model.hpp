@@ -42,14 +42,15 @@ struct WorldModelParams {
   /// Leave the commanded tool's pixels (known from its arm) out of the segmenter's instrument
   /// blobs and cylinder fits (Segmenter::Segment's `known_C`), so that no fit bridges the tool and
   /// an instrument beside it, and an instrument crossing the tool in the image is not dropped with
-  /// it by the blob filter. On: in scene 7 of `trocar sim scenarios --n 50 --seed 9090` an
-  /// instrument crossing the approach path near the lens touched the commanded tool in the image,
-  /// the union was no band, and neither was detected for a second (true gap −0.3 mm); with it
-  /// the instrument is tracked from its first frame there. It had been off since, on 25 generated
-  /// scenes of an earlier stop, an instrument drifting into the shaft lost its points near the
-  /// tool and with them its fit (2 collisions); the partial sightings' carried tips now cover that
-  /// (docs/control.md has the suites' figures).
-  bool mask_known_tools = true;
+  /// it by the blob filter. Off, measured with the one-shaft-per-fit rule and Release departing
+  /// after a yield (this machine): on, 50 + 1 generated scenes of seed 9090 had 48 Depart and no
+  /// collision (scene 7's −0.3 mm crossing near the lens gone), 25 scenes of seed 20261217 24
+  /// Depart and one tissue collision (−1.8 mm in Appro, which took 19 s instead of 7.5 beside two
+  /// instruments following the path; the map there 4 mm short of the true surface, cause not
+  /// found); off, 49 and 25 Depart, the one collision scene 7's. Earlier (before the partial
+  /// sightings) it had cost 2 instrument collisions in 25 scenes: an instrument drifting into the
+  /// shaft lost its points near the tool and with them its fit.
+  bool mask_known_tools = false;
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
