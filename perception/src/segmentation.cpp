@@ -20,6 +20,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -74,6 +75,8 @@ Segmenter::Segmenter(const SegmentationParams& p) : params_(p) {
     throw ConfigError("segmenter: need 0 < min_radius_m < max_radius_m");
   if (p.max_instruments < 0 || p.max_instruments > kLabelTissue - kLabelFirstInstrument)
     throw ConfigError("segmenter: max_instruments must be in [0, 63]");
+  if (!(p.max_inlier_gap_m > 0.0))  // NaN too; infinity: no split
+    throw ConfigError("segmenter: max_inlier_gap_m must be > 0, is " + std::to_string(p.max_inlier_gap_m));
 }
 
 SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& colour, std::span<const Capsule> known_C) const {

@@ -319,6 +319,11 @@ TEST(Segmentation, BadInputIsAnInputError) {
   SegmentationParams p;
   p.max_radius_m = p.min_radius_m;
   EXPECT_THROW(Segmenter{p}, ConfigError);
+  for (const double gap : {0.0, -0.01, std::nan("")}) {
+    SegmentationParams q;
+    q.max_inlier_gap_m = gap;
+    EXPECT_THROW(Segmenter{q}, ConfigError) << gap;
+  }
 }
 
 }  // namespace
