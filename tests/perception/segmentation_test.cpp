@@ -23,7 +23,7 @@ double AngleDeg(const Vec3& a, const Vec3& b) {
 }
 
 // How far `p` lies outside the shaft `s` (negative inside).
-double GapToShaft(const Capsule& s, const Vec3& p) { return (ClosestPointOnSegment(s.axis, p) - p).norm() - s.radius_m; }
+double GapToShaft(const Capsule& s, const Vec3& p) { return Distance(s, Capsule{{p, p}, 0.0}).distance_m; }
 
 TEST(Segmentation, InstrumentIouAndShaftAxisOnRenderedFrames) {
   std::mt19937 rng(test::Seed());
