@@ -410,6 +410,19 @@ void TaskController::StepGlobal(double t_s) noexcept {
   const Vec3 from_approach = measured - approach_W_;
   in.approach_height_m = from_approach.dot(normal_W_);
   in.approach_lateral_m = (from_approach - in.approach_height_m * normal_W_).norm();
+  if (IsContactState(s)) {
+    // Out of the tissue: the measured rod keeps the approach pose's tissue gap from the newest
+    // perceived tissue, as the approach pose does (AdmitApproach).
+    const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
+    const Vec3 d = measured - rcm_W_;
+    const double len = d.norm();
+    if (w && w->scene && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s &&
+        len > params_.rcm_exclusion_m) {
+      const Capsule rod{{rcm_W_ + d * (params_.rcm_exclusion_m / len), measured}, params_.local.ds.tool_radius_m};
+      const std::optional<mapping::TissueDistance> td = w->scene->DistanceToTissue(rod, params_.approach_rod_gap_m + 0.01);
+      in.clear_of_tissue = !td || td->distance_m >= params_.approach_rod_gap_m;
+    }
+  }
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = in.goal_distance_m;
@@ -459,8 +472,8 @@ void TaskController::StepLocal(double t_s) noexcept {
   if (c.phase != local_phase_) {
     local_phase_ = c.phase;
     if (c.mode == Mode::kSpline || c.mode == Mode::kStraight) local_.Reset(t_s, local_tip_, Vec3::Zero(), c.target);
-    // Withdrawing for an instrument (yield) is no contact motion: it leaves at the free speed.
-    local_.SetSpeedLimit(IsContactState(c.state) && !c.yielding ? params_.contact_speed_mps : params_.free_speed_mps);
+    // Withdrawing for an instrument (yield) leaves the contact speed once out of the tissue (below).
+    local_.SetSpeedLimit(IsContactState(c.state) ? params_.contact_speed_mps : params_.free_speed_mps);
     // In contact (Push, Hold, Release) the push depth bounds the tip, evasions included.
     if (IsContactState(c.state)) {
       local_.SetDepthLimit(params_.goal_W, normal_W_, params_.push_depth_m);
@@ -488,8 +501,11 @@ void TaskController::StepLocal(double t_s) noexcept {
       if (cur.time_s != c.target.time_s || cur.position != c.target.position || cur.velocity != c.target.velocity) {
         local_.SetTarget(c.target);
       }
-      // Tissue enters the DS layer as its closest point to the rod (a zero-size capsule).
-      if (c.tissue_is_obstacle && n_obs < ds_obstacles_.size()) {
+      // Tissue enters the DS layer as its closest point to the rod (a zero-size capsule). A yield's
+      // withdrawal is in the tissue (no obstacle there) but keeps its speed limit: the contact
+      // speed until it is out, then the same braking curve (the DS barrier may exceed it for an
+      // instrument closing faster).
+      if ((c.tissue_is_obstacle || c.yielding) && n_obs < ds_obstacles_.size()) {
         const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
         if (w && w->scene) {
           const Vec3 d = local_tip_ - rcm_W_;
@@ -500,7 +516,7 @@ void TaskController::StepLocal(double t_s) noexcept {
           // Near the tissue the contact speed, and a braking curve to it (TaskControllerParams).
           const double gap = td ? td->distance_m - params_.local.ds.tool_radius_m : INFINITY;  // (rod of radius 0)
           local_.SetSpeedLimit(ApproachSpeedLimit(gap, params_));
-          if (td) {
+          if (td && c.tissue_is_obstacle) {
             planning::DsObstacle& o = ds_obstacles_[n_obs++];
             o.capsule = {{td->tissue_point_W, td->tissue_point_W}, 0.0};
             o.motion = planning::DsObstacle::Motion::kEndpoints;

@@ -138,18 +138,19 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
       // Release's work is done by the withdrawal (out of the tissue, to the approach height): it
       // departs from there, rather than wait beside the instrument or go back to the approach
       // pose by it; Depart's planners avoid it as in any free-space phase.
-      if (in.approach_height_m < -params_.withdrawn_height_m) {
+      if (in.approach_height_m < -params_.withdrawn_height_m && !in.clear_of_tissue) {
         if (in.t_s - yield_since_s_ < params_.max_yield_s) return false;
-        std::snprintf(why, sizeof why, "no solution in Release: withdrawn along the shaft for %.1f s, still %.4f m below the approach height",
+        std::snprintf(why, sizeof why, "no solution in Release: withdrawn along the shaft for %.1f s, still %.4f m below the approach height and nearer the tissue than the approach pose",
                       in.t_s - yield_since_s_, -in.approach_height_m);
         Enter(TaskState::kNoSolution, in.t_s, why);
         return true;
       }
+      const char* where = in.approach_height_m >= -params_.withdrawn_height_m ? "at the approach height" : "clear of the tissue";
       if (std::isfinite(gap)) {
-        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s: depart, the nearest instrument %.4f m from the safety margin",
-                      in.t_s - yield_since_s_, gap);
+        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s (%s): depart, the nearest instrument %.4f m from the safety margin",
+                      in.t_s - yield_since_s_, where, gap);
       } else {
-        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s: depart", in.t_s - yield_since_s_);
+        std::snprintf(why, sizeof why, "released by the withdrawal after %.1f s (%s): depart", in.t_s - yield_since_s_, where);
       }
       yielding_ = false;
       Enter(TaskState::kDepart, in.t_s, why);

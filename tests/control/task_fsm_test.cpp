@@ -458,6 +458,54 @@ void DriveTo(TaskFsm* f, TaskState target) {
 // withdrawal is done, whatever the instrument. Tissue as the
 // critical obstacle never yields; a yield of 10 s, or a fourth yield, is No-solution naming the
 // instrument; with yield_gap_m = 0 nothing yields.
+// A Release withdrawal that the DS layer turned aside: below the approach height, it departs once
+// the rod is as clear of the tissue as the approach pose (clear_of_tissue), and not before; the
+// same in Push and Hold resumes nothing (their contact is taken up again, they wait for the
+// instrument).
+TEST(YieldInContact, ReleaseDepartsOnceTheRodIsClearOfTheTissueBelowTheApproachHeight) {
+  for (const TaskState phase : {TaskState::kPush, TaskState::kHold, TaskState::kRelease}) {
+    TaskFsm f({.hold_s = 2.0});
+    DriveTo(&f, phase);
+    const double t0 = f.entered_at_s() + 0.1;
+    FsmInputs in = Fresh(t0);
+    in.contact_depth_m = 0.004;
+    in.ds_gap_m = 0.001;
+    ASSERT_TRUE(f.Evaluate(in)) << ToString(phase);
+    ASSERT_TRUE(f.yielding());
+    in.ds_gap_m = 0.006;  // the instrument still near
+    in.contact_depth_m = -0.009;
+    in.approach_height_m = -0.005;
+    in.t_s = t0 + 1.0;
+    EXPECT_FALSE(f.Evaluate(in)) << ToString(phase);
+    in.clear_of_tissue = true;
+    in.t_s = t0 + 1.01;
+    if (phase != TaskState::kRelease) {
+      EXPECT_FALSE(f.Evaluate(in)) << ToString(phase);
+      EXPECT_TRUE(f.yielding());
+      continue;
+    }
+    ASSERT_TRUE(f.Evaluate(in));
+    EXPECT_EQ(f.state(), TaskState::kDepart);
+    EXPECT_NE(LastReason(f).find("(clear of the tissue)"), std::string::npos) << LastReason(f);
+  }
+  // Neither at the height nor clear for max_yield_s: No-solution saying both.
+  TaskFsm f({.hold_s = 2.0});
+  DriveTo(&f, TaskState::kRelease);
+  const double t0 = f.entered_at_s() + 0.1;
+  FsmInputs in = Fresh(t0);
+  in.ds_gap_m = 0.001;
+  ASSERT_TRUE(f.Evaluate(in));
+  in.ds_gap_m = 0.05;
+  in.approach_height_m = -0.01;
+  in.t_s = t0 + 9.99;
+  EXPECT_FALSE(f.Evaluate(in));
+  in.t_s = t0 + 10.0;
+  ASSERT_TRUE(f.Evaluate(in));
+  EXPECT_EQ(f.state(), TaskState::kNoSolution);
+  EXPECT_NE(LastReason(f).find("below the approach height and nearer the tissue than the approach pose"), std::string::npos)
+      << LastReason(f);
+}
+
 TEST(YieldInContact, WithdrawsWhileAnInstrumentIsNearAndResumesWhenClear) {
   for (const TaskState phase : {TaskState::kPush, TaskState::kHold, TaskState::kRelease}) {
     TaskFsm f({.hold_s = 2.0});

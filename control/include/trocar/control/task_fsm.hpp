@@ -117,7 +117,10 @@ struct TaskFsmParams {
   /// "yield in ..."); once the nearest instrument has stayed farther than `resume_gap_m` for
   /// `resume_s`, Push and Hold resume (Push again: the contact was released). Release departs
   /// as soon as the withdrawal has brought the tip to the approach height (within
-  /// `withdrawn_height_m`), whatever the instrument: the withdrawal has done its work
+  /// `withdrawn_height_m`) or the rod out of the tissue by the approach pose's own tissue gap
+  /// (FsmInputs::clear_of_tissue: the DS layer turns the withdrawal aside when the instrument
+  /// comes along the shaft, and the tip can end centimetres sideways, below the approach height
+  /// but as clear of the tissue as the approach pose), whatever the instrument: the withdrawal has done its work
   /// (out of the tissue, at the approach height), and Depart's planners avoid the instrument as
   /// in any free-space phase; going on to the approach pose took the tool back beside an
   /// instrument that lingers there, and 2 of the 50 generated scenes of seed 9090 ended in
@@ -164,6 +167,10 @@ struct FsmInputs {
   /// through the pose along the goal's normal) and its height along the normal above the pose.
   double approach_lateral_m = INFINITY;
   double approach_height_m = 0.0;
+  /// In contact phases: the measured rod keeps the approach pose's tissue gap
+  /// (TaskControllerParams::approach_rod_gap_m) from the newest perceived tissue (false without a
+  /// fresh map). A Release's withdrawal that the DS layer turned aside from the shaft ends there.
+  bool clear_of_tissue = false;
 };
 
 /// One logged transition.
