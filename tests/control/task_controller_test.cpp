@@ -173,7 +173,8 @@ TEST(TaskController, TheCurrentPlanRunsFromThePhaseStartToItsGoal) {
 // Yield in contact, in the whole controller: once Push has begun, another instrument (a pivoting
 // rod) moves in beside the tool's tip at 3 cm/s, rests there 1.5 s and leaves. The task
 // withdraws along the shaft out of the tissue (the planned withdrawal within 2° of the shaft;
-// the DS layer may still deflect the reference), resumes once the instrument is clear, and
+// the DS layer may still deflect the reference) at no more than the contact speed while the tip
+// is below the goal surface, resumes once the instrument is clear, and
 // completes; the true surface gap between the tool's rod and the instrument stays positive.
 TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   auto rig = MakeRig(Vec3(0.0, 0.0, 0.0), 0.0);
@@ -191,7 +192,7 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   task.StepMaps(0.0);
   task.Start();
   bool yielded = false, resumed = false;
-  double min_gap = INFINITY, worst_angle_deg = 0.0, withdrawal_m = 0.0;
+  double min_gap = INFINITY, worst_angle_deg = 0.0, withdrawal_m = 0.0, in_tissue_speed = 0.0;
   long version = 2;
   TaskController::PlanView v;
   for (int k = 0; k <= 200 * 30 && !task.finished(); ++k) {
@@ -223,6 +224,14 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
       if (d.norm() > 1e-4) worst_angle_deg = std::max(worst_angle_deg, std::acos(std::clamp(d.normalized().dot(shaft), -1.0, 1.0)) * 180.0 / M_PI);
       withdrawal_m = std::max(withdrawal_m, d.norm());
     }
+    // The withdrawal's speed while the tip is still in the tissue (below the goal surface).
+    const auto& planned = task.planned();
+    if (y && planned.size() >= 2) {
+      const Vec3 tip = planned.back().tip_W;
+      const double depth = (task.params().goal_W - tip).dot(task.params().goal_normal_W.normalized());
+      const double speed = (tip - planned[planned.size() - 2].tip_W).norm() / 0.005;
+      if (depth > 0.0) in_tissue_speed = std::max(in_tissue_speed, speed);
+    }
     yielded = yielded || y;
     resumed = resumed || (yielded && !y);
     const CapsuleDistance cd = Distance({{rcm, task.planned().back().tip_W}, 0.0025}, {{other_rcm, other_tip(t)}, 0.0025});
@@ -235,6 +244,10 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   // Out of the tissue to the approach height, and at least yield_withdraw_m (the RCM is 12 cm away).
   EXPECT_GE(withdrawal_m, task.params().yield_withdraw_m - 1e-9);
   EXPECT_GT(min_gap, 0.0);
+  // In the tissue the withdrawal keeps the contact speed (the DS barrier, which may exceed it, has
+  // nothing to do here: the instrument stays 4 mm and more away).
+  EXPECT_GT(in_tissue_speed, 0.0);
+  EXPECT_LE(in_tissue_speed, task.params().contact_speed_mps + 1e-9);
   bool logged_yield = false, logged_resume = false;
   for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) {
     const std::string r = task.fsm().transition(i).reason.data();
@@ -244,8 +257,8 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   EXPECT_TRUE(logged_yield);
   EXPECT_TRUE(logged_resume);
   for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) std::printf("  %.2f %s\n", task.fsm().transition(i).t_s, task.fsm().transition(i).reason.data());
-  std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal %.1f mm within %.2f deg of the shaft\n", 1e3 * min_gap,
-              1e3 * withdrawal_m, worst_angle_deg);
+  std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal %.1f mm within %.2f deg of the shaft, at up to %.4f m/s "
+              "in the tissue\n", 1e3 * min_gap, 1e3 * withdrawal_m, worst_angle_deg, in_tissue_speed);
 }
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,
