@@ -127,15 +127,17 @@ void CarryHiddenTip(const mapping::InstrumentTrack& held, bool partial, double s
   const Vec3 hidden_tip = carried ? held.hidden_tip_W : held.tip_W;
   const double since = carried ? held.hidden_since_s : held.stamp_s;
   // Along the measured axis: the rcm estimate moves along its line as the trocar tracker
-  // converges, and a rigid shaft's hidden tip lies on its current axis.
+  // converges, and a rigid shaft's hidden tip lies on its current axis. The deeper of that tip
+  // and what is seen now, and beyond it how far the instrument could have gone since its end was
+  // last seen (it may be inserting, or pivoting its tip further behind the occluder).
   const double depth = (hidden_tip - fresh->rcm_W).dot(axis / seen);
-  // A carried tip is kept while the sighting stays short of it; a new one needs the tolerance.
-  if (!(depth > seen + (carried ? 0.0 : p.partial_depth_tolerance_m)) || !std::isfinite(depth)) return;
-  const double grown = std::min(p.tracks.lost_speed_mps * std::max(stamp_s - since, 0.0), p.tracks.max_growth_m);
+  if (!std::isfinite(depth)) return;
+  const double reach = std::max(depth, seen);
+  const double grown = std::min(p.tracks.lost_speed_mps * std::max(stamp_s - since, 0.0), p.partial_max_extension_m);
   fresh->tip_hidden = true;
-  fresh->hidden_tip_W = hidden_tip;
+  fresh->hidden_tip_W = hidden_tip;  // the last whole sighting's, not this one's (no ratchet)
   fresh->hidden_since_s = since;
-  fresh->tip_W = fresh->rcm_W + axis * ((depth + grown) / seen);
+  fresh->tip_W = fresh->rcm_W + axis * ((reach + grown) / seen);
 }
 
 bool IsCommandedOrKnown(const ShaftSighting& d, const Capsule& commanded_rod_W, std::span<const Capsule> known_W,
@@ -206,8 +208,8 @@ WorldModel::WorldModel(const StereoCalibration& calib, const Pose3& T_W_C, const
                       p.partial_probe_m, "must be > 0");
   TROCAR_PARAM_UNLESS(p.partial_probe_gap_m > 0.0 && std::isfinite(p.partial_probe_gap_m),
                       "WorldModelParams.partial_probe_gap_m", p.partial_probe_gap_m, "must be > 0");
-  TROCAR_PARAM_UNLESS(p.partial_depth_tolerance_m > 0.0 && std::isfinite(p.partial_depth_tolerance_m),
-                      "WorldModelParams.partial_depth_tolerance_m", p.partial_depth_tolerance_m, "must be > 0");
+  TROCAR_PARAM_UNLESS(p.partial_max_extension_m >= 0.0 && std::isfinite(p.partial_max_extension_m),
+                      "WorldModelParams.partial_max_extension_m", p.partial_max_extension_m, "must be >= 0");
 }
 
 void WorldModel::RunSelfCheck() {
@@ -320,13 +322,18 @@ mapping::InstrumentTrack WorldModel::MeasuredTrack(const perception::InstrumentD
     }
   }
   tr.tip_W = tip_W;
+  tr.seen_tip_W = tip_W;
   tr.rcm_W = trocar_W ? *trocar_W : base_W - params_.unseen_shaft_m * dir;
   const bool partial = SightingEndHidden(tr.tip_W, dir, depth_frame_.points_C, depth_frame_.camera, T_W_C_, params_);
   for (const mapping::InstrumentTrack& prev : tracks_.measured()) {
     if (prev.id == id && stamp_s > prev.stamp_s) {
       CarryHiddenTip(prev, partial, stamp_s, params_, &tr);
-      tr.tip_velocity_W = TrackVelocity(prev, tr.tip_W, stamp_s, params_);
-      tr.radius_m += InnovationMargin(prev, tr.tip_W, stamp_s, params_);
+      // Velocity and innovation of the visible end, not of the growth a hidden tip is given
+      // (that is no motion: it would read as the speed bound).
+      mapping::InstrumentTrack seen = prev;
+      seen.tip_W = prev.seen_tip_W;
+      tr.tip_velocity_W = TrackVelocity(seen, tr.seen_tip_W, stamp_s, params_);
+      tr.radius_m += InnovationMargin(seen, tr.seen_tip_W, stamp_s, params_);
     }
   }
   return tr;
@@ -353,16 +360,14 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     }
   }
   const auto t1 = Clock::now();
-  // WorldModelParams::mask_known_tools: the commanded tool (and any instrument whose arm gives its
-  // pose) left out of the instrument blobs and fits, so that none bridges it and an instrument
-  // beside it, and one that touches it in the image is not dropped with it.
+  // The commanded tool (and any instrument whose arm gives its pose) left out when the segmenter
+  // judges its colour blobs, so that an instrument touching it in the image is not dropped with
+  // it; then fitted and recognised (WorldModelParams::segmentation.fit_known_tools) or not.
   std::vector<Capsule> known_C;
-  if (params_.mask_known_tools) {
-    known_C.reserve(1 + known_W.size());
-    const Pose3 T_C_W = T_W_C_.inverse();
-    known_C.push_back({{T_C_W * commanded_rod_W.axis.a, T_C_W * commanded_rod_W.axis.b}, commanded_rod_W.radius_m});
-    for (const Capsule& k : known_W) known_C.push_back({{T_C_W * k.axis.a, T_C_W * k.axis.b}, k.radius_m});
-  }
+  known_C.reserve(1 + known_W.size());
+  const Pose3 T_C_W = T_W_C_.inverse();
+  known_C.push_back({{T_C_W * commanded_rod_W.axis.a, T_C_W * commanded_rod_W.axis.b}, commanded_rod_W.radius_m});
+  for (const Capsule& k : known_W) known_C.push_back({{T_C_W * k.axis.a, T_C_W * k.axis.b}, k.radius_m});
   seg_ = segmenter_.Segment(depth_frame_.points_C, depth_frame_.colour, known_C);
   const auto t2 = Clock::now();
   rep.timings.depth_ms = Ms(t0, t1);
@@ -382,7 +387,7 @@ WorldModelReport WorldModel::Process(const cv::Mat& left, const cv::Mat& right, 
     }
     others.push_back(d);
   }
-  const std::vector<int> ids = rcm_tracker_.Add(others);
+  const std::vector<int> ids = rcm_tracker_.Add(&others);
   for (std::size_t i = 0; i < others.size(); ++i) tracks_.Update(MeasuredTrack(others[i], ids[i], stamp_s));
   // The instruments not seen: predicted and grown, until seen again or seen through.
   tracks_.Coast(stamp_s);

@@ -67,6 +67,42 @@ int BorderDistance(const cv::Point& px, cv::Size size) {
   return std::min({px.x, px.y, size.width - 1 - px.x, size.height - 1 - px.y});
 }
 
+/// Opens `mask` (3 × 3) and keeps its shaft-like 8-connected blobs (area ≥ min_blob_fraction of
+/// the image, elongation √(λ_max / λ_min) of the pixels' second moments ≥ min_blob_elongation),
+/// in place; `blobs` and `keep` say which blob each pixel was in and whether it was kept.
+void KeepShaftLikeBlobs(const SegmentationParams& p, cv::Mat* mask, cv::Mat* blobs, std::vector<unsigned char>* keep) {
+  const cv::Size size = mask->size();
+  cv::morphologyEx(*mask, *mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  cv::Mat stats, centroids;
+  const int n = cv::connectedComponentsWithStats(*mask, *blobs, stats, centroids, 8, CV_32S);
+  const double min_area = p.min_blob_fraction * size.area();
+  std::vector<std::array<double, 5>> mom(static_cast<std::size_t>(n), {0, 0, 0, 0, 0});  // x, y, xx, yy, xy
+  for (int v = 0; v < size.height; ++v) {
+    const auto* b = blobs->ptr<int>(v);
+    for (int u = 0; u < size.width; ++u)
+      if (b[u] > 0) {
+        auto& m = mom[b[u]];
+        m[0] += u, m[1] += v, m[2] += double(u) * u, m[3] += double(v) * v, m[4] += double(u) * v;
+      }
+  }
+  keep->assign(static_cast<std::size_t>(n), 0);
+  for (int i = 1; i < n; ++i) {
+    const double a = stats.at<int>(i, cv::CC_STAT_AREA);
+    if (a < min_area) continue;
+    const auto& m = mom[i];
+    const double mx = m[0] / a, my = m[1] / a;
+    const double sxx = m[2] / a - mx * mx, syy = m[3] / a - my * my, sxy = m[4] / a - mx * my;
+    const double tr = sxx + syy, det = sxx * syy - sxy * sxy, disc = std::sqrt(std::max(0.0, tr * tr / 4 - det));
+    const double l1 = tr / 2 + disc, l2 = std::max(1e-9, tr / 2 - disc);
+    (*keep)[i] = std::sqrt(l1 / l2) >= p.min_blob_elongation ? 255 : 0;
+  }
+  for (int v = 0; v < size.height; ++v) {
+    const auto* b = blobs->ptr<int>(v);
+    auto* m = mask->ptr<unsigned char>(v);
+    for (int u = 0; u < size.width; ++u) m[u] = (*keep)[b[u]];
+  }
+}
+
 }  // namespace
 
 Segmenter::Segmenter(const SegmentationParams& p) : params_(p) {
@@ -95,58 +131,44 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
               cv::Scalar(180, p.max_instrument_saturation - 1, p.max_instrument_value), grey);
   cv::inRange(hsv, cv::Scalar(0, 0, 0), cv::Scalar(180, 255, p.max_black_value - 1), black);
   cv::bitwise_or(grey, black, mask);
-  // The known tools' pixels are no instrument to find: out of the blobs (an instrument that
-  // touches the tool in the image stays a band of its own) and of the fits (none joins them).
+  // The blobs are judged twice where known tools are given: without the known tools' pixels (an
+  // instrument crossing a tool in the image is a band of its own, where the union of the two is
+  // a cross) and with them (a small piece of an instrument seen beside a tool is part of a
+  // band); an instrument's pixels kept by either stay. The known tools' pixels themselves go
+  // back to the fits only with fit_known_tools (none joins them otherwise).
+  cv::Mat known_px(size, CV_8UC1, cv::Scalar(0));
+  cv::Mat with_known = known_C.empty() ? cv::Mat() : mask.clone();
   if (!known_C.empty()) {
     for (int v = 0; v < size.height; ++v) {
       const auto* q = points_C.ptr<cv::Vec3f>(v);
       auto* m = mask.ptr<unsigned char>(v);
+      auto* kp = known_px.ptr<unsigned char>(v);
       for (int u = 0; u < size.width; ++u) {
         if (!m[u] || !Finite(q[u])) continue;
         const Vec3 x(q[u][0], q[u][1], q[u][2]);
         for (const Capsule& k : known_C)
           if ((ClosestPointOnSegment(k.axis, x) - x).norm() <= k.radius_m + 2.0 * p.label_margin_m) {
             m[u] = 0;
+            kp[u] = 255;
             break;
           }
       }
     }
   }
-  cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
-  // The mask's 8-connected blobs; only whole blobs are dropped, so the kept ones are also the
-  // blobs of the final mask (reused for the pixels without depth, step 3).
+  // Only whole blobs are dropped, so the kept ones are also the blobs of the final mask (reused
+  // for the pixels without depth, step 3).
   cv::Mat blobs;
   std::vector<unsigned char> keep;
-  {
-    cv::Mat stats, centroids;
-    const int n = cv::connectedComponentsWithStats(mask, blobs, stats, centroids, 8, CV_32S);
-    const double min_area = p.min_blob_fraction * size.area();
-    // Second moments of each blob's pixels: elongation = sqrt(λ_max / λ_min).
-    std::vector<std::array<double, 5>> mom(static_cast<std::size_t>(n), {0, 0, 0, 0, 0});  // x, y, xx, yy, xy
-    for (int v = 0; v < size.height; ++v) {
-      const auto* b = blobs.ptr<int>(v);
-      for (int u = 0; u < size.width; ++u)
-        if (b[u] > 0) {
-          auto& m = mom[b[u]];
-          m[0] += u, m[1] += v, m[2] += double(u) * u, m[3] += double(v) * v, m[4] += double(u) * v;
-        }
-    }
-    keep.assign(static_cast<std::size_t>(n), 0);
-    for (int i = 1; i < n; ++i) {
-      const double a = stats.at<int>(i, cv::CC_STAT_AREA);
-      if (a < min_area) continue;
-      const auto& m = mom[i];
-      const double mx = m[0] / a, my = m[1] / a;
-      const double sxx = m[2] / a - mx * mx, syy = m[3] / a - my * my, sxy = m[4] / a - mx * my;
-      const double tr = sxx + syy, det = sxx * syy - sxy * sxy, disc = std::sqrt(std::max(0.0, tr * tr / 4 - det));
-      const double l1 = tr / 2 + disc, l2 = std::max(1e-9, tr / 2 - disc);
-      keep[i] = std::sqrt(l1 / l2) >= p.min_blob_elongation ? 255 : 0;
-    }
-    for (int v = 0; v < size.height; ++v) {
-      const auto* b = blobs.ptr<int>(v);
-      auto* m = mask.ptr<unsigned char>(v);
-      for (int u = 0; u < size.width; ++u) m[u] = keep[b[u]];
-    }
+  KeepShaftLikeBlobs(p, &mask, &blobs, &keep);
+  if (!known_C.empty()) {
+    cv::Mat blobs_with_known;
+    std::vector<unsigned char> keep_with_known;
+    KeepShaftLikeBlobs(p, &with_known, &blobs_with_known, &keep_with_known);
+    cv::Mat not_known;
+    cv::bitwise_not(known_px, not_known);
+    cv::bitwise_and(with_known, not_known, with_known);
+    cv::bitwise_or(mask, with_known, mask);
+    if (p.fit_known_tools) cv::bitwise_or(mask, known_px, mask);
   }
   const auto t1 = Clock::now();
 
@@ -405,18 +427,24 @@ RcmEstimate EstimateRcm(const std::vector<Vec3>& points, const std::vector<Vec3>
   return e;
 }
 
-std::vector<int> RcmTracker::Add(const std::vector<InstrumentDetection>& detections) {
-  std::vector<int> ids(detections.size(), -1);
+void TurnRound(InstrumentDetection* d) noexcept {
+  std::swap(d->base_C, d->tip_C);
+  d->axis_dir_C = -d->axis_dir_C;
+  d->end_C = d->tip_C;
+}
+
+std::vector<int> RcmTracker::Add(std::vector<InstrumentDetection>* detections) {
+  std::vector<int> ids(detections->size(), -1);
   std::vector<bool> used(tracks_.size(), false);
-  for (std::size_t k = 0; k < detections.size(); ++k) {
-    const InstrumentDetection& d = detections[k];
+  for (std::size_t k = 0; k < detections->size(); ++k) {
+    InstrumentDetection& d = (*detections)[k];
     int best = -1;
     double best_dist = params_.max_line_distance_m;
     for (std::size_t t = 0; t < tracks_.size(); ++t) {
       if (used[t] || tracks_[t].dirs.empty()) continue;
       const Vec3& a = tracks_[t].points.back();
       const Vec3& u = tracks_[t].dirs.back();
-      if (std::acos(std::min(1.0, u.dot(d.axis_dir_C))) > params_.max_angle_change_rad) continue;
+      if (std::acos(std::min(1.0, std::abs(u.dot(d.axis_dir_C)))) > params_.max_angle_change_rad) continue;
       const Vec3 r = d.tip_C - a;
       const double dist = (r - r.dot(u) * u).norm();
       if (dist <= best_dist) {
@@ -424,6 +452,7 @@ std::vector<int> RcmTracker::Add(const std::vector<InstrumentDetection>& detecti
         best = static_cast<int>(t);
       }
     }
+    if (best >= 0 && tracks_[best].dirs.back().dot(d.axis_dir_C) < 0.0) TurnRound(&d);
     if (best < 0) {
       tracks_.push_back(Track{next_id_++, {}, {}, 0, {}});
       used.push_back(false);

@@ -260,8 +260,8 @@ void SegmentFrame(const StereoOptions& frame, const fs::path& out, DepthRunner* 
   RefuseOverwritingInputs({out, fs::path(out).replace_extension(".preview.png"), Sibling(out, ".ply"), Sibling(out, ".json")},
                           frame);
   const perception::DepthFrame f = runner->Run(o->left, o->right);
-  const perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
-  const std::vector<int> tracks = tracker->Add(s.instruments);
+  perception::SegmentationResult s = perception::Segmenter().Segment(f.points_C, f.colour);
+  const std::vector<int> tracks = tracker->Add(&s.instruments);
   json tools = json::array();
   for (std::size_t k = 0; k < s.instruments.size(); ++k) {
     const auto& d = s.instruments[k];

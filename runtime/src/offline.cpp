@@ -112,7 +112,8 @@ json Fingerprint(const OfflineOptions& o) {
 json TrackJson(const mapping::InstrumentTrack& t) {
   return {{"id", t.id}, {"rcm_W", V(t.rcm_W)}, {"tip_W", V(t.tip_W)}, {"radius_m", t.radius_m},
           {"tip_velocity_W", V(t.tip_velocity_W)}, {"stamp_s", t.stamp_s}, {"lost_s", t.lost_s},
-          {"tip_hidden", t.tip_hidden}, {"hidden_tip_W", V(t.hidden_tip_W)}, {"hidden_since_s", t.hidden_since_s}};
+          {"tip_hidden", t.tip_hidden}, {"hidden_tip_W", V(t.hidden_tip_W)}, {"hidden_since_s", t.hidden_since_s},
+          {"seen_tip_W", V(t.seen_tip_W)}};
 }
 mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
   mapping::InstrumentTrack t;
@@ -128,6 +129,7 @@ mapping::InstrumentTrack TrackFromJson(const datasets::KeyNode& j) {
     t.hidden_tip_W = j["hidden_tip_W"].Vector3();
     t.hidden_since_s = j["hidden_since_s"].Number();
   }
+  t.seen_tip_W = j.Has("seen_tip_W") ? j["seen_tip_W"].Vector3() : t.tip_W;  // written since hidden tips grow
   return t;
 }
 

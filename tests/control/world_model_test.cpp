@@ -231,14 +231,16 @@ TEST(WorldModel, ATracksVelocityIsTheInstrumentsWithinItsSpeedBound) {
     }
     fastest = std::max(fastest, tr->tip_velocity_W.norm());
     EXPECT_LE(tr->tip_velocity_W.norm(), wp.track_max_speed_mps + 1e-12) << "t " << t;
+    // The visible end (a partial sighting's growth beyond it is no motion).
+    const Vec3 known_tip = tr->seen_tip_W;
     if (tr->id == last_id) {
-      const Vec3 raw = (tr->tip_W - last_tip) / (t - last_t);
+      const Vec3 raw = (known_tip - last_tip) / (t - last_t);
       raw_fastest = std::max(raw_fastest, raw.norm());
       sq_raw += (raw - truth).squaredNorm();
       sq_filtered += (tr->tip_velocity_W - truth).squaredNorm();
       ++n;
     }
-    last_id = tr->id, last_tip = tr->tip_W, last_t = t;
+    last_id = tr->id, last_tip = known_tip, last_t = t;
   }
   ASSERT_GE(n, 30);
   const double rms = std::sqrt(sq_filtered / n), rms_raw = std::sqrt(sq_raw / n);
@@ -461,12 +463,12 @@ TEST(WorldModel, ASightingsEndIsHiddenWhereItsContinuationIsNotSeenThrough) {
   EXPECT_TRUE(SightingEndHidden(end, Vec3::Zero(), cloud(plane_z), cam, T_W_C, p));
 }
 
-// CarryHiddenTip over 2,000 seeded cases: a partial sighting that stops short of where the held tip
-// lies along its axis (by more than the tolerance, for a tip not yet carried) ends up on its own
-// measured axis (its rcm and direction kept) that far along, plus the growth the time allows
-// (lost_speed_mps × the time since the tip was seen, at most max_growth_m), and records that tip
-// and its time; a carried tip is kept with its own time, whatever the rcm estimate did since (it
-// slides along the line); a whole sighting, or one reaching that far, is left as it was.
+// CarryHiddenTip over 2,000 seeded cases: a partial sighting ends up on its own measured axis
+// (its rcm and direction kept) as far along as the deeper of its visible end and the held tip,
+// plus the growth the time allows (lost_speed_mps × the time since the tip was seen, at most
+// partial_max_extension_m), and records the last whole tip and its time; a carried tip is kept
+// with its own time, whatever the rcm estimate did since (it slides along the line); a whole
+// sighting is left as it was.
 TEST(WorldModel, APartialSightingKeepsTheTipOfTheLastWholeOne) {
   std::mt19937 rng(20261218);
   std::uniform_real_distribution<double> U(-1.0, 1.0), depth(0.05, 0.2), dt(0.0, 0.5);
@@ -496,12 +498,13 @@ TEST(WorldModel, APartialSightingKeepsTheTipOfTheLastWholeOne) {
     CarryHiddenTip(held, partial, fresh.stamp_s, p, &out);
     const double along = (whole_tip - fresh.rcm_W).dot(u);
     const double since = carry_state ? 2.5 : held.stamp_s;
-    if (partial && along > d_seen + (carry_state ? 0.0 : p.partial_depth_tolerance_m)) {
+    if (partial) {
       ++carried;
-      const double grown = std::min(p.tracks.lost_speed_mps * (fresh.stamp_s - since), p.tracks.max_growth_m);
-      EXPECT_NEAR((out.tip_W - (fresh.rcm_W + u * (along + grown))).norm(), 0.0, 1e-12) << k;
+      const double reach = std::max(along, d_seen);
+      const double grown = std::min(p.tracks.lost_speed_mps * (fresh.stamp_s - since), p.partial_max_extension_m);
+      EXPECT_NEAR((out.tip_W - (fresh.rcm_W + u * (reach + grown))).norm(), 0.0, 1e-12) << k;
       EXPECT_TRUE(out.tip_hidden);
-      EXPECT_NEAR((out.hidden_tip_W - whole_tip).norm(), 0.0, 1e-15);
+      EXPECT_NEAR((out.hidden_tip_W - whole_tip).norm(), 0.0, 1e-15) << k;
       EXPECT_EQ(out.hidden_since_s, since);
       EXPECT_EQ(out.rcm_W, fresh.rcm_W);
     } else {
@@ -510,8 +513,8 @@ TEST(WorldModel, APartialSightingKeepsTheTipOfTheLastWholeOne) {
       EXPECT_FALSE(out.tip_hidden);
     }
   }
-  EXPECT_GT(carried, 500);
-  EXPECT_GT(left, 500);
+  EXPECT_GT(carried, 1500);
+  EXPECT_GT(left, 300);
 }
 
 // The surgeon's instrument of the bladder scenario pivots about its trocar at constant insertion

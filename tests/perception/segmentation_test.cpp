@@ -175,8 +175,11 @@ TEST(Segmentation, AnInstrumentCrossingAKnownToolIsFound) {
   std::mt19937 rng(test::Seed() + 13);
   std::uniform_real_distribution<double> U(0.0, 1.0);
   const Segmenter seg;
+  SegmentationParams fitting;
+  fitting.fit_known_tools = true;
+  const Segmenter seg_fitting(fitting);
   const int n = 16;
-  int found = 0, found_unknown = 0;
+  int found = 0, found_unknown = 0, found_fitting = 0, tool_fitted = 0;
   for (int k = 0; k < n; ++k) {
     const test::SyntheticScene a = test::RandomSyntheticScene(rng);
     const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
@@ -206,9 +209,77 @@ TEST(Segmentation, AnInstrumentCrossingAKnownToolIsFound) {
     // Nothing is found on the known tool.
     for (const InstrumentDetection& d : r.instruments)
       EXPECT_FALSE(GapToShaft(known, d.base_C) <= 0.0 && GapToShaft(known, d.tip_C) <= 0.0);
+    // With fit_known_tools the blobs are judged the same way, and the tool is fitted as well.
+    const SegmentationResult rf = seg_fitting.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
+    const bool hit_fitting = std::any_of(rf.instruments.begin(), rf.instruments.end(), on_second);
+    const bool tool = std::any_of(rf.instruments.begin(), rf.instruments.end(), [&](const InstrumentDetection& d) {
+      return GapToShaft(known, d.base_C) <= 0.003 && GapToShaft(known, d.tip_C) <= 0.003;
+    });
+    EXPECT_TRUE(hit_fitting);
+    EXPECT_TRUE(tool);
+    found_fitting += hit_fitting;
+    tool_fitted += tool;
   }
-  std::printf("an instrument crossing a known tool: found in %d of %d frames (%d with the tool not given as known)\n", found,
-              n, found_unknown);
+  std::printf("an instrument crossing a known tool: found in %d of %d frames (%d with the tool not given as known); with "
+              "fit_known_tools found in %d, the tool fitted in %d\n",
+              found, n, found_unknown, found_fitting, tool_fitted);
+}
+
+// An instrument mostly hidden behind a known tool in the image (parallel to it, just behind it and
+// a little to one side, its tip 1–2 cm past the tool's): what shows of it is a sliver along the
+// tool and a short stub past its tip. Left out with the tool's pixels, the sliver goes, and the
+// stub alone is often too small a blob; judged with them, it is part of a band. The blobs are
+// judged both ways. Truth: a detection with both ends on the hidden shaft, in at least a quarter
+// of 16 seeded frames (5 measured; judged without the tool's pixels only, 1; the rest have too
+// few points for a cylinder fit), and no detection off both shafts.
+TEST(Segmentation, AnInstrumentMostlyHiddenBehindAKnownToolIsFound) {
+  std::mt19937 rng(test::Seed() + 17);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const Segmenter seg;
+  const int n = 16;
+  int found = 0, stub_passes = 0, found_unknown = 0;
+  for (int k = 0; k < n; ++k) {
+    const test::SyntheticScene a = test::RandomSyntheticScene(rng);
+    const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
+    const Vec3 ray = a.shaft_tip.normalized();
+    const Vec3 side = ray.cross(w).normalized();
+    test::SyntheticScene b = a;
+    b.shaft_radius = 0.0025 + 0.0010 * U(rng);
+    const Vec3 offset = (a.shaft_radius + b.shaft_radius + 0.001) * (ray - ray.dot(w) * w).normalized() +
+                        (U(rng) < 0.5 ? 1.0 : -1.0) * 0.4 * a.shaft_radius * side;
+    b.shaft_base = a.shaft_base + offset;
+    b.shaft_tip = a.shaft_tip + offset + (0.010 + 0.010 * U(rng)) * w;
+    const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
+    const Capsule known{{a.shaft_base, a.shaft_tip}, a.shaft_radius};
+    const Capsule hidden{{b.shaft_base, b.shaft_tip}, b.shaft_radius};
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
+    SCOPED_TRACE(::testing::Message() << "frame " << k);
+    const bool hit = std::any_of(r.instruments.begin(), r.instruments.end(), [&](const InstrumentDetection& d) {
+      return GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
+    });
+    found += hit;
+    for (const InstrumentDetection& d : r.instruments) {
+      const bool on_hidden = GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
+      const bool on_known = GapToShaft(known, d.base_C) <= 0.003 && GapToShaft(known, d.tip_C) <= 0.003;
+      EXPECT_TRUE(on_hidden || on_known) << "base " << d.base_C.transpose() << " tip " << d.tip_C.transpose();
+    }
+    const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
+    found_unknown += std::any_of(ru.instruments.begin(), ru.instruments.end(), [&](const InstrumentDetection& d) {
+      return GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
+    });
+    // The stub's own blob: the hidden shaft's pixels outside the known tool's exclusion.
+    cv::Mat stub(f.truth.size(), CV_8UC1, cv::Scalar(0));
+    for (int v = 0; v < stub.rows; ++v)
+      for (int u = 0; u < stub.cols; ++u) {
+        if (f.truth.at<unsigned char>(v, u) != 3) continue;
+        const cv::Vec3f q = f.points_C.at<cv::Vec3f>(v, u);
+        if (GapToShaft(known, Vec3(q[0], q[1], q[2])) > 2.0 * SegmentationParams{}.label_margin_m) stub.at<unsigned char>(v, u) = 255;
+      }
+    stub_passes += cv::countNonZero(stub) >= SegmentationParams{}.min_blob_fraction * stub.total();
+  }
+  std::printf("an instrument mostly hidden behind a known tool: found in %d of %d frames (%d with the tool not given as "
+              "known); its stub alone as large as a blob must be in %d\n", found, n, found_unknown, stub_passes);
+  EXPECT_GE(found, n / 4);
 }
 
 TEST(Segmentation, NoInstrumentOnTissueOnly) {
@@ -284,9 +355,9 @@ TEST(RcmTracker, FindsTheTrocarOfAShaftPivotingAcrossRenderedFrames) {
     sc.shaft_tip = tip0 + 0.015 * Vec3(std::cos(a), std::sin(a), 0.3 * std::sin(2 * a));
     sc.shaft_base = trocar;
     const test::SyntheticFrame f = test::RenderSyntheticScene(sc, rng);
-    const SegmentationResult r = seg.Segment(f.points_C, f.colour);
+    SegmentationResult r = seg.Segment(f.points_C, f.colour);
     ASSERT_EQ(r.instruments.size(), 1u) << "frame " << k;
-    const std::vector<int> ids = tracker.Add(r.instruments);
+    const std::vector<int> ids = tracker.Add(&r.instruments);
     EXPECT_EQ(ids[0], 0) << "the shaft must stay one track";
   }
   ASSERT_EQ(tracker.tracks().size(), 1u);
@@ -296,6 +367,61 @@ TEST(RcmTracker, FindsTheTrocarOfAShaftPivotingAcrossRenderedFrames) {
               1e3 * (e.point - trocar).norm(), 1e3 * e.rms_distance_m);
   // Axis errors of ~0.2° over a 12 cm lever with a ±7° sweep: a few millimetres at worst.
   EXPECT_LT((e.point - trocar).norm(), 0.005);
+}
+
+// A sighting whose base and tip the segmenter swapped (both visible ends inside the image) joins
+// its shaft's track and is turned round to it; two shafts through different trocars stay two
+// tracks whichever way they are seen. Analytic detections of shafts pivoting about their trocars,
+// 200 seeded sequences of 20 frames, each frame after the first swapped with probability 0.3.
+TEST(RcmTracker, ASightingSeenTheWrongWayRoundJoinsItsTrackAndIsTurnedRound) {
+  std::mt19937 rng(test::Seed() + 29);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  int sequences_with_a_swap = 0, swapped_frames = 0;
+  for (int n = 0; n < 200; ++n) {
+    // Two trocars 8–16 cm apart, 10–14 cm above the scene; each shaft's tip wanders round its own
+    // point of the scene (3 cm apart or more) by up to 4 mm per frame.
+    const Vec3 trocar[2] = {Vec3(-0.06 + 0.02 * U(rng), 0.01 * U(rng), -0.02), Vec3(0.06 + 0.02 * U(rng), 0.01 * U(rng), -0.02)};
+    Vec3 tip[2] = {Vec3(-0.015 + 0.005 * U(rng), 0.01 * U(rng), 0.10 + 0.02 * U(rng)),
+                   Vec3(0.015 + 0.005 * U(rng), 0.01 * U(rng), 0.10 + 0.02 * U(rng))};
+    RcmTracker tracker;
+    bool swapped_any = false;
+    for (int k = 0; k < 20; ++k) {
+      std::vector<InstrumentDetection> ds(2);
+      bool swapped[2] = {false, false};
+      for (int i = 0; i < 2; ++i) {
+        tip[i] += 0.0023 * Vec3(U(rng), U(rng), U(rng));
+        const Vec3 dir = (tip[i] - trocar[i]).normalized();
+        InstrumentDetection& d = ds[i];
+        d.tip_C = tip[i];
+        d.base_C = tip[i] - (0.03 + 0.02 * (U(rng) + 1.0)) * dir;  // 3–7 cm of shaft in view
+        d.axis_dir_C = dir;
+        d.axis_point_C = d.base_C;
+        d.end_C = d.tip_C + 0.01 * dir;
+        d.radius_m = 0.004;
+        swapped[i] = k > 0 && U(rng) < -0.4;  // probability 0.3
+        if (swapped[i]) TurnRound(&d);
+        swapped_any |= swapped[i];
+        swapped_frames += swapped[i];
+      }
+      const std::vector<int> ids = tracker.Add(&ds);
+      ASSERT_EQ(ids.size(), 2u);
+      for (int i = 0; i < 2; ++i) {
+        EXPECT_EQ(ids[i], i) << "sequence " << n << " frame " << k << (swapped[i] ? " (seen the wrong way round)" : "");
+        // Turned round to its track: pointing away from its trocar, the true tip its tip again.
+        EXPECT_GT(ds[i].axis_dir_C.dot(tip[i] - trocar[i]), 0.0) << "sequence " << n << " frame " << k;
+        EXPECT_LT((ds[i].tip_C - tip[i]).norm(), 1e-12) << "sequence " << n << " frame " << k;
+      }
+    }
+    sequences_with_a_swap += swapped_any;
+    ASSERT_EQ(tracker.tracks().size(), 2u) << "sequence " << n;
+    for (int i = 0; i < 2; ++i) {
+      ASSERT_TRUE(tracker.tracks()[i].rcm.valid) << "sequence " << n;
+      EXPECT_LT((tracker.tracks()[i].rcm.point - trocar[i]).norm(), 1e-6) << "sequence " << n;  // exact lines
+    }
+  }
+  EXPECT_GE(sequences_with_a_swap, 190);
+  std::printf("shafts seen the wrong way round: %d frames in %d of 200 sequences, every one joined its track\n",
+              swapped_frames, sequences_with_a_swap);
 }
 
 TEST(PclCloud, IsOrganisedAndCarriesPointsAndColour) {

@@ -22,7 +22,14 @@ namespace trocar::control {
 
 struct WorldModelParams {
   perception::StereoDepthParams depth;
-  perception::SegmentationParams segmentation;
+  /// The commanded tool (known from its arm) is always passed to the segmenter as a known tool
+  /// (Segmenter::Segment's `known_C`): its pixels are left out when the colour blobs are judged,
+  /// so that an instrument crossing it in the image is not dropped with it by the blob filter (the
+  /// union of the two is a cross), and then fitted like any shaft (`fit_known_tools`, on here,
+  /// off in the segmenter's own defaults) and recognised as the tool (IsCommandedOrKnown). Off,
+  /// its pixels stay out of the fits too. docs/perception.md, "Known tools", has the suite
+  /// figures of the ways tried.
+  perception::SegmentationParams segmentation{.fit_known_tools = true};
   perception::RcmTrackerParams rcm_tracker;
   mapping::TissueMapParams map;
   mapping::RaycastSceneParams scene;
@@ -39,18 +46,6 @@ struct WorldModelParams {
   /// angle test above would take for a second instrument touching the tool. 2 mm: the stereo depth
   /// error on a shaft at 3–8 cm (a quarter pixel of disparity at the fast profile). ≥ 0.
   double commanded_overlap_tolerance_m = 0.002;
-  /// Leave the commanded tool's pixels (known from its arm) out of the segmenter's instrument
-  /// blobs and cylinder fits (Segmenter::Segment's `known_C`), so that no fit bridges the tool and
-  /// an instrument beside it, and an instrument crossing the tool in the image is not dropped with
-  /// it by the blob filter. Off, measured with the one-shaft-per-fit rule and Release departing
-  /// after a yield (this machine): on, 50 + 1 generated scenes of seed 9090 had 48 Depart and no
-  /// collision (scene 7's −0.3 mm crossing near the lens gone), 25 scenes of seed 20261217 24
-  /// Depart and one tissue collision (−1.8 mm in Appro, which took 19 s instead of 7.5 beside two
-  /// instruments following the path; the map there 4 mm short of the true surface, cause not
-  /// found); off, 49 and 25 Depart, the one collision scene 7's. Earlier (before the partial
-  /// sightings) it had cost 2 instrument collisions in 25 scenes: an instrument drifting into the
-  /// shaft lost its points near the tool and with them its fit.
-  bool mask_known_tools = false;
   /// Until an instrument's trocar is estimated (RcmTracker), its capsule reaches this far behind
   /// the visible base along its axis (the shaft continues out of view towards its trocar). ≥ 0.
   double unseen_shaft_m = 0.12;
@@ -129,13 +124,19 @@ struct WorldModelParams {
   /// depth image does not see through the shaft's continuation — `partial_probe_m` along its
   /// axis, starting `partial_probe_gap_m` past the visible end (past the end's own pixels: the
   /// shaft's radius plus a millimetre) — the sighting is partial (SightingEndHidden), and its
-  /// track keeps the tip of the last whole sighting (CarryHiddenTip; under the same
-  /// id, or taken over from a lost track it sees again) when that reached more than
-  /// `partial_depth_tolerance_m` further. 2 cm: the wrist and jaws beyond a shaft's fitted end
-  /// plus their labelling error; 5 mm: the tip's frame-to-frame jitter along the shaft. > 0.
+  /// track's tip (CarryHiddenTip; under the same id, or taken over from a lost track it sees
+  /// again) is the deeper of the last whole sighting's tip and the visible end, plus how far the
+  /// instrument could have moved since its end was last seen: tracks.lost_speed_mps × that time,
+  /// at most `partial_max_extension_m`. 2 cm: the wrist and jaws beyond a shaft's fitted end plus
+  /// their labelling error. 3 cm: an instrument at its 8 cm/s bound covers it in 0.375 s, about
+  /// the time a crossing instrument needs to pass under the commanded tool (in scene 30 of
+  /// `trocar sim scenarios --n 50 --seed 9090` the true tip was 3.5 cm past the visible end after
+  /// 0.4 s, inserting while it crossed; carrying only the last whole tip, capped at 1 cm, left
+  /// it uncovered and the two touched, −0.7 mm); longer, a tip that stays hidden blocks more of
+  /// the tool's way than it can reach. Probe and gap > 0; the extension ≥ 0.
   double partial_probe_m = 0.02;
   double partial_probe_gap_m = 0.005;
-  double partial_depth_tolerance_m = 0.005;
+  double partial_max_extension_m = 0.03;
 };
 
 /// What the world model carries from frame to frame, for a run that stops and resumes: the map
@@ -213,11 +214,12 @@ struct ShaftSighting {
                                      const CameraIntrinsics& camera, const Pose3& T_W_C, const WorldModelParams& params);
 
 /// A partial sighting `fresh` (its rcm_W and visible tip_W measured at `stamp_s`) of the
-/// instrument `held`, whose last whole sighting reached further: fresh's tip is moved along its
-/// measured axis as far as that tip lies along it (held's hidden_tip_W if it carried one, else its
-/// tip_W), plus min(tracks.lost_speed_mps × the time since that tip was seen, tracks.max_growth_m),
-/// and fresh records that tip and its time. Nothing changes when fresh is not `partial`, or reaches
-/// that far (a tip not yet carried: to within partial_depth_tolerance_m of it).
+/// instrument `held`: fresh's tip goes along its measured axis to the deeper of its visible end
+/// and where held's last whole tip lies along it (held's hidden_tip_W if it carried one, else its
+/// tip_W), plus min(tracks.lost_speed_mps × the time since that tip was seen,
+/// partial_max_extension_m); fresh records that last whole tip and its time (tip_hidden,
+/// hidden_tip_W, hidden_since_s: a partial sighting that reaches further, as one bridging into
+/// something else can, is not carried on). Nothing changes when fresh is not `partial`.
 void CarryHiddenTip(const mapping::InstrumentTrack& held, bool partial, double stamp_s, const WorldModelParams& params,
                     mapping::InstrumentTrack* fresh) noexcept;
 

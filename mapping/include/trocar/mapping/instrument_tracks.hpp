@@ -22,12 +22,15 @@ struct InstrumentTrack {
   double lost_s = 0.0;
   /// A partial sighting (the shaft's continuation beyond its visible end hidden behind something
   /// nearer, or out of the image) keeps the tip of the last whole one, `hidden_tip_W`, seen at
-  /// `hidden_since_s`: tip_W is then placed as far along the measured axis as that tip lies (plus
-  /// how far it could have been inserted since, at most InstrumentTracksParams::max_growth_m).
-  /// `tip_hidden` false: the whole instrument was seen (control::WorldModel, "partial sightings").
+  /// `hidden_since_s`: tip_W is then placed along the measured axis at the deeper of that tip and
+  /// the visible end, plus how far the instrument could have moved since (control::WorldModel,
+  /// "partial sightings"). `tip_hidden` false: the whole instrument was seen.
   bool tip_hidden = false;
   Vec3 hidden_tip_W = Vec3::Zero();
   double hidden_since_s = 0.0;
+  /// The visible end of the last sighting (tip_W before any carried tip): the tip velocity and
+  /// the innovation are of it, not of a hidden tip's growth.
+  Vec3 seen_tip_W = Vec3::Zero();
 
   /// The part inside the body: the capsule from the RCM to the tip.
   [[nodiscard]] Capsule capsule() const { return {{rcm_W, tip_W}, radius_m}; }

@@ -58,6 +58,11 @@ struct SegmentationParams {
   /// shaft hides of another at 35° or steeper (and a shaft hidden over a longer stretch is two
   /// sightings, the partial one handled by the tracks), far less than the 3.5 cm bridges seen. > 0.
   double max_inlier_gap_m = 0.015;
+  /// Known tools (Segment's `known_C`) are always left out when the colour blobs are judged, so
+  /// that an instrument touching one in the image is a band of its own. With this they are then
+  /// fitted and labelled like any tool (a caller that knows the tool recognises its detection);
+  /// without, they are left out of the fits too, and unlabelled.
+  bool fit_known_tools = false;
   double label_margin_m = 0.002;       ///< Pixels within radius + margin of a fitted axis are the tool.
   /// Metal-coloured pixels on the axis up to this far beyond the fitted shaft's end are the tool
   /// too (wrist and jaws: about 2 cm on laparoscopic instruments).
@@ -138,6 +143,10 @@ struct RcmTrackerParams {
 /// Follows instrument shafts over frames (nearest axis line, gated) and estimates each one's
 /// trocar as the least-squares intersection of its recent axes. The camera is assumed still
 /// between the frames used (an endoscope held by its own arm); pass axes in a fixed frame otherwise.
+/// The same sighting pointing the other way: base and tip swapped, the axis reversed; the labelled
+/// end (`end_C`) becomes the new tip (what lay beyond the old tip is the shaft's side now).
+void TurnRound(InstrumentDetection* d) noexcept;
+
 class RcmTracker {
  public:
   struct Track {
@@ -148,8 +157,13 @@ class RcmTracker {
   };
 
   explicit RcmTracker(const RcmTrackerParams& params = {}) : params_(params) {}
-  /// Adds one frame's detections; returns, per detection, the id of the track it joined.
-  std::vector<int> Add(const std::vector<InstrumentDetection>& detections);
+  /// Adds one frame's detections; returns, per detection, the id of the track it joined. A
+  /// detection joins a track along its line whichever way it points (the gate is on the angle
+  /// between the lines), and one that points against the track's last axis is turned round in
+  /// place (`TurnRound`): a shaft does not turn over in one frame, while the segmenter's base —
+  /// the visible end nearer the image border — is a guess wherever both ends are inside the image
+  /// (a piece of a shaft seen between the commanded tool and its tip).
+  std::vector<int> Add(std::vector<InstrumentDetection>* detections);
   [[nodiscard]] const std::vector<Track>& tracks() const { return tracks_; }
   [[nodiscard]] int next_id() const { return next_id_; }
   /// Replaces the tracks (a resumed run restores what it saved).
