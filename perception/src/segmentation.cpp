@@ -243,6 +243,15 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       pcl::Indices in;
       model.selectWithinDistance(c, p.cylinder_distance_m, in);
       KeepLargestContiguousRun(*sub, c, p.max_inlier_gap_m, &in);
+      // Fitted with the known tools (fit_known_tools), a fit is of a known tool or of another
+      // shaft, not both: where its inliers are mixed, the larger part is kept and the rest stays
+      // a candidate (a fit of the commanded tool ran on into two instruments' jaws beside its tip).
+      if (p.fit_known_tools && !known_C.empty()) {
+        pcl::Indices on_known, off_known;
+        for (const int i : in)
+          (known_px.at<unsigned char>(pixel_of[sub_to_all[i]]) ? on_known : off_known).push_back(i);
+        if (!on_known.empty() && !off_known.empty()) in = on_known.size() >= off_known.size() ? on_known : off_known;
+      }
       if (static_cast<int>(in.size()) < p.min_instrument_points) break;
       // The least-squares fit (numerically differentiated Levenberg–Marquardt) on at most 1,000
       // evenly spread inliers: more adds time, not accuracy.

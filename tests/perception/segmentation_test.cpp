@@ -282,6 +282,54 @@ TEST(Segmentation, AnInstrumentMostlyHiddenBehindAKnownToolIsFound) {
   EXPECT_GE(found, n / 4);
 }
 
+// Fitted with the known tools (fit_known_tools), a fit is of a known tool or of another shaft,
+// never both: an instrument whose jaws lie beside the known tool's tip (its shaft crossing the
+// tool's line within 1 cm past the tip, at 15–40°, no gap between the two for the contiguity rule
+// to split at). Truth: every detection's visible ends lie on one shaft (within its radius + 5 mm:
+// the tool's fit may end where the two meet, 3–3.5 mm past its surface). The same frames with the
+// tool not given as known (so the rule cannot apply) have fits spanning both, which the test
+// counts and asserts, so that it shows the frames test the rule.
+TEST(Segmentation, AFitWithTheKnownToolsIsOfOneShaft) {
+  std::mt19937 rng(test::Seed() + 19);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  SegmentationParams fitting;
+  fitting.fit_known_tools = true;
+  const Segmenter seg(fitting);
+  const int n = 24;
+  int bridged = 0, bridged_unknown = 0;
+  for (int k = 0; k < n; ++k) {
+    const test::SyntheticScene a = test::RandomSyntheticScene(rng);
+    const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
+    const Vec3 x = a.shaft_tip + 0.01 * U(rng) * w;
+    test::SyntheticScene b = a;
+    const Vec3 side = w.cross(Vec3(0.0, 0.0, 1.0)).normalized();
+    const double ang = (15.0 + 25.0 * U(rng)) * M_PI / 180.0 * (U(rng) < 0.5 ? -1.0 : 1.0);
+    const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
+    b.shaft_radius = 0.0025 + 0.0015 * U(rng);
+    b.shaft_tip = x - 0.02 * v;
+    b.shaft_base = x + 0.12 * v;
+    const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
+    const Capsule shafts[2] = {{{a.shaft_base, a.shaft_tip}, a.shaft_radius}, {{b.shaft_base, b.shaft_tip}, b.shaft_radius}};
+    const auto on_one_shaft = [&](const InstrumentDetection& d) {
+      for (const Capsule& c : shafts)
+        if (GapToShaft(c, d.base_C) <= 0.005 && GapToShaft(c, d.tip_C) <= 0.005) return true;
+      return false;
+    };
+    const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&shafts[0], 1));
+    const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
+    SCOPED_TRACE(::testing::Message() << "frame " << k);
+    for (const InstrumentDetection& d : r.instruments) {
+      EXPECT_TRUE(on_one_shaft(d)) << "base " << d.base_C.transpose() << " tip " << d.tip_C.transpose();
+      bridged += !on_one_shaft(d);
+    }
+    for (const InstrumentDetection& d : ru.instruments) bridged_unknown += !on_one_shaft(d);
+  }
+  std::printf("a fit with the known tools, %d frames: %d span a known tool and another shaft (%d with the tool not given as "
+              "known)\n", n, bridged, bridged_unknown);
+  EXPECT_EQ(bridged, 0);
+  EXPECT_GT(bridged_unknown, 0);
+}
+
 TEST(Segmentation, NoInstrumentOnTissueOnly) {
   std::mt19937 rng(test::Seed() + 1);
   test::SyntheticFrame f = test::RenderSyntheticFrame(rng);
