@@ -141,18 +141,13 @@ Vec3 TaskController::PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept 
 
 bool TaskController::AdmitApproach(const WorldSnapshot& w, double from_standoff_m, Reachability* why) noexcept {
   if (!w.scene) return true;  // nothing perceived yet: the FSM waits for a map anyway
-  const double r = params_.local.ds.tool_radius_m;
-  const double influence = params_.approach_rod_gap_m + 0.01;
   double best_gap = -INFINITY, best_from_rcm = 0.0, best_standoff = 0.0;
   for (double standoff = std::max(params_.approach_standoff_m, from_standoff_m);
        standoff <= params_.max_approach_standoff_m + 1e-9; standoff += 0.001) {
     const Vec3 approach = params_.goal_W + standoff * normal_W_;
-    const Vec3 d = approach - rcm_W_;
-    const double len = d.norm();
-    if (!(len > params_.rcm_exclusion_m)) break;
-    const Vec3 from = rcm_W_ + d * (params_.rcm_exclusion_m / len);
-    const std::optional<mapping::TissueDistance> td = w.scene->DistanceToTissue({{from, approach}, r}, influence);
-    if (!td || td->distance_m >= params_.approach_rod_gap_m) {
+    if (!((approach - rcm_W_).norm() > params_.rcm_exclusion_m)) break;
+    std::optional<mapping::TissueDistance> td;
+    if (RodKeepsApproachGap(w, approach, &td)) {
       standoff_m_ = standoff;
       approach_W_ = approach;
       return true;
@@ -176,6 +171,14 @@ bool TaskController::AdmitApproach(const WorldSnapshot& w, double from_standoff_
                 1e3 * params_.approach_rod_gap_m);
   why->ok = false;
   return false;
+}
+
+bool TaskController::RodKeepsApproachGap(const WorldSnapshot& w, const Vec3& tip,
+                                         std::optional<mapping::TissueDistance>* nearest) const noexcept {
+  const Vec3 d = tip - rcm_W_;
+  const Vec3 from = rcm_W_ + d * (params_.rcm_exclusion_m / d.norm());
+  *nearest = w.scene->DistanceToTissue({{from, tip}, params_.local.ds.tool_radius_m}, params_.approach_rod_gap_m + 0.01);
+  return !*nearest || (*nearest)->distance_m >= params_.approach_rod_gap_m;
 }
 
 void TaskController::StepMaps(double t_s) noexcept {
@@ -410,18 +413,13 @@ void TaskController::StepGlobal(double t_s) noexcept {
   const Vec3 from_approach = measured - approach_W_;
   in.approach_height_m = from_approach.dot(normal_W_);
   in.approach_lateral_m = (from_approach - in.approach_height_m * normal_W_).norm();
-  if (IsContactState(s)) {
+  if (s == TaskState::kRelease && fsm_.yielding()) {
     // Out of the tissue: the measured rod keeps the approach pose's tissue gap from the newest
-    // perceived tissue, as the approach pose does (AdmitApproach).
+    // perceived tissue, as the approach pose does (only a yielding Release asks).
     const std::shared_ptr<const WorldSnapshot> w = world_->Latest();
-    const Vec3 d = measured - rcm_W_;
-    const double len = d.norm();
-    if (w && w->scene && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s &&
-        len > params_.rcm_exclusion_m) {
-      const Capsule rod{{rcm_W_ + d * (params_.rcm_exclusion_m / len), measured}, params_.local.ds.tool_radius_m};
-      const std::optional<mapping::TissueDistance> td = w->scene->DistanceToTissue(rod, params_.approach_rod_gap_m + 0.01);
-      in.clear_of_tissue = !td || td->distance_m >= params_.approach_rod_gap_m;
-    }
+    std::optional<mapping::TissueDistance> ignored;
+    in.clear_of_tissue = w && w->scene && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s &&
+                         (measured - rcm_W_).norm() > params_.rcm_exclusion_m && RodKeepsApproachGap(*w, measured, &ignored);
   }
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {

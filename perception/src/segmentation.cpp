@@ -155,8 +155,8 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
       }
     }
   }
-  // Only whole blobs are dropped, so the kept ones are also the blobs of the final mask (reused
-  // for the pixels without depth, step 3).
+  // Only whole blobs are dropped; the kept ones (judged without the known tools) are reused for
+  // the pixels without depth, step 3.
   cv::Mat blobs;
   std::vector<unsigned char> keep;
   KeepShaftLikeBlobs(p, &mask, &blobs, &keep);
@@ -164,9 +164,7 @@ SegmentationResult Segmenter::Segment(const cv::Mat& points_C, const cv::Mat& co
     cv::Mat blobs_with_known;
     std::vector<unsigned char> keep_with_known;
     KeepShaftLikeBlobs(p, &with_known, &blobs_with_known, &keep_with_known);
-    cv::Mat not_known;
-    cv::bitwise_not(known_px, not_known);
-    cv::bitwise_and(with_known, not_known, with_known);
+    with_known.setTo(0, known_px);
     cv::bitwise_or(mask, with_known, mask);
     if (p.fit_known_tools) cv::bitwise_or(mask, known_px, mask);
   }

@@ -109,6 +109,29 @@ test::SyntheticFrame RenderTwoShafts(const test::SyntheticScene& a, const test::
   return f;
 }
 
+// Whether both visible ends of `d` lie within `tol` of the surface of shaft `c`.
+bool OnShaft(const Capsule& c, const InstrumentDetection& d, double tol) {
+  return GapToShaft(c, d.base_C) <= tol && GapToShaft(c, d.tip_C) <= tol;
+}
+bool OnOneShaft(std::span<const Capsule> shafts, const InstrumentDetection& d, double tol) {
+  return std::any_of(shafts.begin(), shafts.end(), [&](const Capsule& c) { return OnShaft(c, d, tol); });
+}
+
+// A second shaft (radius 2.5–4 mm) crossing the line of `a`'s shaft at `x`, at 15–40° to it on
+// either side, its tip `tip_before_m` short of the line and its base 12 cm beyond.
+test::SyntheticScene CrossingAt(const test::SyntheticScene& a, const Vec3& x, double tip_before_m, std::mt19937& rng) {
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
+  const Vec3 side = w.cross(Vec3(0.0, 0.0, 1.0)).normalized();
+  const double ang = (15.0 + 25.0 * U(rng)) * M_PI / 180.0 * (U(rng) < 0.5 ? -1.0 : 1.0);
+  const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
+  test::SyntheticScene b = a;
+  b.shaft_radius = 0.0025 + 0.0015 * U(rng);
+  b.shaft_tip = x - tip_before_m * v;
+  b.shaft_base = x + 0.12 * v;
+  return b;
+}
+
 // Two shafts in one frame: the second continues the first's line 2–3 cm beyond its tip, or crosses
 // that line there at 15–40° (the commanded tool and another instrument seen in line: the bridge of
 // the closed-loop scenes). Truth: every detection's visible ends lie on one of the two shafts (within
@@ -132,20 +155,11 @@ TEST(Segmentation, AFitDoesNotBridgeTwoShaftsOnOneLine) {
       b.shaft_tip = x;
       b.shaft_base = x + 0.12 * w;
     } else {  // crossing the line at x
-      const Vec3 side = w.cross(Vec3(0.0, 0.0, 1.0)).normalized();
-      const double ang = (15.0 + 25.0 * U(rng)) * M_PI / 180.0 * (U(rng) < 0.5 ? -1.0 : 1.0);
-      const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
-      b.shaft_radius = 0.0025 + 0.0015 * U(rng);
-      b.shaft_tip = x - 0.03 * v;
-      b.shaft_base = x + 0.12 * v;
+      b = CrossingAt(a, x, 0.03, rng);
     }
     const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
     const Capsule shafts[2] = {{{a.shaft_base, a.shaft_tip}, a.shaft_radius}, {{b.shaft_base, b.shaft_tip}, b.shaft_radius}};
-    const auto on_one_shaft = [&](const InstrumentDetection& d) {
-      for (const Capsule& s : shafts)
-        if (GapToShaft(s, d.base_C) <= 0.003 && GapToShaft(s, d.tip_C) <= 0.003) return true;
-      return false;
-    };
+    const auto on_one_shaft = [&](const InstrumentDetection& d) { return OnOneShaft(shafts, d, 0.003); };
     const SegmentationResult r = seg.Segment(f.points_C, f.colour);
     const SegmentationResult ru = seg_unbounded.Segment(f.points_C, f.colour);
     SCOPED_TRACE(::testing::Message() << "frame " << k << (k % 2 == 0 ? " in line" : " crossing"));
@@ -154,9 +168,8 @@ TEST(Segmentation, AFitDoesNotBridgeTwoShaftsOnOneLine) {
       bridged += !on_one_shaft(d);
     }
     for (const InstrumentDetection& d : ru.instruments) bridged_unbounded += !on_one_shaft(d);
-    found += std::any_of(r.instruments.begin(), r.instruments.end(), [&](const InstrumentDetection& d) {
-      return GapToShaft(shafts[0], d.base_C) <= 0.003 && GapToShaft(shafts[0], d.tip_C) <= 0.003;
-    });
+    found += std::any_of(r.instruments.begin(), r.instruments.end(),
+                         [&](const InstrumentDetection& d) { return OnShaft(shafts[0], d, 0.003); });
   }
   std::printf("two shafts on one line, %d frames: %d fits span both (%d without the contiguity rule); the first found in %d\n",
               n, bridged, bridged_unbounded, found);
@@ -196,9 +209,7 @@ TEST(Segmentation, AnInstrumentCrossingAKnownToolIsFound) {
     const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
     const Capsule known{{a.shaft_base, a.shaft_tip}, a.shaft_radius};
     const Capsule second{{b.shaft_base, b.shaft_tip}, b.shaft_radius};
-    const auto on_second = [&](const InstrumentDetection& d) {
-      return GapToShaft(second, d.base_C) <= 0.003 && GapToShaft(second, d.tip_C) <= 0.003;
-    };
+    const auto on_second = [&](const InstrumentDetection& d) { return OnShaft(second, d, 0.003); };
     const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
     const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
     SCOPED_TRACE(::testing::Message() << "frame " << k);
@@ -212,9 +223,8 @@ TEST(Segmentation, AnInstrumentCrossingAKnownToolIsFound) {
     // With fit_known_tools the blobs are judged the same way, and the tool is fitted as well.
     const SegmentationResult rf = seg_fitting.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
     const bool hit_fitting = std::any_of(rf.instruments.begin(), rf.instruments.end(), on_second);
-    const bool tool = std::any_of(rf.instruments.begin(), rf.instruments.end(), [&](const InstrumentDetection& d) {
-      return GapToShaft(known, d.base_C) <= 0.003 && GapToShaft(known, d.tip_C) <= 0.003;
-    });
+    const bool tool = std::any_of(rf.instruments.begin(), rf.instruments.end(),
+                                  [&](const InstrumentDetection& d) { return OnShaft(known, d, 0.003); });
     EXPECT_TRUE(hit_fitting);
     EXPECT_TRUE(tool);
     found_fitting += hit_fitting;
@@ -254,19 +264,12 @@ TEST(Segmentation, AnInstrumentMostlyHiddenBehindAKnownToolIsFound) {
     const Capsule hidden{{b.shaft_base, b.shaft_tip}, b.shaft_radius};
     const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&known, 1));
     SCOPED_TRACE(::testing::Message() << "frame " << k);
-    const bool hit = std::any_of(r.instruments.begin(), r.instruments.end(), [&](const InstrumentDetection& d) {
-      return GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
-    });
-    found += hit;
-    for (const InstrumentDetection& d : r.instruments) {
-      const bool on_hidden = GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
-      const bool on_known = GapToShaft(known, d.base_C) <= 0.003 && GapToShaft(known, d.tip_C) <= 0.003;
-      EXPECT_TRUE(on_hidden || on_known) << "base " << d.base_C.transpose() << " tip " << d.tip_C.transpose();
-    }
+    const auto on_hidden = [&](const InstrumentDetection& d) { return OnShaft(hidden, d, 0.003); };
+    found += std::any_of(r.instruments.begin(), r.instruments.end(), on_hidden);
+    for (const InstrumentDetection& d : r.instruments)
+      EXPECT_TRUE(on_hidden(d) || OnShaft(known, d, 0.003)) << "base " << d.base_C.transpose() << " tip " << d.tip_C.transpose();
     const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
-    found_unknown += std::any_of(ru.instruments.begin(), ru.instruments.end(), [&](const InstrumentDetection& d) {
-      return GapToShaft(hidden, d.base_C) <= 0.003 && GapToShaft(hidden, d.tip_C) <= 0.003;
-    });
+    found_unknown += std::any_of(ru.instruments.begin(), ru.instruments.end(), on_hidden);
     // The stub's own blob: the hidden shaft's pixels outside the known tool's exclusion.
     cv::Mat stub(f.truth.size(), CV_8UC1, cv::Scalar(0));
     for (int v = 0; v < stub.rows; ++v)
@@ -301,20 +304,10 @@ TEST(Segmentation, AFitWithTheKnownToolsIsOfOneShaft) {
     const test::SyntheticScene a = test::RandomSyntheticScene(rng);
     const Vec3 w = (a.shaft_tip - a.shaft_base).normalized();
     const Vec3 x = a.shaft_tip + 0.01 * U(rng) * w;
-    test::SyntheticScene b = a;
-    const Vec3 side = w.cross(Vec3(0.0, 0.0, 1.0)).normalized();
-    const double ang = (15.0 + 25.0 * U(rng)) * M_PI / 180.0 * (U(rng) < 0.5 ? -1.0 : 1.0);
-    const Vec3 v = (std::cos(ang) * w + std::sin(ang) * side).normalized();
-    b.shaft_radius = 0.0025 + 0.0015 * U(rng);
-    b.shaft_tip = x - 0.02 * v;
-    b.shaft_base = x + 0.12 * v;
+    const test::SyntheticScene b = CrossingAt(a, x, 0.02, rng);
     const test::SyntheticFrame f = RenderTwoShafts(a, b, rng);
     const Capsule shafts[2] = {{{a.shaft_base, a.shaft_tip}, a.shaft_radius}, {{b.shaft_base, b.shaft_tip}, b.shaft_radius}};
-    const auto on_one_shaft = [&](const InstrumentDetection& d) {
-      for (const Capsule& c : shafts)
-        if (GapToShaft(c, d.base_C) <= 0.005 && GapToShaft(c, d.tip_C) <= 0.005) return true;
-      return false;
-    };
+    const auto on_one_shaft = [&](const InstrumentDetection& d) { return OnOneShaft(shafts, d, 0.005); };
     const SegmentationResult r = seg.Segment(f.points_C, f.colour, std::span<const Capsule>(&shafts[0], 1));
     const SegmentationResult ru = seg.Segment(f.points_C, f.colour);
     SCOPED_TRACE(::testing::Message() << "frame " << k);

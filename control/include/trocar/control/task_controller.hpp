@@ -189,6 +189,11 @@ class TaskController {
   /// up to the bound does.
   /// The search starts at `from_standoff_m` (at least approach_standoff_m).
   bool AdmitApproach(const WorldSnapshot& w, double from_standoff_m, Reachability* why) noexcept;
+  /// Whether the rod through the RCM to `tip` (outside the cannula, the tool's radius) keeps
+  /// approach_rod_gap_m from the tissue of `w` (which it has); `nearest` gets the nearest tissue
+  /// within 1 cm more. Requires the tip farther than rcm_exclusion_m from the RCM.
+  bool RodKeepsApproachGap(const WorldSnapshot& w, const Vec3& tip,
+                           std::optional<mapping::TissueDistance>* nearest) const noexcept;
   /// The goal of a state's motion (`tip_ref` for the states that hold still).
   Vec3 PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept;
 

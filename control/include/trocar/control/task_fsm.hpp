@@ -167,9 +167,10 @@ struct FsmInputs {
   /// through the pose along the goal's normal) and its height along the normal above the pose.
   double approach_lateral_m = INFINITY;
   double approach_height_m = 0.0;
-  /// In contact phases: the measured rod keeps the approach pose's tissue gap
+  /// While a Release yields: the measured rod keeps the approach pose's tissue gap
   /// (TaskControllerParams::approach_rod_gap_m) from the newest perceived tissue (false without a
-  /// fresh map). A Release's withdrawal that the DS layer turned aside from the shaft ends there.
+  /// fresh map; the controller leaves it false otherwise). A Release's withdrawal that the DS
+  /// layer turned aside from the shaft ends there.
   bool clear_of_tissue = false;
 };
 
