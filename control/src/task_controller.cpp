@@ -17,7 +17,7 @@ constexpr double kLocalDt = 0.005;  // 200 Hz
 }  // namespace
 
 TaskController::TaskController(const TaskControllerParams& p, ArmPort* arm, const WorldMailbox* world)
-    : params_(p), arm_(arm), world_(world), fsm_(p.fsm), dtr_(p.dtr), local_(p.local), ds_out_(local_.MakeOutput()) {
+    : params_(p), arm_(arm), world_(world), fsm_(p.fsm), dtr_(p.dtr), probe_(p.dtr), local_(p.local), ds_out_(local_.MakeOutput()) {
   if (arm == nullptr || world == nullptr) throw ConfigError("TaskController: needs an arm and a world mailbox");
   const auto positive = [](double v) { return v > 0.0 && std::isfinite(v); };
   TROCAR_PARAM_UNLESS(p.goal_W.allFinite(), "TaskControllerParams.goal_W", p.goal_W, "must be finite");
@@ -231,9 +231,13 @@ void TaskController::EnterPhase(TaskState s, double t_s, const Vec3& tip_ref) no
   c.tissue_is_obstacle = true;
   c.yielding = false;
   dtr_active_ = false;
+  plan_held_ = false;
+  plan_held_s_ = 0.0;
+  last_tip_ref_W_ = tip_ref;
   const auto plan = [&](const planning::TrajectoryGoal& goal, const Vec3& start_dir, double duration) {
     if (dtr_.Plan(rcm_W_, tip_ref, start_dir, goal) != Status::kOk) return false;
     dtr_active_ = true;
+    plan_goal_ = goal;
     plan_t0_s_ = t_s;
     plan_duration_s_ = duration;
     c.mode = Mode::kSpline;
@@ -317,19 +321,68 @@ void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept 
     std::copy_n(shared_obstacles_.begin(), n_obs, dtr_obstacles_.begin());
   }
   dtr_report_ = dtr_.Step(tip_ref, std::span(dtr_obstacles_.data(), n_obs), map.get(), kGlobalDt);
+  // The control point to steer to: the next one after the plan's clock (CP i at t0 + i·knot).
+  const auto next_cp = [&] {
+    const double knot = plan_duration_s_ / static_cast<double>(dtr_.cps().size() - 1);
+    return std::min(dtr_.cps().size() - 1, static_cast<std::size_t>(std::max(0.0, std::floor((t_s - plan_t0_s_) / knot))) + 1);
+  };
+  if (params_.wait_for_instruments) WaitForInstruments(t_s, tip_ref, next_cp(), n_obs);
+  last_tip_ref_W_ = tip_ref;
   const std::size_t n = dtr_.cps().size();
   const double knot = plan_duration_s_ / static_cast<double>(n - 1);
   // The spline of eqs. (1)–(3): CP i at t0 + i·knot, interior velocities (CP_{i+1} − CP_{i−1}) / (2 knot),
   // at rest at both ends (the task starts and stops each phase at rest).
   dtr_.Spline(plan_t0_s_, knot, 0.5 / knot, Vec3::Zero(), Vec3::Zero(), &segments_);
-  const double tau = (t_s - plan_t0_s_) / knot;
-  const std::size_t k = std::min(n - 1, static_cast<std::size_t>(std::max(0.0, std::floor(tau))) + 1);
+  const std::size_t k = next_cp();
   const double t_k = plan_t0_s_ + static_cast<double>(k) * knot;
   const Vec3 v_k = k + 1 < n ? segments_[k - 1].Velocity(t_k) : Vec3::Zero();
   std::lock_guard<PiMutex> lock(mu_);
-  command_.target = {t_k, dtr_.cps()[k], v_k};
+  command_.target = plan_held_ ? planning::ControlPointTarget{hold_until_s_, hold_point_W_, Vec3::Zero()}
+                               : planning::ControlPointTarget{t_k, dtr_.cps()[k], v_k};
   shared_path_count_ = std::min(n, shared_path_.size());
   std::copy_n(dtr_.cps().begin(), shared_path_count_, shared_path_.begin());
+}
+
+double TaskController::PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) const noexcept {
+  double least = INFINITY;
+  const std::vector<Vec3>& cps = plan.cps();
+  for (std::size_t i = from; i < cps.size(); ++i) {
+    for (std::size_t j = 0; j < n_obs; ++j) {
+      least = std::min(least, Distance({{rcm_W_, cps[i]}, params_.dtr.tool_radius_m}, dtr_obstacles_[j].capsule).distance_m);
+    }
+  }
+  return least;
+}
+
+void TaskController::WaitForInstruments(double t_s, const Vec3& tip_ref, std::size_t k, std::size_t n_obs) noexcept {
+  if (!plan_held_) {
+    // The plan ahead passes through an instrument: stop, braking at a constant deceleration from
+    // the reference's velocity (a monotone stop: the Hermite from v to tip + v·T/2 at rest in T).
+    if (n_obs > 0 && plan_held_s_ < params_.fsm.max_yield_s && PlanClearance(dtr_, k, n_obs) < 0.0) {
+      plan_held_ = true;
+      const Vec3 v = (tip_ref - last_tip_ref_W_) / kGlobalDt;
+      hold_point_W_ = tip_ref + 0.5 * params_.plan_hold_stop_s * v;
+      hold_until_s_ = t_s + params_.plan_hold_stop_s;
+    }
+    return;
+  }
+  plan_held_s_ += kGlobalDt;
+  plan_t0_s_ += kGlobalDt;  // the plan's clock stands still
+  if (plan_held_s_ >= params_.fsm.max_yield_s || PlanClearance(dtr_, k, n_obs) >= 0.0) {
+    plan_held_ = false;  // the way round was found, or waited long enough: the plan goes on
+    return;
+  }
+  // The instrument moved on: a fresh plan from here is clear and replaces the way round.
+  const Vec3 d = plan_goal_.position_W - tip_ref;
+  if (!(d.norm() > 0.0) || probe_.Plan(rcm_W_, tip_ref, d.normalized(), plan_goal_) != Status::kOk ||
+      PlanClearance(probe_, 1, n_obs) < 0.0) {
+    return;
+  }
+  const double remaining = std::max(plan_t0_s_ + plan_duration_s_ - t_s, d.norm() / (0.5 * params_.free_speed_mps));
+  if (dtr_.Plan(rcm_W_, tip_ref, d.normalized(), plan_goal_) != Status::kOk) return;
+  plan_t0_s_ = t_s;
+  plan_duration_s_ = remaining;
+  plan_held_ = false;
 }
 
 void TaskController::StepGlobal(double t_s) noexcept {
@@ -421,6 +474,7 @@ void TaskController::StepGlobal(double t_s) noexcept {
     in.clear_of_tissue = w && w->scene && world_stamp >= 0.0 && t_s - world_stamp <= params_.fsm.perception_timeout_s &&
                          (measured - rcm_W_).norm() > params_.rcm_exclusion_m && RodKeepsApproachGap(*w, measured, &ignored);
   }
+  in.plan_waits_for_instrument = dtr_active_ && plan_held_;
   const bool was_completed = fsm_.completed();
   if (fsm_.Evaluate(in)) {
     if (!IsSafetyState(fsm_.state())) phase_error_[static_cast<std::size_t>(s)] = in.goal_distance_m;

@@ -199,7 +199,8 @@ bool TaskFsm::Evaluate(const FsmInputs& in) noexcept {
     // stall_s. An instrument that holds the tool (the local planner's most critical obstacle,
     // within resume_gap_m of its margin) stops the clock, for at most max_yield_s per phase:
     // waiting for an instrument to pass is no stall.
-    const bool instrument_holds = !in.ds_obstacle_is_tissue && in.ds_gap_m < params_.resume_gap_m;
+    const bool instrument_holds =
+        (!in.ds_obstacle_is_tissue && in.ds_gap_m < params_.resume_gap_m) || in.plan_waits_for_instrument;
     if (instrument_holds && dt > 0.0 && instrument_wait_s_ < params_.max_yield_s) {
       instrument_wait_s_ += dt;
       progress_at_s_ += dt;

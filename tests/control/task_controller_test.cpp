@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -25,7 +26,8 @@ struct Rig {
 
 // A 6 × 6 cm floor of 1 mm voxels at z ∈ [−1, 0] mm; the RCM 12 cm above it.
 std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<mapping::VoxelBox>& extra = {},
-                             std::optional<planning::JerkLimits> shaping = std::nullopt) {
+                             std::optional<planning::JerkLimits> shaping = std::nullopt,
+                             const std::function<void(TaskControllerParams*)>& tweak = {}) {
   auto rig = std::make_unique<Rig>();
   const std::string dir = std::string(TROCAR_SOURCE_DIR) + "/datasets/dvrk/";
   SimulatedRcmArmParams p;
@@ -70,8 +72,28 @@ std::unique_ptr<Rig> MakeRig(const Vec3& goal, double stamp, const std::vector<m
   tp.map.n_theta = 20;
   tp.map.n_phi = 60;
   tp.local.jerk_limits = shaping;
+  if (tweak) tweak(&tp);
   rig->task = std::make_unique<TaskController>(tp, rig->arm.get(), &rig->world);
   return rig;
+}
+
+// 20 Hz perception of another instrument pivoting about `other_rcm`: the rig's world with it as a
+// track (its tip at tip(t), the velocity of the next 50 ms), or without it when not `seen`.
+void PublishInstrument(Rig* rig, double t, long* version, int id, const Vec3& other_rcm,
+                       const std::function<Vec3(double)>& tip, bool seen = true) {
+  auto w = std::make_shared<WorldSnapshot>();
+  w->scene = rig->scene->Snapshot();
+  mapping::InstrumentTrack tr;
+  tr.id = id;
+  tr.rcm_W = other_rcm;
+  tr.tip_W = tip(t);
+  tr.tip_velocity_W = (tip(t + 0.05) - tr.tip_W) / 0.05;
+  tr.radius_m = 0.0025;
+  tr.stamp_s = t;
+  if (seen) w->instruments = {tr};
+  w->stamp_s = t;
+  w->version = (*version)++;
+  rig->world.Publish(w);
 }
 
 // With and without the jerk-limited shaping of the reference (task keys max_acceleration_mps2,
@@ -197,21 +219,7 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   TaskController::PlanView v;
   for (int k = 0; k <= 200 * 30 && !task.finished(); ++k) {
     const double t = k * 0.005;
-    if (k % 10 == 0) {  // 20 Hz perception: the instrument as a track
-      auto w = std::make_shared<WorldSnapshot>();
-      w->scene = rig->scene->Snapshot();
-      mapping::InstrumentTrack tr;
-      tr.id = 7;
-      tr.rcm_W = other_rcm;
-      tr.tip_W = other_tip(t);
-      tr.tip_velocity_W = (other_tip(t + 0.05) - tr.tip_W) / 0.05;
-      tr.radius_m = 0.0025;
-      tr.stamp_s = t;
-      w->instruments = {tr};
-      w->stamp_s = t;
-      w->version = version++;
-      rig->world.Publish(w);
-    }
+    if (k % 10 == 0) PublishInstrument(rig.get(), t, &version, 7, other_rcm, other_tip);
     if (k % 10 == 0) task.StepMaps(t);
     if (k % 2 == 0) task.StepGlobal(t);
     task.StepLocal(t);
@@ -259,6 +267,81 @@ TEST(TaskController, YieldsToAnInstrumentInContactAndResumes) {
   for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) std::printf("  %.2f %s\n", task.fsm().transition(i).t_s, task.fsm().transition(i).reason.data());
   std::printf("[yield] least rod gap to the instrument %.2f mm, withdrawal %.1f mm within %.2f deg of the shaft, at up to %.4f m/s "
               "in the tissue\n", 1e3 * min_gap, 1e3 * withdrawal_m, worst_angle_deg, in_tissue_speed);
+}
+
+// An instrument (a pivoting rod) lies across the rod of the approach pose, 2 cm of it beyond:
+// the tool cannot get there round it. It is first seen at 0.9 s, already there (it comes out from
+// behind the tool or into the view), and at `leave_s` withdraws along its own axis at 4 cm/s by
+// 8 cm (never, for leave_s = ∞; no instrument at all for seen_s = ∞). Returns the run's figures.
+struct AcrossRun {
+  bool completed = false;
+  double appro_path_m = 0.0, appro_s = 0.0, least_gap_m = INFINITY;
+  int replans = 0;
+  std::string final_reason;
+};
+AcrossRun RunWithAnInstrumentAcrossTheApproach(bool wait, double leave_s, double seen_s = 0.9) {
+  auto rig = MakeRig(Vec3(-0.02, 0.015, 0.0), 0.0, {}, std::nullopt,
+                     [&](TaskControllerParams* p) { p->wait_for_instruments = wait; });
+  TaskController& task = *rig->task;
+  const Vec3 rcm(0.03, -0.02, 0.12), other_rcm(-0.0619, -0.0609, 0.0541), across_tip(-0.0015, 0.0254, 0.0225);
+  const Vec3 back = (other_rcm - across_tip).normalized();
+  const auto other_tip = [&](double t) { return Vec3(across_tip + back * std::clamp(0.04 * (t - leave_s), 0.0, 0.08)); };
+  task.StepMaps(0.0);
+  task.Start();
+  AcrossRun r;
+  long version = 2;
+  for (int k = 0; k <= 200 * 40 && !task.finished(); ++k) {
+    const double t = k * 0.005;
+    if (k % 10 == 0) {
+      PublishInstrument(rig.get(), t, &version, 3, other_rcm, other_tip, t >= seen_s);
+      task.StepMaps(t);
+    }
+    if (k % 2 == 0) task.StepGlobal(t);
+    task.StepLocal(t);
+    if (k % 10 == 0) task.StepArm(t);
+    const auto& planned = task.planned();
+    if (planned.size() >= 2 && planned.back().state == TaskState::kAppro) {
+      r.appro_path_m += (planned.back().tip_W - planned[planned.size() - 2].tip_W).norm();
+      r.appro_s += 0.005;
+    }
+    if (!planned.empty() && t >= seen_s) {
+      const Capsule tool{{rcm, planned.back().tip_W}, 0.0025}, other{{other_rcm, other_tip(t)}, 0.0025};
+      r.least_gap_m = std::min(r.least_gap_m, Distance(tool, other).distance_m);
+    }
+  }
+  r.completed = task.completed();
+  for (std::size_t i = 0; i < task.fsm().num_logged(); ++i) {
+    const std::string why = task.fsm().transition(i).reason.data();
+    r.replans += why.find("re-plan") != std::string::npos;
+    r.final_reason = why;
+  }
+  std::printf("[across] wait %d, seen at %.1f s, leaves at %.1f s: %s, Appro %.1f mm of reference in %.2f s, least rod gap %.2f mm, "
+              "%d re-plans; %s\n", wait, seen_s, leave_s, r.completed ? "completed" : ToString(task.state()).data(), 1e3 * r.appro_path_m,
+              r.appro_s, 1e3 * r.least_gap_m, r.replans, r.final_reason.c_str());
+  return r;
+}
+
+// TaskControllerParams::wait_for_instruments: while the plan ahead passes through an instrument
+// the tool stops where it is and the plan's clock stands still; once it has left, the approach
+// goes on along a fresh plan from there, as long as the undisturbed approach within 10 % (the
+// same rig without the instrument), the rod never touching it, and the wait is no stall (no
+// re-plan). An instrument that never leaves is waited for TaskFsmParams::max_yield_s; then the
+// progress guard ends the task in No-solution naming the instrument, still clear of it.
+TEST(TaskController, WaitsForAnInstrumentAcrossThePlanAndThenGoesStraightOn) {
+  const AcrossRun alone = RunWithAnInstrumentAcrossTheApproach(true, INFINITY, INFINITY);
+  const AcrossRun waits = RunWithAnInstrumentAcrossTheApproach(true, 2.5);
+  ASSERT_TRUE(alone.completed);
+  EXPECT_TRUE(waits.completed);
+  EXPECT_GT(waits.least_gap_m, 0.0);
+  EXPECT_EQ(waits.replans, 0);
+  EXPECT_LT(waits.appro_path_m, 1.1 * alone.appro_path_m);
+  EXPECT_GT(waits.appro_s, alone.appro_s + 1.0);  // it waited
+  (void)RunWithAnInstrumentAcrossTheApproach(false, 2.5);  // for the log: the plan without the wait
+  const AcrossRun stays = RunWithAnInstrumentAcrossTheApproach(true, INFINITY);
+  EXPECT_FALSE(stays.completed);
+  EXPECT_GT(stays.least_gap_m, 0.0);
+  EXPECT_GE(stays.appro_s, TaskFsmParams{}.max_yield_s);
+  EXPECT_NE(stays.final_reason.find("instrument"), std::string::npos) << stays.final_reason;
 }
 
 // Brute-force oracle: the surface gap between a rod (RCM-side end, tip, radius) and voxel cubes,

@@ -335,7 +335,8 @@ TEST(ProgressGuard, AHoverWithinAMillimetreOfTheGoalReachesIt) {
 }
 
 // An instrument holding the tool stops the progress clock (a surgeon's instrument lingering beside
-// the approach pose), for at most max_yield_s per phase; tissue at the same gap does not, nor an
+// the approach pose), for at most max_yield_s per phase, and so does the global plan waiting for
+// one across it (FsmInputs::plan_waits_for_instrument); tissue at the same gap does not, nor an
 // instrument farther than resume_gap_m from its margin.
 TEST(ProgressGuard, WaitingForAnInstrumentIsNoStallForAtMostMaxYield) {
   const TaskFsmParams p;
@@ -343,13 +344,16 @@ TEST(ProgressGuard, WaitingForAnInstrumentIsNoStallForAtMostMaxYield) {
     bool tissue;
     double gap_m;
     double replan_at_s;
+    bool plan_waits = false;  // the global plan waits for an instrument across it, whatever the DS sees
   };
   for (const Case c : {Case{false, 0.002, p.stall_s + p.max_yield_s}, Case{false, p.resume_gap_m - 1e-4, p.stall_s + p.max_yield_s},
-                       Case{true, 0.002, p.stall_s}, Case{false, p.resume_gap_m + 1e-4, p.stall_s}}) {
+                       Case{true, 0.002, p.stall_s}, Case{false, p.resume_gap_m + 1e-4, p.stall_s},
+                       Case{true, INFINITY, p.stall_s + p.max_yield_s, true}}) {
     TaskFsm f = InAppro();
     FsmInputs in = Fresh(0.0);
     in.ds_obstacle_is_tissue = c.tissue;
     in.ds_gap_m = c.gap_m;
+    in.plan_waits_for_instrument = c.plan_waits;
     const double at = Feed(f, 0.0, 30.0, [](double) { return 0.006; }, in);
     SCOPED_TRACE(testing::Message() << "tissue " << c.tissue << " gap " << c.gap_m);
     EXPECT_NEAR(at, c.replan_at_s, 0.021);

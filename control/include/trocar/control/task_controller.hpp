@@ -65,6 +65,19 @@ struct TaskControllerParams {
   /// part of the rod where instruments meet at the work site (wrist and jaws, about 2 cm;
   /// SegmentationParams::tip_extension_m); never nearer the RCM than retract_distance_m. ≥ 0.
   double yield_withdraw_m = 0.02;
+  /// Wait rather than go round (Appro, Depart): while the reconfigured DTR plan ahead of the tool
+  /// (the rods RCM → CP_i of the control points still to come) still passes through an
+  /// instrument's capsule, the DTR has not found a way round it yet and the way round an
+  /// instrument lying across the path goes beyond its tip, centimetres off the path (the lever of
+  /// a rod through a fixed RCM). The tool then stops (braking in `plan_hold_stop_s` to where it
+  /// stops at a constant deceleration), the plan's clock stands still, and the DS layer keeps
+  /// evading; the wait ends when the plan ahead is clear (it continues), when a fresh plan from
+  /// where the tool is is clear (it replaces the reconfigured one: the instrument has moved away),
+  /// or after TaskFsmParams::max_yield_s in the phase, the FSM's bound on waiting for an instrument
+  /// (the reconfigured plan then goes round). The FSM counts the wait as waiting for an
+  /// instrument (FsmInputs::plan_waits_for_instrument), not as a stall.
+  bool wait_for_instruments = true;
+  double plan_hold_stop_s = 0.25;
   planning::DtrParams dtr;
   planning::LocalPlannerParams local;
   TaskFsmParams fsm;
@@ -194,6 +207,11 @@ class TaskController {
   /// within 1 cm more. Requires the tip farther than rcm_exclusion_m from the RCM.
   bool RodKeepsApproachGap(const WorldSnapshot& w, const Vec3& tip,
                            std::optional<mapping::TissueDistance>* nearest) const noexcept;
+  /// The least surface gap between the rods RCM → CP_i, i ≥ from, of `plan` and the instruments.
+  double PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) const noexcept;
+  /// TaskControllerParams::wait_for_instruments, once per DTR step before the control point is
+  /// chosen: starts, keeps (the plan's clock stands still) or ends the wait; may re-plan.
+  void WaitForInstruments(double t_s, const Vec3& tip_ref, std::size_t k, std::size_t n_obs) noexcept;
   /// The goal of a state's motion (`tip_ref` for the states that hold still).
   Vec3 PhaseGoal(TaskState s, const Vec3& tip_ref) const noexcept;
 
@@ -215,6 +233,12 @@ class TaskController {
   std::vector<planning::HermiteSegment> segments_;
   std::vector<planning::DtrObstacle> dtr_obstacles_;
   planning::DtrStepReport dtr_report_;
+  planning::DtrPlanner probe_;  // a fresh plan from where the tool waits (its clearance only)
+  planning::TrajectoryGoal plan_goal_;  // the phase's DTR goal
+  bool plan_held_ = false;      // the plan's clock stands still: the tool waits for an instrument
+  double plan_held_s_ = 0.0;    // how long it waited in this phase
+  Vec3 hold_point_W_ = Vec3::Zero(), last_tip_ref_W_ = Vec3::Zero();
+  double hold_until_s_ = 0.0;
   TaskState last_state_ = TaskState::kIdle;
   std::array<double, kNumTaskStates> phase_error_{};
 

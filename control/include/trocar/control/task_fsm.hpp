@@ -172,6 +172,9 @@ struct FsmInputs {
   /// fresh map; the controller leaves it false otherwise). A Release's withdrawal that the DS
   /// layer turned aside from the shaft ends there.
   bool clear_of_tissue = false;
+  /// The global plan waits for an instrument that lies across it (TaskControllerParams::
+  /// wait_for_instruments): like an instrument that holds the tool, no stall.
+  bool plan_waits_for_instrument = false;
 };
 
 /// One logged transition.
