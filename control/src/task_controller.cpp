@@ -343,14 +343,11 @@ void TaskController::UpdateGlobalPlan(double t_s, const Vec3& tip_ref) noexcept 
   std::copy_n(dtr_.cps().begin(), shared_path_count_, shared_path_.begin());
 }
 
-double TaskController::PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) const noexcept {
+double TaskController::PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) noexcept {
+  // The DTR's own collision risk (§II-B): CR[k · n_obs + j], the rod RCM → CP_k against obstacle j.
+  const std::vector<planning::CollisionRisk>& risk = plan.collision_risk();
   double least = INFINITY;
-  const std::vector<Vec3>& cps = plan.cps();
-  for (std::size_t i = from; i < cps.size(); ++i) {
-    for (std::size_t j = 0; j < n_obs; ++j) {
-      least = std::min(least, Distance({{rcm_W_, cps[i]}, params_.dtr.tool_radius_m}, dtr_obstacles_[j].capsule).distance_m);
-    }
-  }
+  for (std::size_t i = from * n_obs; i < risk.size(); ++i) least = std::min(least, risk[i].distance_m);
   return least;
 }
 
@@ -374,10 +371,10 @@ void TaskController::WaitForInstruments(double t_s, const Vec3& tip_ref, std::si
   }
   // The instrument moved on: a fresh plan from here is clear and replaces the way round.
   const Vec3 d = plan_goal_.position_W - tip_ref;
-  if (!(d.norm() > 0.0) || probe_.Plan(rcm_W_, tip_ref, d.normalized(), plan_goal_) != Status::kOk ||
-      PlanClearance(probe_, 1, n_obs) < 0.0) {
-    return;
-  }
+  if (!(d.norm() > 0.0) || probe_.Plan(rcm_W_, tip_ref, d.normalized(), plan_goal_) != Status::kOk) return;
+  planning::DtrStepReport fresh;
+  probe_.UpdateCollisionRisk(std::span(dtr_obstacles_.data(), n_obs), kGlobalDt, &fresh);
+  if (PlanClearance(probe_, 1, n_obs) < 0.0) return;
   const double remaining = std::max(plan_t0_s_ + plan_duration_s_ - t_s, d.norm() / (0.5 * params_.free_speed_mps));
   if (dtr_.Plan(rcm_W_, tip_ref, d.normalized(), plan_goal_) != Status::kOk) return;
   plan_t0_s_ = t_s;

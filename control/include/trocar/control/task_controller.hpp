@@ -207,8 +207,9 @@ class TaskController {
   /// within 1 cm more. Requires the tip farther than rcm_exclusion_m from the RCM.
   bool RodKeepsApproachGap(const WorldSnapshot& w, const Vec3& tip,
                            std::optional<mapping::TissueDistance>* nearest) const noexcept;
-  /// The least surface gap between the rods RCM → CP_i, i ≥ from, of `plan` and the instruments.
-  double PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) const noexcept;
+  /// The least surface gap between the rods RCM → CP_i, i ≥ from, of `plan` and its n_obs
+  /// obstacles, from the plan's last collision-risk evaluation (DtrPlanner::collision_risk).
+  static double PlanClearance(const planning::DtrPlanner& plan, std::size_t from, std::size_t n_obs) noexcept;
   /// TaskControllerParams::wait_for_instruments, once per DTR step before the control point is
   /// chosen: starts, keeps (the plan's clock stands still) or ends the wait; may re-plan.
   void WaitForInstruments(double t_s, const Vec3& tip_ref, std::size_t k, std::size_t n_obs) noexcept;
